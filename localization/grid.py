@@ -1,0 +1,87 @@
+"""The discretised pose space: a uniform (x, y, theta) grid embedded in a map's bounds."""
+
+from __future__ import annotations
+
+import math
+from functools import cached_property
+
+import numpy as np
+
+from beliefbot.maps import PIONEER_3DX, Map, Pose, RobotGeometry
+
+from .errors import LocalizationError
+
+
+class PoseGrid:
+    """nx x ny x ntheta cells over a map; arrays over it are indexed [ix, iy, itheta].
+
+    Cell (ix, iy) covers x in [xmin + ix*dx, xmin + (ix+1)*dx) (likewise y) and has its
+    centre in the middle; heading bin itheta is centred on -pi + itheta*dtheta. ``PoseGrid(map,
+    k)`` is the lab's k x k x k grid.
+    """
+
+    def __init__(self, map: Map, nx: int, ny: int | None = None, ntheta: int | None = None, *,
+                 geometry: RobotGeometry = PIONEER_3DX):
+        ny = nx if ny is None else ny
+        ntheta = nx if ntheta is None else ntheta
+        for name, value in (("nx", nx), ("ny", ny), ("ntheta", ntheta)):
+            if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < 1:
+                raise LocalizationError(f"grid size {name}={value!r}: expected a positive integer")
+        self.map = map
+        self.geometry = geometry
+        self.nx, self.ny, self.ntheta = int(nx), int(ny), int(ntheta)
+        xmin, ymin, xmax, ymax = map.bounds
+        self.dx = (xmax - xmin) / self.nx
+        self.dy = (ymax - ymin) / self.ny
+        self.dtheta = 2.0 * math.pi / self.ntheta
+        #: cell-centre coordinates: xs (nx,), ys (ny,) metres, thetas (ntheta,) radians
+        self.xs = xmin + (np.arange(self.nx) + 0.5) * self.dx
+        self.ys = ymin + (np.arange(self.ny) + 0.5) * self.dy
+        self.thetas = -math.pi + np.arange(self.ntheta) * self.dtheta
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        return (self.nx, self.ny, self.ntheta)
+
+    @property
+    def size(self) -> int:
+        return self.nx * self.ny * self.ntheta
+
+    @cached_property
+    def free(self) -> np.ndarray:
+        """Cells the robot can occupy: bool (nx, ny), centre outside the grown obstacles."""
+        free = ~self.map.blocked(self.xs, self.ys, self.geometry.radius)
+        free.setflags(write=False)
+        return free
+
+    def pose_to_indices(self, pose: Pose) -> tuple[int, int, int]:
+        """The cell holding ``pose``; a pose outside the map's bounds is an error."""
+        xmin, ymin, xmax, ymax = self.map.bounds
+        if not (xmin <= pose.x <= xmax and ymin <= pose.y <= ymax):
+            raise LocalizationError(f"pose {pose} is outside the map's bounds {self.map.bounds}")
+        ix = min(self.nx - 1, int((pose.x - xmin) / self.dx))
+        iy = min(self.ny - 1, int((pose.y - ymin) / self.dy))
+        ith = int(math.floor((pose.theta + math.pi) / self.dtheta + 0.5)) % self.ntheta
+        return ix, iy, ith
+
+    def poses_to_indices(self, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Vectorised pose_to_indices for poses (N, 3) [x m, y m, theta rad]; clips to the grid."""
+        p = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
+        ix = np.clip(((p[:, 0] - self.map.bounds[0]) / self.dx).astype(np.int64), 0, self.nx - 1)
+        iy = np.clip(((p[:, 1] - self.map.bounds[1]) / self.dy).astype(np.int64), 0, self.ny - 1)
+        ith = np.floor((p[:, 2] + math.pi) / self.dtheta + 0.5).astype(np.int64) % self.ntheta
+        return ix, iy, ith
+
+    def indices_to_pose(self, ix: int, iy: int, itheta: int) -> Pose:
+        """The centre of cell (ix, iy, itheta)."""
+        if not (0 <= ix < self.nx and 0 <= iy < self.ny and 0 <= itheta < self.ntheta):
+            raise LocalizationError(f"cell ({ix}, {iy}, {itheta}) is outside the grid {self.shape}")
+        return Pose(self.xs[ix], self.ys[iy], self.thetas[itheta])
+
+    def key(self) -> dict:
+        """What identifies this grid for caching: the map's content, the sizes, the geometry."""
+        return {"map": self.map.content_hash, "shape": list(self.shape),
+                "geometry": self.geometry.content_hash()}
+
+    def __repr__(self) -> str:
+        return f"PoseGrid({self.map.name!r}, {self.nx}, {self.ny}, {self.ntheta})"

@@ -1,0 +1,13 @@
+"""Space itself: poses, the robot's geometry, maps of rooms and their rasters."""
+
+from .errors import BeliefbotError, MapError
+from .geometry import PIONEER_3DX, RobotGeometry
+from .loaders import builtin_worlds, load_aria_map, load_map, load_map_server, load_toml_world, map_from_raster
+from .map import Map, OccupancyGrid
+from .pose import Pose, wrap_angle, wrap_angles
+
+__all__ = [
+    "BeliefbotError", "MapError", "PIONEER_3DX", "RobotGeometry", "Map", "OccupancyGrid", "Pose",
+    "wrap_angle", "wrap_angles", "builtin_worlds", "load_map", "load_toml_world", "load_map_server",
+    "load_aria_map", "map_from_raster",
+]

@@ -1,0 +1,255 @@
+"""The map of a known room: bounds, solid boxes, thin walls, a start pose, and rasters of it."""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import numpy as np
+
+from .errors import MapError
+from .pose import Pose
+
+_EPS = 1e-9
+
+
+@dataclass(frozen=True)
+class OccupancyGrid:
+    """A raster over a map's bounds.
+
+    occupied: ndarray shape (nx, ny), bool, indexed [ix, iy]; cell (ix, iy) covers
+    x in [origin_x + ix*resolution, origin_x + (ix+1)*resolution), likewise y.
+    """
+
+    occupied: np.ndarray
+    origin: tuple[float, float]
+    resolution: float
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.occupied.shape
+
+    def centres(self) -> tuple[np.ndarray, np.ndarray]:
+        """Cell-centre coordinates: xs shape (nx,), ys shape (ny,), metres."""
+        nx, ny = self.occupied.shape
+        xs = self.origin[0] + (np.arange(nx) + 0.5) * self.resolution
+        ys = self.origin[1] + (np.arange(ny) + 0.5) * self.resolution
+        return xs, ys
+
+    def to_image(self) -> np.ndarray:
+        """As an image, shape (ny, nx), uint8, 255 = occupied, row 0 at the top (largest y)."""
+        return np.ascontiguousarray(self.occupied.T[::-1]).astype(np.uint8) * 255
+
+
+def _as_rects(values, what: str) -> np.ndarray:
+    arr = np.asarray(values, dtype=np.float64).reshape(-1, 4)
+    if not np.all(np.isfinite(arr)):
+        raise MapError(f"{what}: coordinates must be finite")
+    return arr
+
+
+def _box_edges(boxes: np.ndarray) -> np.ndarray:
+    x0, y0, x1, y1 = boxes.T
+    return np.concatenate([
+        np.stack([x0, y0, x1, y0], axis=1),
+        np.stack([x1, y0, x1, y1], axis=1),
+        np.stack([x1, y1, x0, y1], axis=1),
+        np.stack([x0, y1, x0, y0], axis=1),
+    ])
+
+
+@dataclass(frozen=True, eq=False)
+class Map:
+    """A known room in world coordinates (metres).
+
+    bounds: (xmin, ymin, xmax, ymax); everything outside is solid.
+    boxes: ndarray shape (B, 4), float64, solid rectangles [x0, y0, x1, y1], x0 < x1, y0 < y1.
+    segments: ndarray shape (S, 4), float64, zero-thickness walls [x0, y0, x1, y1].
+    walls: ndarray shape (W, 4), float64, every segment a ray can hit: the four bounds edges,
+    the boxes' edges and the segments, unless a loader gives a leaner equivalent set (a raster
+    map gives only the edges between occupied and free cells).
+    """
+
+    name: str
+    bounds: tuple[float, float, float, float]
+    start: Pose
+    boxes: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
+    segments: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
+    walls: np.ndarray | None = None
+    source: str | None = None
+
+    def __post_init__(self) -> None:
+        xmin, ymin, xmax, ymax = (float(v) for v in self.bounds)
+        if not (xmax > xmin and ymax > ymin):
+            raise MapError(f"{self.name}: bounds {self.bounds} are empty; expected xmin < xmax, ymin < ymax")
+        object.__setattr__(self, "bounds", (xmin, ymin, xmax, ymax))
+        boxes = _as_rects(self.boxes, f"{self.name}: boxes")
+        segments = _as_rects(self.segments, f"{self.name}: segments")
+        object.__setattr__(self, "boxes", boxes)
+        object.__setattr__(self, "segments", segments)
+        if self.walls is None:
+            outline = np.array([
+                [xmin, ymin, xmax, ymin], [xmax, ymin, xmax, ymax],
+                [xmax, ymax, xmin, ymax], [xmin, ymax, xmin, ymin],
+            ])
+            walls = np.concatenate([outline, _box_edges(boxes), segments])
+        else:
+            walls = _as_rects(self.walls, f"{self.name}: walls")
+        for arr in (boxes, segments, walls):
+            arr.setflags(write=False)
+        object.__setattr__(self, "walls", walls)
+
+    @property
+    def width(self) -> float:
+        return self.bounds[2] - self.bounds[0]
+
+    @property
+    def height(self) -> float:
+        return self.bounds[3] - self.bounds[1]
+
+    @cached_property
+    def content_hash(self) -> str:
+        """A hex digest of the geometry (bounds, start, boxes, segments, walls), not the name."""
+        h = hashlib.sha256()
+        for part in (np.array(self.bounds), self.start.to_array(), self.boxes, self.segments, self.walls):
+            h.update(np.round(np.asarray(part, dtype=np.float64), 6).tobytes())
+            h.update(b"|")
+        return h.hexdigest()[:16]
+
+    # -- geometry queries ------------------------------------------------------------------
+
+    def inside_bounds(self, points: np.ndarray) -> np.ndarray:
+        """points shape (N, 2) metres -> bool (N,), True strictly inside the bounds."""
+        p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        xmin, ymin, xmax, ymax = self.bounds
+        return (p[:, 0] > xmin) & (p[:, 0] < xmax) & (p[:, 1] > ymin) & (p[:, 1] < ymax)
+
+    def inside_boxes(self, points: np.ndarray) -> np.ndarray:
+        """points shape (N, 2) metres -> bool (N,), True inside (or on) any solid box."""
+        p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        inside = np.zeros(len(p), dtype=bool)
+        for x0, y0, x1, y1 in self.boxes:
+            inside |= (p[:, 0] >= x0) & (p[:, 0] <= x1) & (p[:, 1] >= y0) & (p[:, 1] <= y1)
+        return inside
+
+    def clearance(self, points: np.ndarray) -> np.ndarray:
+        """Distance from each point to the nearest wall, metres, shape (N,), float64.
+
+        0 for points inside a box or outside the bounds. Exact; costs O(N x W).
+        """
+        p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        best = np.full(len(p), np.inf)
+        chunk = max(1, 2_000_000 // max(1, len(self.walls)))
+        for start in range(0, len(p), chunk):
+            best[start:start + chunk] = _segment_distance(p[start:start + chunk], self.walls).min(axis=1)
+        best[~self.inside_bounds(p) | self.inside_boxes(p)] = 0.0
+        return best
+
+    def blocked(self, xs: np.ndarray, ys: np.ndarray, radius: float) -> np.ndarray:
+        """Which lattice points a disc of ``radius`` cannot occupy.
+
+        xs shape (nx,), ys shape (ny,): sorted coordinates [m]. Returns bool (nx, ny), True where
+        the point (xs[i], ys[j]) is outside the bounds, inside a box, or within ``radius`` of a
+        wall (touching counts as blocked). Each wall is only tested against the points near it.
+        """
+        xs = np.asarray(xs, dtype=np.float64)
+        ys = np.asarray(ys, dtype=np.float64)
+        gx, gy = np.meshgrid(xs, ys, indexing="ij")
+        pts = np.stack([gx.ravel(), gy.ravel()], axis=1)
+        out = (~self.inside_bounds(pts) | self.inside_boxes(pts)).reshape(len(xs), len(ys))
+        r = float(radius) + _EPS
+        for x0, y0, x1, y1 in self.walls:
+            i0 = np.searchsorted(xs, min(x0, x1) - r, side="left")
+            i1 = np.searchsorted(xs, max(x0, x1) + r, side="right")
+            j0 = np.searchsorted(ys, min(y0, y1) - r, side="left")
+            j1 = np.searchsorted(ys, max(y0, y1) + r, side="right")
+            if i0 >= i1 or j0 >= j1:
+                continue
+            wx, wy = np.meshgrid(xs[i0:i1], ys[j0:j1], indexing="ij")
+            d = _segment_distance(np.stack([wx.ravel(), wy.ravel()], axis=1),
+                                  np.array([[x0, y0, x1, y1]]))[:, 0]
+            out[i0:i1, j0:j1] |= (d <= r).reshape(wx.shape)
+        return out
+
+    # -- rasters ---------------------------------------------------------------------------
+
+    def _raster_shape(self, resolution: float) -> tuple[int, int]:
+        if not (np.isfinite(resolution) and resolution > 0):
+            raise MapError(f"{self.name}: resolution {resolution!r} must be a positive number of metres")
+        nx = max(1, math.ceil(self.width / resolution - 1e-6))
+        ny = max(1, math.ceil(self.height / resolution - 1e-6))
+        return nx, ny
+
+    def occupancy(self, resolution: float) -> OccupancyGrid:
+        """Rasterise the obstacles at ``resolution`` metres per cell.
+
+        A cell is occupied when a box's interior overlaps the cell's interior, or a segment
+        passes through the cell (a point on a cell border belongs to the cell above/right of
+        it). The bounds are the raster's edge and are not drawn into it.
+        """
+        nx, ny = self._raster_shape(resolution)
+        xmin, ymin = self.bounds[0], self.bounds[1]
+        occ = np.zeros((nx, ny), dtype=bool)
+        for x0, y0, x1, y1 in self.boxes:
+            i0 = max(0, math.floor((x0 - xmin) / resolution + 1e-6))
+            i1 = min(nx, math.ceil((x1 - xmin) / resolution - 1e-6))
+            j0 = max(0, math.floor((y0 - ymin) / resolution + 1e-6))
+            j1 = min(ny, math.ceil((y1 - ymin) / resolution - 1e-6))
+            occ[i0:i1, j0:j1] = True
+        for seg in self.segments:
+            ix, iy = _supercover((seg - [xmin, ymin, xmin, ymin]) / resolution)
+            keep = (ix >= 0) & (ix < nx) & (iy >= 0) & (iy < ny)
+            occ[ix[keep], iy[keep]] = True
+        return OccupancyGrid(occ, (xmin, ymin), float(resolution))
+
+    def configuration_space(self, resolution: float, radius: float) -> OccupancyGrid:
+        """The raster of cells whose centre a robot of ``radius`` metres cannot occupy."""
+        nx, ny = self._raster_shape(resolution)
+        xs = self.bounds[0] + (np.arange(nx) + 0.5) * resolution
+        ys = self.bounds[1] + (np.arange(ny) + 0.5) * resolution
+        return OccupancyGrid(self.blocked(xs, ys, radius), (self.bounds[0], self.bounds[1]),
+                             float(resolution))
+
+
+def _segment_distance(points: np.ndarray, segments: np.ndarray) -> np.ndarray:
+    """Distances from points (N, 2) to segments (W, 4): ndarray (N, W), metres."""
+    a = segments[None, :, 0:2]
+    ab = segments[None, :, 2:4] - a
+    ap = points[:, None, :] - a
+    denom = np.maximum((ab * ab).sum(-1), 1e-18)
+    t = np.clip((ap * ab).sum(-1) / denom, 0.0, 1.0)
+    d = ap - t[..., None] * ab
+    return np.sqrt((d * d).sum(-1))
+
+
+def _supercover(seg: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Every unit cell that a segment, given in cell units, passes through: (ix, iy) int arrays.
+
+    Cells are half-open, [c, c+1) x [r, r+1), so a point on a border belongs to the cell
+    above/right of it.
+    """
+    x0, y0, x1, y1 = (float(v) for v in seg)
+    if x0 > x1:
+        x0, y0, x1, y1 = x1, y1, x0, y0
+    cols = np.arange(math.floor(x0 + 1e-9), math.floor(x1 + 1e-9) + 1)
+    if x1 - x0 < 1e-12:
+        r0 = np.array([math.floor(min(y0, y1) + 1e-9)])
+        r1 = np.array([math.floor(max(y0, y1) + 1e-9)])
+    else:
+        slope = (y1 - y0) / (x1 - x0)
+        xa = np.maximum(cols, x0)
+        xb = np.minimum(cols + 1.0, x1)
+        ya, yb = y0 + slope * (xa - x0), y0 + slope * (xb - x0)
+        r0 = np.floor(np.minimum(ya, yb) + 1e-9).astype(np.int64)
+        r1 = np.floor(np.maximum(ya, yb) + 1e-9).astype(np.int64)
+        # Where the column's right border is open and the segment climbs, the row it reaches
+        # exactly at that border belongs to the next column.
+        open_end = xb >= cols + 1.0
+        on_row_border = np.abs(yb - np.round(yb)) < 1e-9
+        r1 = np.where(open_end & on_row_border & (slope > 0), np.maximum(r1 - 1, r0), r1)
+    counts = r1 - r0 + 1
+    ix = np.repeat(cols, counts).astype(np.int64)
+    iy = (np.repeat(r0 - np.cumsum(counts) + counts, counts) + np.arange(counts.sum())).astype(np.int64)
+    return ix, iy

@@ -1,0 +1,13 @@
+"""The hardware abstraction: the Robot interface, robot URLs, run logs, record and replay."""
+
+from .base import Robot
+from .errors import ConnectionLost, LogError, NotSupported, ReplayError, RobotError, RobotURLError
+from .log import LogHeader, LogWriter, RunLog, StepRecord, read_log
+from .recording import RecordingRobot, ReplayRobot
+from .urls import open_robot, register_scheme, split_query, split_url
+
+__all__ = [
+    "Robot", "RobotError", "RobotURLError", "NotSupported", "ConnectionLost", "LogError", "ReplayError",
+    "LogHeader", "LogWriter", "RunLog", "StepRecord", "read_log", "RecordingRobot", "ReplayRobot",
+    "open_robot", "register_scheme", "split_query", "split_url",
+]

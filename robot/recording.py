@@ -1,0 +1,135 @@
+"""Recording any robot's steps to a run log, and replaying a log as a robot."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from beliefbot.maps import Map, Pose, RobotGeometry
+
+from .base import Robot
+from .errors import NotSupported, ReplayError
+from .log import LogHeader, LogWriter, StepRecord, read_log
+from .urls import split_query, split_url
+
+
+class RecordingRobot(Robot):
+    """Wraps a robot and writes every step it takes to a run log, flushed per step."""
+
+    def __init__(self, robot: Robot, path: str | Path, *, map: Map, url: str, seed: int | None = None,
+                 extra: dict | None = None):
+        self.inner = robot
+        self.step_duration_s = robot.step_duration_s
+        self.geometry = robot.geometry
+        header = LogHeader(robot=url, map_name=map.name, map_hash=map.content_hash, geometry=robot.geometry,
+                           step_duration_s=robot.step_duration_s, seed=seed, extra=dict(extra or {}))
+        self._writer = LogWriter(path, header)
+
+    def step(self, forward: float, rotate: float) -> None:
+        self.inner.step(forward, rotate)
+        try:
+            truth = self.inner.true_pose()
+        except NotSupported:
+            truth = None
+        self._writer.write_step(StepRecord(
+            t=self.inner.time_s, command=(float(forward), float(rotate)), odometry=self.inner.odometry(),
+            sonar=np.asarray(self.inner.sonar(), dtype=np.float64), stalled=self.inner.stalled,
+            true_pose=truth))
+
+    def sonar(self) -> np.ndarray:
+        return self.inner.sonar()
+
+    def odometry(self) -> Pose:
+        return self.inner.odometry()
+
+    @property
+    def stalled(self) -> bool:
+        return self.inner.stalled
+
+    @property
+    def time_s(self) -> float:
+        return self.inner.time_s
+
+    def true_pose(self) -> Pose:
+        return self.inner.true_pose()
+
+    def kidnap(self, pose: Pose) -> None:
+        self.inner.kidnap(pose)
+
+    def close(self) -> None:
+        try:
+            self.inner.close()
+        finally:
+            self._writer.close()
+
+
+class ReplayRobot(Robot):
+    """Serves a recorded run back, one step per ``step()`` call, in order.
+
+    The commands given to ``step`` are not checked against the recorded ones: the replay is
+    what happened. Passing ``map`` or ``geometry`` refuses a log recorded with different ones.
+    """
+
+    def __init__(self, path: str | Path, *, map: Map | None = None, geometry: RobotGeometry | None = None):
+        self.log = read_log(path)
+        header = self.log.header
+        if map is not None and map.content_hash != header.map_hash:
+            raise ReplayError(f"{path}: recorded in map '{header.map_name}' (hash {header.map_hash}), "
+                              f"not in '{map.name}' (hash {map.content_hash})")
+        if geometry is not None and not geometry.same_as(header.geometry):
+            raise ReplayError(f"{path}: recorded with robot geometry '{header.geometry.name}', which "
+                              f"differs from '{geometry.name}'")
+        self.header = header
+        self.geometry = header.geometry
+        self.step_duration_s = header.step_duration_s
+        self._index = -1
+
+    @property
+    def steps_taken(self) -> int:
+        return self._index + 1
+
+    @property
+    def steps_left(self) -> int:
+        return len(self.log.steps) - self.steps_taken
+
+    def _current(self) -> StepRecord:
+        if self._index < 0:
+            raise ReplayError(f"{self.log.path}: no readings before the first step of a replay")
+        return self.log.steps[self._index]
+
+    def step(self, forward: float, rotate: float) -> None:
+        if self._index + 1 >= len(self.log.steps):
+            raise ReplayError(f"{self.log.path}: the log holds {len(self.log.steps)} steps; "
+                              f"the brain asked for step {self._index + 2}")
+        self._index += 1
+
+    def sonar(self) -> np.ndarray:
+        return self._current().sonar.copy()
+
+    def odometry(self) -> Pose:
+        return self._current().odometry
+
+    @property
+    def stalled(self) -> bool:
+        return self._current().stalled
+
+    @property
+    def time_s(self) -> float:
+        return 0.0 if self._index < 0 else self._current().t
+
+    def true_pose(self) -> Pose:
+        truth = self._current().true_pose
+        if truth is None:
+            raise NotSupported(f"{self.log.path}: this run was not recorded with true poses")
+        return truth
+
+    def close(self) -> None:
+        pass
+
+
+def open_replay_url(url: str, **kwargs) -> ReplayRobot:
+    """``replay:PATH`` -> ReplayRobot."""
+    scheme, rest = split_url(url)
+    path, _ = split_query(rest)
+    return ReplayRobot(path, **kwargs)

@@ -1,0 +1,1 @@
+"""The beliefbot command and its subcommands, and the benchmarks."""

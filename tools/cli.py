@@ -1,0 +1,42 @@
+"""The ``beliefbot`` command: one module per subcommand, each adding its own parser."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import sys
+
+from beliefbot.maps.errors import BeliefbotError
+
+# Subcommand modules under beliefbot.tools; each defines add_parser(subparsers).
+COMMANDS = ("cmd_maps", "cmd_bench")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="beliefbot", description="A Pioneer robot stack that knows where it is.")
+    parser.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for name in COMMANDS:
+        importlib.import_module(f"beliefbot.tools.{name}").add_parser(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
+                        format="beliefbot: %(message)s")
+    try:
+        return int(args.func(args) or 0)
+    except BeliefbotError as exc:
+        print(f"beliefbot: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("beliefbot: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
