@@ -397,15 +397,22 @@ class Sip:
         return bool(self.flags & 0x1E)
 
     @property
+    def wheels_stalled(self) -> bool:
+        """The left (bit 0) or right (bit 8) wheel is stalled."""
+        return bool(self.stall_bumpers & 0x0101)
+
+    @property
     def stalled(self) -> bool:
         """A wheel stalled or a bumper pressed."""
         return self.stall_bumpers != 0
 
     @property
     def stopped(self) -> bool:
-        """Both wheels within ARIA's 4 mm/s, and the reported turn rate (if any) within 1 deg/s."""
+        """At rest: both wheels within ARIA's 4 mm/s, the reported turn rate (if any) within
+        1 deg/s, and no wheel stalled (a stalled wheel reads still while its motor pushes)."""
         return (abs(self.left_mps) <= STOPPED_VEL_MPS and abs(self.right_mps) <= STOPPED_VEL_MPS
-                and (self.rot_vel_radps is None or abs(self.rot_vel_radps) <= STOPPED_ROT_VEL_RADPS))
+                and (self.rot_vel_radps is None or abs(self.rot_vel_radps) <= STOPPED_ROT_VEL_RADPS)
+                and not self.wheels_stalled)
 
 
 _SIP_HEAD = struct.Struct("<HHhhhBHhHBB")  # x, y, th, lvel, rvel, battery, stall, control, flags, compass, count

@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import re
-from pathlib import Path
 
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from numpy.testing import assert_allclose
+
+from fake_pioneer import read_capture
 
 from beliefbot.robot.errors import RobotError
 from beliefbot.robot.p2os import (
@@ -20,29 +20,7 @@ from beliefbot.robot.p2os import (
     position_units, split_vel2, vel2_arg, wrap_delta,
 )
 
-CAPTURE = Path(__file__).parent / "data" / "p2os-capture.log"
 P3DX = SUBCLASS_FACTORS["p3dx"]
-LINE = re.compile(r"(?P<t>[\d.]+) (?P<dir>C->S|S->C) len= *(?P<len>\d+) id=0x(?P<id>[0-9a-f]{2}) "
-                  r"chk=(?P<chk>\w+) (?P<hex>[0-9a-f]+)")
-
-
-@dataclasses.dataclass(frozen=True)
-class Captured:
-    t: float
-    direction: str
-    count: int
-    kind: int
-    raw: bytes
-
-
-def read_capture() -> list[Captured]:
-    rows = []
-    for line in CAPTURE.read_text().splitlines():
-        m = LINE.fullmatch(line.strip())
-        assert m and m["chk"] == "ok", line
-        rows.append(Captured(float(m["t"]), m["dir"], int(m["len"]), int(m["id"], 16), bytes.fromhex(m["hex"])))
-    return rows
-
 
 CAPTURED = read_capture()
 TO_ROBOT = [c for c in CAPTURED if c.direction == "C->S"]
@@ -423,3 +401,14 @@ def test_position_units_wrap_to_15_bits():
     assert position_units(0.485, P3DX) == 1000
     assert position_units(-0.000485, P3DX) == 0x7FFF
     assert position_units(20.0, P3DX) == round(20000 / 0.485) & 0x7FFF
+
+
+def test_stopped_means_still_and_not_pushing():
+    still = sip_at(0)
+    assert still.stopped
+    assert not dataclasses.replace(still, left_mps=0.005).stopped
+    assert not dataclasses.replace(still, rot_vel_radps=math.radians(2)).stopped
+    # a stalled wheel reads zero while its motor pushes; a pressed bumper alone is rest
+    assert not dataclasses.replace(still, stall_bumpers=0x0100).stopped
+    bumped = dataclasses.replace(still, stall_bumpers=0x0002)
+    assert bumped.stopped and bumped.stalled and not bumped.wheels_stalled

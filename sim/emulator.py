@@ -1,0 +1,665 @@
+"""The Pioneer emulator: P2OS served from a simulated Pioneer, on a pseudo-terminal or TCP.
+
+Three parts, layered like robot/p2os.py:
+
+- ``P2OSServer``: the robot's side of the protocol over a PioneerSim-like body, without any
+  I/O: client bytes and the time go in, robot bytes come out. It answers the sync, OPEN,
+  CLOSE, PULSE, ENABLE, VEL, RVEL, VEL2, SETO, STOP, E_STOP, SONAR, SETV/SETRV/SETA/SETRA and
+  CONFIG (with a CONFIGpac laid out like AMRISim's), ignores other commands, streams a SIP
+  every 100 ms with the sonars fired since the last one (one every 40 ms, in ring order), and
+  stops the robot when its 2 s watchdog hears nothing.
+- ``PtyLink`` and ``TcpLink``: a pseudo-terminal whose path a client opens as a serial port,
+  or a TCP port (8101, as Pioneer simulators use).
+- ``Emulator``: runs a server on a link in real time, in one background thread.
+
+Like a robot on a serial cable, the emulated robot does not notice a client going away: it
+stays open and streaming (its watchdog stops it moving), and the next client's sync finds it
+open, which the driver's recovery path handles. Faults are named, seeded and off by default
+(``Faults``).
+
+The body is any object with PioneerSim's methods: ``set_velocity``, ``advance``,
+``odometry``, ``reset_odometry``, ``velocity``, ``wheel_velocities``, ``stalled``,
+``fire_sonar``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+import os
+import select
+import socket
+import threading
+import tty
+from collections import OrderedDict, deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from beliefbot.maps.errors import BeliefbotError
+from beliefbot.robot.p2os import (
+    STOPPED_ROT_VEL_RADPS, STOPPED_VEL_MPS, SYNC0, SYNC1, SYNC2, Cmd, ConfigPacket, P2OSError,
+    PacketReader, RobotIdentity, Sip, SipIO, SonarReading, decode_command, encode_config,
+    encode_sip, encode_sync2, factors_for, frame, position_units, split_vel2,
+)
+from beliefbot.robot.pioneer import DEFAULT_TCP_PORT, Clock, WallClock
+
+log = logging.getLogger(__name__)
+
+DEFAULT_IDENTITY = RobotIdentity("beliefbot", "Pioneer", "p3dx")
+#: ARIA's Vel2Divisor: VEL2 wheel speeds come in units of 20 mm/s
+VEL2_DIVISOR_MM_S = 20
+#: longest body step between two events [s]
+_MAX_BODY_STEP_S = 0.02
+
+
+class EmulatorError(BeliefbotError):
+    """An emulator that cannot be set up as asked (bad fault option, port in use, ...)."""
+
+
+@dataclass(frozen=True)
+class Faults:
+    """Faults the emulator injects into what the robot sends; all off by default.
+
+    drop_byte_prob: each byte sent is lost with this probability. corrupt_checksum_prob: each
+    packet goes out with a wrong checksum with this probability. sip_delay_s: every SIP leaves
+    this much late. pause_sips_after_s: the SIP stream stops this long after OPEN (the robot
+    keeps running). drop_connection_after_s: this long after each OPEN the link drops: TCP
+    closes the client's socket; a pty goes dead both ways for drop_connection_for_s.
+    """
+
+    drop_byte_prob: float = 0.0
+    corrupt_checksum_prob: float = 0.0
+    sip_delay_s: float = 0.0
+    pause_sips_after_s: float | None = None
+    drop_connection_after_s: float | None = None
+    drop_connection_for_s: float = 5.0
+
+    def __post_init__(self) -> None:
+        for name in ("drop_byte_prob", "corrupt_checksum_prob"):
+            value = getattr(self, name)
+            if not 0.0 <= value <= 1.0:
+                raise EmulatorError(f"fault {name}={value!r}: expected a probability in [0, 1]")
+        for name in ("sip_delay_s", "pause_sips_after_s", "drop_connection_after_s", "drop_connection_for_s"):
+            value = getattr(self, name)
+            if value is not None and not (math.isfinite(value) and value >= 0.0):
+                raise EmulatorError(f"fault {name}={value!r}: expected seconds >= 0")
+
+
+def default_config(identity: RobotIdentity = DEFAULT_IDENTITY) -> ConfigPacket:
+    """A CONFIGpac laid out as AMRISim's in the reference capture (its fields, its values),
+    with this robot's names, one sonar ring, and the P3-DX's top speeds."""
+    names = [f.name for f in dataclasses.fields(ConfigPacket)]
+    sent = names[3:names.index("powerbot_charge_threshold") + 1]   # AMRISim stops there
+    values = dict.fromkeys(sent, 0)
+    values.update(
+        rot_vel_top_deg_s=500, trans_vel_top_mm_s=2200, rot_accel_top_deg_s2=9999,
+        trans_accel_top_mm_s2=9999, pwm_max=400, name=identity.name, sip_cycle_ms=100,
+        front_sonar=1, rear_sonar=0, watchdog_ms=2000, rot_vel_max_deg_s=150,
+        trans_vel_max_mm_s=1500, rot_accel_deg_s2=100, rot_decel_deg_s2=100,
+        trans_accel_mm_s2=300, trans_decel_mm_s2=300, reset_baud=2, firmware_version="beliefbot",
+        lat_vel_top_mm_s=9999, lat_accel_top_mm_s2=9999)
+    return ConfigPacket(identity.robot_class, identity.subclass, "SIM", **values)
+
+
+@dataclass(frozen=True)
+class EmulatorStatus:
+    """A snapshot of the emulated robot.
+
+    state: "sync0", "sync1", "sync2" (waiting for that SYNC), "ready" (synced, waiting for
+    OPEN) or "open". velocity and target: (forward m/s, rotate rad/s) now and commanded.
+    """
+
+    time_s: float
+    state: str
+    motors_enabled: bool
+    sonars_on: bool
+    velocity: tuple[float, float]
+    target: tuple[float, float]
+    sips_sent: int
+    commands: int
+    unknown_commands: int
+    watchdog_stops: int
+    sips_paused: bool
+
+
+def _ramp(current: float, target: float, accel: float, decel: float, dt: float) -> float:
+    """Move current toward target at accel (speeding up) or decel (slowing or reversing)."""
+    if current == target:
+        return current
+    speeding_up = abs(target) > abs(current) and current * target >= 0.0
+    change = (accel if speeding_up else decel) * dt
+    if abs(target - current) <= change:
+        return target
+    return current + math.copysign(change, target - current)
+
+
+class P2OSServer:
+    """The robot's side of P2OS over a PioneerSim-like body, with no I/O of its own.
+
+    ``receive(data, now)`` takes client bytes, ``advance(now)`` runs the body, the sonars and
+    the SIP stream up to ``now`` (seconds on any monotonic clock), ``take_output(now)`` hands
+    over the bytes the robot sends. ``rng`` (a numpy Generator) drives the faults only.
+    """
+
+    def __init__(self, body, *, rng: np.random.Generator, identity: RobotIdentity = DEFAULT_IDENTITY,
+                 config: ConfigPacket | None = None, faults: Faults = Faults(),
+                 n_sonars: int = 8, sip_period_s: float = 0.1, sonar_period_s: float = 0.04,
+                 watchdog_s: float = 2.0):
+        for name, value in (("sip_period_s", sip_period_s), ("sonar_period_s", sonar_period_s),
+                            ("watchdog_s", watchdog_s)):
+            if not (math.isfinite(value) and value > 0):
+                raise EmulatorError(f"{name} must be a positive number of seconds, not {value!r}")
+        self.body = body
+        self.identity = identity
+        self.factors = factors_for(identity.subclass)
+        self.faults = faults
+        self._rng = rng
+        self._config = config or default_config(identity)
+        c = self._config
+        self._max_v = c.trans_vel_max_mm_s / 1000.0
+        self._max_w = math.radians(c.rot_vel_max_deg_s)
+        self._accel, self._decel = c.trans_accel_mm_s2 / 1000.0, c.trans_decel_mm_s2 / 1000.0
+        self._rot_accel, self._rot_decel = math.radians(c.rot_accel_deg_s2), math.radians(c.rot_decel_deg_s2)
+        self.n_sonars = n_sonars
+        self.sip_period_s = sip_period_s
+        self.sonar_period_s = sonar_period_s
+        self.watchdog_s = watchdog_s
+        self._reader = PacketReader()
+        self._t: float | None = None
+        self._state = "sync0"
+        self._motors = False
+        self._sonars_on = False
+        self._v = self._w = 0.0
+        self._target_v = self._target_w = 0.0
+        self._opened_at = 0.0
+        self._last_command_at = 0.0
+        self._watchdog_tripped = False
+        self._next_sip_at = self._next_sonar_at = 0.0
+        self._ring_index = 0
+        self._fired: OrderedDict[int, float] = OrderedDict()
+        self._paused = False
+        self._replies = bytearray()
+        self._sips: deque[tuple[float, bytes]] = deque()
+        self._sips_sent = self._commands = self._unknown = self._watchdog_stops = 0
+
+    # --- what the transport calls ----------------------------------------------------------
+
+    def receive(self, data: bytes, now: float) -> None:
+        """Client bytes, arrived at ``now``: run up to now, then obey every whole command."""
+        self.advance(now)
+        for payload in self._reader.feed(data):
+            try:
+                command = decode_command(payload)
+            except P2OSError as exc:
+                log.debug("emulator: skipped a malformed command: %s", exc)
+                continue
+            self._obey(command.number, command.arg)
+
+    def advance(self, now: float) -> None:
+        """Run the body, fire sonars and emit SIPs, in time order, up to ``now``."""
+        if self._t is None:
+            self._t = now
+        while self._t < now:
+            t_next = now
+            if self._state == "open":
+                t_next = min(t_next, self._next_sip_at)
+                if self._sonars_on:
+                    t_next = min(t_next, self._next_sonar_at)
+            t_next = max(t_next, self._t)
+            self._run_body(t_next - self._t)
+            self._t = t_next
+            if self._state != "open":
+                continue
+            if self._t - self._last_command_at > self.watchdog_s and not self._watchdog_tripped:
+                self._watchdog_tripped = True
+                self._watchdog_stops += 1
+                self._target_v = self._target_w = 0.0
+                log.info("emulator: watchdog: no command for %.1f s; stopping", self.watchdog_s)
+            if self._sonars_on and self._next_sonar_at <= self._t:
+                self._fire_next_sonar()
+                self._next_sonar_at += self.sonar_period_s
+            if self._next_sip_at <= self._t:
+                self._emit_sip()
+                self._next_sip_at += self.sip_period_s
+
+    def take_output(self, now: float) -> bytes:
+        """The bytes the robot sends by ``now``: replies, then the SIPs whose time has come."""
+        out = bytearray(self._replies)
+        self._replies.clear()
+        while self._sips and self._sips[0][0] <= now:
+            out += self._sips.popleft()[1]
+        p = self.faults.drop_byte_prob
+        if p > 0.0 and out:
+            keep = self._rng.random(len(out)) >= p
+            out = bytearray(np.frombuffer(bytes(out), dtype=np.uint8)[keep].tobytes())
+        return bytes(out)
+
+    def pause_sips(self) -> None:
+        """Stop the SIP stream (the robot goes on running and firing its sonars)."""
+        self._paused = True
+
+    def resume_sips(self) -> None:
+        self._paused = False
+
+    @property
+    def open_for_s(self) -> float | None:
+        """Seconds since OPEN, or None when the robot is not open."""
+        return None if self._state != "open" or self._t is None else self._t - self._opened_at
+
+    def status(self) -> EmulatorStatus:
+        return EmulatorStatus(
+            time_s=self._t or 0.0, state=self._state, motors_enabled=self._motors,
+            sonars_on=self._sonars_on, velocity=(self._v, self._w),
+            target=(self._target_v, self._target_w), sips_sent=self._sips_sent,
+            commands=self._commands, unknown_commands=self._unknown,
+            watchdog_stops=self._watchdog_stops, sips_paused=self._paused_now())
+
+    # --- the protocol -----------------------------------------------------------------------
+
+    def _send(self, payload: bytes) -> bytes:
+        raw = frame(payload)
+        if self.faults.corrupt_checksum_prob > 0.0 and self._rng.random() < self.faults.corrupt_checksum_prob:
+            raw = raw[:-1] + bytes([raw[-1] ^ 0x5A])
+        return raw
+
+    def _reply(self, payload: bytes) -> None:
+        self._replies += self._send(payload)
+
+    def _obey(self, number: int, arg) -> None:
+        if self._state != "open":
+            self._sync_step(number)
+            return
+        self._commands += 1
+        self._last_command_at = self._t
+        self._watchdog_tripped = False
+        value = arg if isinstance(arg, int) else None
+        if number in (Cmd.PULSE, Cmd.OPEN):
+            return
+        if number == Cmd.CLOSE:
+            self._close()
+        elif number == Cmd.ENABLE and value is not None:
+            self._motors = value != 0
+            if not self._motors:
+                self._halt()
+        elif number == Cmd.SETO:
+            self.body.reset_odometry()
+        elif number == Cmd.SONAR and value is not None:
+            on = value != 0
+            if on and not self._sonars_on:
+                self._next_sonar_at = self._t + self.sonar_period_s
+            self._sonars_on = on
+        elif number == Cmd.CONFIG:
+            self._reply(encode_config(self._current_config()))
+        elif number == Cmd.STOP:
+            self._target_v = self._target_w = 0.0
+        elif number == Cmd.E_STOP:
+            self._halt()
+        elif number in (Cmd.VEL, Cmd.RVEL, Cmd.VEL2) and value is not None:
+            self._command_motion(number, value)
+        elif number in (Cmd.SETV, Cmd.SETRV, Cmd.SETA, Cmd.SETRA) and value:
+            self._set_limit(number, value)
+        else:
+            self._unknown += 1
+            log.debug("emulator: ignored command %d (argument %r)", number, arg)
+
+    def _sync_step(self, number: int) -> None:
+        """Before OPEN: SYNC0, SYNC1, SYNC2 echoed in turn, then OPEN; anything else ignored."""
+        if self._state == "ready" and number == Cmd.OPEN:
+            self._open()
+        elif number == SYNC0:
+            self._reply(bytes([SYNC0]))
+            self._state = "sync1"
+        elif self._state == "sync1" and number == SYNC1:
+            self._reply(bytes([SYNC1]))
+            self._state = "sync2"
+        elif self._state == "sync2" and number == SYNC2:
+            self._reply(encode_sync2(self.identity))
+            self._state = "ready"
+
+    def _open(self) -> None:
+        log.info("emulator: opened")
+        self._state = "open"
+        self._opened_at = self._last_command_at = self._t
+        self._watchdog_tripped = False
+        self._motors = False
+        self._sonars_on = True
+        self._paused = False
+        self._fired.clear()
+        self._ring_index = 0
+        self._next_sip_at = self._t + self.sip_period_s
+        self._next_sonar_at = self._t + self.sonar_period_s
+
+    def _close(self) -> None:
+        log.info("emulator: closed")
+        self._state = "sync0"
+        self._motors = False
+        self._sonars_on = False
+        self._halt()
+        self._sips.clear()
+
+    def _halt(self) -> None:
+        self._v = self._w = self._target_v = self._target_w = 0.0
+        self.body.set_velocity(0.0, 0.0)
+
+    def _command_motion(self, number: int, value: int) -> None:
+        if not self._motors:
+            return
+        if number == Cmd.VEL:
+            self._target_v = float(np.clip(value / 1000.0, -self._max_v, self._max_v))
+        elif number == Cmd.RVEL:
+            self._target_w = float(np.clip(math.radians(value), -self._max_w, self._max_w))
+        else:
+            left, right = (VEL2_DIVISOR_MM_S * s for s in split_vel2(value))
+            self._target_v = float(np.clip((left + right) / 2000.0, -self._max_v, self._max_v))
+            turn = (right - left) / 2.0 * self.factors.diff
+            self._target_w = float(np.clip(turn, -self._max_w, self._max_w))
+
+    def _set_limit(self, number: int, value: int) -> None:
+        c = self._config
+        if number == Cmd.SETV and value > 0:
+            self._max_v = min(value, c.trans_vel_top_mm_s) / 1000.0
+        elif number == Cmd.SETRV and value > 0:
+            self._max_w = math.radians(min(value, c.rot_vel_top_deg_s))
+        elif number == Cmd.SETA:
+            accel = min(abs(value), c.trans_accel_top_mm_s2) / 1000.0
+            if value > 0:
+                self._accel = accel
+            else:
+                self._decel = accel
+        elif number == Cmd.SETRA:
+            accel = math.radians(min(abs(value), c.rot_accel_top_deg_s2))
+            if value > 0:
+                self._rot_accel = accel
+            else:
+                self._rot_decel = accel
+
+    def _current_config(self) -> ConfigPacket:
+        return dataclasses.replace(
+            self._config, trans_vel_max_mm_s=round(self._max_v * 1000.0),
+            rot_vel_max_deg_s=round(math.degrees(self._max_w)),
+            trans_accel_mm_s2=round(self._accel * 1000.0), trans_decel_mm_s2=round(self._decel * 1000.0),
+            rot_accel_deg_s2=round(math.degrees(self._rot_accel)),
+            rot_decel_deg_s2=round(math.degrees(self._rot_decel)),
+            watchdog_ms=round(self.watchdog_s * 1000.0), sip_cycle_ms=round(self.sip_period_s * 1000.0))
+
+    # --- the body, the sonars, the SIPs -------------------------------------------------------
+
+    def _run_body(self, dt: float) -> None:
+        while dt > 0.0:
+            h = min(dt, _MAX_BODY_STEP_S)
+            self._v = _ramp(self._v, self._target_v, self._accel, self._decel, h)
+            self._w = _ramp(self._w, self._target_w, self._rot_accel, self._rot_decel, h)
+            self.body.set_velocity(self._v, self._w)
+            self.body.advance(h)
+            dt -= h
+
+    def _fire_next_sonar(self) -> None:
+        i = self._ring_index
+        self._fired[i] = float(self.body.fire_sonar(i))
+        self._fired.move_to_end(i)
+        self._ring_index = (i + 1) % self.n_sonars
+
+    def _paused_now(self) -> bool:
+        after = self.faults.pause_sips_after_s
+        open_for = self.open_for_s
+        return self._paused or (after is not None and open_for is not None and open_for >= after)
+
+    def _emit_sip(self) -> None:
+        if self._paused_now():
+            return
+        odometry = self.body.odometry()
+        left, right = self.body.wheel_velocities()
+        v, w = self.body.velocity()
+        sonars = tuple(SonarReading(i, r) for i, r in self._fired.items())
+        self._fired.clear()
+        sip = Sip(
+            moving=abs(v) > STOPPED_VEL_MPS or abs(w) > STOPPED_ROT_VEL_RADPS,
+            x_raw=position_units(odometry.x, self.factors), y_raw=position_units(odometry.y, self.factors),
+            theta=odometry.theta, left_mps=float(left), right_mps=float(right), battery_v=13.0,
+            stall_bumpers=0x0101 if self.body.stalled else 0, control=odometry.theta,
+            flags=(0x01 if self._motors else 0) | (0x1E if self._sonars_on else 0), compass_deg=0,
+            sonars=sonars, io=SipIO(0, 0, 0, 0xFF, 0xFF), battery_x10_v=13.0, charge_state=0,
+            rot_vel_radps=float(w), fault_flags=0, lat_vel_mps=0.0, temperature_c=-127,
+            state_of_charge=0)
+        self._sips.append((self._t + self.faults.sip_delay_s, self._send(encode_sip(sip, self.factors))))
+        self._sips_sent += 1
+
+
+# ---------------------------------------------------------------------------------------------
+# Links
+
+
+class PtyLink:
+    """A pseudo-terminal: the emulator holds the master; clients open ``path`` as a serial port.
+
+    The emulator keeps a slave descriptor open too, in raw mode, so the line never hangs up
+    between clients, and bytes sent with nobody reading wait in the line (up to the kernel's
+    buffer) as on a serial cable; beyond that they are lost.
+    """
+
+    def __init__(self):
+        self._master, self._slave = os.openpty()
+        tty.setraw(self._slave)
+        os.set_blocking(self._master, False)
+        self.path = os.ttyname(self._slave)
+        self._dead_until: float | None = None
+
+    @property
+    def url(self) -> str:
+        return f"serial://{self.path}"
+
+    def fds(self) -> list[int]:
+        return [self._master]
+
+    def read(self, readable: set[int], now: float) -> bytes:
+        if self._master not in readable:
+            return b""
+        try:
+            data = os.read(self._master, 4096)
+        except (BlockingIOError, InterruptedError):
+            return b""
+        except OSError as exc:   # EIO while no slave is open: nothing to read
+            log.debug("emulator: pty read: %s", exc)
+            return b""
+        return b"" if self._dead(now) else data
+
+    def write(self, data: bytes, now: float) -> None:
+        if self._dead(now):
+            return
+        try:
+            sent = os.write(self._master, data)
+        except (BlockingIOError, InterruptedError):
+            sent = 0
+        if sent < len(data):
+            log.debug("emulator: pty full; %d bytes lost", len(data) - sent)
+
+    def hang_up(self, now: float, duration_s: float) -> None:
+        """The line goes dead both ways for duration_s (a cable pulled and plugged back)."""
+        self._dead_until = now + duration_s
+
+    def _dead(self, now: float) -> bool:
+        return self._dead_until is not None and now < self._dead_until
+
+    def close(self) -> None:
+        for fd in (self._master, self._slave):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+
+
+class TcpLink:
+    """A TCP port serving one client at a time; a new connection replaces the old one."""
+
+    def __init__(self, host: str = "127.0.0.1", port: int = DEFAULT_TCP_PORT):
+        try:
+            self._listener = socket.create_server((host, port))
+        except OSError as exc:
+            raise EmulatorError(f"cannot listen on {host}:{port}: {exc}") from None
+        self._listener.setblocking(False)
+        self.host = host
+        self.port = self._listener.getsockname()[1]
+        self._client: socket.socket | None = None
+        self.connections = 0
+
+    @property
+    def url(self) -> str:
+        return f"tcp://{self.host}:{self.port}"
+
+    def fds(self) -> list[int]:
+        return [self._listener.fileno()] + ([self._client.fileno()] if self._client else [])
+
+    def read(self, readable: set[int], now: float) -> bytes:
+        if self._listener.fileno() in readable:
+            try:
+                client, peer = self._listener.accept()
+            except (BlockingIOError, InterruptedError):
+                client = None
+            if client is not None:
+                if self._client is not None:
+                    log.info("emulator: a new client replaces the old one")
+                    self._drop_client()
+                client.setblocking(False)
+                client.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+                self._client = client
+                self.connections += 1
+                log.info("emulator: client %s:%d connected", *peer[:2])
+        if self._client is None or self._client.fileno() not in readable:
+            return b""
+        try:
+            data = self._client.recv(4096)
+        except (BlockingIOError, InterruptedError):
+            return b""
+        except OSError as exc:
+            log.info("emulator: client connection failed: %s", exc)
+            data = b""
+        if not data:
+            log.info("emulator: client went away")
+            self._drop_client()
+        return data
+
+    def write(self, data: bytes, now: float) -> None:
+        if self._client is None:
+            return
+        try:
+            sent = self._client.send(data)
+        except (BlockingIOError, InterruptedError):
+            sent = 0
+        except OSError as exc:
+            log.info("emulator: client connection failed: %s", exc)
+            self._drop_client()
+            return
+        if sent < len(data):
+            log.debug("emulator: client not reading; %d bytes lost", len(data) - sent)
+
+    def hang_up(self, now: float, duration_s: float) -> None:
+        """Close the client's connection; it may connect again at once."""
+        log.info("emulator: dropping the client's connection")
+        self._drop_client()
+
+    def _drop_client(self) -> None:
+        if self._client is not None:
+            self._client.close()
+            self._client = None
+
+    def close(self) -> None:
+        self._drop_client()
+        self._listener.close()
+
+
+# ---------------------------------------------------------------------------------------------
+# Running it
+
+
+class Emulator:
+    """Runs a P2OSServer on a link in real time, in one background thread.
+
+    ``start()`` starts the thread, ``stop()`` stops it and closes the link; or use ``with``.
+    The body is advanced by the server from this thread only; the other methods are safe to
+    call from any thread. ``failure`` holds the exception that stopped the thread, if any.
+    """
+
+    def __init__(self, server: P2OSServer, link: PtyLink | TcpLink, *, clock: Clock | None = None,
+                 tick_s: float = 0.01):
+        self.server = server
+        self.link = link
+        self.tick_s = tick_s
+        self.failure: BaseException | None = None
+        self._clock = clock or WallClock()
+        self._lock = threading.Lock()
+        self._stopping = threading.Event()
+        self._hang_up = False
+        self._dropped_open_at: float | None = None
+        self._thread: threading.Thread | None = None
+
+    @property
+    def url(self) -> str:
+        return self.link.url
+
+    def start(self) -> Emulator:
+        if self._thread is None:
+            self._thread = threading.Thread(target=self._loop, name="p2os-emulator", daemon=True)
+            self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stopping.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+        self.link.close()
+
+    def __enter__(self) -> Emulator:
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    def status(self) -> EmulatorStatus:
+        with self._lock:
+            return self.server.status()
+
+    def pause_sips(self) -> None:
+        with self._lock:
+            self.server.pause_sips()
+
+    def resume_sips(self) -> None:
+        with self._lock:
+            self.server.resume_sips()
+
+    def drop_connection(self) -> None:
+        """Drop the link now (see Faults.drop_connection_after_s for what that means)."""
+        with self._lock:
+            self._hang_up = True
+
+    def _loop(self) -> None:
+        try:
+            while not self._stopping.is_set():
+                readable, _, _ = select.select(self.link.fds(), [], [], self.tick_s)
+                now = self._clock.now()
+                data = self.link.read(set(readable), now)
+                with self._lock:
+                    if data:
+                        self.server.receive(data, now)
+                    self.server.advance(now)
+                    out = self.server.take_output(now)
+                    hang_up, self._hang_up = self._hang_up or self._drop_due(), False
+                if out:
+                    self.link.write(out, now)
+                if hang_up:
+                    self.link.hang_up(now, self.server.faults.drop_connection_for_s)
+        except Exception as exc:
+            log.exception("emulator: stopped by an error")
+            self.failure = exc
+
+    def _drop_due(self) -> bool:
+        after = self.server.faults.drop_connection_after_s
+        open_for = self.server.open_for_s
+        if after is None or open_for is None or open_for < after:
+            return False
+        opened_at = self.server.status().time_s - open_for
+        if self._dropped_open_at == opened_at:
+            return False
+        self._dropped_open_at = opened_at
+        return True
