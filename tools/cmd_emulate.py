@@ -1,0 +1,72 @@
+"""``beliefbot emulate``: serve the Pioneer's P2OS protocol from the simulator, on a pty or TCP."""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from beliefbot.maps import load_map
+from beliefbot.robot.p2os import RobotIdentity
+from beliefbot.robot.pioneer import DEFAULT_TCP_PORT
+from beliefbot.sim.emulator import Emulator, EmulatorError, Faults, P2OSServer, PtyLink, TcpLink
+
+
+def add_parser(sub) -> None:
+    parser = sub.add_parser(
+        "emulate", help="serve P2OS from a simulated Pioneer 3-DX on a pty or TCP",
+        description="Serve the Pioneer's P2OS protocol from the PyBullet simulator, so that a "
+                    "P2OS client (this project's serial:// or tcp:// robot, or an ARIA program) "
+                    "drives a simulated robot. Prints the URL to connect to; runs until Ctrl-C.")
+    parser.add_argument("--world", default="tutorial", metavar="NAME|PATH",
+                        help="a built-in world or a .toml/.yaml/.map file (default tutorial)")
+    where = parser.add_mutually_exclusive_group()
+    where.add_argument("--pty", action="store_true",
+                       help="serve on a pseudo-terminal (the default); prints serial:///dev/pts/N")
+    where.add_argument("--tcp", type=int, nargs="?", const=DEFAULT_TCP_PORT, metavar="PORT",
+                       help=f"serve on TCP (port {DEFAULT_TCP_PORT} if not given; 0 picks a free one)")
+    parser.add_argument("--host", default="127.0.0.1", help="TCP address to listen on (default 127.0.0.1)")
+    parser.add_argument("--seed", type=int, default=0, help="seeds the simulator's noise and the faults")
+    parser.add_argument("--name", default="beliefbot", help="the robot name in the SYNC2 reply")
+    parser.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: until Ctrl-C)")
+    faults = parser.add_argument_group("faults (all off by default; seeded by --seed)")
+    faults.add_argument("--drop-bytes", type=float, default=0.0, metavar="P",
+                        help="lose each byte sent with probability P")
+    faults.add_argument("--corrupt", type=float, default=0.0, metavar="P",
+                        help="send each packet with a wrong checksum with probability P")
+    faults.add_argument("--sip-delay", type=float, default=0.0, metavar="S", help="send every SIP S seconds late")
+    faults.add_argument("--pause-sips-after", type=float, metavar="S", help="stop the SIP stream S seconds after OPEN")
+    faults.add_argument("--drop-connection-after", type=float, metavar="S",
+                        help="drop the link S seconds after each OPEN (TCP: close the socket; pty: dead for 5 s)")
+    parser.set_defaults(func=_emulate)
+
+
+def _emulate(args: argparse.Namespace) -> int:
+    if args.duration is not None and not args.duration > 0:
+        raise EmulatorError(f"--duration {args.duration}: expected seconds > 0")
+    faults = Faults(drop_byte_prob=args.drop_bytes, corrupt_checksum_prob=args.corrupt,
+                    sip_delay_s=args.sip_delay, pause_sips_after_s=args.pause_sips_after,
+                    drop_connection_after_s=args.drop_connection_after)
+    world = load_map(args.world)
+    from beliefbot.sim.pioneer import PioneerSim   # PyBullet loads only for this command
+
+    sim_seed, fault_seed = np.random.SeedSequence(args.seed).spawn(2)
+    sim = PioneerSim(world, rng=np.random.default_rng(sim_seed))
+    try:
+        link = TcpLink(args.host, args.tcp) if args.tcp is not None else PtyLink()
+        server = P2OSServer(sim, rng=np.random.default_rng(fault_seed), faults=faults,
+                            identity=RobotIdentity(args.name, "Pioneer", "p3dx"))
+        with Emulator(server, link) as emulator:
+            print(f"emulating a Pioneer 3-DX in '{world.name}' on {emulator.url}", flush=True)
+            end = None if args.duration is None else time.monotonic() + args.duration
+            try:
+                while emulator.failure is None and (end is None or time.monotonic() < end):
+                    time.sleep(0.05)
+            except KeyboardInterrupt:
+                pass
+        if emulator.failure is not None:
+            raise EmulatorError(f"the emulator stopped: {emulator.failure}")
+    finally:
+        sim.close()
+    return 0
