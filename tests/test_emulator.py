@@ -1,0 +1,401 @@
+"""The Pioneer emulator: its P2OS server against AMRISim's behaviour in the reference capture,
+then end to end with the driver over a real pty and real TCP."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import select
+import signal
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+import serial
+from numpy.testing import assert_allclose
+
+from fake_pioneer import KinematicBody, read_capture
+
+from beliefbot.maps import Pose
+from beliefbot.robot import ConnectionLost, open_robot
+from beliefbot.robot.p2os import (
+    SUBCLASS_FACTORS, Cmd, PacketReader, decode_config, decode_sip, decode_sync2, encode_command,
+    vel2_arg,
+)
+from beliefbot.robot.pioneer import MotionLimits
+from beliefbot.sim.emulator import (
+    DEFAULT_IDENTITY, Emulator, EmulatorError, Faults, P2OSServer, PtyLink, TcpLink, default_config,
+)
+
+P3DX = SUBCLASS_FACTORS["p3dx"]
+CAPTURED = read_capture()
+
+
+class Wire:
+    """Drives a P2OSServer by hand in virtual time and decodes what it sends."""
+
+    def __init__(self, server: P2OSServer, t0: float = 0.0):
+        self.server = server
+        self.t = t0
+        self.reader = PacketReader()
+        self.received: list[tuple[float, bytes]] = []
+        server.advance(t0)
+
+    def send(self, number: int, arg=None) -> None:
+        self.server.receive(encode_command(number, arg), self.t)
+        self._collect()
+
+    def run(self, seconds: float, step_s: float = 0.01) -> None:
+        end = self.t + seconds
+        while self.t < end - 1e-9:
+            self.t = min(end, self.t + step_s)
+            self.server.advance(self.t)
+            self._collect()
+
+    def _collect(self) -> None:
+        for payload in self.reader.feed(self.server.take_output(self.t)):
+            self.received.append((self.t, payload))
+
+    def sips(self) -> list[tuple[float, object]]:
+        return [(t, decode_sip(p, P3DX)) for t, p in self.received if p[0] in (0x32, 0x33)]
+
+    def open(self) -> None:
+        for n in (0, 1, 2, Cmd.OPEN):
+            self.send(n)
+
+
+@pytest.fixture
+def wire(rng):
+    return Wire(P2OSServer(KinematicBody(), rng=rng))
+
+
+# --- the server, against AMRISim's answers ---------------------------------------------------
+
+
+def test_sync_answers_are_laid_out_as_amrisims(wire):
+    amrisim = {c.kind: c.raw for c in CAPTURED if c.direction == "S->C" and c.kind in (0, 1, 2)}
+    for n in (0, 1, 2):
+        wire.send(n)
+    assert [p for _, p in wire.received[:2]] == [amrisim[0][3:-2], amrisim[1][3:-2]]
+    assert decode_sync2(wire.received[2][1]) == DEFAULT_IDENTITY
+    assert DEFAULT_IDENTITY.robot_class == "Pioneer" and DEFAULT_IDENTITY.subclass == "p3dx"
+    assert wire.server.status().state == "ready"
+
+
+def test_replaying_arias_requests_gives_amrisims_stream(wire):
+    """The capture's client frames, at their times: the emulator answers as AMRISim did."""
+    t0 = CAPTURED[0].t
+    for c in (c for c in CAPTURED if c.direction == "C->S"):
+        wire.run(c.t - t0 - (wire.t - 0.0))
+        wire.server.receive(c.raw, wire.t)
+        wire._collect()
+    wire.run(0.3)
+    kinds = [p[0] for _, p in wire.received]
+    assert kinds[:4] == [0, 1, 2, 0x20]
+    config = decode_config(wire.received[3][1])
+    amrisim = decode_config(next(c.raw for c in CAPTURED if c.kind == 0x20)[3:-2])
+    present = [f.name for f in dataclasses.fields(config) if getattr(config, f.name) is not None]
+    assert present == [f.name for f in dataclasses.fields(amrisim) if getattr(amrisim, f.name) is not None]
+    assert (config.robot_class, config.subclass, config.name) == ("Pioneer", "p3dx", "beliefbot")
+    sips = wire.sips()
+    times = np.array([t for t, _ in sips])
+    assert_allclose(np.diff(times), 0.1, atol=0.011)
+    # motors off until ENABLE 1 (0.970 s), then on until ENABLE 0 (2.731 s); sonars on throughout
+    enabled = [round(t + t0, 2) for t, s in sips if s.motors_enabled]
+    assert 0.97 < enabled[0] <= 1.08 and 2.73 < enabled[-1] + 0.1 <= 2.85
+    assert all(s.sonars_on for _, s in sips)
+    # after VEL 200 at 1.306 s with SETA 300: +30 mm/s every 100 ms up to 200, as AMRISim's wheels
+    speeds = np.array([s.left_mps for _, s in sips]) * 1000
+    rising = np.diff(speeds)[(speeds[:-1] > 0) & (speeds[:-1] < 170) & (np.diff(speeds) > 0)]
+    assert_allclose(rising, 30.0, atol=0.5)
+    amrisim_speeds = [decode_sip(c.raw[3:-2], P3DX).left_mps * 1000 for c in CAPTURED if c.kind == 0x32]
+    assert max(speeds) == max(amrisim_speeds) == 200.0
+    # after VEL 0 (2.240 s), SETA -300: down by 30 mm/s per 100 ms (the first SIP catches the
+    # slowing part way); ENABLE 0 stops the wheels
+    falling = np.diff(speeds)[(np.diff(speeds) < 0) & (speeds[1:] > 0)]
+    assert len(falling) >= 4 and -30.5 < falling[0] < 0
+    assert_allclose(falling[1:], -30.0, atol=0.5)
+    assert wire.server.status().state == "sync0" and not wire.server.status().motors_enabled
+    assert wire.server.status().unknown_commands == 1          # command 0x3e (62), ignored
+
+
+def test_sonars_fire_one_every_40_ms_in_ring_order(wire):
+    wire.open()
+    wire.run(2.0)
+    sips = [s for _, s in wire.sips()]
+    indices = [r.index for s in sips for r in s.sonars]
+    assert indices == [i % 8 for i in range(len(indices))]
+    # every SIP (each 0.1 s) carries the sonars fired since the last: 2 or 3 at one per 40 ms
+    assert all(len(s.sonars) in (2, 3) for s in sips)
+    assert len(indices) == math.floor(len(sips) * 0.1 / 0.04 + 1e-9)
+    body = wire.server.body
+    assert_allclose([r.range_m for r in sips[-1].sonars],
+                    [body.fire_sonar(r.index) for r in sips[-1].sonars], atol=0.0005)
+
+
+def test_motion_commands_limits_and_stops(wire):
+    wire.open()
+    server = wire.server
+    wire.send(Cmd.VEL, 500)
+    assert server.status().target == (0.0, 0.0)                # motors are off: ignored
+    wire.send(Cmd.ENABLE, 1)
+    wire.send(Cmd.SETV, 100)
+    wire.send(Cmd.VEL, 500)
+    assert server.status().target == (0.1, 0.0)                # SETV caps VEL
+    wire.send(Cmd.SETA, 1000)
+    wire.run(0.05)
+    assert_allclose(server.status().velocity[0], 0.05)         # 1 m/s^2 for 50 ms
+    wire.send(Cmd.E_STOP)
+    assert server.status().velocity == (0.0, 0.0)              # no deceleration
+    wire.send(Cmd.VEL2, vel2_arg(-5, 5))                       # wheels -100 and +100 mm/s
+    assert_allclose(server.status().target, (0.0, 100 * 0.0056))
+    wire.send(Cmd.SETRV, 10)
+    wire.send(Cmd.RVEL, -45)
+    assert_allclose(server.status().target[1], -math.radians(10))
+    wire.send(Cmd.SETRA, 200)
+    wire.send(Cmd.SETRA, -50)
+    wire.run(1.0)
+    wire.send(Cmd.STOP)
+    wire.run(0.1)
+    assert_allclose(server.status().velocity[1], -math.radians(10) + math.radians(50) * 0.1)
+    wire.send(Cmd.CONFIG)
+    config = decode_config(wire.received[-1][1])
+    assert (config.trans_vel_max_mm_s, config.trans_accel_mm_s2, config.rot_vel_max_deg_s,
+            config.rot_accel_deg_s2, config.rot_decel_deg_s2) == (100, 1000, 10, 200, 50)
+
+
+def test_watchdog_stops_after_2_s_of_silence_and_commands_resume(wire):
+    wire.open()
+    wire.send(Cmd.ENABLE, 1)
+    wire.send(Cmd.VEL, 200)
+    wire.run(1.9)
+    assert wire.server.status().target == (0.2, 0.0)
+    wire.run(0.2)
+    status = wire.server.status()
+    assert status.target == (0.0, 0.0) and status.watchdog_stops == 1
+    wire.send(Cmd.VEL, 100)
+    assert wire.server.status().target == (0.1, 0.0)
+
+
+def test_commands_before_open_and_out_of_order_syncs_are_ignored(wire):
+    wire.send(1)                  # SYNC1 before SYNC0
+    wire.send(Cmd.ENABLE, 1)
+    assert wire.received == [] and wire.server.status().state == "sync0"
+    wire.send(0)
+    wire.send(0)                  # a repeated SYNC0 restarts the sync
+    wire.send(1)
+    wire.send(2)
+    assert [p[0] for _, p in wire.received] == [0, 0, 1, 2]
+    wire.run(0.5)
+    assert wire.sips() == []      # not open yet: no SIPs
+    wire.send(Cmd.OPEN)
+    wire.run(0.25)
+    assert len(wire.sips()) == 2
+
+
+def test_seto_resets_odometry(wire):
+    wire.open()
+    wire.send(Cmd.ENABLE, 1)
+    wire.send(Cmd.SETA, 2000)
+    wire.send(Cmd.VEL, 300)
+    wire.run(0.5)
+    assert wire.sips()[-1][1].x_raw > 100
+    wire.send(Cmd.SETO)
+    wire.send(Cmd.E_STOP)
+    wire.run(0.2)
+    assert wire.sips()[-1][1].x_raw == 0
+
+
+def run_with_faults(faults: Faults, seed: int) -> tuple[bytes, PacketReader]:
+    server = P2OSServer(KinematicBody(), rng=np.random.default_rng(seed), faults=faults)
+    w = Wire(server)
+    w.open()
+    out = bytearray()
+    for _ in range(200):
+        w.t += 0.01
+        server.advance(w.t)
+        out += server.take_output(w.t)
+    reader = PacketReader()
+    reader.feed(bytes(out))
+    return bytes(out), reader
+
+
+def test_faults_are_seeded_and_do_what_they_say():
+    clean, clean_reader = run_with_faults(Faults(), 1)
+    assert clean_reader.stats.packets == 20 and clean_reader.stats.garbage_bytes == 0
+    dropped, _ = run_with_faults(Faults(drop_byte_prob=0.1), 1)
+    assert dropped == run_with_faults(Faults(drop_byte_prob=0.1), 1)[0]
+    assert dropped != run_with_faults(Faults(drop_byte_prob=0.1), 2)[0]
+    assert 0.85 * len(clean) < len(dropped) < 0.95 * len(clean)
+    _, corrupt = run_with_faults(Faults(corrupt_checksum_prob=0.5), 3)
+    assert 3 <= corrupt.stats.bad_checksums <= 17 and corrupt.stats.packets == 20 - corrupt.stats.bad_checksums
+    _, paused = run_with_faults(Faults(pause_sips_after_s=0.95), 1)
+    assert paused.stats.packets == 9       # the SIPs at 0.1 ... 0.9 s after OPEN, then none
+    server = P2OSServer(KinematicBody(), rng=np.random.default_rng(0), faults=Faults(sip_delay_s=0.25))
+    w = Wire(server)
+    w.open()
+    w.run(0.34)
+    assert w.sips() == []
+    w.run(0.02)
+    assert len(w.sips()) == 1
+
+
+@pytest.mark.parametrize("faults, message", [
+    (dict(drop_byte_prob=1.5), "drop_byte_prob=1.5: expected a probability"),
+    (dict(sip_delay_s=-1.0), "sip_delay_s=-1.0: expected seconds >= 0"),
+])
+def test_fault_options_are_checked(faults, message):
+    with pytest.raises(EmulatorError, match=message):
+        Faults(**faults)
+
+
+def test_default_config_is_a_p3dx_with_one_ring():
+    config = default_config()
+    assert (config.subclass, config.front_sonar, config.rear_sonar, config.watchdog_ms) == ("p3dx", 1, 0, 2000)
+    assert config.trans_vel_top_mm_s == 2200 and config.rot_vel_top_deg_s == 500
+
+
+# --- end to end: the driver and the emulator over a real pty and real TCP ------------------------
+
+FAST_LIMITS = MotionLimits(accel_mps2=2.0, decel_mps2=2.0, rot_accel_radps2=8.0, rot_decel_radps2=8.0)
+
+
+@pytest.fixture(params=["pty", "tcp"])
+def live(request, rng):
+    """An emulator serving a body in real time, on a pty or on TCP (an ephemeral port)."""
+    body = KinematicBody(start=Pose(1.5, 1.5, 0.3))
+    server = P2OSServer(body, rng=rng, sip_period_s=0.05, sonar_period_s=0.01)
+    link = PtyLink() if request.param == "pty" else TcpLink("127.0.0.1", 0)
+    emulator = Emulator(server, link).start()
+    emulator.body = body
+    emulator.kind = request.param
+    yield emulator
+    emulator.stop()
+    assert emulator.failure is None
+    assert not emulator._thread.is_alive()
+
+
+def connect(emulator, **options):
+    options = dict(dict(step_duration_s=0.2, limits=FAST_LIMITS, connect_timeout_s=3.0), **options)
+    return open_robot(emulator.url, **options)
+
+
+def test_driver_steps_and_reads_what_the_body_produces(live):
+    with connect(live) as robot:
+        assert robot.identity == DEFAULT_IDENTITY
+        robot.step(0.3, 0.0)
+        robot.step(0.0, 1.0)
+        robot.step(0.2, -0.5)
+        odo, truth = robot.odometry(), live.body.odometry()
+        assert truth.distance_to(Pose(0, 0, 0)) > 0.05 and abs(truth.theta) > 0.05
+        assert_allclose([odo.x, odo.y], [truth.x, truth.y], atol=0.001)
+        assert_allclose(odo.theta, truth.theta, atol=0.002)
+        # readings taken at rest: the body's own sonars at its resting pose, to the millimetre
+        assert_allclose(robot.sonar(), KinematicBody(start=live.body.pose).fire_sonars(), atol=0.0006)
+        assert robot.config.name == "beliefbot" and robot.link_stats.garbage_bytes == 0
+    status = live.status()
+    assert status.state == "sync0" and not status.motors_enabled
+
+
+def test_a_brain_exception_leaves_the_emulated_robot_stopped_and_disabled(live):
+    with pytest.raises(ZeroDivisionError):
+        with connect(live) as robot:
+            robot.step(0.2, 0.0)
+            1 / 0
+    status = live.status()
+    assert status.state == "sync0" and not status.motors_enabled
+    assert status.velocity == (0.0, 0.0) and status.target == (0.0, 0.0)
+
+
+def test_a_paused_sip_stream_raises_connection_lost(live):
+    with connect(live, sip_timeout_s=0.3) as robot:
+        live.pause_sips()
+        with pytest.raises(ConnectionLost, match=r"no SIP from the robot for 0\.\d s \(limit 0\.3 s\)"):
+            robot.step(0.2, 0.0)
+    assert not live.status().motors_enabled      # close() still reached the robot
+
+
+def test_a_dropped_connection_raises_connection_lost(live):
+    with connect(live, sip_timeout_s=0.3) as robot:
+        live.drop_connection()
+        with pytest.raises(ConnectionLost, match="cannot read from the robot" if live.kind == "tcp" else "no SIP"):
+            for _ in range(20):
+                robot.step(0.0, 0.0)
+
+
+CLIENT = textwrap.dedent("""
+    import sys, time
+    from beliefbot.robot import open_robot
+    robot = open_robot(sys.argv[1], step_duration_s=0.1, connect_timeout_s=3.0)
+    robot.step(0.1, 0.0)
+    print("stepped", flush=True)
+    time.sleep(60)
+""")
+
+
+def test_a_client_killed_without_close_does_not_block_the_next(live):
+    child = subprocess.Popen([sys.executable, "-c", CLIENT, live.url], stdout=subprocess.PIPE, text=True)
+    try:
+        assert child.stdout.readline().strip() == "stepped"
+        assert live.status().state == "open"
+        os.kill(child.pid, signal.SIGKILL)
+        child.wait(timeout=5)
+    finally:
+        child.kill()
+        child.stdout.close()
+    assert live.status().state == "open"           # nobody said CLOSE: still open, streaming
+    with connect(live) as robot:                   # SIPs answer the SYNC: CLOSE, sync again
+        robot.step(0.1, 0.0)
+    assert live.status().state == "sync0"
+
+
+def test_steps_survive_dropped_and_corrupted_bytes_over_tcp(rng):
+    body = KinematicBody()
+    faults = Faults(drop_byte_prob=0.001, corrupt_checksum_prob=0.05)
+    server = P2OSServer(body, rng=rng, faults=faults, sip_period_s=0.05, sonar_period_s=0.01)
+    with Emulator(server, TcpLink("127.0.0.1", 0)) as emulator:
+        with connect(emulator) as robot:
+            for _ in range(4):
+                robot.step(0.2, 0.3)
+            assert robot.link_stats.bad_checksums + robot.link_stats.truncated > 0
+            assert_allclose(list(robot.odometry())[:2], list(body.odometry())[:2], atol=0.001)
+    assert emulator.failure is None
+
+
+def test_default_rates_give_a_full_sonar_ring_per_step(rng):
+    body = KinematicBody()
+    with Emulator(P2OSServer(body, rng=rng), PtyLink()) as emulator:
+        with connect(emulator, step_duration_s=0.1) as robot:
+            robot.step(0.2, 0.0)
+            sip = robot.latest_sip
+            assert_allclose(robot.sonar(), KinematicBody(start=body.pose).fire_sonars(), atol=0.0006)
+    assert 2 <= len(sip.sonars) <= 3 and emulator.failure is None
+
+
+def test_tcp_port_in_use_is_a_clear_error():
+    first = TcpLink("127.0.0.1", 0)
+    try:
+        with pytest.raises(EmulatorError, match=rf"cannot listen on 127.0.0.1:{first.port}: .*in use"):
+            TcpLink("127.0.0.1", first.port)
+    finally:
+        first.close()
+
+
+def test_pty_is_a_raw_serial_line_both_ways():
+    link = PtyLink()
+    try:
+        assert link.url == f"serial://{link.path}" and link.path.startswith("/dev/")
+        every_byte = bytes(range(256))      # CR, ^S, ^C, DEL...: no line discipline in the way
+        with serial.serial_for_url(link.path, baudrate=9600, timeout=1.0) as port:
+            port.write(every_byte)
+            got = b""
+            while len(got) < 256 and select.select(link.fds(), [], [], 1.0)[0]:
+                got += link.read(set(link.fds()), 0.0)
+            assert got == every_byte
+            link.write(every_byte, 0.0)
+            assert port.read(256) == every_byte
+    finally:
+        link.close()
