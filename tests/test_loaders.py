@@ -1,0 +1,166 @@
+import math
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from beliefbot.maps import MapError, builtin_worlds, load_aria_map, load_map, load_map_server
+
+DATA = Path(__file__).parent / "data"
+
+
+def test_builtin_worlds_have_the_lab_coordinates():
+    assert builtin_worlds() == ["empty", "shannon", "tutorial"]
+    t = load_map("tutorial")
+    assert t.bounds == (0.0, 0.0, 5.0, 5.0)
+    assert_allclose(t.boxes, [[0, 4, 1, 5], [2.5, 0, 2.6, 2.5], [2.5, 2.5, 3.9, 2.6]])
+    assert t.start.to_list() == [0.5, 2.5, 0.0]
+    s = load_map("shannon")
+    assert s.bounds == (0.0, 0.0, 2.03, 3.05)  # 80 x 120 inches
+    assert_allclose(s.boxes, [[0.51, 1.88, 1.12, 2.24]])
+    e = load_map("empty")
+    assert e.bounds == s.bounds and len(e.boxes) == 0
+
+
+def write(tmp_path, text, name="w.toml"):
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+GOOD = 'name = "w"\nsize = [3.0, 2.0]\nstart = [1.0, 1.0, 0.0]\nboxes = [[2.0, 0.0, 3.0, 1.0]]\n'
+
+
+def test_toml_world_loads(tmp_path):
+    m = load_map(write(tmp_path, GOOD))
+    assert m.name == "w" and m.bounds == (0, 0, 3, 2) and len(m.walls) == 8
+
+
+@pytest.mark.parametrize("text, match", [
+    ('size = [3.0, 2.0]\n', "missing field 'start'"),
+    ('start = [1, 1, 0]\n', "missing field 'size'"),
+    ('size = [3.0, "two"]\nstart = [1, 1, 0]\n', r"field 'size'.*2 numbers"),
+    ('size = [3.0, -2.0]\nstart = [1, 1, 0]\n', "positive"),
+    ('size = [3, 2]\nstart = [1, 1, 0]\nboxes = [[2, 0, 4, 1]]\n', r"boxes\[0\].*outside"),
+    ('size = [3, 2]\nstart = [1, 1, 0]\nboxes = [[2, 1, 1, 0]]\n', r"boxes\[0\].*x0 < x1"),
+    ('size = [3, 2]\nstart = [1, 1, 0]\nsegments = [[1, 1, 1]]\n', r"segments\[0\].*4 numbers"),
+    ('size = [3, 2]\nstart = [2.5, 0.5, 0]\nboxes = [[2, 0, 3, 1]]\n', "inside a box"),
+    ('size = [3, 2]\nstart = [0.1, 1.0, 0]\n', r"0\.100 m from a wall"),
+    ('size = [3, 2]\nstart = [1, 1, 0]\nbox = []\n', "unknown field 'box'"),
+    ('size = [3, 2\n', "not valid TOML"),
+])
+def test_bad_toml_worlds_name_file_and_field(tmp_path, text, match):
+    path = write(tmp_path, text)
+    with pytest.raises(MapError, match=match) as info:
+        load_map(path)
+    assert str(path) in str(info.value)
+    assert "\n" not in str(info.value)
+
+
+def test_unknown_world_and_format(tmp_path):
+    with pytest.raises(MapError, match="not a built-in world"):
+        load_map("nowhere")
+    with pytest.raises(MapError, match="unknown map format"):
+        load_map(write(tmp_path, "x", "w.txt"))
+
+
+def write_map_server(tmp_path, yaml_text, image=None):
+    if image is not None:
+        cv2.imwrite(str(tmp_path / "room.pgm"), image)
+    path = tmp_path / "room.yaml"
+    path.write_text(yaml_text)
+    return path
+
+
+def room_image():
+    # 40 x 30 px at 0.1 m: a 4 x 3 m room. 254 free, 0 occupied, 205 unknown (ROS conventions)
+    img = np.full((30, 40), 254, np.uint8)
+    img[0, :] = img[-1, :] = 0
+    img[:, 0] = img[:, -1] = 0
+    img[10:20, 25:27] = 0      # a pillar: rows 10-19 from the top are y = 1.0 .. 2.0 m
+    img[25:29, 2:6] = 205      # an unknown patch near the bottom left
+    return img
+
+
+def test_map_server_loader_on_a_pgm(tmp_path):
+    path = write_map_server(tmp_path, "image: room.pgm\nresolution: 0.1\norigin: [-1.0, -0.5, 0.0]\n"
+                            "negate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.196\n", room_image())
+    m = load_map_server(path)
+    assert_allclose(m.bounds, (-1.0, -0.5, 3.0, 2.5))
+    occ = m.occupancy(0.1).occupied
+    assert occ.shape == (40, 30)
+    # pillar: image columns 25-26, rows 10-19 -> ix 25-26, iy = 29 - row -> 10..19
+    assert occ[25:27, 10:20].all() and not occ[24, 15] and not occ[27, 15]
+    # the unknown patch is solid too: rows 25-28 -> iy 1..4, columns 2-5
+    assert occ[2:6, 1:5].all()
+    assert not occ[10, 15]
+    # the start is the roomiest free cell, and free
+    assert m.clearance(np.array([[m.start.x, m.start.y]]))[0] > 0.5
+    # the merged boxes cover exactly the occupied cells
+    cells = np.zeros_like(occ)
+    for x0, y0, x1, y1 in m.boxes:
+        i0, j0, i1, j1 = np.round((np.array([x0, y0, x1, y1]) - [-1, -0.5, -1, -0.5]) / 0.1).astype(int)
+        assert not cells[i0:i1, j0:j1].any()
+        cells[i0:i1, j0:j1] = True
+    np.testing.assert_array_equal(cells, occ)
+    assert len(m.boxes) < 12
+
+
+def test_map_server_negate_and_start(tmp_path):
+    img = 255 - room_image()
+    path = write_map_server(tmp_path, "image: room.pgm\nresolution: 0.1\norigin: [0, 0, 0]\nnegate: 1\n"
+                            "start: [1.0, 1.5, 1.57]\n", img)
+    m = load_map_server(path)
+    assert m.start.to_list() == pytest.approx([1.0, 1.5, 1.57])
+    assert m.occupancy(0.1).occupied[25, 15]
+
+
+@pytest.mark.parametrize("yaml_text, match", [
+    ("image: missing.pgm\nresolution: 0.1\norigin: [0, 0, 0]\n", r"field 'image': no such file"),
+    ("image: room.pgm\nresolution: -0.1\norigin: [0, 0, 0]\n", r"field 'resolution'"),
+    ("image: room.pgm\norigin: [0, 0, 0]\n", "missing field 'resolution'"),
+    ("image: room.pgm\nresolution: 0.1\norigin: [0, 0]\n", r"field 'origin'"),
+    ("image: room.pgm\nresolution: 0.1\norigin: [0, 0, 0.5]\n", "yaw"),
+    ("image: room.pgm\nresolution: 0.1\norigin: [0, 0, 0]\nmode: raw\n", "mode"),
+    ("image: [room.pgm\n", "not valid YAML"),
+])
+def test_bad_map_server_files(tmp_path, yaml_text, match):
+    path = write_map_server(tmp_path, yaml_text, room_image())
+    with pytest.raises(MapError, match=match) as info:
+        load_map(path)
+    assert str(path) in str(info.value)
+
+
+def test_aria_map_from_the_reference():
+    m = load_aria_map(DATA / "triangle.map")
+    assert len(m.segments) == 9
+    assert_allclose(m.bounds, (0.0, 0.0, 10.26, 10.08))
+    assert m.start.x == pytest.approx(5.09) and m.start.y == pytest.approx(3.58)
+    assert m.start.theta == pytest.approx(math.radians(54))
+    assert_allclose(m.segments[0], [4.97, 5.66, 5.22, 5.66])
+
+
+def test_aria_map_with_data_points(tmp_path):
+    text = ("2D-Map\nMinPos: -1000 -1000\nMaxPos: 3000 2000\nResolution: 100\n"
+            "Cairn: RobotHome 0 0 90 \"\" ICON \"Home\"\nLINES\n-1000 -1000 3000 -1000\nDATA\n"
+            "2050 550\n2050 650\n2150 550\n-950 1950\n")
+    path = write(tmp_path, text, "pts.map")
+    m = load_aria_map(path)
+    assert m.start.theta == pytest.approx(math.pi / 2)
+    # each point occupies the 0.1 m cell holding it; (2.05, 0.55) is in a box, (1.5, 0.5) is not
+    inside = m.inside_boxes(np.array([[2.05, 0.55], [2.15, 0.65], [2.05, 0.65], [1.5, 0.5]]))
+    assert inside.tolist() == [True, False, True, False]
+    assert m.clearance(np.array([[0.0, 0.0]]))[0] > 0.5
+
+
+@pytest.mark.parametrize("text, match", [
+    ("not a map\n", "2D-Map"),
+    ("2D-Map\nLINES\n1 2 3\n", "line 3"),
+    ("2D-Map\nLINES\n0 0 1000 0\nDATA\n1 2 3\n", "odd number"),
+    ("2D-Map\n", "neither LINES nor DATA"),
+])
+def test_bad_aria_maps(tmp_path, text, match):
+    with pytest.raises(MapError, match=match):
+        load_aria_map(write(tmp_path, text, "bad.map"))

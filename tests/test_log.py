@@ -1,0 +1,96 @@
+import json
+import math
+
+import numpy as np
+import pytest
+
+from beliefbot.maps import PIONEER_3DX, Pose
+from beliefbot.robot import LogError, LogHeader, LogWriter, StepRecord, read_log
+
+
+def header(**kw):
+    return LogHeader(robot="sim:tutorial", map_name="tutorial", map_hash="abc", geometry=PIONEER_3DX,
+                     step_duration_s=0.25, seed=7, **kw)
+
+
+def steps(n, rng):
+    out = []
+    for k in range(n):
+        out.append(StepRecord(t=0.25 * (k + 1), command=(0.3, -0.1 * k), odometry=Pose(0.1 * k, 0.0, 0.01 * k),
+                              sonar=rng.uniform(0.1, 5.0, 8), stalled=k == 2,
+                              true_pose=None if k == 1 else Pose(1 + 0.1 * k, 2.0, math.pi / 3)))
+    return out
+
+
+def test_round_trip_is_exact(tmp_path, rng):
+    path = tmp_path / "run" / "log.jsonl"
+    written = steps(4, rng)
+    with LogWriter(path, header(extra={"world": "tutorial"})) as w:
+        for s in written:
+            w.write_step(s)
+    first = json.loads(path.read_text().splitlines()[0])
+    assert first["format"] == "beliefbot-log" and first["version"] == 1 and first["map"] == {
+        "name": "tutorial", "hash": "abc"}
+    log = read_log(path)
+    assert not log.truncated and log.header.seed == 7 and log.header.extra == {"world": "tutorial"}
+    assert log.header.geometry.same_as(PIONEER_3DX)
+    for a, b in zip(written, log.steps):
+        assert a.t == b.t and a.command == b.command and a.odometry == b.odometry and a.stalled == b.stalled
+        np.testing.assert_array_equal(a.sonar, b.sonar)  # float repr round-trips bit for bit
+        assert a.true_pose == b.true_pose
+
+
+def test_each_line_is_flushed_as_written(tmp_path, rng):
+    path = tmp_path / "log.jsonl"
+    w = LogWriter(path, header())
+    w.write_step(steps(1, rng)[0])
+    assert len(read_log(path).steps) == 1  # readable while still open
+    w.close()
+
+
+def test_a_cut_off_last_line_is_reported_and_the_rest_kept(tmp_path, rng, caplog):
+    path = tmp_path / "log.jsonl"
+    with LogWriter(path, header()) as w:
+        for s in steps(3, rng):
+            w.write_step(s)
+    text = path.read_text()
+    path.write_text(text[: len(text) - 20])  # cut into the last step line
+    log = read_log(path)
+    assert log.truncated and len(log.steps) == 2
+    assert "cut off" in caplog.text
+
+
+@pytest.mark.parametrize("first, match", [
+    ({"format": "other-log", "version": 1}, "format 'other-log' is not a 'beliefbot-log'"),
+    ({"format": "beliefbot-log", "version": 2}, "version 2 is not supported; expected 1"),
+    ({"format": "beliefbot-log", "version": 1, "robot": "x"}, "missing header field 'map'"),
+])
+def test_other_formats_and_versions_are_refused(tmp_path, first, match):
+    path = tmp_path / "log.jsonl"
+    path.write_text(json.dumps(first) + "\n")
+    with pytest.raises(LogError, match=match):
+        read_log(path)
+
+
+def test_malformed_lines_name_the_line(tmp_path, rng):
+    path = tmp_path / "log.jsonl"
+    with LogWriter(path, header()) as w:
+        for s in steps(2, rng):
+            w.write_step(s)
+    lines = path.read_text().splitlines()
+    bad = json.loads(lines[1])
+    bad["sonar"] = bad["sonar"][:7]
+    path.write_text("\n".join([lines[0], json.dumps(bad), lines[2]]) + "\n")
+    with pytest.raises(LogError, match=r"line 2: field 'sonar': expected 8 ranges"):
+        read_log(path)
+    path.write_text("\n".join([lines[0], "{not json", lines[2]]) + "\n")
+    with pytest.raises(LogError, match="line 2 is not JSON"):
+        read_log(path)
+
+
+def test_missing_and_empty_files(tmp_path):
+    with pytest.raises(LogError, match="no such log file"):
+        read_log(tmp_path / "nope.jsonl")
+    (tmp_path / "empty.jsonl").write_text("")
+    with pytest.raises(LogError, match="empty file"):
+        read_log(tmp_path / "empty.jsonl")

@@ -1,0 +1,85 @@
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from beliefbot.maps import Map, MapError, Pose, load_map
+from beliefbot.maps.map import _supercover
+
+
+def room(**kw):
+    return Map(name="room", bounds=(0.0, 0.0, 2.0, 1.0), start=Pose(0.5, 0.5, 0), **kw)
+
+
+def test_walls_include_bounds_boxes_and_segments():
+    m = room(boxes=[[1.0, 0.0, 1.5, 0.5]], segments=[[0.2, 0.8, 0.6, 0.8]])
+    assert len(m.walls) == 4 + 4 + 1
+    assert m.width == 2.0 and m.height == 1.0
+
+
+def test_clearance_by_hand():
+    m = room(boxes=[[1.0, 0.0, 1.5, 0.5]])
+    pts = np.array([[0.5, 0.5],   # 0.5 from west, south, north walls; 0.5 from box
+                    [0.3, 0.5],   # 0.3 from the west wall
+                    [1.2, 0.2],   # inside the box
+                    [2.5, 0.5],   # outside
+                    [1.6, 0.6]])  # corner of the box at (1.5, 0.5): sqrt(0.02)
+    assert_allclose(m.clearance(pts), [0.5, 0.3, 0.0, 0.0, np.sqrt(0.02)], atol=1e-12)
+
+
+def test_occupancy_of_boxes_by_hand():
+    # 2 x 1 m at 0.25 m: 8 x 4 cells. Box x in [1.0, 1.5], y in [0, 0.5] covers cells
+    # ix 4..5, iy 0..1; its borders at 1.0 and 1.5 do not reach the neighbours' interiors.
+    occ = room(boxes=[[1.0, 0.0, 1.5, 0.5]]).occupancy(0.25).occupied
+    assert occ.shape == (8, 4)
+    expected = np.zeros((8, 4), bool)
+    expected[4:6, 0:2] = True
+    np.testing.assert_array_equal(occ, expected)
+
+
+def test_occupancy_of_a_thin_segment_by_hand():
+    # diagonal from (0.1, 0.1) to (0.6, 0.35) at 0.25 m: passes cells (0,0), (1,0), (1,1), (2,1)
+    occ = room(segments=[[0.1, 0.1, 0.6, 0.35]]).occupancy(0.25).occupied
+    assert sorted(zip(*np.nonzero(occ))) == [(0, 0), (1, 0), (1, 1), (2, 1)]
+
+
+def test_supercover_through_corners_uses_half_open_cells():
+    ix, iy = _supercover(np.array([0.0, 0.0, 2.0, 2.0]))
+    assert sorted(zip(ix.tolist(), iy.tolist())) == [(0, 0), (1, 1), (2, 2)]
+    ix, iy = _supercover(np.array([0.5, 2.5, 0.5, 0.2]))  # vertical
+    assert sorted(zip(ix.tolist(), iy.tolist())) == [(0, 0), (0, 1), (0, 2)]
+    ix, iy = _supercover(np.array([2.0, 1.0, 0.0, 3.0]))  # falling through a corner
+    assert sorted(zip(ix.tolist(), iy.tolist())) == [(0, 2), (0, 3), (1, 1), (1, 2), (2, 1)]
+
+
+def test_configuration_space_by_hand():
+    # 2 x 1 m at 0.1 m, radius 0.25: a centre at x = 0.05 + 0.1 i is blocked by the west wall
+    # while 0.05 + 0.1 i <= 0.25, i.e. i <= 2; likewise from the other walls.
+    cs = room().configuration_space(0.1, 0.25).occupied
+    assert cs.shape == (20, 10)
+    free_x = np.flatnonzero(~cs[:, 5])
+    free_y = np.flatnonzero(~cs[10, :])
+    assert free_x.tolist() == list(range(3, 17))
+    assert free_y.tolist() == list(range(3, 7))
+
+
+def test_configuration_space_grows_a_box_by_the_radius():
+    m = room(boxes=[[1.0, 0.0, 1.5, 0.5]])
+    cs = m.configuration_space(0.1, 0.25)
+    xs, ys = cs.centres()
+    # exact: blocked iff clearance <= radius
+    gx, gy = np.meshgrid(xs, ys, indexing="ij")
+    clearance = m.clearance(np.stack([gx.ravel(), gy.ravel()], 1)).reshape(gx.shape)
+    np.testing.assert_array_equal(cs.occupied, clearance <= 0.25 + 1e-9)
+    assert cs.occupied[8, 5] and cs.occupied[16, 2] and not cs.occupied[5, 5]
+
+
+def test_bad_resolution_is_a_map_error():
+    with pytest.raises(MapError, match="resolution"):
+        room().occupancy(-0.1)
+
+
+def test_content_hash_ignores_name_but_not_geometry():
+    a, b = load_map("shannon"), load_map("empty")
+    assert a.content_hash != b.content_hash
+    renamed = Map(name="other", bounds=a.bounds, start=a.start, boxes=a.boxes)
+    assert renamed.content_hash == a.content_hash
