@@ -4,6 +4,9 @@ Runs on recorded data alone: nothing here imports a robot driver or the simulato
 """
 
 from .errors import LocalizationError
+from .estimator import EstimatorError, ImpossibleObservation, ModelError, StateEstimator, UnknownValueError
 from .grid import PoseGrid
+from .gridworld import GridWorldError, World, named_world
 
-__all__ = ["LocalizationError", "PoseGrid"]
+__all__ = ["LocalizationError", "PoseGrid", "StateEstimator", "EstimatorError", "ModelError",
+           "UnknownValueError", "ImpossibleObservation", "World", "GridWorldError", "named_world"]

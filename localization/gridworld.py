@@ -196,7 +196,7 @@ class World:
         self._say(f"{action}: the robot is now at {self.robot}; belief after the move:", predicted)
         observed = COLORS[self.rng.choice(len(COLORS), p=est.O[self._state(self.robot)])]
         est.update_observation(observed)
-        self._say(f"it sees {observed}; belief after the observation:", self.belief)
+        self._say(f"it sees {observed}; belief after the observation:", self.belief, end="\n\n")
         return Step(action, self.robot, observed, predicted, self.belief)
 
     def north(self) -> Step:
@@ -214,10 +214,10 @@ class World:
     def stay(self) -> Step:
         return self.move("stay")
 
-    def _say(self, title: str, belief: np.ndarray) -> None:
+    def _say(self, title: str, belief: np.ndarray, end: str = "\n") -> None:
         if self.verbose:
             stream = sys.stdout if self.stream is None else self.stream
-            stream.write(f"{title}\n{format_grid(belief, '{:.3f}')}\n")
+            stream.write(f"{title}\n{format_grid(belief, '{:.3f}')}{end}")
 
     def describe(self) -> str:
         """The colors laid out as the belief is printed (north up), and where the robot is."""
