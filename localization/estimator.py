@@ -58,7 +58,7 @@ def check_probability_rows(p: np.ndarray, entry: Callable[[tuple[int, ...]], str
         where = np.argwhere(bad)
         if len(where):
             i = tuple(int(k) for k in where[0])
-            raise ModelError(f"{entry(i)} = {p[i]!r} {what}")
+            raise ModelError(f"{entry(i)} = {float(p[i]):.12g} {what}")
     sums = p.sum(axis=-1)
     where = np.argwhere(np.abs(sums - 1.0) > tol)
     if len(where):
