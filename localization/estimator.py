@@ -258,7 +258,7 @@ class StateEstimator:
             shown = np.sort(np.argsort(-p, kind="stable")[:max_states])
         names = [str(self.states[i]) for i in shown]
         width = max(len(n) for n in names)
-        lines = [f"  {n:<{width}}  {p[i]:.4f}  {'#' * int(round(20 * p[i]))}".rstrip()
+        lines = [f"  {n:<{width}}  {p[i]:.4f}  {'#' * round(20 * p[i])}".rstrip()
                  for n, i in zip(names, shown)]
         if len(p) > len(shown):
             rest = 1.0 - float(p[shown].sum())

@@ -280,12 +280,12 @@ def render_world(colors: np.ndarray, belief: np.ndarray, robot: Square, *, capti
             left, top = x * cell_px, strip + (ydim - 1 - y) * cell_px
             right, bottom = left + cell_px - 1, top + cell_px - 1
             img[top:bottom + 1, left:right + 1] = COLOR_BGR[colors[x, y]]
-            g = int(round(gray[x, y]))
+            g = round(gray[x, y])
             img[top + border:bottom + 1 - border, left + border:right + 1 - border] = g
             cv2.rectangle(img, (left, top), (right, bottom), _LINE, 1)
             cv2.rectangle(img, (left + border, top + border), (right - border, bottom - border), _LINE, 1)
             text = f"{belief[x, y]:.3f}"
-            (tw, th), _ = cv2.getTextSize(text, font, scale, 1)
+            (tw, _), _ = cv2.getTextSize(text, font, scale, 1)
             ink = (0, 0, 0) if g > 127 else (255, 255, 255)
             cv2.putText(img, text, (left + (cell_px - tw) // 2, bottom - border - max(2, cell_px // 10)),
                         font, scale, ink, 1, cv2.LINE_AA)

@@ -232,16 +232,16 @@ def world(**changes):
 
 
 @pytest.mark.parametrize("changes, message", [
-    (dict(xdim=0), "xdim=0: expected a positive integer"),
-    (dict(ydim=1.5), "ydim=1.5: expected a positive integer"),
-    (dict(red=((5, 0),)), r"red square \(5, 0\) is outside the 5x1 world"),
-    (dict(blue=((2, 0),)), r"square \(2, 0\) is listed as both green and blue"),
-    (dict(black=("a1",)), r"black square 'a1': expected a pair of integers \(x, y\)"),
-    (dict(robot_start=(0, -1)), r"robot_start \(0, -1\) is outside the 5x1 world"),
-    (dict(sensor_model=np.eye(4)), r"sensor model has shape \(4, 4\), expected \(5, 5\)"),
-    (dict(motion_model=lambda s, a, size: [((s[0] + a[0], s[1]), 1.0)]),
+    ({"xdim": 0}, "xdim=0: expected a positive integer"),
+    ({"ydim": 1.5}, "ydim=1.5: expected a positive integer"),
+    ({"red": ((5, 0),)}, r"red square \(5, 0\) is outside the 5x1 world"),
+    ({"blue": ((2, 0),)}, r"square \(2, 0\) is listed as both green and blue"),
+    ({"black": ("a1",)}, r"black square 'a1': expected a pair of integers \(x, y\)"),
+    ({"robot_start": (0, -1)}, r"robot_start \(0, -1\) is outside the 5x1 world"),
+    ({"sensor_model": np.eye(4)}, r"sensor model has shape \(4, 4\), expected \(5, 5\)"),
+    ({"motion_model": lambda s, a, size: [((s[0] + a[0], s[1]), 1.0)]},
      r"motion model from \(4, 0\) going east: next square \(5, 0\) is outside the 5x1 world"),
-    (dict(motion_model=lambda s, a, size: [(s, "sure")]),
+    ({"motion_model": lambda s, a, size: [(s, "sure")]},
      r"motion model from \(0, 0\) going north: probability 'sure' is not a number"),
 ])
 def test_invalid_worlds(changes, message):
@@ -257,7 +257,7 @@ def test_invalid_model_probabilities():
     bad[RED] = [0, 0, 1.2, 0, -0.2]
     with pytest.raises(ModelError, match=r"sensor model m\[red\]\[blue\] = -0.2 is negative"):
         world(sensor_model=bad)
-    leaky = lambda s, a, size: perfect_motion(s, a, size) if s != (4, 0) else [(s, 0.9)]  # noqa: E731
+    leaky = lambda s, a, size: perfect_motion(s, a, size) if s != (4, 0) else [(s, 0.9)]
     with pytest.raises(ModelError, match=r"Pr\(next state \| \(4, 0\), 'north'\) sums to 0.9"):
         world(motion_model=leaky)
 

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
-
 from beliefbot.localization.diagnosis import COPIER, PATIENT_SCENARIOS, run_scenario
 
 
