@@ -132,8 +132,11 @@ class StateEstimator:
         states = _labels(states, "states")
         actions = _labels(actions, "actions", allow_empty=True)
         observations = _labels(observations, "observations")
-        T = np.array(T, dtype=np.float64)
-        O = np.array(O, dtype=np.float64)
+        try:
+            T = np.array(T, dtype=np.float64)
+            O = np.array(O, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise ModelError(f"T and O must be arrays of probabilities ({exc})") from None
         for name, arr, shape in (("T", T, (len(actions), len(states), len(states))),
                                  ("O", O, (len(states), len(observations)))):
             if arr.shape != shape:

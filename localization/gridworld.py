@@ -116,12 +116,14 @@ class World:
     seed: int, numpy Generator or None; the true moves and observations are drawn from it.
     verbose: print the belief after the transition and after the observation to ``stream``
     (default sys.stdout); set ``world.verbose = False`` to silence it.
+    on_impossible: passed to the StateEstimator ("raise" or "reset").
+    The transition array is dense, 5 x n x n for n squares: fine up to some 40 x 40 squares.
     """
 
     def __init__(self, xdim: int, ydim: int, black: Sequence[Square], red: Sequence[Square],
                  green: Sequence[Square], blue: Sequence[Square], robot_start: Square,
                  sensor_model, motion_model: MotionModel, seed: int | np.random.Generator | None = None,
-                 *, verbose: bool = True, stream: TextIO | None = None):
+                 *, verbose: bool = True, stream: TextIO | None = None, on_impossible: str = "raise"):
         for name, value in (("xdim", xdim), ("ydim", ydim)):
             if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < 1:
                 raise GridWorldError(f"{name}={value!r}: expected a positive integer")
@@ -136,6 +138,7 @@ class World:
         colors.setflags(write=False)
         #: ndarray (xdim, ydim) int8, color index of each square
         self.colors = colors
+        self.robot = self._square(robot_start, "robot_start")
 
         sensor = np.array(sensor_model, dtype=np.float64)
         if sensor.shape != (5, 5):
@@ -156,8 +159,8 @@ class World:
                         raise GridWorldError(f"motion model from {square} going {name}: probability {p!r} "
                                              "is not a number") from None
         #: the belief: states (x, y) in x-major order, actions ACTIONS, observations COLORS
-        self.estimator = StateEstimator.from_arrays(states, tuple(ACTIONS), COLORS, T, sensor[colors.ravel()])
-        self.robot = self._square(robot_start, "robot_start")
+        self.estimator = StateEstimator.from_arrays(states, tuple(ACTIONS), COLORS, T, sensor[colors.ravel()],
+                                                    on_impossible=on_impossible)
         self.rng = np.random.default_rng(seed)
         self.verbose = verbose
         self.stream = stream

@@ -224,6 +224,8 @@ def test_arrays_of_the_wrong_shape():
         StateEstimator.from_arrays(("a", "b"), ("x",), ("o",), np.eye(2), np.ones((2, 1)))
     with pytest.raises(ModelError, match=r"O has shape \(1, 2\), expected \(2, 1\)"):
         StateEstimator.from_arrays(("a", "b"), ("x",), ("o",), np.eye(2)[None], np.ones((1, 2)))
+    with pytest.raises(ModelError, match="T and O must be arrays of probabilities"):
+        StateEstimator.from_arrays(("a", "b"), ("x",), ("o",), [[[1, 0], [1]]], np.ones((2, 1)))
 
 
 def test_unknown_values_are_named():

@@ -5,7 +5,7 @@ import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 
 from beliefbot.localization import StateEstimator
-from beliefbot.localization.estimator import ModelError, UnknownValueError
+from beliefbot.localization.estimator import ImpossibleObservation, ModelError, UnknownValueError
 from beliefbot.localization.gridworld import (
     ACTIONS, BLUE, COLOR_BGR, COLORS, GREEN, PERFECT_SENSOR, RED, RED_BLUE_INDISTINGUISHABLE,
     RED_BLUE_SWAPPED, WHITE, GridWorldError, World, east_wind_motion, named_world, noisy_motion,
@@ -131,6 +131,21 @@ def test_the_truth_is_drawn_from_the_models():
         correct += COLORS.index(step.observed) == world.colors[step.square]
     assert slips / 2000 == pytest.approx(0.3, abs=0.04)     # 4 sigma is 0.041
     assert correct / 2000 == pytest.approx(0.8, abs=0.036)  # 4 sigma is 0.036
+
+
+def test_a_wrong_belief_raises_or_restarts_as_asked():
+    # told it is certainly at (1, 0), the belief moves east onto the green square while the
+    # robot, really at (0, 0), reaches a white one: impossible under a perfect sensor.
+    world = quiet(w51pp)
+    world.estimator.set_certain((1, 0))
+    with pytest.raises(ImpossibleObservation, match="'white' has probability 0"):
+        world.east()
+    world = w51pp(0, verbose=False, on_impossible="reset")
+    world.estimator.set_certain((1, 0))
+    step = world.east()
+    assert (step.square, step.observed) == ((1, 0), "white")
+    assert_allclose(step.belief[:, 0], [0, 1, 0, 0, 0])  # back to the prior set last, then white
+    assert world.estimator.restarts == 1
 
 
 def test_printing_goes_to_the_given_stream_and_verbose_silences_it():
