@@ -1,0 +1,131 @@
+"""The brain loop: fixed-time steps, a filter update every N steps, hooks for everything else.
+
+Step 0 is a settle step (drive nowhere) so that every later quantity comes from the robot;
+the filter folds in that first reading at update 0, then the odometry delta and the latest
+reading every ``update_every`` steps. A replayed log goes through the same loop, so it
+reproduces the live run's estimates.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from beliefbot.localization.metrics import Quality, quality
+from beliefbot.maps import Pose
+from beliefbot.robot import NotSupported, Robot
+
+
+class Behavior(Protocol):
+    def command(self, ranges: np.ndarray, stalled: bool) -> tuple[float, float]:
+        """(forward m/s, rotate rad/s) for the next step."""
+
+
+@dataclass(frozen=True)
+class Update:
+    """One filter update, as hooks see it.
+
+    index counts updates from 0; step is the number of steps taken when it happened; delta is
+    the odometry since the previous update in the robot frame; sonar (8,) metres.
+    """
+
+    index: int
+    step: int
+    delta: Pose
+    sonar: np.ndarray
+    best_pose: Pose
+    previous_best: Pose | None
+    true_pose: Pose | None
+    quality: Quality | None
+    degenerate: bool
+
+
+class Hook:
+    """Something that watches a run: override what you need; all are no-ops here."""
+
+    def before_step(self, brain: Brain, step: int) -> None:
+        pass
+
+    def on_update(self, brain: Brain, update: Update) -> None:
+        pass
+
+    def close(self, brain: Brain, error: BaseException | None) -> None:
+        """Called once when the run ends; ``error`` is what ended it early, or None."""
+
+
+class Brain:
+    """Drives ``robot`` with ``behavior`` and keeps ``filter`` up to date.
+
+    behavior None sends (0, 0) every step, which is what a replay needs (a replay serves what
+    was recorded whatever it is told).
+    """
+
+    def __init__(self, robot: Robot, filter, *, behavior: Behavior | None, update_every: int = 5,
+                 hooks: Sequence[Hook] = ()):
+        if update_every < 1:
+            raise ValueError("update_every must be at least 1")
+        self.robot = robot
+        self.filter = filter
+        self.behavior = behavior
+        self.update_every = int(update_every)
+        self.hooks = list(hooks)
+        self.updates: list[Update] = []
+        self.steps_taken = 0
+        self._last_odometry: Pose | None = None
+
+    def _truth(self) -> Pose | None:
+        try:
+            return self.robot.true_pose()
+        except NotSupported:
+            return None
+
+    def _update(self) -> Update:
+        odom = self.robot.odometry()
+        delta = Pose(0.0, 0.0, 0.0) if self._last_odometry is None else odom.relative_to(self._last_odometry)
+        self._last_odometry = odom
+        previous = self.updates[-1].best_pose if self.updates else None
+        if self.updates:
+            self.filter.predict(delta)
+        sonar = np.asarray(self.robot.sonar(), dtype=np.float64)
+        self.filter.correct(sonar)
+        truth = self._truth()
+        update = Update(
+            index=len(self.updates), step=self.steps_taken, delta=delta, sonar=sonar,
+            best_pose=self.filter.best_pose(), previous_best=previous, true_pose=truth,
+            quality=None if truth is None else quality(self.filter.grid, self.filter.belief, truth),
+            degenerate=bool(self.filter.degenerate))
+        self.updates.append(update)
+        for hook in self.hooks:
+            hook.on_update(self, update)
+        return update
+
+    def _step(self, forward: float, rotate: float) -> None:
+        for hook in self.hooks:
+            hook.before_step(self, self.steps_taken)
+        self.robot.step(forward, rotate)
+        self.steps_taken += 1
+
+    def run(self, n_steps: int) -> list[Update]:
+        """Settle, then take ``n_steps`` more steps; returns the updates made."""
+        error: BaseException | None = None
+        try:
+            self._step(0.0, 0.0)
+            self._update()
+            for _ in range(n_steps):
+                if self.behavior is None:
+                    forward, rotate = 0.0, 0.0
+                else:
+                    forward, rotate = self.behavior.command(self.robot.sonar(), self.robot.stalled)
+                self._step(forward, rotate)
+                if (self.steps_taken - 1) % self.update_every == 0:
+                    self._update()
+        except BaseException as exc:
+            error = exc
+            raise
+        finally:
+            for hook in self.hooks:
+                hook.close(self, error)
+        return self.updates

@@ -1,0 +1,71 @@
+"""Avoid-and-wander on the front sonar ring: keeps a robot moving without hitting walls."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class WanderParams:
+    """Speeds [m/s, rad/s] and clearances [m, as read by the sonars] of avoid-and-wander.
+
+    Sonars 2-5 look ahead (+-30 and +-10 degrees), 0-1 left, 6-7 right. Readings are from
+    the sonar, about 0.17 m ahead of the robot's centre.
+    """
+
+    cruise_mps: float = 0.3
+    turn_radps: float = 1.0
+    #: turn in place when anything ahead is nearer than this
+    stop_m: float = 0.5
+    #: slow down and steer away when anything ahead is nearer than this
+    slow_m: float = 1.0
+    #: steer away from a side nearer than this
+    side_m: float = 0.35
+    #: standard deviation of the random steering while cruising
+    wander_radps: float = 0.25
+    #: steps to back off and turn after a stall
+    escape_steps: int = 3
+
+
+class AvoidAndWander:
+    """A reactive brain: cruise with a random drift, steer from near walls, turn in place when
+    blocked ahead, back off when stalled. Seeded by the injected generator.
+    """
+
+    def __init__(self, params: WanderParams = WanderParams(), *, rng: np.random.Generator):
+        self.params = params
+        self.rng = rng
+        self._turn_sign = 1.0  # keep turning one way until clear, so it never dithers
+        self._escape = 0
+        self._drift = 0.0
+
+    def command(self, ranges: np.ndarray, stalled: bool) -> tuple[float, float]:
+        """(forward m/s, rotate rad/s) for the next step, from sonar ranges (8,) metres."""
+        p = self.params
+        r = np.asarray(ranges, dtype=np.float64)
+        left, right = min(r[0], r[1]), min(r[6], r[7])
+        ahead = float(r[2:6].min())
+        more_room_left = (r[0] + r[1] + r[2] + r[3]) >= (r[4] + r[5] + r[6] + r[7])
+        if stalled and self._escape == 0:
+            self._escape = p.escape_steps
+            self._turn_sign = 1.0 if more_room_left else -1.0
+        if self._escape > 0:
+            self._escape -= 1
+            return -0.5 * p.cruise_mps, self._turn_sign * p.turn_radps
+        if ahead < p.stop_m:
+            return 0.0, self._turn_sign * p.turn_radps
+        self._turn_sign = 1.0 if more_room_left else -1.0
+        self._drift = 0.7 * self._drift + self.rng.normal(0.0, p.wander_radps)
+        rotate = self._drift
+        forward = p.cruise_mps
+        if ahead < p.slow_m:
+            frac = (ahead - p.stop_m) / (p.slow_m - p.stop_m)
+            forward *= 0.4 + 0.6 * frac
+            rotate += self._turn_sign * p.turn_radps * (1.0 - frac)
+        if left < p.side_m:
+            rotate -= 0.5 * p.turn_radps
+        if right < p.side_m:
+            rotate += 0.5 * p.turn_radps
+        return forward, float(np.clip(rotate, -p.turn_radps, p.turn_radps))
