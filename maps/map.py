@@ -173,6 +173,25 @@ class Map:
             out[i0:i1, j0:j1] |= (d <= r).reshape(wx.shape)
         return out
 
+    def random_free_pose(self, rng: np.random.Generator, clearance_m: float, *,
+                         away_from: Pose | None = None, min_distance_m: float = 0.0,
+                         attempts: int = 10_000) -> Pose:
+        """A uniformly drawn pose whose position has at least ``clearance_m`` to every wall.
+
+        With ``away_from``, the position is also at least ``min_distance_m`` from it.
+        """
+        xmin, ymin, xmax, ymax = self.bounds
+        for _ in range(attempts // 100):
+            pts = np.stack([rng.uniform(xmin, xmax, 100), rng.uniform(ymin, ymax, 100)], axis=1)
+            ok = self.clearance(pts) > clearance_m
+            if away_from is not None:
+                ok &= np.hypot(pts[:, 0] - away_from.x, pts[:, 1] - away_from.y) >= min_distance_m
+            if ok.any():
+                x, y = pts[np.flatnonzero(ok)[0]]
+                return Pose(x, y, rng.uniform(-math.pi, math.pi))
+        raise MapError(f"{self.name}: found no free pose with {clearance_m} m clearance"
+                       + (f" at least {min_distance_m} m from {away_from}" if away_from else ""))
+
     # -- rasters ---------------------------------------------------------------------------
 
     def _raster_shape(self, resolution: float) -> tuple[int, int]:

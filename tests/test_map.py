@@ -83,3 +83,14 @@ def test_content_hash_ignores_name_but_not_geometry():
     assert a.content_hash != b.content_hash
     renamed = Map(name="other", bounds=a.bounds, start=a.start, boxes=a.boxes)
     assert renamed.content_hash == a.content_hash
+
+
+def test_random_free_pose_keeps_its_distances(rng):
+    m = load_map("tutorial")
+    here = Pose(1.0, 1.0, 0.0)
+    for _ in range(20):
+        p = m.random_free_pose(rng, 0.35, away_from=here, min_distance_m=2.0)
+        assert m.clearance(np.array([[p.x, p.y]]))[0] > 0.35
+        assert p.distance_to(here) >= 2.0
+    with pytest.raises(MapError, match="no free pose"):
+        m.random_free_pose(rng, 3.0)

@@ -8,7 +8,7 @@ import contextlib
 from beliefbot.localization.gridworld import NAMED_WORLDS, named_world, parse_moves
 from beliefbot.localization.video import VideoWriter
 
-from .output import write_png
+from beliefbot.maps.files import write_png
 
 
 def _cell_px(text: str) -> int:

@@ -7,7 +7,7 @@ import argparse
 from beliefbot.maps import builtin_worlds, load_map
 from beliefbot.maps.render import render_map
 
-from .output import write_png
+from beliefbot.maps.files import write_png
 
 
 def add_parser(sub) -> None:

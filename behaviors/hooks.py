@@ -1,0 +1,127 @@
+"""Hooks for the brain loop: kidnapping, progress, metrics.json, the belief video."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from beliefbot.localization.video import VideoWriter
+from beliefbot.maps import Map, Pose
+from beliefbot.maps.files import write_png, write_text_atomic
+
+from .brain import Brain, Hook, Update
+from .scoring import RunSummary, summarize
+
+
+class KidnapHook(Hook):
+    """Before step ``at_step``, teleport the robot to a random free pose (or ``pose``) at
+    least ``min_distance_m`` from where it is. Only a simulated robot can be kidnapped.
+    """
+
+    def __init__(self, at_step: int, map: Map, *, rng: np.random.Generator, clearance_m: float,
+                 pose: Pose | None = None, min_distance_m: float = 1.5):
+        self.at_step = at_step
+        self.map = map
+        self.rng = rng
+        self.clearance_m = clearance_m
+        self.pose = pose
+        self.min_distance_m = min_distance_m
+        #: the index of the first update after the kidnapping, once it happened
+        self.kidnap_update: int | None = None
+        self.kidnapped_to: Pose | None = None
+
+    def before_step(self, brain: Brain, step: int) -> None:
+        if step != self.at_step:
+            return
+        target = self.pose or self.map.random_free_pose(
+            self.rng, self.clearance_m, away_from=brain.robot.true_pose(), min_distance_m=self.min_distance_m)
+        brain.robot.kidnap(target)
+        self.kidnapped_to = target
+        self.kidnap_update = len(brain.updates)
+
+
+class ProgressHook(Hook):
+    """A progress bar over the steps, shown only on a terminal."""
+
+    def __init__(self, total_steps: int, desc: str = "run"):
+        self._bar = tqdm(total=total_steps + 1, desc=desc, unit="step", disable=None, leave=False)
+
+    def before_step(self, brain: Brain, step: int) -> None:
+        self._bar.update(1)
+
+    def on_update(self, brain: Brain, update: Update) -> None:
+        if update.quality is not None:
+            self._bar.set_postfix_str(f"err {update.quality.error_m:.2f} m")
+
+    def close(self, brain: Brain, error: BaseException | None) -> None:
+        self._bar.close()
+
+
+def update_record(update: Update) -> dict:
+    """One entry of metrics.json's "updates"."""
+    record = {"update": update.index, "step": update.step, "best_pose": update.best_pose.to_list(),
+              "true_pose": None if update.true_pose is None else update.true_pose.to_list(),
+              "degenerate": update.degenerate}
+    if update.quality is not None:
+        record.update(update.quality.to_dict())
+    return record
+
+
+def run_summary(brain: Brain, kidnap_update: int | None = None) -> RunSummary:
+    errors = [None if u.quality is None else (u.quality.error_m, u.quality.error_rad) for u in brain.updates]
+    return summarize(errors, kidnap_update=kidnap_update,
+                     degenerate_updates=sum(u.degenerate for u in brain.updates))
+
+
+class MetricsHook(Hook):
+    """Writes metrics.json when the run ends: every update's figures and a summary."""
+
+    def __init__(self, path: str | Path, kidnap: KidnapHook | None = None, extra: dict | None = None):
+        self.path = Path(path)
+        self.kidnap = kidnap
+        self.extra = dict(extra or {})
+        self.summary: RunSummary | None = None
+
+    def close(self, brain: Brain, error: BaseException | None) -> None:
+        kidnap_update = self.kidnap.kidnap_update if self.kidnap else None
+        self.summary = run_summary(brain, kidnap_update)
+        body = {"updates": [update_record(u) for u in brain.updates],
+                "summary": {**self.summary.to_dict(), "steps": brain.steps_taken,
+                            "completed": error is None,
+                            "stopped_by": None if error is None else f"{type(error).__name__}: {error}",
+                            **self.extra}}
+        if self.kidnap and self.kidnap.kidnapped_to is not None:
+            body["summary"]["kidnapped_to"] = self.kidnap.kidnapped_to.to_list()
+        write_text_atomic(self.path, json.dumps(body, indent=1, allow_nan=False) + "\n")
+
+
+class VideoHook(Hook):
+    """One frame per update into an mp4, and the last frame as a PNG, via ``render``.
+
+    If the run stops early the frames so far are kept (metrics.json says the run did not
+    complete); if rendering itself fails, the partial video is discarded.
+    """
+
+    def __init__(self, video_path: str | Path, png_path: str | Path | None,
+                 render: Callable[[Brain, Update], np.ndarray], fps: float = 5.0):
+        self.video = VideoWriter(video_path, fps=fps)
+        self.png_path = None if png_path is None else Path(png_path)
+        self.render = render
+        self._last: np.ndarray | None = None
+
+    def on_update(self, brain: Brain, update: Update) -> None:
+        try:
+            self._last = self.render(brain, update)
+            self.video.write(self._last)
+        except BaseException:
+            self.video.abort()
+            raise
+
+    def close(self, brain: Brain, error: BaseException | None) -> None:
+        self.video.close()
+        if self.png_path is not None and self._last is not None:
+            write_png(self.png_path, self._last)
