@@ -1,1 +1,11 @@
 """The PyBullet simulation of a Pioneer in a map, and the P2OS emulator served from it."""
+
+from .errors import SimError
+from .odometry import OdometryModel
+from .pioneer import DriveModel, PioneerSim
+from .robot import SimRobot, open_sim_url
+from .sonar import SonarModel
+from .world import build_world
+
+__all__ = ["SimError", "OdometryModel", "DriveModel", "PioneerSim", "SimRobot", "open_sim_url", "SonarModel",
+           "build_world"]

@@ -1,0 +1,7 @@
+"""Errors of the simulator: SimError, a RobotError, so a brain catches it like any robot's."""
+
+from beliefbot.robot.errors import RobotError
+
+
+class SimError(RobotError):
+    """A simulator asked for something impossible: a bad knob, a pose inside a wall."""

@@ -1,0 +1,309 @@
+"""PioneerSim: a Pioneer 3-DX in a Map, in continuous simulated time, on PyBullet.
+
+The body is a cylinder of the geometry's radius (the circle the estimator grows obstacles
+by, so every pose the simulator reaches is one the configuration space calls free) and
+floats just above the floor. Each physics step the drive sets its velocity from the ramped
+command, PyBullet resolves the contacts with the walls, and the motion that results is what
+the wheels, and so the odometry, report. Heading follows the wheels: a round body can always
+turn in place. Driving into a wall stops it (``stalled``) or, at a glancing angle, lets it
+scrape along against the wall's friction.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pybullet as p
+
+from beliefbot.maps import PIONEER_3DX, Map, Pose, RobotGeometry
+
+from .errors import SimError
+from .odometry import Odometer, OdometryModel
+from .sonar import SonarModel, SonarRing
+from .world import ROBOT, WORLD, build_world
+
+_BODY_HEIGHT_M = 0.30
+_BODY_Z_M = 0.02 + _BODY_HEIGHT_M / 2  # centre height: floats 2 cm above the floor
+_STALL_MIN_SPEED_MPS = 0.02  # a wheel told to move slower than this cannot be said to stall
+_STALL_FRACTION = 0.5  # a wheel making less than this share of its commanded motion is stalled
+
+
+@dataclass(frozen=True)
+class DriveModel:
+    """The motor controller: limits, ramps and the body the physics moves.
+
+    accel_mps2, rot_accel_radps2: the command is ramped at these rates, up and down alike, so
+      a step that is longer than the ramp moves exactly speed x duration in all (what the ramp
+      loses starting it gains stopping). Quicker than ARIA's defaults (0.3 m/s^2, 100 deg/s^2)
+      so that short fixed-time steps are mostly cruise.
+    max_forward_mps, max_rotate_radps: commands are clipped to these (ARIA's p3dx maxima).
+    track_width_m: distance between the wheels, for wheel speeds.
+    mass_kg: the body's mass. wall_friction: friction coefficient against walls; a robot
+      meeting a wall less than atan(wall_friction) from head-on stops there.
+    physics_dt_s: the physics step; ``advance`` runs whole steps.
+    """
+
+    accel_mps2: float = 1.0
+    rot_accel_radps2: float = 10.0
+    max_forward_mps: float = 1.5
+    max_rotate_radps: float = math.radians(300.0)
+    track_width_m: float = 0.33
+    mass_kg: float = 9.0
+    wall_friction: float = 1.0
+    physics_dt_s: float = 0.01
+
+    def __post_init__(self) -> None:
+        for name in ("accel_mps2", "rot_accel_radps2", "max_forward_mps", "max_rotate_radps",
+                     "track_width_m", "mass_kg", "physics_dt_s"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise SimError(f"DriveModel.{name} = {value!r}: expected a positive number")
+        if not (math.isfinite(self.wall_friction) and self.wall_friction >= 0):
+            raise SimError(f"DriveModel.wall_friction = {self.wall_friction!r}: expected >= 0")
+
+    def stopping_time_s(self, forward_mps: float, rotate_radps: float) -> float:
+        """How long the ramp takes to bring these speeds to zero [s]."""
+        return max(abs(forward_mps) / self.accel_mps2, abs(rotate_radps) / self.rot_accel_radps2)
+
+
+def _approach(value: float, target: float, step: float) -> float:
+    if value < target:
+        return min(target, value + step)
+    return max(target, value - step)
+
+
+class PioneerSim:
+    """A simulated Pioneer in ``map``: set a velocity, advance time, read sensors.
+
+    Its own PyBullet client (DIRECT unless ``gui``), so several can live in one process.
+    All randomness comes from ``rng``: sonar noise, then odometry noise, in call order.
+    Times are simulated seconds; ``advance`` runs whole physics steps, so the physics lags the
+    clock by less than one step.
+    """
+
+    def __init__(self, map: Map, *, geometry: RobotGeometry = PIONEER_3DX, start: Pose | None = None,
+                 sonar: SonarModel = SonarModel(), odometry: OdometryModel = OdometryModel(),
+                 drive: DriveModel = DriveModel(), rng: np.random.Generator, gui: bool = False):
+        if not isinstance(rng, np.random.Generator):
+            raise SimError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
+        self.map = map
+        self.geometry = geometry
+        self.sonar_model = sonar
+        self.odometry_model = odometry
+        self.drive = drive
+        self.rng = rng
+        start = map.start if start is None else start
+        self._check_pose(start, "start")
+        cid = p.connect(p.GUI if gui else p.DIRECT)
+        if cid < 0:
+            raise SimError("cannot start a PyBullet GUI here (no display?); run without gui")
+        self._client = cid
+        p.setGravity(0.0, 0.0, 0.0, physicsClientId=cid)
+        p.setPhysicsEngineParameter(fixedTimeStep=drive.physics_dt_s, numSubSteps=0, physicsClientId=cid)
+        self.bodies = build_world(map, cid)
+        p.changeDynamics(self.bodies[0], -1, lateralFriction=drive.wall_friction, physicsClientId=cid)
+        shape = p.createCollisionShape(p.GEOM_CYLINDER, radius=geometry.radius, height=_BODY_HEIGHT_M,
+                                       physicsClientId=cid)
+        visual = -1
+        if gui:
+            # the reference's footprint, 0.511 x 0.425 m, 0.21 m of it ahead of the axle
+            visual = p.createVisualShape(p.GEOM_BOX, halfExtents=[0.2555, 0.2125, _BODY_HEIGHT_M / 2],
+                                         visualFramePosition=[0.21 - 0.2555, 0.0, 0.0],
+                                         rgbaColor=[0.8, 0.1, 0.1, 1.0], physicsClientId=cid)
+            xmin, ymin, xmax, ymax = map.bounds
+            p.resetDebugVisualizerCamera(max(map.width, map.height), 0.0, -89.0,
+                                         [(xmin + xmax) / 2, (ymin + ymax) / 2, 0.0], physicsClientId=cid)
+        self.body = p.createMultiBody(drive.mass_kg, shape, visual, [start.x, start.y, _BODY_Z_M],
+                                      [0.0, 0.0, math.sin(start.theta / 2), math.cos(start.theta / 2)],
+                                      useMaximalCoordinates=True, physicsClientId=cid)
+        p.changeDynamics(self.body, -1, linearDamping=0.0, angularDamping=0.0,
+                         lateralFriction=drive.wall_friction, physicsClientId=cid)
+        p.setCollisionFilterGroupMask(self.body, -1, ROBOT, WORLD, physicsClientId=cid)
+        self._ring = SonarRing(geometry, sonar)
+        self._odometer = Odometer(odometry, rng)
+        self._x, self._y, self._theta = start.x, start.y, start.theta
+        self._target = (0.0, 0.0)      # commanded forward, rotate
+        self._ramped = (0.0, 0.0)      # what the motor controller drives right now
+        self._measured = (0.0, 0.0)    # forward, rotate the body made in the last physics step
+        self._stalled = (False, False)  # left, right wheel
+        self._time_s = 0.0
+        self._steps = 0
+        self._stall_time_s = 0.0
+
+    # -- commands and time -----------------------------------------------------------------
+
+    @property
+    def time_s(self) -> float:
+        """Simulated seconds since creation."""
+        return self._time_s
+
+    @property
+    def physics_dt_s(self) -> float:
+        return self.drive.physics_dt_s
+
+    def set_velocity(self, forward_mps: float, rotate_radps: float) -> None:
+        """Command a body velocity, clipped to the drive's limits; held until changed."""
+        forward_mps, rotate_radps = float(forward_mps), float(rotate_radps)
+        if not (math.isfinite(forward_mps) and math.isfinite(rotate_radps)):
+            raise SimError(f"velocity ({forward_mps}, {rotate_radps}) must be finite")
+        d = self.drive
+        self._target = (min(max(forward_mps, -d.max_forward_mps), d.max_forward_mps),
+                        min(max(rotate_radps, -d.max_rotate_radps), d.max_rotate_radps))
+
+    @property
+    def stopping_time_s(self) -> float:
+        """How long the drive takes to stop from what it drives now [s] (after set_velocity(0, 0))."""
+        return self.drive.stopping_time_s(*self._ramped)
+
+    def advance(self, dt_s: float) -> None:
+        """Integrate dt_s simulated seconds (>= 0) at the commanded velocity."""
+        dt_s = float(dt_s)
+        if not (math.isfinite(dt_s) and dt_s >= 0):
+            raise SimError(f"advance({dt_s!r}): expected a duration >= 0 s")
+        self._time_s += dt_s
+        h = self.drive.physics_dt_s
+        n = math.floor(self._time_s / h + 1e-9) - self._steps
+        for _ in range(n):
+            self._physics_step(h)
+        self._steps += n
+
+    def _physics_step(self, h: float) -> None:
+        d = self.drive
+        v0, w0 = self._ramped
+        v = _approach(v0, self._target[0], d.accel_mps2 * h)
+        w = _approach(w0, self._target[1], d.rot_accel_radps2 * h)
+        self._ramped = (v, w)
+        if v == 0.0 and w == 0.0:
+            # at rest nothing moves: skip the physics (a stopped robot costs no time)
+            self._measured = (0.0, 0.0)
+            self._stalled = (False, False)
+            return
+        cid, body = self._client, self.body
+        x0, y0, theta0 = self._x, self._y, self._theta
+        mid = theta0 + w * h / 2
+        cos_mid, sin_mid = math.cos(mid), math.sin(mid)
+        p.resetBaseVelocity(body, [v * cos_mid, v * sin_mid, 0.0], [0.0, 0.0, 0.0], physicsClientId=cid)
+        p.stepSimulation(physicsClientId=cid)
+        (x1, y1, _), _ = p.getBasePositionAndOrientation(body, physicsClientId=cid)
+        theta1 = theta0 + w * h
+        # the physics may only move the body in the plane; heading is the wheels' business
+        p.resetBasePositionAndOrientation(body, [x1, y1, _BODY_Z_M],
+                                          [0.0, 0.0, math.sin(theta1 / 2), math.cos(theta1 / 2)],
+                                          physicsClientId=cid)
+        self._x, self._y, self._theta = x1, y1, math.remainder(theta1, 2 * math.pi)
+        forward = (x1 - x0) * cos_mid + (y1 - y0) * sin_mid
+        rotation = w * h
+        self._measured = (forward / h, w)
+        self._odometer.integrate(forward, rotation)
+        half = d.track_width_m / 2
+        self._stalled = (_wheel_stalled(v - w * half, forward / h - w * half),
+                         _wheel_stalled(v + w * half, forward / h + w * half))
+        if self._stalled[0] or self._stalled[1]:
+            self._stall_time_s += h
+
+    # -- state -----------------------------------------------------------------------------
+
+    def true_pose(self) -> Pose:
+        """Where the robot is, in the map frame."""
+        return Pose(self._x, self._y, self._theta)
+
+    def odometry(self) -> Pose:
+        """The dead-reckoned pose in the odometry frame, with drift; (0, 0, 0) at the start."""
+        return self._odometer.pose()
+
+    def reset_odometry(self) -> None:
+        """Odometry back to (0, 0, 0) where the robot stands (P2OS SETO)."""
+        self._odometer.reset()
+
+    def velocity(self) -> tuple[float, float]:
+        """Measured forward [m/s] and rotate [rad/s] over the last physics step."""
+        return self._measured
+
+    def commanded_velocity(self) -> tuple[float, float]:
+        """The ramped velocity the drive is applying now: forward [m/s], rotate [rad/s]."""
+        return self._ramped
+
+    def wheel_velocities(self) -> tuple[float, float]:
+        """Measured left and right wheel speeds [m/s] over the last physics step."""
+        v, w = self._measured
+        half = self.drive.track_width_m / 2
+        return v - w * half, v + w * half
+
+    @property
+    def stalled(self) -> bool:
+        """True when a wheel was blocked in the last physics step."""
+        return self._stalled[0] or self._stalled[1]
+
+    @property
+    def stalled_wheels(self) -> tuple[bool, bool]:
+        """(left, right): which wheels were blocked in the last physics step (P2OS stall bits)."""
+        return self._stalled
+
+    @property
+    def stall_time_s(self) -> float:
+        """Total simulated time spent stalled [s]; compare two readings to ask 'stalled since?'."""
+        return self._stall_time_s
+
+    @property
+    def moving(self) -> bool:
+        """True while the drive applies a non-zero velocity."""
+        return self._ramped != (0.0, 0.0)
+
+    # -- sensors ---------------------------------------------------------------------------
+
+    def fire_sonar(self, i: int) -> float:
+        """Sonar ``i``'s reading now [m]: noisy, max_range if no echo."""
+        if not (isinstance(i, (int, np.integer)) and 0 <= i < self.geometry.n_sonars):
+            raise SimError(f"no sonar {i!r}; expected 0 to {self.geometry.n_sonars - 1}")
+        return float(self._fire(np.array([i]))[0])
+
+    def fire_sonars(self) -> np.ndarray:
+        """Every sonar's reading now, all at once: shape (n_sonars,), float64 metres."""
+        return self._fire(np.arange(self.geometry.n_sonars))
+
+    def _fire(self, which: np.ndarray) -> np.ndarray:
+        origin, end, direction = self._ring.rays(self._x, self._y, self._theta, which)
+        hits = p.rayTestBatch(origin, end, collisionFilterMask=WORLD, physicsClientId=self._client)
+        return self._ring.readings(hits, direction, self.rng)
+
+    # -- the experimenter's hand -----------------------------------------------------------
+
+    def kidnap(self, pose: Pose) -> None:
+        """Teleport the robot to ``pose`` (map frame); odometry knows nothing of it."""
+        self._check_pose(pose, "kidnap pose")
+        self._x, self._y, self._theta = pose.x, pose.y, pose.theta
+        p.resetBasePositionAndOrientation(self.body, [pose.x, pose.y, _BODY_Z_M],
+                                          [0.0, 0.0, math.sin(pose.theta / 2), math.cos(pose.theta / 2)],
+                                          physicsClientId=self._client)
+
+    def _check_pose(self, pose: Pose, what: str) -> None:
+        point = np.array([[pose.x, pose.y]])
+        clearance = float(self.map.clearance(point)[0])
+        if clearance < self.geometry.radius - 1e-9:
+            where = "inside an obstacle or outside the map" if clearance == 0.0 else f"{clearance:.3f} m from a wall"
+            raise SimError(f"{what} {pose} in map '{self.map.name}' is {where}; the robot needs "
+                           f"{self.geometry.radius} m of clearance")
+
+    @property
+    def closed(self) -> bool:
+        return self._client is None
+
+    def close(self) -> None:
+        """Disconnect the physics client. Safe to call more than once."""
+        if self._client is not None:
+            p.disconnect(physicsClientId=self._client)
+            self._client = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _wheel_stalled(commanded_mps: float, actual_mps: float) -> bool:
+    if abs(commanded_mps) < _STALL_MIN_SPEED_MPS:
+        return False
+    return actual_mps * commanded_mps < _STALL_FRACTION * commanded_mps * commanded_mps

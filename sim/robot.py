@@ -1,0 +1,218 @@
+"""SimRobot: the Robot interface over PioneerSim, in fixed-time steps; ``sim:`` robot URLs."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import types
+import typing
+
+import numpy as np
+
+from beliefbot.maps import PIONEER_3DX, Map, Pose, RobotGeometry, load_map
+from beliefbot.robot import Robot, RobotURLError, split_query, split_url
+
+from .errors import SimError
+from .odometry import OdometryModel
+from .pioneer import DriveModel, PioneerSim
+from .sonar import SonarModel
+
+#: default length of a fixed-time step [s]: at 0.3 m/s, 15 cm, a grid cell's width or less
+DEFAULT_STEP_S = 0.5
+
+
+class SimRobot(Robot):
+    """A simulated Pioneer, driven in the fixed-time steps of DESIGN.md.
+
+    ``step(forward, rotate)`` drives for ``step_duration_s``, commands a stop, waits until the
+    drive has ramped down, waits for the ring to fire every sonar once more (n_sonars x
+    ``sonar.fire_interval_s``), then reads all sonars. With the default drive, a step moves
+    the true pose by forward x step_duration_s and rotate x step_duration_s (in the robot's
+    frame, along the arc) whenever the step is longer than the ramp (speed / acceleration).
+
+    Randomness: ``rng``, else ``numpy.random.default_rng(seed)`` (seed 0 when neither is given).
+    Same seed, same commands: the same readings, bit for bit.
+    """
+
+    def __init__(self, map: Map, *, rng: np.random.Generator | None = None, seed: int | None = None,
+                 step_duration_s: float = DEFAULT_STEP_S, geometry: RobotGeometry = PIONEER_3DX,
+                 start: Pose | None = None, sonar: SonarModel = SonarModel(),
+                 odometry: OdometryModel = OdometryModel(), drive: DriveModel = DriveModel(),
+                 gui: bool = False):
+        if rng is not None and seed is not None:
+            raise SimError("give SimRobot an rng or a seed, not both")
+        if not (isinstance(step_duration_s, (int, float)) and math.isfinite(step_duration_s)
+                and step_duration_s > 0):
+            raise SimError(f"step_duration_s = {step_duration_s!r}: expected a positive number of seconds")
+        self.seed = seed if rng is None else None
+        self.map = map
+        self.geometry = geometry
+        self.step_duration_s = float(step_duration_s)
+        self.sim = PioneerSim(map, geometry=geometry, start=start, sonar=sonar, odometry=odometry,
+                              drive=drive, rng=rng if rng is not None else np.random.default_rng(seed or 0),
+                              gui=gui)
+        self._stalled = False
+        self._sonar = self.sim.fire_sonars()
+
+    def step(self, forward: float, rotate: float) -> None:
+        sim = self.sim
+        stall_before = sim.stall_time_s
+        sim.set_velocity(forward, rotate)
+        sim.advance(self.step_duration_s)
+        sim.set_velocity(0.0, 0.0)
+        sim.advance(sim.stopping_time_s)
+        while sim.moving:
+            sim.advance(sim.physics_dt_s)
+        # the ring fires one sonar at a time; a full fresh set takes this long
+        sim.advance(self.geometry.n_sonars * sim.sonar_model.fire_interval_s)
+        self._stalled = sim.stall_time_s > stall_before
+        self._sonar = sim.fire_sonars()
+
+    def sonar(self) -> np.ndarray:
+        return self._sonar.copy()
+
+    def odometry(self) -> Pose:
+        return self.sim.odometry()
+
+    @property
+    def stalled(self) -> bool:
+        """True when a wheel was blocked at any time during the last step."""
+        return self._stalled
+
+    @property
+    def time_s(self) -> float:
+        return self.sim.time_s
+
+    def true_pose(self) -> Pose:
+        return self.sim.true_pose()
+
+    def kidnap(self, pose: Pose) -> None:
+        self.sim.kidnap(pose)
+
+    def close(self) -> None:
+        if not self.sim.closed:
+            self.sim.set_velocity(0.0, 0.0)
+        self.sim.close()
+
+
+# -- sim: URLs ------------------------------------------------------------------------------
+
+_MODELS = {"sonar": SonarModel, "odometry": OdometryModel, "drive": DriveModel}
+
+
+def _model_params() -> dict[str, tuple[str, str, type]]:
+    """'sonar_sigma_m' -> ('sonar', 'sigma_m', float), for every field of every model."""
+    out = {}
+    for prefix, cls in _MODELS.items():
+        hints = typing.get_type_hints(cls)
+        for f in dataclasses.fields(cls):
+            out[f"{prefix}_{f.name}"] = (prefix, f.name, hints[f.name])
+    return out
+
+
+_PARAMS = _model_params()
+_TOP_PARAMS = ("seed", "step_duration_s", "start", "gui", "noise")
+
+
+def valid_params() -> list[str]:
+    """Every query parameter (and keyword argument) a ``sim:`` URL accepts."""
+    return [*_TOP_PARAMS, *_PARAMS]
+
+
+def _parse(name: str, text: str, kind) -> object:
+    optional = isinstance(kind, types.UnionType) and type(None) in kind.__args__
+    if optional:
+        if text.strip().lower() == "none":
+            return None
+        kind = next(k for k in kind.__args__ if k is not type(None))
+    if kind is bool:
+        value = text.strip().lower()
+        if value in ("1", "true", "yes", "on"):
+            return True
+        if value in ("0", "false", "no", "off"):
+            return False
+        raise ValueError("expected 1/0, true/false, yes/no or on/off")
+    try:
+        value = int(text) if kind is int else float(text)
+    except ValueError:
+        raise ValueError("expected an integer" if kind is int else "expected a number") from None
+    if not math.isfinite(value):
+        raise ValueError("expected a finite number")
+    return value
+
+
+def _parse_start(text) -> Pose:
+    if isinstance(text, Pose):
+        return text
+    parts = text.split(",") if isinstance(text, str) else list(text)
+    if len(parts) != 3:
+        raise ValueError("expected x,y,theta")
+    values = [float(v) for v in parts]
+    if not all(math.isfinite(v) for v in values):
+        raise ValueError("expected finite numbers")
+    return Pose(*values)
+
+
+def open_sim_url(url: str, **kwargs) -> SimRobot:
+    """``sim:WORLD`` or ``sim:PATH[?seed=N&step_duration_s=S&sonar_sigma_m=...]`` -> SimRobot.
+
+    WORLD is a built-in world's name, PATH a map file (.toml, .yaml, .map). Query parameters
+    (see ``valid_params()``): seed, step_duration_s, start=x,y,theta, gui=1, noise=off (ideal
+    sonars and perfect odometry before any other knob), and any field of SonarModel,
+    OdometryModel or DriveModel prefixed with sonar_, odometry_ or drive_ (specular_rad=none
+    turns specular loss off). Keyword arguments take the same names with Python values, plus
+    ``sonar``, ``odometry``, ``drive`` (whole models to start from), ``rng`` and ``geometry``.
+    A knob given both in the URL and as a keyword is refused.
+    """
+    scheme, rest = split_url(url)
+    body, query = split_query(rest)
+    if scheme != "sim":
+        raise RobotURLError(f"{url!r} is not a sim: URL")
+    if not body:
+        raise RobotURLError(f"{url!r} names no world; expected sim:WORLD or sim:PATH")
+    valid = valid_params()
+    objects = {"sonar", "odometry", "drive", "rng", "geometry"}
+    settings: dict[str, object] = {}
+    for name, text in query.items():
+        if name not in valid:
+            raise RobotURLError(f"{url!r}: unknown parameter '{name}'; valid: {', '.join(valid)}")
+        try:
+            if name == "start":
+                settings[name] = _parse_start(text)
+            elif name == "noise":
+                if text.strip().lower() not in ("on", "off"):
+                    raise ValueError("expected on or off")
+                settings[name] = text.strip().lower() == "on"
+            elif name in _PARAMS:
+                settings[name] = _parse(name, text, _PARAMS[name][2])
+            else:
+                settings[name] = _parse(name, text, {"seed": int, "step_duration_s": float, "gui": bool}[name])
+        except ValueError as exc:
+            raise RobotURLError(f"{url!r}: parameter {name}={text!r}: {exc}") from None
+    for name, value in kwargs.items():
+        if name not in valid and name not in objects:
+            raise RobotURLError(f"open_robot({url!r}): unknown keyword '{name}'; valid: "
+                                f"{', '.join([*valid, *sorted(objects)])}")
+        if name in settings:
+            raise RobotURLError(f"{url!r}: '{name}' given both in the URL ({query[name]}) and as a "
+                                f"keyword ({value!r})")
+        settings[name] = value
+    noise = settings.pop("noise", True)
+    models = {
+        "sonar": settings.pop("sonar", SonarModel() if noise else SonarModel.ideal()),
+        "odometry": settings.pop("odometry", OdometryModel() if noise else OdometryModel.perfect()),
+        "drive": settings.pop("drive", DriveModel()),
+    }
+    changes: dict[str, dict[str, object]] = {prefix: {} for prefix in _MODELS}
+    for name in [n for n in settings if n in _PARAMS]:
+        prefix, field, _ = _PARAMS[name]
+        changes[prefix][field] = settings.pop(name)
+    try:
+        for prefix, fields in changes.items():
+            if fields:
+                models[prefix] = dataclasses.replace(models[prefix], **fields)
+        if "start" in settings:
+            settings["start"] = _parse_start(settings["start"])
+    except (SimError, ValueError) as exc:
+        raise RobotURLError(f"{url!r}: {exc}") from None
+    return SimRobot(load_map(body), **models, **settings)
