@@ -103,7 +103,8 @@ class PioneerSim:
         p.setGravity(0.0, 0.0, 0.0, physicsClientId=cid)
         p.setPhysicsEngineParameter(fixedTimeStep=drive.physics_dt_s, numSubSteps=0, physicsClientId=cid)
         self.bodies = build_world(map, cid)
-        p.changeDynamics(self.bodies[0], -1, lateralFriction=drive.wall_friction, physicsClientId=cid)
+        for wall in self.bodies[:-1]:
+            p.changeDynamics(wall, -1, lateralFriction=drive.wall_friction, physicsClientId=cid)
         shape = p.createCollisionShape(p.GEOM_CYLINDER, radius=geometry.radius, height=_BODY_HEIGHT_M,
                                        physicsClientId=cid)
         visual = -1
