@@ -34,10 +34,11 @@ _STALL_FRACTION = 0.5  # a wheel making less than this share of its commanded mo
 class DriveModel:
     """The motor controller: limits, ramps and the body the physics moves.
 
-    accel_mps2, rot_accel_radps2: the command is ramped at these rates, up and down alike, so
-      a step that is longer than the ramp moves exactly speed x duration in all (what the ramp
-      loses starting it gains stopping). Quicker than ARIA's defaults (0.3 m/s^2, 100 deg/s^2)
-      so that short fixed-time steps are mostly cruise.
+    accel_mps2, rot_accel_radps2: the most the ramp changes each speed per second. Both ramp
+      together, in proportion, so a turn keeps its radius while it starts and stops; and up
+      and down alike, so a step longer than the ramp moves exactly speed x duration in all
+      (what the ramp loses starting it gains stopping). Quicker than ARIA's defaults
+      (0.3 m/s^2, 100 deg/s^2) so that short fixed-time steps are mostly cruise.
     max_forward_mps, max_rotate_radps: commands are clipped to these (ARIA's p3dx maxima).
     track_width_m: distance between the wheels, for wheel speeds.
     mass_kg: the body's mass. wall_friction: friction coefficient against walls; a robot
@@ -66,12 +67,6 @@ class DriveModel:
     def stopping_time_s(self, forward_mps: float, rotate_radps: float) -> float:
         """How long the ramp takes to bring these speeds to zero [s]."""
         return max(abs(forward_mps) / self.accel_mps2, abs(rotate_radps) / self.rot_accel_radps2)
-
-
-def _approach(value: float, target: float, step: float) -> float:
-    if value < target:
-        return min(target, value + step)
-    return max(target, value - step)
 
 
 class PioneerSim:
@@ -172,9 +167,15 @@ class PioneerSim:
 
     def _physics_step(self, h: float) -> None:
         d = self.drive
-        v0, w0 = self._ramped
-        v = _approach(v0, self._target[0], d.accel_mps2 * h)
-        w = _approach(w0, self._target[1], d.rot_accel_radps2 * h)
+        v, w = self._ramped
+        tv, tw = self._target
+        # both speeds ramp along one straight line in (v, w), the slower one setting the pace,
+        # so that the path keeps the commanded curvature while it speeds up and slows down
+        steps_left = max(abs(tv - v) / (d.accel_mps2 * h), abs(tw - w) / (d.rot_accel_radps2 * h))
+        if steps_left <= 1.0:
+            v, w = tv, tw
+        else:
+            v, w = v + (tv - v) / steps_left, w + (tw - w) / steps_left
         self._ramped = (v, w)
         if v == 0.0 and w == 0.0:
             # at rest nothing moves: skip the physics (a stopped robot costs no time)
