@@ -289,6 +289,13 @@ class PioneerSim:
                            f"{self.geometry.radius} m of clearance")
 
     @property
+    def client(self) -> int:
+        """The PyBullet physics client id of this simulation (for extra ray tests or debugging)."""
+        if self._client is None:
+            raise SimError("this PioneerSim is closed")
+        return self._client
+
+    @property
     def closed(self) -> bool:
         return self._client is None
 

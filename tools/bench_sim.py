@@ -1,0 +1,121 @@
+"""Benchmark: how much faster than real time the simulator runs, headless, for a wandering robot.
+
+Figures:
+- simrobot_realtime_x: simulated seconds per wall second for SimRobot in fixed-time steps
+  (drive, stop, wait for the ring, read it) in the tutorial world, wandering on its sonars.
+- pioneersim_realtime_x: the same for PioneerSim driven as the P2OS emulator drives it: 20 ms
+  advances, one sonar fired every 40 ms, never stopping.
+- moving_physics_step_us / bare_physics_step_us: wall time of one physics step of the moving
+  robot (ramp, velocity, contacts, odometry, stall check) against a bare pybullet
+  stepSimulation of the same scene with the robot at rest, measured in the same run.
+- sonar_ring_us: one fire_sonars() (8 sonars x 5 rays, one rayTestBatch).
+- large_map_build_s: building the scene of a 40 m ARIA map with 50,000 points (46k walls).
+"""
+
+from __future__ import annotations
+
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import pybullet as p
+
+from beliefbot.maps import Pose, load_aria_map, load_map
+from beliefbot.sim import PioneerSim, SimRobot, build_world
+
+from .bench_maps import write_large_aria_map
+
+
+def wander_command(sonar: np.ndarray, stalled: bool, rng: np.random.Generator) -> tuple[float, float]:
+    """A crude sonar wander for the benchmark: ahead unless something is near, then turn away."""
+    front = min(sonar[2:6])
+    if front < 0.7 or stalled:
+        return 0.0, 1.2 if sonar[0] + sonar[1] > sonar[6] + sonar[7] else -1.2
+    return 0.3, float(rng.normal(0.0, 0.2))
+
+
+def bench_simrobot(steps: int, seed: int) -> dict:
+    rng = np.random.default_rng(seed)
+    with SimRobot(load_map("tutorial"), seed=seed) as robot:
+        t0 = time.perf_counter()
+        stalls, travelled, last = 0, 0.0, robot.true_pose()
+        for _ in range(steps):
+            robot.step(*wander_command(robot.sonar(), robot.stalled, rng))
+            stalls += robot.stalled
+            travelled += robot.true_pose().distance_to(last)
+            last = robot.true_pose()
+        wall = time.perf_counter() - t0
+        return {"simrobot_realtime_x": robot.time_s / wall, "simrobot_steps": steps,
+                "simrobot_sim_s": robot.time_s, "simrobot_travelled_m": travelled,
+                "simrobot_stalled_steps": int(stalls)}
+
+
+def bench_pioneersim(sim_seconds: float, seed: int) -> dict:
+    rng = np.random.default_rng(seed)
+    with PioneerSim(load_map("tutorial"), rng=np.random.default_rng(seed)) as sim:
+        readings = sim.fire_sonars()
+        t0 = time.perf_counter()
+        ticks = int(sim_seconds / 0.02)
+        for k in range(ticks):
+            if k % 2 == 0:
+                i = (k // 2) % sim.geometry.n_sonars
+                readings[i] = sim.fire_sonar(i)
+            if k % 5 == 0:
+                sim.set_velocity(*wander_command(readings, sim.stalled, rng))
+            sim.advance(0.02)
+        wall = time.perf_counter() - t0
+        return {"pioneersim_realtime_x": sim.time_s / wall, "pioneersim_sim_s": sim.time_s}
+
+
+def bench_steps(n: int, seed: int) -> dict:
+    world = load_map("tutorial")
+    with PioneerSim(world, start=Pose(1.25, 1.25, 0.0), rng=np.random.default_rng(seed)) as sim:
+        sim.set_velocity(0.2, 0.3)              # circles in the open: every step moves
+        sim.advance(1.0)
+        t0 = time.perf_counter()
+        sim.advance(n * sim.physics_dt_s)
+        moving = (time.perf_counter() - t0) / n
+        t0 = time.perf_counter()
+        for _ in range(1000):
+            sim.fire_sonars()
+        ring = (time.perf_counter() - t0) / 1000
+        # the same scene and body, at rest, stepped bare
+        cid = sim.client
+        p.resetBaseVelocity(sim.body, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], physicsClientId=cid)
+        t0 = time.perf_counter()
+        for _ in range(n):
+            p.stepSimulation(physicsClientId=cid)
+        bare = (time.perf_counter() - t0) / n
+    return {"moving_physics_step_us": moving * 1e6, "bare_physics_step_us": bare * 1e6,
+            "physics_overhead_ratio": moving / bare, "sonar_ring_us": ring * 1e6}
+
+
+def bench_build() -> dict:
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "large.map"
+        write_large_aria_map(path)
+        world = load_aria_map(path)
+    cid = p.connect(p.DIRECT)
+    try:
+        t0 = time.perf_counter()
+        bodies = build_world(world, cid)
+        built = time.perf_counter() - t0
+    finally:
+        p.disconnect(physicsClientId=cid)
+    return {"large_map_walls": int(len(world.walls)), "large_map_bodies": len(bodies),
+            "large_map_build_s": built}
+
+
+def run(args) -> dict:
+    repeat = args.repeat or 1
+    figures: dict = {}
+    for r in range(repeat):
+        current = {**bench_simrobot(400, seed=r), **bench_pioneersim(120.0, seed=r), **bench_steps(5000, seed=r),
+                   **bench_build()}
+        # keep the best of the repeats: the machine is shared, slow runs are other people's
+        for key, value in current.items():
+            better = key not in figures or (value > figures[key] if key.endswith("_x") else value < figures[key])
+            if better or not isinstance(value, float):
+                figures[key] = value
+    return figures
