@@ -158,12 +158,19 @@ class PioneerSim:
         dt_s = float(dt_s)
         if not (math.isfinite(dt_s) and dt_s >= 0):
             raise SimError(f"advance({dt_s!r}): expected a duration >= 0 s")
+        if self._client is None:
+            raise SimError("this PioneerSim is closed")
         self._time_s += dt_s
         h = self.drive.physics_dt_s
         n = math.floor(self._time_s / h + 1e-9) - self._steps
+        self._steps += n
+        if self._ramped == (0.0, 0.0) and self._target == (0.0, 0.0):
+            # standing still: nothing moves, so no physics to run (waiting costs no time)
+            self._measured = (0.0, 0.0)
+            self._stalled = (False, False)
+            return
         for _ in range(n):
             self._physics_step(h)
-        self._steps += n
 
     def _physics_step(self, h: float) -> None:
         d = self.drive
@@ -178,7 +185,6 @@ class PioneerSim:
             v, w = v + (tv - v) / steps_left, w + (tw - w) / steps_left
         self._ramped = (v, w)
         if v == 0.0 and w == 0.0:
-            # at rest nothing moves: skip the physics (a stopped robot costs no time)
             self._measured = (0.0, 0.0)
             self._stalled = (False, False)
             return
@@ -266,6 +272,8 @@ class PioneerSim:
         return self._fire(np.arange(self.geometry.n_sonars))
 
     def _fire(self, which: np.ndarray) -> np.ndarray:
+        if self._client is None:
+            raise SimError("this PioneerSim is closed")
         origin, end, direction = self._ring.rays(self._x, self._y, self._theta, which)
         hits = p.rayTestBatch(origin, end, collisionFilterMask=WORLD, physicsClientId=self._client)
         return self._ring.readings(hits, direction, self.rng)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import time
 import types
 import typing
 
@@ -31,7 +32,8 @@ class SimRobot(Robot):
     frame, along the arc) whenever the step is longer than the ramp (speed / acceleration).
 
     Randomness: ``rng``, else ``numpy.random.default_rng(seed)`` (seed 0 when neither is given).
-    Same seed, same commands: the same readings, bit for bit.
+    Same seed, same commands: the same readings, bit for bit. Headless it runs as fast as it
+    can; with ``gui`` (a PyBullet window, for someone at a desk) each step keeps to real time.
     """
 
     def __init__(self, map: Map, *, rng: np.random.Generator | None = None, seed: int | None = None,
@@ -41,16 +43,23 @@ class SimRobot(Robot):
                  gui: bool = False):
         if rng is not None and seed is not None:
             raise SimError("give SimRobot an rng or a seed, not both")
+        if rng is None:
+            seed = 0 if seed is None else seed
+            if not (isinstance(seed, (int, np.integer)) and not isinstance(seed, bool) and seed >= 0):
+                raise SimError(f"seed = {seed!r}: expected an integer >= 0")
+            rng = np.random.default_rng(seed)
         if not (isinstance(step_duration_s, (int, float)) and math.isfinite(step_duration_s)
                 and step_duration_s > 0):
             raise SimError(f"step_duration_s = {step_duration_s!r}: expected a positive number of seconds")
-        self.seed = seed if rng is None else None
+        #: the seed the rng came from (for run logs); None when an rng was handed in
+        self.seed = None if seed is None else int(seed)
         self.map = map
         self.geometry = geometry
         self.step_duration_s = float(step_duration_s)
         self.sim = PioneerSim(map, geometry=geometry, start=start, sonar=sonar, odometry=odometry,
-                              drive=drive, rng=rng if rng is not None else np.random.default_rng(seed or 0),
-                              gui=gui)
+                              drive=drive, rng=rng, gui=gui)
+        self._gui = gui
+        self._opened_s = time.monotonic()
         self._stalled = False
         self._sonar = self.sim.fire_sonars()
 
@@ -67,6 +76,9 @@ class SimRobot(Robot):
         sim.advance(self.geometry.n_sonars * sim.sonar_model.fire_interval_s)
         self._stalled = sim.stall_time_s > stall_before
         self._sonar = sim.fire_sonars()
+        if self._gui:
+            # someone is watching: keep to real time (headless runs go as fast as they can)
+            time.sleep(max(0.0, sim.time_s - (time.monotonic() - self._opened_s)))
 
     def sonar(self) -> np.ndarray:
         return self._sonar.copy()

@@ -157,9 +157,8 @@ def test_kidnap_moves_the_robot_and_not_its_odometry():
     (Pose(3.45, 2.5, 0.0), "0.050 m from a wall"),
 ])
 def test_kidnap_into_a_wall_is_refused(pose, match):
-    with make() as sim:
-        with pytest.raises(SimError, match=match):
-            sim.kidnap(pose)
+    with make() as sim, pytest.raises(SimError, match=match):
+        sim.kidnap(pose)
     with pytest.raises(SimError, match=f"start .*{match}"):
         make(start=pose)
 
@@ -192,7 +191,7 @@ def test_same_seed_same_run_in_one_process():
             out.append(np.r_[sim.fire_sonars(), sim.odometry().to_array(), sim.true_pose().to_array()])
         return np.array(out)
 
-    noisy = dict(sonar=SonarModel.realistic(), odometry=OdometryModel())
+    noisy = {"sonar": SonarModel.realistic(), "odometry": OdometryModel()}
     a, b, c = make(seed=7, **noisy), make(seed=7, **noisy), make(seed=8, **noisy)
     try:
         ra, rb, rc = run(a), run(b), run(c)
@@ -213,3 +212,7 @@ def test_bad_arguments():
         PioneerSim(ROOM, rng=3)
     sim.close()                                   # twice is fine
     assert sim.closed
+    with pytest.raises(SimError, match="closed"):
+        sim.advance(0.1)
+    with pytest.raises(SimError, match="closed"):
+        sim.fire_sonars()

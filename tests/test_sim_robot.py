@@ -150,6 +150,10 @@ def test_bad_constructor_arguments():
         SimRobot(HALL, rng=np.random.default_rng(0), seed=1)
     with pytest.raises(SimError, match="step_duration_s = 0"):
         SimRobot(HALL, step_duration_s=0)
+    with pytest.raises(SimError, match="seed = -1: expected an integer >= 0"):
+        SimRobot(HALL, seed=-1)
+    with SimRobot(HALL) as robot:
+        assert robot.seed == 0
 
 
 def test_close_is_idempotent_and_stops():

@@ -103,7 +103,7 @@ def bench_build() -> dict:
         built = time.perf_counter() - t0
     finally:
         p.disconnect(physicsClientId=cid)
-    return {"large_map_walls": int(len(world.walls)), "large_map_bodies": len(bodies),
+    return {"large_map_walls": len(world.walls), "large_map_bodies": len(bodies),
             "large_map_build_s": built}
 
 
