@@ -5,8 +5,8 @@ by, so every pose the simulator reaches is one the configuration space calls fre
 floats just above the floor. Each physics step the drive sets its velocity from the ramped
 command, PyBullet resolves the contacts with the walls, and the motion that results is what
 the wheels, and so the odometry, report. Heading follows the wheels: a round body can always
-turn in place. Driving into a wall stops it (``stalled``) or, at a glancing angle, lets it
-scrape along against the wall's friction.
+turn in place. Driving into a wall stops it; at an angle it scrapes along the wall. A wheel
+making less than half its commanded motion counts as stalled.
 """
 
 from __future__ import annotations
@@ -41,8 +41,9 @@ class DriveModel:
       (0.3 m/s^2, 100 deg/s^2) so that short fixed-time steps are mostly cruise.
     max_forward_mps, max_rotate_radps: commands are clipped to these (ARIA's p3dx maxima).
     track_width_m: distance between the wheels, for wheel speeds.
-    mass_kg: the body's mass. wall_friction: friction coefficient against walls; a robot
-      meeting a wall less than atan(wall_friction) from head-on stops there.
+    mass_kg: the body's mass. wall_friction: friction coefficient against walls. A robot
+      pushing into a wall at an angle scrapes along it (about two thirds as fast as without
+      friction, at the default); the wheels see only the forward part of that motion.
     physics_dt_s: the physics step; ``advance`` runs whole steps.
     """
 
@@ -114,8 +115,9 @@ class PioneerSim:
         self.body = p.createMultiBody(drive.mass_kg, shape, visual, [start.x, start.y, _BODY_Z_M],
                                       [0.0, 0.0, math.sin(start.theta / 2), math.cos(start.theta / 2)],
                                       useMaximalCoordinates=True, physicsClientId=cid)
-        p.changeDynamics(self.body, -1, linearDamping=0.0, angularDamping=0.0,
-                         lateralFriction=drive.wall_friction, physicsClientId=cid)
+        # Bullet multiplies the two bodies' coefficients: the walls carry it, the robot has 1
+        p.changeDynamics(self.body, -1, linearDamping=0.0, angularDamping=0.0, lateralFriction=1.0,
+                         physicsClientId=cid)
         p.setCollisionFilterGroupMask(self.body, -1, ROBOT, WORLD, physicsClientId=cid)
         self._ring = SonarRing(geometry, sonar)
         self._odometer = Odometer(odometry, rng)
@@ -282,11 +284,12 @@ class PioneerSim:
 
     def kidnap(self, pose: Pose) -> None:
         """Teleport the robot to ``pose`` (map frame); odometry knows nothing of it."""
+        client = self.client
         self._check_pose(pose, "kidnap pose")
         self._x, self._y, self._theta = pose.x, pose.y, pose.theta
         p.resetBasePositionAndOrientation(self.body, [pose.x, pose.y, _BODY_Z_M],
                                           [0.0, 0.0, math.sin(pose.theta / 2), math.cos(pose.theta / 2)],
-                                          physicsClientId=self._client)
+                                          physicsClientId=client)
 
     def _check_pose(self, pose: Pose, what: str) -> None:
         point = np.array([[pose.x, pose.y]])

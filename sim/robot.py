@@ -123,7 +123,7 @@ def _model_params() -> dict[str, tuple[str, str, type]]:
 
 
 _PARAMS = _model_params()
-_TOP_PARAMS = ("seed", "step_duration_s", "start", "gui", "noise")
+_TOP_PARAMS = {"seed": int, "step_duration_s": float, "start": Pose, "gui": bool, "noise": bool}
 
 
 def valid_params() -> list[str]:
@@ -131,19 +131,24 @@ def valid_params() -> list[str]:
     return [*_TOP_PARAMS, *_PARAMS]
 
 
-def _parse(name: str, text: str, kind) -> object:
-    optional = isinstance(kind, types.UnionType) and type(None) in kind.__args__
-    if optional:
-        if text.strip().lower() == "none":
+def _parse(name: str, text: str) -> object:
+    """A query parameter's value from its text, by the type of the knob it sets."""
+    kind = _PARAMS[name][2] if name in _PARAMS else _TOP_PARAMS[name]
+    word = text.strip().lower()
+    if isinstance(kind, types.UnionType) and type(None) in kind.__args__:
+        if word == "none":
             return None
         kind = next(k for k in kind.__args__ if k is not type(None))
+    if name == "noise":
+        if word not in ("on", "off"):
+            raise ValueError("expected on or off")
+        return word == "on"
     if kind is bool:
-        value = text.strip().lower()
-        if value in ("1", "true", "yes", "on"):
-            return True
-        if value in ("0", "false", "no", "off"):
-            return False
-        raise ValueError("expected 1/0, true/false, yes/no or on/off")
+        if word not in ("1", "true", "yes", "on", "0", "false", "no", "off"):
+            raise ValueError("expected 1/0, true/false, yes/no or on/off")
+        return word in ("1", "true", "yes", "on")
+    if kind is Pose:
+        return _parse_start(text)
     try:
         value = int(text) if kind is int else float(text)
     except ValueError:
@@ -153,16 +158,18 @@ def _parse(name: str, text: str, kind) -> object:
     return value
 
 
-def _parse_start(text) -> Pose:
-    if isinstance(text, Pose):
-        return text
-    parts = text.split(",") if isinstance(text, str) else list(text)
-    if len(parts) != 3:
-        raise ValueError("expected x,y,theta")
-    values = [float(v) for v in parts]
-    if not all(math.isfinite(v) for v in values):
-        raise ValueError("expected finite numbers")
-    return Pose(*values)
+def _parse_start(value) -> Pose:
+    """A start pose from a Pose, a sequence of three numbers or the text 'x,y,theta'."""
+    if isinstance(value, Pose):
+        return value
+    parts = value.split(",") if isinstance(value, str) else list(value)
+    try:
+        numbers = [float(v) for v in parts]
+    except (TypeError, ValueError):
+        numbers = []
+    if len(numbers) != 3 or not all(math.isfinite(v) for v in numbers):
+        raise ValueError("expected x,y,theta: three finite numbers")
+    return Pose(*numbers)
 
 
 def open_sim_url(url: str, **kwargs) -> SimRobot:
@@ -189,16 +196,7 @@ def open_sim_url(url: str, **kwargs) -> SimRobot:
         if name not in valid:
             raise RobotURLError(f"{url!r}: unknown parameter '{name}'; valid: {', '.join(valid)}")
         try:
-            if name == "start":
-                settings[name] = _parse_start(text)
-            elif name == "noise":
-                if text.strip().lower() not in ("on", "off"):
-                    raise ValueError("expected on or off")
-                settings[name] = text.strip().lower() == "on"
-            elif name in _PARAMS:
-                settings[name] = _parse(name, text, _PARAMS[name][2])
-            else:
-                settings[name] = _parse(name, text, {"seed": int, "step_duration_s": float, "gui": bool}[name])
+            settings[name] = _parse(name, text)
         except ValueError as exc:
             raise RobotURLError(f"{url!r}: parameter {name}={text!r}: {exc}") from None
     for name, value in kwargs.items():

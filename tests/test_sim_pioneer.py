@@ -78,7 +78,7 @@ def test_at_speed_it_stops_at_a_zero_thickness_wall():
 
 
 def test_at_a_glancing_angle_it_scrapes_along_the_wall():
-    # 60 degrees off the wall's normal is past the friction cone (atan 1 = 45 degrees)
+    # 60 degrees off the wall's normal: the wall takes the normal part of the motion only
     with make(start=Pose(4.5, 1.0, math.radians(60.0))) as sim:
         sim.set_velocity(0.3, 0.0)
         sim.advance(2.0)                          # it reaches the wall after 0.25 / 0.15 = 1.7 s
