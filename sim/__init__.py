@@ -7,5 +7,5 @@ from .robot import SimRobot, open_sim_url
 from .sonar import SonarModel
 from .world import build_world
 
-__all__ = ["DriveModel", "OdometryModel", "PioneerSim", "SimError", "SimRobot", "SonarModel", "build_world",
-           "open_sim_url"]
+__all__ = ["DriveModel", "OdometryModel", "PioneerSim", "SimError", "SimRobot", "SonarModel",
+           "build_world", "open_sim_url"]

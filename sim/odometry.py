@@ -19,7 +19,8 @@ class OdometryModel:
     The encoders see the wheels' motion: the body's forward distance d and rotation a in each
     physics step (sliding sideways along a wall is not seen). Odometry then integrates
 
-        d_odo = distance_scale * d + N(0, sigma_distance_per_m**2 * |d| + sigma_distance_per_rad**2 * |a|)
+        d_odo = distance_scale * d
+                + N(0, sigma_distance_per_m**2 * |d| + sigma_distance_per_rad**2 * |a|)
         a_odo = rotation_scale * a + heading_drift_per_m * d
                 + N(0, sigma_rotation_per_rad**2 * |a| + sigma_rotation_per_m**2 * |d|)
 
@@ -90,8 +91,10 @@ class Odometer:
         if m.noisy:
             ad, aa = abs(distance_m), abs(rotation_rad)
             nd, na = self.rng.standard_normal(2)
-            d += nd * math.sqrt(m.sigma_distance_per_m ** 2 * ad + m.sigma_distance_per_rad ** 2 * aa)
-            a += na * math.sqrt(m.sigma_rotation_per_rad ** 2 * aa + m.sigma_rotation_per_m ** 2 * ad)
+            sd = math.sqrt(m.sigma_distance_per_m ** 2 * ad + m.sigma_distance_per_rad ** 2 * aa)
+            sa = math.sqrt(m.sigma_rotation_per_rad ** 2 * aa + m.sigma_rotation_per_m ** 2 * ad)
+            d += nd * sd
+            a += na * sa
         mid = self.theta + a / 2
         self.x += d * math.cos(mid)
         self.y += d * math.sin(mid)

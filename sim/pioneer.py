@@ -79,9 +79,10 @@ class PioneerSim:
     clock by less than one step.
     """
 
-    def __init__(self, map: Map, *, geometry: RobotGeometry = PIONEER_3DX, start: Pose | None = None,
-                 sonar: SonarModel = SonarModel(), odometry: OdometryModel = OdometryModel(),
-                 drive: DriveModel = DriveModel(), rng: np.random.Generator, gui: bool = False):
+    def __init__(self, map: Map, *, geometry: RobotGeometry = PIONEER_3DX,
+                 start: Pose | None = None, sonar: SonarModel = SonarModel(),
+                 odometry: OdometryModel = OdometryModel(), drive: DriveModel = DriveModel(),
+                 rng: np.random.Generator, gui: bool = False):
         if not isinstance(rng, np.random.Generator):
             raise SimError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
         self.map = map
@@ -97,24 +98,27 @@ class PioneerSim:
             raise SimError("cannot start a PyBullet GUI here (no display?); run without gui")
         self._client = cid
         p.setGravity(0.0, 0.0, 0.0, physicsClientId=cid)
-        p.setPhysicsEngineParameter(fixedTimeStep=drive.physics_dt_s, numSubSteps=0, physicsClientId=cid)
+        p.setPhysicsEngineParameter(fixedTimeStep=drive.physics_dt_s, numSubSteps=0,
+                                    physicsClientId=cid)
         self.bodies = build_world(map, cid)
         for wall in self.bodies[:-1]:
             p.changeDynamics(wall, -1, lateralFriction=drive.wall_friction, physicsClientId=cid)
-        shape = p.createCollisionShape(p.GEOM_CYLINDER, radius=geometry.radius, height=_BODY_HEIGHT_M,
-                                       physicsClientId=cid)
+        shape = p.createCollisionShape(p.GEOM_CYLINDER, radius=geometry.radius,
+                                       height=_BODY_HEIGHT_M, physicsClientId=cid)
         visual = -1
         if gui:
             # the reference's footprint, 0.511 x 0.425 m, 0.21 m of it ahead of the axle
-            visual = p.createVisualShape(p.GEOM_BOX, halfExtents=[0.2555, 0.2125, _BODY_HEIGHT_M / 2],
+            visual = p.createVisualShape(p.GEOM_BOX,
+                                         halfExtents=[0.2555, 0.2125, _BODY_HEIGHT_M / 2],
                                          visualFramePosition=[0.21 - 0.2555, 0.0, 0.0],
                                          rgbaColor=[0.8, 0.1, 0.1, 1.0], physicsClientId=cid)
             xmin, ymin, xmax, ymax = map.bounds
-            p.resetDebugVisualizerCamera(max(map.width, map.height), 0.0, -89.0,
-                                         [(xmin + xmax) / 2, (ymin + ymax) / 2, 0.0], physicsClientId=cid)
+            centre = [(xmin + xmax) / 2, (ymin + ymax) / 2, 0.0]
+            p.resetDebugVisualizerCamera(max(map.width, map.height), 0.0, -89.0, centre,
+                                         physicsClientId=cid)
         self.body = p.createMultiBody(drive.mass_kg, shape, visual, [start.x, start.y, _BODY_Z_M],
-                                      [0.0, 0.0, math.sin(start.theta / 2), math.cos(start.theta / 2)],
-                                      useMaximalCoordinates=True, physicsClientId=cid)
+                                      _yaw_quaternion(start.theta), useMaximalCoordinates=True,
+                                      physicsClientId=cid)
         # Bullet multiplies the two bodies' coefficients: the walls carry it, the robot has 1
         p.changeDynamics(self.body, -1, linearDamping=0.0, angularDamping=0.0, lateralFriction=1.0,
                          physicsClientId=cid)
@@ -152,7 +156,7 @@ class PioneerSim:
 
     @property
     def stopping_time_s(self) -> float:
-        """How long the drive takes to stop from what it drives now [s] (after set_velocity(0, 0))."""
+        """How long the drive takes to stop from its present speeds after set_velocity(0, 0) [s]."""
         return self.drive.stopping_time_s(*self._ramped)
 
     def advance(self, dt_s: float) -> None:
@@ -194,13 +198,13 @@ class PioneerSim:
         x0, y0, theta0 = self._x, self._y, self._theta
         mid = theta0 + w * h / 2
         cos_mid, sin_mid = math.cos(mid), math.sin(mid)
-        p.resetBaseVelocity(body, [v * cos_mid, v * sin_mid, 0.0], [0.0, 0.0, 0.0], physicsClientId=cid)
+        p.resetBaseVelocity(body, [v * cos_mid, v * sin_mid, 0.0], [0.0, 0.0, 0.0],
+                            physicsClientId=cid)
         p.stepSimulation(physicsClientId=cid)
         (x1, y1, _), _ = p.getBasePositionAndOrientation(body, physicsClientId=cid)
         theta1 = theta0 + w * h
         # the physics may only move the body in the plane; heading is the wheels' business
-        p.resetBasePositionAndOrientation(body, [x1, y1, _BODY_Z_M],
-                                          [0.0, 0.0, math.sin(theta1 / 2), math.cos(theta1 / 2)],
+        p.resetBasePositionAndOrientation(body, [x1, y1, _BODY_Z_M], _yaw_quaternion(theta1),
                                           physicsClientId=cid)
         self._x, self._y, self._theta = x1, y1, math.remainder(theta1, 2 * math.pi)
         forward = (x1 - x0) * cos_mid + (y1 - y0) * sin_mid
@@ -288,14 +292,14 @@ class PioneerSim:
         self._check_pose(pose, "kidnap pose")
         self._x, self._y, self._theta = pose.x, pose.y, pose.theta
         p.resetBasePositionAndOrientation(self.body, [pose.x, pose.y, _BODY_Z_M],
-                                          [0.0, 0.0, math.sin(pose.theta / 2), math.cos(pose.theta / 2)],
-                                          physicsClientId=client)
+                                          _yaw_quaternion(pose.theta), physicsClientId=client)
 
     def _check_pose(self, pose: Pose, what: str) -> None:
         point = np.array([[pose.x, pose.y]])
         clearance = float(self.map.clearance(point)[0])
         if clearance < self.geometry.radius - 1e-9:
-            where = "inside an obstacle or outside the map" if clearance == 0.0 else f"{clearance:.3f} m from a wall"
+            where = (f"{clearance:.3f} m from a wall" if clearance > 0.0
+                     else "inside an obstacle or outside the map")
             raise SimError(f"{what} {pose} in map '{self.map.name}' is {where}; the robot needs "
                            f"{self.geometry.radius} m of clearance")
 
@@ -321,6 +325,10 @@ class PioneerSim:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def _yaw_quaternion(theta: float) -> list[float]:
+    return [0.0, 0.0, math.sin(theta / 2), math.cos(theta / 2)]
 
 
 def _wheel_stalled(commanded_mps: float, actual_mps: float) -> bool:

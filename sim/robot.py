@@ -45,12 +45,13 @@ class SimRobot(Robot):
             raise SimError("give SimRobot an rng or a seed, not both")
         if rng is None:
             seed = 0 if seed is None else seed
-            if not (isinstance(seed, (int, np.integer)) and not isinstance(seed, bool) and seed >= 0):
+            if isinstance(seed, bool) or not (isinstance(seed, (int, np.integer)) and seed >= 0):
                 raise SimError(f"seed = {seed!r}: expected an integer >= 0")
             rng = np.random.default_rng(seed)
         if not (isinstance(step_duration_s, (int, float)) and math.isfinite(step_duration_s)
                 and step_duration_s > 0):
-            raise SimError(f"step_duration_s = {step_duration_s!r}: expected a positive number of seconds")
+            raise SimError(f"step_duration_s = {step_duration_s!r}: expected a positive number "
+                           "of seconds")
         #: the seed the rng came from (for run logs); None when an rng was handed in
         self.seed = None if seed is None else int(seed)
         self.map = map

@@ -43,8 +43,7 @@ class SonarModel:
     def __post_init__(self) -> None:
         checks = [
             ("beam_width_rad", 0.0 <= self.beam_width_rad < math.pi, "in [0, pi)"),
-            ("rays", isinstance(self.rays, int) and not isinstance(self.rays, bool) and self.rays >= 1,
-             "an integer >= 1"),
+            ("rays", type(self.rays) is int and self.rays >= 1, "an integer >= 1"),
             ("sigma_m", self.sigma_m >= 0.0, ">= 0"),
             ("specular_rad", self.specular_rad is None or 0.0 < self.specular_rad <= math.pi / 2,
              "in (0, pi/2] or None"),
@@ -93,7 +92,8 @@ class SonarRing:
         self.local[..., 1] = mounts[:, None, 1]
         self.local[..., 2] = mounts[:, None, 2] + offsets[None, :]
 
-    def rays(self, x: float, y: float, theta: float, which: np.ndarray) -> tuple[list, list, np.ndarray]:
+    def rays(self, x: float, y: float, theta: float,
+             which: np.ndarray) -> tuple[list, list, np.ndarray]:
         """The rays of sonars ``which`` (index array) from robot pose (x, y, theta).
 
         Returns (from, to, directions): lists of [x, y, z] for rayTestBatch, and the unit

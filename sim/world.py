@@ -2,9 +2,10 @@
 
 The scene is built from ``Map.walls``, the segments a ray can hit (bounds, box edges, thin
 walls; a raster map's occupied/free borders), each one a vertical rectangle of two
-triangles from the floor to the wall height. A ray meets a triangle exactly (to 1e-15 m),
-where Bullet's ray test against a box misses corners by up to a box's size; and a
-zero-thickness wall stays zero-thick. Boxes are therefore hollow: nothing may stand inside
+triangles from the floor to the wall height. A ray meets a triangle exactly (to 1e-15 m);
+Bullet's ray test against a box shape is not exact near its edges (a few rays in a hundred
+off by centimetres to tens of centimetres, in our measurements), and a zero-thickness wall
+stays zero-thick. Boxes are therefore hollow: nothing may stand inside
 one, which the simulator checks wherever it places the robot.
 """
 

@@ -1,16 +1,17 @@
-"""A slow, obvious ray caster over a Map's wall segments: the reference the simulator's rays meet."""
+"""A slow, obvious ray caster over wall segments: the reference the simulator's rays must meet."""
 
 import numpy as np
 
 
-def cast(walls: np.ndarray, origins: np.ndarray, headings: np.ndarray, max_range: float) -> np.ndarray:
+def cast(walls: np.ndarray, origins: np.ndarray, headings: np.ndarray,
+         max_range: float) -> np.ndarray:
     """Distance along each ray to the nearest wall segment, or inf beyond max_range.
 
     walls (W, 4); origins (N, 2) metres; headings (N,) radians. Loops over walls, solving the
     2x2 system origin + t * dir = a + u * (b - a) for each.
     """
     out = np.full(len(origins), np.inf)
-    for i, ((ox, oy), th) in enumerate(zip(origins, headings)):
+    for i, ((ox, oy), th) in enumerate(zip(origins, headings, strict=True)):
         dx, dy = np.cos(th), np.sin(th)
         for ax, ay, bx, by in walls:
             ex, ey = bx - ax, by - ay

@@ -35,7 +35,8 @@ def test_systematic_errors_by_hand():
     odo = Odometer(OdometryModel(1.0, 1.0, 0.01, 0.0, 0.0, 0.0, 0.0), np.random.default_rng(0))
     drive(odo, distance=2.0, pieces=1000)
     k = 0.01
-    assert_allclose(odo.pose().to_list(), [math.sin(2 * k) / k, (1 - math.cos(2 * k)) / k, 2 * k], atol=1e-9)
+    arc = [math.sin(2 * k) / k, (1 - math.cos(2 * k)) / k, 2 * k]
+    assert_allclose(odo.pose().to_list(), arc, atol=1e-9)
 
 
 @pytest.mark.parametrize("pieces", [5, 40])
@@ -57,7 +58,8 @@ def test_random_errors_grow_with_the_square_root_whatever_the_step(pieces):
 
 
 def test_coupling_driving_turns_and_turning_drives():
-    model = OdometryModel(1.0, 1.0, 0.0, 0.0, 0.0, sigma_rotation_per_m=0.03, sigma_distance_per_rad=0.02)
+    model = OdometryModel(1.0, 1.0, 0.0, 0.0, 0.0, sigma_rotation_per_m=0.03,
+                          sigma_distance_per_rad=0.02)
     rng = np.random.default_rng(4)
     headings, shifts = [], []
     for _ in range(1500):

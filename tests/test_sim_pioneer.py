@@ -14,15 +14,18 @@ ROOM = Map(name="room", bounds=(0.0, 0.0, 5.0, 3.0), start=Pose(1.5, 1.0, 0.0),
 COS10 = math.cos(math.radians(10.0))
 
 
-def make(start=None, sonar=SonarModel.ideal(), odometry=OdometryModel.perfect(), seed=0, world=ROOM, **kw):
-    return PioneerSim(world, start=start, sonar=sonar, odometry=odometry, rng=np.random.default_rng(seed), **kw)
+def make(start=None, sonar=None, odometry=None, seed=0, world=ROOM, **kw):
+    """A PioneerSim in ``world``, with ideal sonars and perfect odometry unless told otherwise."""
+    return PioneerSim(world, start=start, sonar=sonar or SonarModel.ideal(),
+                      odometry=odometry or OdometryModel.perfect(),
+                      rng=np.random.default_rng(seed), **kw)
 
 
 def reference_ranges(world, pose):
     """Centre-ray ranges by the brute-force caster, clipped as a sonar reads them."""
     mounts = [pose @ m for m in PIONEER_3DX.sonars]
-    got = cast(world.walls, np.array([[m.x, m.y] for m in mounts]), np.array([m.theta for m in mounts]),
-               PIONEER_3DX.max_range)
+    origins = np.array([[m.x, m.y] for m in mounts])
+    got = cast(world.walls, origins, np.array([m.theta for m in mounts]), PIONEER_3DX.max_range)
     return np.clip(np.where(np.isfinite(got), got, PIONEER_3DX.max_range), PIONEER_3DX.min_range,
                    PIONEER_3DX.max_range)
 
@@ -42,14 +45,15 @@ def test_the_cone_returns_its_nearest_ray():
     with make(start=Pose(2.0, 1.5, 0.0), sonar=SonarModel(beam_width_rad=math.radians(15), rays=5,
                                                           sigma_m=0.0)) as sim:
         # sonar 3 (10 deg) has a ray at 10 - 7.5 = 2.5 deg off the wall's normal
-        assert sim.fire_sonar(3) == pytest.approx((5.0 - 2.0 - 0.166) / math.cos(math.radians(2.5)), abs=1e-9)
+        hand = (5.0 - 2.0 - 0.166) / math.cos(math.radians(2.5))
+        assert sim.fire_sonar(3) == pytest.approx(hand, abs=1e-9)
 
 
 def test_driving_at_a_wall_readings_shrink_by_the_distance_moved_then_it_stalls():
     with make(start=Pose(3.5, 1.0, 0.0)) as sim:
         sim.set_velocity(0.3, 0.0)
         xs, fronts, stalls = [], [], []
-        for _ in range(60):                     # 6 s at 0.3 m/s: 1.8 m, well past the wall 1.25 m away
+        for _ in range(60):                     # 6 s at 0.3 m/s: 1.8 m, past the wall 1.25 m away
             sim.advance(0.1)
             xs.append(sim.true_pose().x)
             fronts.append(sim.fire_sonars()[[3, 4]])
@@ -106,7 +110,8 @@ def test_rotating_by_a_quarter_turn_turns_the_readings():
 
 
 def test_the_ramp_and_measured_velocities_by_hand():
-    with make(start=Pose(0.5, 1.5, 0.0), drive=DriveModel(accel_mps2=1.0, physics_dt_s=0.01)) as sim:
+    drive = DriveModel(accel_mps2=1.0, physics_dt_s=0.01)
+    with make(start=Pose(0.5, 1.5, 0.0), drive=drive) as sim:
         sim.set_velocity(0.3, 0.0)
         for dt in [0.01, 0.04, 0.025, 0.025] * 10:  # 1 s in the emulator's uneven increments
             sim.advance(dt)
@@ -125,7 +130,8 @@ def test_the_ramp_and_measured_velocities_by_hand():
 
 def test_commands_are_clipped_to_the_drive_limits():
     drive = DriveModel()
-    with make(start=Pose(0.5, 1.5, 0.0), world=Map(name="hall", bounds=(0, 0, 20, 3), start=Pose(0.5, 1.5, 0))) as sim:
+    hall = Map(name="hall", bounds=(0, 0, 20, 3), start=Pose(0.5, 1.5, 0))
+    with make(world=hall) as sim:
         sim.set_velocity(5.0, 0.0)
         sim.advance(3.0)
         assert sim.velocity()[0] == pytest.approx(drive.max_forward_mps)
@@ -171,8 +177,8 @@ def test_odometry_follows_the_wheels_and_resets():
         sim.advance(1.0)
         truth = sim.true_pose()
         # perfect odometry: the true motion, in the frame the robot started in
-        assert_allclose(sim.odometry().to_array(), truth.relative_to(Pose(1.0, 1.0, math.pi / 2)).to_array(),
-                        atol=1e-9)
+        moved = truth.relative_to(Pose(1.0, 1.0, math.pi / 2))
+        assert_allclose(sim.odometry().to_array(), moved.to_array(), atol=1e-9)
         sim.reset_odometry()
         assert sim.odometry() == Pose(0.0, 0.0, 0.0)
         sim.set_velocity(0.0, 1.0)
@@ -188,7 +194,8 @@ def test_same_seed_same_run_in_one_process():
         for k in range(30):
             sim.set_velocity(0.3 if k % 3 else 0.0, 0.8 if k % 5 == 0 else -0.1)
             sim.advance(0.2)
-            out.append(np.r_[sim.fire_sonars(), sim.odometry().to_array(), sim.true_pose().to_array()])
+            out.append(np.r_[sim.fire_sonars(), sim.odometry().to_array(),
+                             sim.true_pose().to_array()])
         return np.array(out)
 
     noisy = {"sonar": SonarModel.realistic(), "odometry": OdometryModel()}
@@ -208,7 +215,7 @@ def test_bad_arguments():
             sim.fire_sonar(8)
         with pytest.raises(SimError, match="duration >= 0"):
             sim.advance(-0.1)
-    with pytest.raises(SimError, match="numpy.random.Generator"):
+    with pytest.raises(SimError, match=r"numpy\.random\.Generator"):
         PioneerSim(ROOM, rng=3)
     sim.close()                                   # twice is fine
     assert sim.closed

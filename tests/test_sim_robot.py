@@ -53,7 +53,8 @@ def test_readings_after_a_step_are_the_resting_pose_s():
         assert_allclose(robot.sonar(), fresh)
         robot.sonar()[:] = 0.0                   # a copy: the robot's own readings stay put
         assert_allclose(robot.sonar(), fresh)
-        assert_allclose(robot.odometry().to_array(), pose.relative_to(Pose(1.0, 1.0, 0.3)).to_array(), atol=1e-9)
+        moved = pose.relative_to(Pose(1.0, 1.0, 0.3))
+        assert_allclose(robot.odometry().to_array(), moved.to_array(), atol=1e-9)
 
 
 def test_driving_into_a_wall_stalls_the_step():
@@ -86,8 +87,8 @@ def run_commands(url):
     with open_robot(url) as robot:
         for k in range(25):
             robot.step(0.3, 0.0) if k % 4 else robot.step(0.0, 1.2)
-            out.append(np.r_[robot.sonar(), robot.odometry().to_array(), robot.true_pose().to_array(),
-                             robot.time_s, robot.stalled])
+            out.append(np.r_[robot.sonar(), robot.odometry().to_array(),
+                             robot.true_pose().to_array(), robot.time_s, robot.stalled])
     return np.array(out)
 
 
@@ -99,7 +100,8 @@ def test_same_seed_same_commands_same_readings_bit_for_bit():
 
 
 def test_url_parameters_reach_the_models():
-    with open_robot("sim:shannon?seed=9&step_duration_s=0.3&sonar_sigma_m=0.05&sonar_specular_rad=none"
+    with open_robot("sim:shannon?seed=9&step_duration_s=0.3&sonar_sigma_m=0.05"
+                    "&sonar_specular_rad=none"
                     "&odometry_distance_scale=1.1&drive_accel_mps2=2&start=1.0,0.75,1.5") as robot:
         assert isinstance(robot, SimRobot) and robot.seed == 9 and robot.map.name == "shannon"
         assert robot.step_duration_s == 0.3 and robot.sim.sonar_model.sigma_m == 0.05
@@ -111,7 +113,8 @@ def test_url_parameters_reach_the_models():
 def test_noise_off_and_keywords(tmp_path):
     world = tmp_path / "room.toml"
     world.write_text('name = "room"\nsize = [3.0, 2.0]\nstart = [1.0, 1.0, 0.0]\n')
-    with open_robot(f"sim:{world}?noise=off", sonar_rays=3, odometry=OdometryModel.perfect()) as robot:
+    perfect = OdometryModel.perfect()
+    with open_robot(f"sim:{world}?noise=off", sonar_rays=3, odometry=perfect) as robot:
         assert robot.map.name == "room"
         assert robot.sim.sonar_model == SonarModel(rays=3, sigma_m=0.0)
         # noiseless: the east wall 2 m ahead, less the front sonars' mounting, along 10 degrees
@@ -122,7 +125,8 @@ def test_noise_off_and_keywords(tmp_path):
 
 
 @pytest.mark.parametrize("url, kwargs, match", [
-    ("sim:tutorial?sonar_sigma=0.1", {}, r"unknown parameter 'sonar_sigma'; valid: seed, .*sonar_sigma_m"),
+    ("sim:tutorial?sonar_sigma=0.1", {},
+     r"unknown parameter 'sonar_sigma'; valid: seed, .*sonar_sigma_m"),
     ("sim:tutorial?seed=x", {}, r"parameter seed='x': expected an integer"),
     ("sim:tutorial?sonar_sigma_m=abc", {}, r"sonar_sigma_m='abc': expected a number"),
     ("sim:tutorial?sonar_sigma_m=inf", {}, r"expected a finite number"),
@@ -133,7 +137,8 @@ def test_noise_off_and_keywords(tmp_path):
     ("sim:tutorial", {"start": (1, 2)}, r"expected x,y,theta"),
     ("sim:tutorial?sonar_specular_rad=wide", {}, r"sonar_specular_rad='wide': expected a number"),
     ("sim:tutorial?sonar_rays=0", {}, r"SonarModel.rays = 0: expected an integer >= 1"),
-    ("sim:tutorial?seed=1", {"seed": 2}, r"'seed' given both in the URL \(1\) and as a keyword \(2\)"),
+    ("sim:tutorial?seed=1", {"seed": 2},
+     r"'seed' given both in the URL \(1\) and as a keyword \(2\)"),
     ("sim:tutorial", {"colour": "red"}, r"unknown keyword 'colour'; valid: seed"),
     ("sim:?seed=1", {}, r"names no world"),
 ])

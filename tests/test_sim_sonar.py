@@ -49,12 +49,14 @@ def test_specular_rays_have_no_echo():
     steep = (-math.cos(math.radians(50)), math.sin(math.radians(50)))    # 50 deg from the normal
     gentle = (-math.cos(math.radians(30)), -math.sin(math.radians(30)))  # 30 deg
     hits = [hit(1.0, steep), hit(2.0, gentle), hit(1.0, steep), hit(1.2, steep)]
-    assert_allclose(ring.readings(hits, east(4), np.random.default_rng(0)), [2.0, PIONEER_3DX.max_range])
+    got = ring.readings(hits, east(4), np.random.default_rng(0))
+    assert_allclose(got, [2.0, PIONEER_3DX.max_range])
 
 
 def test_dropouts_and_noise_by_the_numbers():
     ring = SonarRing(PIONEER_3DX, SonarModel(rays=1, sigma_m=0.0, dropout=1.0))
-    assert_allclose(ring.readings([hit(1.0)] * 8, east(8), np.random.default_rng(0)), PIONEER_3DX.max_range)
+    got = ring.readings([hit(1.0)] * 8, east(8), np.random.default_rng(0))
+    assert_allclose(got, PIONEER_3DX.max_range)
     rng = np.random.default_rng(1)
     ring = SonarRing(PIONEER_3DX, SonarModel(rays=1, sigma_m=0.1, dropout=0.25))
     got = ring.readings([hit(2.0)] * 20000, east(20000), rng)
@@ -63,7 +65,8 @@ def test_dropouts_and_noise_by_the_numbers():
     assert got[~dropped].mean() == pytest.approx(2.0, abs=0.005)
     assert got[~dropped].std() == pytest.approx(0.1, rel=0.03)
     # noise never takes a reading past the sonar's limits
-    near = SonarRing(PIONEER_3DX, SonarModel(rays=1, sigma_m=0.5)).readings([hit(0.2)] * 1000, east(1000), rng)
+    wide = SonarRing(PIONEER_3DX, SonarModel(rays=1, sigma_m=0.5))
+    near = wide.readings([hit(0.2)] * 1000, east(1000), rng)
     assert near.min() == PIONEER_3DX.min_range and near.max() < PIONEER_3DX.max_range
 
 
@@ -72,7 +75,8 @@ def test_presets():
     assert SonarModel.ideal().sigma_m == 0.0 and SonarModel.ideal().dropout == 0.0
     real = SonarModel.realistic()
     assert real.specular_rad is not None and real.dropout > 0 and real.rays > SonarModel().rays
-    assert_allclose(SonarModel(beam_width_rad=0.2, rays=5).ray_offsets(), [-0.1, -0.05, 0.0, 0.05, 0.1])
+    offsets = SonarModel(beam_width_rad=0.2, rays=5).ray_offsets()
+    assert_allclose(offsets, [-0.1, -0.05, 0.0, 0.05, 0.1])
 
 
 @pytest.mark.parametrize("field, value, match", [

@@ -20,7 +20,8 @@ def client():
 def ray_distances(client, origins, headings, length=10.0, z=0.25):
     start = np.c_[origins, np.full(len(origins), z)]
     end = start + np.c_[np.cos(headings), np.sin(headings), np.zeros(len(headings))] * length
-    hits = p.rayTestBatch(start.tolist(), end.tolist(), collisionFilterMask=WORLD, physicsClientId=client)
+    hits = p.rayTestBatch(start.tolist(), end.tolist(), collisionFilterMask=WORLD,
+                          physicsClientId=client)
     return np.array([h[2] * length if h[0] >= 0 else np.inf for h in hits])
 
 
@@ -34,8 +35,8 @@ def free_points(world, n, rng):
 def assert_rays_meet_walls(client, world, rng, n=300):
     origins = free_points(world, n, rng)
     headings = rng.uniform(-np.pi, np.pi, len(origins))
-    assert_allclose(ray_distances(client, origins, headings), cast(world.walls, origins, headings, 10.0),
-                    atol=1e-9, rtol=0)
+    want = cast(world.walls, origins, headings, 10.0)
+    assert_allclose(ray_distances(client, origins, headings), want, atol=1e-9, rtol=0)
 
 
 def test_tutorial_rays_meet_the_walls_exactly(client, rng):

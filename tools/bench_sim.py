@@ -27,7 +27,8 @@ from beliefbot.sim import PioneerSim, SimRobot, build_world
 from .bench_maps import write_large_aria_map
 
 
-def wander_command(sonar: np.ndarray, stalled: bool, rng: np.random.Generator) -> tuple[float, float]:
+def wander_command(sonar: np.ndarray, stalled: bool,
+                   rng: np.random.Generator) -> tuple[float, float]:
     """A crude sonar wander for the benchmark: ahead unless something is near, then turn away."""
     front = min(sonar[2:6])
     if front < 0.7 or stalled:
@@ -111,11 +112,14 @@ def run(args) -> dict:
     repeat = args.repeat or 1
     figures: dict = {}
     for r in range(repeat):
-        current = {**bench_simrobot(400, seed=r), **bench_pioneersim(120.0, seed=r), **bench_steps(5000, seed=r),
-                   **bench_build()}
+        current = {**bench_simrobot(400, seed=r), **bench_pioneersim(120.0, seed=r),
+                   **bench_steps(5000, seed=r), **bench_build()}
         # keep the best of the repeats: the machine is shared, slow runs are other people's
         for key, value in current.items():
-            better = key not in figures or (value > figures[key] if key.endswith("_x") else value < figures[key])
-            if better or not isinstance(value, float):
+            if key not in figures or not isinstance(value, float):
                 figures[key] = value
+            elif key.endswith("_x"):
+                figures[key] = max(figures[key], value)
+            else:
+                figures[key] = min(figures[key], value)
     return figures
