@@ -1,6 +1,6 @@
 """The PyBullet simulation of a Pioneer in a map, and the P2OS emulator served from it."""
 
-from . import _quiet  # noqa: F401  (first: pybullet without its stdout banner)
+from . import _quiet  # noqa: F401  (first: pybullet without its stderr banner)
 from .errors import SimError
 from .odometry import OdometryModel
 from .pioneer import DriveModel, PioneerSim
