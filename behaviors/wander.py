@@ -38,6 +38,7 @@ class AvoidAndWander:
         self.params = params
         self.rng = rng
         self._turn_sign = 1.0  # keep turning one way until clear, so it never dithers
+        self._blocked = False
         self._escape = 0
         self._drift = 0.0
 
@@ -55,7 +56,11 @@ class AvoidAndWander:
             self._escape -= 1
             return -0.5 * p.cruise_mps, self._turn_sign * p.turn_radps
         if ahead < p.stop_m:
+            if not self._blocked:
+                self._blocked = True
+                self._turn_sign = 1.0 if more_room_left else -1.0
             return 0.0, self._turn_sign * p.turn_radps
+        self._blocked = False
         self._turn_sign = 1.0 if more_room_left else -1.0
         self._drift = 0.7 * self._drift + self.rng.normal(0.0, p.wander_radps)
         rotate = self._drift
