@@ -5,12 +5,13 @@ from __future__ import annotations
 import argparse
 import importlib
 import logging
+import os
 import sys
 
 from beliefbot.maps.errors import BeliefbotError
 
 # Subcommand modules under beliefbot.tools; each defines add_parser(subparsers).
-COMMANDS = ("cmd_maps", "cmd_bench", "cmd_emulate")
+COMMANDS = ("cmd_maps", "cmd_bench", "cmd_gridworld", "cmd_estimate", "cmd_emulate")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -36,6 +37,10 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("beliefbot: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # the reader went away (`beliefbot ... | head`): stop quietly, as Unix tools do
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
 
 
 if __name__ == "__main__":
