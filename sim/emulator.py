@@ -33,17 +33,20 @@ import socket
 import threading
 import tty
 from collections import OrderedDict, deque
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
 
-from beliefbot.maps.errors import BeliefbotError
 from beliefbot.robot.p2os import (
     STOPPED_ROT_VEL_RADPS, STOPPED_VEL_MPS, SYNC0, SYNC1, SYNC2, Cmd, ConfigPacket, P2OSError,
     PacketReader, RobotIdentity, Sip, SipIO, SonarReading, decode_command, encode_config,
     encode_sip, encode_sync2, factors_for, frame, position_units, split_vel2,
 )
 from beliefbot.robot.pioneer import DEFAULT_TCP_PORT, Clock, WallClock
+
+from .errors import SimError
 
 log = logging.getLogger(__name__)
 
@@ -54,7 +57,7 @@ VEL2_DIVISOR_MM_S = 20
 _MAX_BODY_STEP_S = 0.02
 
 
-class EmulatorError(BeliefbotError):
+class EmulatorError(SimError):
     """An emulator that cannot be set up as asked (bad fault option, port in use, ...)."""
 
 
@@ -627,6 +630,13 @@ class Emulator:
     def resume_sips(self) -> None:
         with self._lock:
             self.server.resume_sips()
+
+    @contextmanager
+    def hold(self) -> Iterator:
+        """Keep the emulator's thread waiting while the caller looks at the body (the
+        simulator is not thread-safe); time goes on, and is caught up on release."""
+        with self._lock:
+            yield self.server.body
 
     def drop_connection(self) -> None:
         """Drop the link now (see Faults.drop_connection_after_s for what that means)."""

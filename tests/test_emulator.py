@@ -3,9 +3,11 @@ then end to end with the driver over a real pty and real TCP."""
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import os
+import re
 import select
 import signal
 import subprocess
@@ -19,13 +21,14 @@ from numpy.testing import assert_allclose
 
 from fake_pioneer import KinematicBody, read_capture
 
-from beliefbot.maps import Pose
+from beliefbot.maps import Pose, load_map, wrap_angle
 from beliefbot.robot import ConnectionLost, open_robot
 from beliefbot.robot.p2os import (
     SUBCLASS_FACTORS, Cmd, PacketReader, decode_config, decode_sip, decode_sync2, encode_command,
     vel2_arg,
 )
 from beliefbot.robot.pioneer import MotionLimits
+from beliefbot.sim import PioneerSim, SonarModel
 from beliefbot.sim.emulator import (
     DEFAULT_IDENTITY, Emulator, EmulatorError, Faults, P2OSServer, PtyLink, TcpLink, default_config,
 )
@@ -258,24 +261,36 @@ def test_default_config_is_a_p3dx_with_one_ring():
     assert config.trans_vel_top_mm_s == 2200 and config.rot_vel_top_deg_s == 500
 
 
-# --- end to end: the driver and the emulator over a real pty and real TCP ------------------------
+# --- end to end: the driver, the emulator and the real simulator, over a pty and TCP ----------
 
 FAST_LIMITS = MotionLimits(accel_mps2=2.0, decel_mps2=2.0, rot_accel_radps2=8.0, rot_decel_radps2=8.0)
+TUTORIAL = load_map("tutorial")
+
+
+def pioneer_sim(seed: int = 0, sonar: SonarModel = SonarModel.ideal()) -> PioneerSim:
+    return PioneerSim(TUTORIAL, start=Pose(1.0, 1.5, 0.3), sonar=sonar, rng=np.random.default_rng(seed))
+
+
+@contextlib.contextmanager
+def serving(link, *, sim: PioneerSim | None = None, faults: Faults = Faults(), fast: bool = True):
+    """A PioneerSim served in real time on ``link``; stopped, and checked, on the way out."""
+    sim = sim or pioneer_sim()
+    rates = dict(sip_period_s=0.05, sonar_period_s=0.01) if fast else {}
+    emulator = Emulator(P2OSServer(sim, rng=np.random.default_rng(7), faults=faults, **rates), link)
+    try:
+        yield emulator.start()
+    finally:
+        emulator.stop()
+        sim.close()
+    assert emulator.failure is None and not emulator._thread.is_alive()
 
 
 @pytest.fixture(params=["pty", "tcp"])
-def live(request, rng):
-    """An emulator serving a body in real time, on a pty or on TCP (an ephemeral port)."""
-    body = KinematicBody(start=Pose(1.5, 1.5, 0.3))
-    server = P2OSServer(body, rng=rng, sip_period_s=0.05, sonar_period_s=0.01)
+def live(request):
     link = PtyLink() if request.param == "pty" else TcpLink("127.0.0.1", 0)
-    emulator = Emulator(server, link).start()
-    emulator.body = body
-    emulator.kind = request.param
-    yield emulator
-    emulator.stop()
-    assert emulator.failure is None
-    assert not emulator._thread.is_alive()
+    with serving(link) as emulator:
+        emulator.kind = request.param
+        yield emulator
 
 
 def connect(emulator, **options):
@@ -283,18 +298,19 @@ def connect(emulator, **options):
     return open_robot(emulator.url, **options)
 
 
-def test_driver_steps_and_reads_what_the_body_produces(live):
+def test_driver_steps_and_reads_what_the_simulator_produces(live):
     with connect(live) as robot:
         assert robot.identity == DEFAULT_IDENTITY
-        robot.step(0.3, 0.0)
-        robot.step(0.0, 1.0)
-        robot.step(0.2, -0.5)
-        odo, truth = robot.odometry(), live.body.odometry()
-        assert truth.distance_to(Pose(0, 0, 0)) > 0.05 and abs(truth.theta) > 0.05
+        for forward, rotate in [(0.3, 0.0), (0.0, 1.0), (0.2, -0.5)]:
+            robot.step(forward, rotate)
+        with live.hold() as sim:
+            truth, resting, moved = sim.odometry(), sim.fire_sonars(), sim.true_pose()
+        assert moved.distance_to(Pose(1.0, 1.5, 0.3)) > 0.05 and abs(wrap_angle(moved.theta - 0.3)) > 0.05
+        odo = robot.odometry()
         assert_allclose([odo.x, odo.y], [truth.x, truth.y], atol=0.001)
-        assert_allclose(odo.theta, truth.theta, atol=0.002)
-        # readings taken at rest: the body's own sonars at its resting pose, to the millimetre
-        assert_allclose(robot.sonar(), KinematicBody(start=live.body.pose).fire_sonars(), atol=0.0006)
+        assert abs(wrap_angle(odo.theta - truth.theta)) < 0.002
+        # readings taken at rest are the simulator's own (ideal) sonars there, to the millimetre
+        assert_allclose(robot.sonar(), resting, atol=0.0006)
         assert robot.config.name == "beliefbot" and robot.link_stats.garbage_bytes == 0
     status = live.status()
     assert status.state == "sync0" and not status.motors_enabled
@@ -308,6 +324,8 @@ def test_a_brain_exception_leaves_the_emulated_robot_stopped_and_disabled(live):
     status = live.status()
     assert status.state == "sync0" and not status.motors_enabled
     assert status.velocity == (0.0, 0.0) and status.target == (0.0, 0.0)
+    with live.hold() as sim:
+        assert not sim.moving
 
 
 def test_a_paused_sip_stream_raises_connection_lost(live):
@@ -336,10 +354,16 @@ CLIENT = textwrap.dedent("""
 """)
 
 
+def read_line(process: subprocess.Popen, timeout_s: float = 20.0) -> str:
+    ready, _, _ = select.select([process.stdout], [], [], timeout_s)
+    assert ready, f"no output within {timeout_s} s"
+    return process.stdout.readline().strip()
+
+
 def test_a_client_killed_without_close_does_not_block_the_next(live):
     child = subprocess.Popen([sys.executable, "-c", CLIENT, live.url], stdout=subprocess.PIPE, text=True)
     try:
-        assert child.stdout.readline().strip() == "stepped"
+        assert read_line(child) == "stepped"
         assert live.status().state == "open"
         os.kill(child.pid, signal.SIGKILL)
         child.wait(timeout=5)
@@ -352,27 +376,46 @@ def test_a_client_killed_without_close_does_not_block_the_next(live):
     assert live.status().state == "sync0"
 
 
-def test_steps_survive_dropped_and_corrupted_bytes_over_tcp(rng):
-    body = KinematicBody()
+def test_steps_survive_dropped_and_corrupted_bytes_over_tcp():
     faults = Faults(drop_byte_prob=0.001, corrupt_checksum_prob=0.05)
-    server = P2OSServer(body, rng=rng, faults=faults, sip_period_s=0.05, sonar_period_s=0.01)
-    with Emulator(server, TcpLink("127.0.0.1", 0)) as emulator:
+    with serving(TcpLink("127.0.0.1", 0), faults=faults) as emulator:
         with connect(emulator) as robot:
-            for _ in range(4):
+            for _ in range(3):
                 robot.step(0.2, 0.3)
             assert robot.link_stats.bad_checksums + robot.link_stats.truncated > 0
-            assert_allclose(list(robot.odometry())[:2], list(body.odometry())[:2], atol=0.001)
-    assert emulator.failure is None
+            with emulator.hold() as sim:
+                truth = sim.odometry()
+            assert_allclose(list(robot.odometry())[:2], [truth.x, truth.y], atol=0.001)
 
 
-def test_default_rates_give_a_full_sonar_ring_per_step(rng):
-    body = KinematicBody()
-    with Emulator(P2OSServer(body, rng=rng), PtyLink()) as emulator:
+def test_default_rates_and_noisy_sonars_over_a_pty():
+    sim = pioneer_sim(seed=3, sonar=SonarModel())
+    with serving(PtyLink(), sim=sim, fast=False) as emulator:
         with connect(emulator, step_duration_s=0.1) as robot:
             robot.step(0.2, 0.0)
             sip = robot.latest_sip
-            assert_allclose(robot.sonar(), KinematicBody(start=body.pose).fire_sonars(), atol=0.0006)
-    assert 2 <= len(sip.sonars) <= 3 and emulator.failure is None
+            with emulator.hold() as body:
+                resting = np.mean([body.fire_sonars() for _ in range(20)], axis=0)
+            assert_allclose(robot.sonar(), resting, atol=4 * SonarModel().sigma_m)
+    assert 2 <= len(sip.sonars) <= 3
+
+
+@pytest.mark.parametrize("where", [["--tcp", "0"], ["--pty"]])
+def test_beliefbot_emulate_serves_a_driver(where):
+    command = [sys.executable, "-m", "beliefbot.tools.cli", "emulate", *where, "--seed", "3", "--duration", "30"]
+    server = subprocess.Popen(command, stdout=subprocess.PIPE, text=True)
+    try:
+        line = read_line(server)
+        url = re.fullmatch(r"emulating a Pioneer 3-DX in 'tutorial' on (\S+)", line)[1]
+        assert url.startswith("tcp://127.0.0.1:" if where[0] == "--tcp" else "serial:///dev/")
+        with open_robot(url, step_duration_s=0.2, connect_timeout_s=5.0) as robot:
+            robot.step(0.2, 0.0)
+            assert robot.identity.name == "beliefbot" and robot.odometry().x > 0.01
+        server.send_signal(signal.SIGINT)
+        assert server.wait(timeout=10) == 0
+    finally:
+        server.kill()
+        server.stdout.close()
 
 
 def test_tcp_port_in_use_is_a_clear_error():

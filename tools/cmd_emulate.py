@@ -10,7 +10,20 @@ import numpy as np
 from beliefbot.maps import load_map
 from beliefbot.robot.p2os import RobotIdentity
 from beliefbot.robot.pioneer import DEFAULT_TCP_PORT
-from beliefbot.sim.emulator import Emulator, EmulatorError, Faults, P2OSServer, PtyLink, TcpLink
+
+
+def probability(text: str) -> float:
+    value = float(text)
+    if not 0.0 <= value <= 1.0:
+        raise argparse.ArgumentTypeError(f"{text} is not a probability in [0, 1]")
+    return value
+
+
+def seconds(text: str) -> float:
+    value = float(text)
+    if not (value >= 0.0 and value != float("inf")):
+        raise argparse.ArgumentTypeError(f"{text} is not a number of seconds >= 0")
+    return value
 
 
 def add_parser(sub) -> None:
@@ -29,28 +42,28 @@ def add_parser(sub) -> None:
     parser.add_argument("--host", default="127.0.0.1", help="TCP address to listen on (default 127.0.0.1)")
     parser.add_argument("--seed", type=int, default=0, help="seeds the simulator's noise and the faults")
     parser.add_argument("--name", default="beliefbot", help="the robot name in the SYNC2 reply")
-    parser.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: until Ctrl-C)")
+    parser.add_argument("--duration", type=seconds, metavar="S", help="stop after S seconds (default: until Ctrl-C)")
     faults = parser.add_argument_group("faults (all off by default; seeded by --seed)")
-    faults.add_argument("--drop-bytes", type=float, default=0.0, metavar="P",
+    faults.add_argument("--drop-bytes", type=probability, default=0.0, metavar="P",
                         help="lose each byte sent with probability P")
-    faults.add_argument("--corrupt", type=float, default=0.0, metavar="P",
+    faults.add_argument("--corrupt", type=probability, default=0.0, metavar="P",
                         help="send each packet with a wrong checksum with probability P")
-    faults.add_argument("--sip-delay", type=float, default=0.0, metavar="S", help="send every SIP S seconds late")
-    faults.add_argument("--pause-sips-after", type=float, metavar="S", help="stop the SIP stream S seconds after OPEN")
-    faults.add_argument("--drop-connection-after", type=float, metavar="S",
+    faults.add_argument("--sip-delay", type=seconds, default=0.0, metavar="S", help="send every SIP S seconds late")
+    faults.add_argument("--pause-sips-after", type=seconds, metavar="S", help="stop the SIP stream S seconds after OPEN")
+    faults.add_argument("--drop-connection-after", type=seconds, metavar="S",
                         help="drop the link S seconds after each OPEN (TCP: close the socket; pty: dead for 5 s)")
     parser.set_defaults(func=_emulate)
 
 
 def _emulate(args: argparse.Namespace) -> int:
-    if args.duration is not None and not args.duration > 0:
-        raise EmulatorError(f"--duration {args.duration}: expected seconds > 0")
+    # the simulator (and PyBullet) load only for this command
+    from beliefbot.sim import PioneerSim
+    from beliefbot.sim.emulator import Emulator, EmulatorError, Faults, P2OSServer, PtyLink, TcpLink
+
     faults = Faults(drop_byte_prob=args.drop_bytes, corrupt_checksum_prob=args.corrupt,
                     sip_delay_s=args.sip_delay, pause_sips_after_s=args.pause_sips_after,
                     drop_connection_after_s=args.drop_connection_after)
     world = load_map(args.world)
-    from beliefbot.sim.pioneer import PioneerSim   # PyBullet loads only for this command
-
     sim_seed, fault_seed = np.random.SeedSequence(args.seed).spawn(2)
     sim = PioneerSim(world, rng=np.random.default_rng(sim_seed))
     try:
