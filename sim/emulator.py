@@ -18,7 +18,7 @@ open, which the driver's recovery path handles. Faults are named, seeded and off
 (``Faults``).
 
 The body is any object with PioneerSim's methods: ``set_velocity``, ``advance``,
-``odometry``, ``reset_odometry``, ``velocity``, ``wheel_velocities``, ``stalled``,
+``odometry``, ``reset_odometry``, ``velocity``, ``wheel_velocities``, ``stalled_wheels``,
 ``fire_sonar``.
 """
 
@@ -415,13 +415,15 @@ class P2OSServer:
         odometry = self.body.odometry()
         left, right = self.body.wheel_velocities()
         v, w = self.body.velocity()
+        left_stalled, right_stalled = self.body.stalled_wheels
         sonars = tuple(SonarReading(i, r) for i, r in self._fired.items())
         self._fired.clear()
         sip = Sip(
             moving=abs(v) > STOPPED_VEL_MPS or abs(w) > STOPPED_ROT_VEL_RADPS,
             x_raw=position_units(odometry.x, self.factors), y_raw=position_units(odometry.y, self.factors),
             theta=odometry.theta, left_mps=float(left), right_mps=float(right), battery_v=13.0,
-            stall_bumpers=0x0101 if self.body.stalled else 0, control=odometry.theta,
+            stall_bumpers=(0x0001 if left_stalled else 0) | (0x0100 if right_stalled else 0),
+            control=odometry.theta,
             flags=(0x01 if self._motors else 0) | (0x1E if self._sonars_on else 0), compass_deg=0,
             sonars=sonars, io=SipIO(0, 0, 0, 0xFF, 0xFF), battery_x10_v=13.0, charge_state=0,
             rot_vel_radps=float(w), fault_flags=0, lat_vel_mps=0.0, temperature_c=-127,

@@ -75,6 +75,10 @@ class KinematicBody:
         self.pose = Pose(x, y, moved.theta)
         self.time_s += dt_s
 
+    @property
+    def stalled_wheels(self) -> tuple[bool, bool]:
+        return self.stalled, self.stalled
+
     def velocity(self) -> tuple[float, float]:
         return (0.0, 0.0) if self.stalled else (self._v, self._w)
 

@@ -21,7 +21,7 @@ from numpy.testing import assert_allclose
 
 from fake_pioneer import KinematicBody, read_capture
 
-from beliefbot.maps import Pose, load_map, wrap_angle
+from beliefbot.maps import PIONEER_3DX, Pose, load_map, wrap_angle
 from beliefbot.robot import ConnectionLost, open_robot
 from beliefbot.robot.p2os import (
     SUBCLASS_FACTORS, Cmd, PacketReader, decode_config, decode_sip, decode_sync2, encode_command,
@@ -386,6 +386,21 @@ def test_steps_survive_dropped_and_corrupted_bytes_over_tcp():
             with emulator.hold() as sim:
                 truth = sim.odometry()
             assert_allclose(list(robot.odometry())[:2], [truth.x, truth.y], atol=0.001)
+
+
+def test_driving_into_a_wall_reports_a_stall():
+    # the tutorial's thin wall runs along x = 2.5 m; the body (radius 0.25 m) touches it at 2.25
+    sim = PioneerSim(TUTORIAL, start=Pose(2.05, 1.5, 0.0), sonar=SonarModel.ideal(), rng=np.random.default_rng(0))
+    with serving(TcpLink("127.0.0.1", 0), sim=sim) as emulator:
+        with connect(emulator, step_duration_s=0.6) as robot:
+            robot.step(0.4, 0.0)
+            assert robot.stalled
+            # sonars 3 and 4, 166 mm ahead of the centre, see the wall 8.5 cm off: below the
+            # 0.1 m a sonar can read, so they read 0.1 m
+            assert (2.5 - 2.25 - 0.166) / math.cos(math.radians(10)) < PIONEER_3DX.min_range
+            assert_allclose(robot.sonar()[3:5], PIONEER_3DX.min_range)
+            robot.step(-0.2, 0.0)
+            assert not robot.stalled
 
 
 def test_default_rates_and_noisy_sonars_over_a_pty():
