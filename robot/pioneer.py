@@ -141,7 +141,6 @@ class PioneerRobot(Robot):
         self._last_sent_at = self._last_sip_at = self._opened_at = 0.0
         self._sip: Sip | None = None
         self._sip_seq = 0
-        self._malformed = 0
         self._config: ConfigPacket | None = None
         self._tracker: OdometryTracker | None = None
         self._pose = Pose(0.0, 0.0, 0.0)
@@ -158,8 +157,12 @@ class PioneerRobot(Robot):
         still and for a reading of every sonar from a later SIP."""
         if not (math.isfinite(forward) and math.isfinite(rotate)):
             raise P2OSError(f"step({forward!r}, {rotate!r}): speeds must be finite numbers")
-        vel_frame = encode_command(Cmd.VEL, round(forward * 1000.0))
-        rvel_frame = encode_command(Cmd.RVEL, round(math.degrees(rotate)))
+        try:
+            vel_frame = encode_command(Cmd.VEL, round(forward * 1000.0))
+            rvel_frame = encode_command(Cmd.RVEL, round(math.degrees(rotate)))
+        except P2OSError:
+            raise P2OSError(f"step({forward!r}, {rotate!r}): beyond what P2OS can command "
+                            "(16-bit mm/s and deg/s)") from None
         with self._cond:
             self._check_link()
             self._stall_seen = False
@@ -192,7 +195,7 @@ class PioneerRobot(Robot):
 
     @property
     def time_s(self) -> float:
-        return self._clock.now() - self._opened_at
+        return 0.0 if self._thread is None else self._clock.now() - self._opened_at
 
     # --- what else a P2OS robot tells ----------------------------------------------------------
 
@@ -365,8 +368,7 @@ class PioneerRobot(Robot):
                 config = decode_config(payload)
                 with self._cond:
                     self._config = config
-        except P2OSError as exc:
-            self._malformed += 1
+        except P2OSError as exc:   # a packet with a good checksum but a bad layout
             log.debug("%s: skipped a malformed packet: %s", self.name, exc)
 
     def _take_sip(self, sip: Sip) -> None:
@@ -427,8 +429,6 @@ class PioneerRobot(Robot):
         try:
             self._wait(fresh, self.sonar_timeout_s, "a reading from every sonar")
         except P2OSError as exc:
-            if isinstance(exc, ConnectionLost):
-                raise
             with self._cond:
                 stale = [int(i) for i in np.flatnonzero(self._range_seq <= after_seq)]
             raise P2OSError(f"{exc}; no fresh reading from sonars {stale} (are the sonars on?)") from None

@@ -247,13 +247,18 @@ class P2OSServer:
         self._paused = False
 
     @property
-    def open_for_s(self) -> float | None:
-        """Seconds since OPEN, or None when the robot is not open."""
-        return None if self._state != "open" or self._t is None else self._t - self._opened_at
+    def time_s(self) -> float:
+        """The server's time: the ``now`` of the last advance."""
+        return self._t or 0.0
+
+    @property
+    def opened_at(self) -> float | None:
+        """When the robot was last opened (server time), or None while it is not open."""
+        return self._opened_at if self._state == "open" else None
 
     def status(self) -> EmulatorStatus:
         return EmulatorStatus(
-            time_s=self._t or 0.0, state=self._state, motors_enabled=self._motors,
+            time_s=self.time_s, state=self._state, motors_enabled=self._motors,
             sonars_on=self._sonars_on, velocity=(self._v, self._w),
             target=(self._target_v, self._target_w), sips_sent=self._sips_sent,
             commands=self._commands, unknown_commands=self._unknown,
@@ -405,9 +410,8 @@ class P2OSServer:
         self._ring_index = (i + 1) % self.n_sonars
 
     def _paused_now(self) -> bool:
-        after = self.faults.pause_sips_after_s
-        open_for = self.open_for_s
-        return self._paused or (after is not None and open_for is not None and open_for >= after)
+        after, opened_at = self.faults.pause_sips_after_s, self.opened_at
+        return self._paused or (after is not None and opened_at is not None and self.time_s - opened_at >= after)
 
     def _emit_sip(self) -> None:
         if self._paused_now():
@@ -666,12 +670,10 @@ class Emulator:
             self.failure = exc
 
     def _drop_due(self) -> bool:
-        after = self.server.faults.drop_connection_after_s
-        open_for = self.server.open_for_s
-        if after is None or open_for is None or open_for < after:
-            return False
-        opened_at = self.server.status().time_s - open_for
-        if self._dropped_open_at == opened_at:
+        """Faults.drop_connection_after_s: once per OPEN, that long after it."""
+        after, opened_at = self.server.faults.drop_connection_after_s, self.server.opened_at
+        if (after is None or opened_at is None or self.server.time_s - opened_at < after
+                or self._dropped_open_at == opened_at):
             return False
         self._dropped_open_at = opened_at
         return True

@@ -13,6 +13,7 @@ import signal
 import subprocess
 import sys
 import textwrap
+import time
 
 import numpy as np
 import pytest
@@ -342,6 +343,22 @@ def test_a_dropped_connection_raises_connection_lost(live):
         with pytest.raises(ConnectionLost, match="cannot read from the robot" if live.kind == "tcp" else "no SIP"):
             for _ in range(20):
                 robot.step(0.0, 0.0)
+
+
+@pytest.mark.parametrize("kind", ["pty", "tcp"])
+def test_a_scheduled_connection_drop_and_the_next_client(kind):
+    link = PtyLink() if kind == "pty" else TcpLink("127.0.0.1", 0)
+    faults = Faults(drop_connection_after_s=0.5, drop_connection_for_s=0.5)
+    with serving(link, faults=faults) as emulator:
+        with connect(emulator, sip_timeout_s=0.3) as robot:
+            with pytest.raises(ConnectionLost):
+                for _ in range(50):
+                    robot.step(0.0, 0.0)
+            assert robot.time_s > 0.5
+        time.sleep(0.6)                 # a pty's line is dead for 0.5 s; TCP takes a new client at once
+        assert emulator.status().state == "open"     # the lost client's CLOSE never arrived
+        with connect(emulator) as robot:
+            assert robot.identity == DEFAULT_IDENTITY
 
 
 CLIENT = textwrap.dedent("""

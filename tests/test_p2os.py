@@ -175,7 +175,8 @@ def test_reader_never_raises_on_any_bytes(chunks):
     found = [p for chunk in chunks for p in reader.feed(chunk)]
     fed = sum(map(len, chunks))
     assert fed == sum(len(frame(p)) for p in found) + reader.stats.garbage_bytes + reader.pending
-    assert all(checksum(p) is not None and 1 <= len(p) <= 200 for p in found)
+    stream = b"".join(chunks)
+    assert all(1 <= len(p) <= 200 and frame(p) in stream for p in found)
 
 
 # --- layer 3: commands ------------------------------------------------------------------------
