@@ -14,6 +14,7 @@ BENCHMARKS: dict[str, str] = {
     "maps": "bench_maps:run",
     "estimator": "bench_estimator:run",
     "sim": "bench_sim:run",
+    "p2os": "bench_p2os:run",
 }
 
 
