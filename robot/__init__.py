@@ -3,6 +3,8 @@
 from .base import Robot
 from .errors import ConnectionLost, LogError, NotSupported, ReplayError, RobotError, RobotURLError
 from .log import LogHeader, LogWriter, RunLog, StepRecord, read_log
+from .p2os import P2OSError
+from .pioneer import MotionLimits, PioneerRobot
 from .recording import RecordingRobot, ReplayRobot
 from .urls import open_robot, register_scheme, split_query, split_url
 
@@ -10,4 +12,5 @@ __all__ = [
     "Robot", "RobotError", "RobotURLError", "NotSupported", "ConnectionLost", "LogError", "ReplayError",
     "LogHeader", "LogWriter", "RunLog", "StepRecord", "read_log", "RecordingRobot", "ReplayRobot",
     "open_robot", "register_scheme", "split_query", "split_url",
+    "P2OSError", "PioneerRobot", "MotionLimits",
 ]

@@ -214,7 +214,8 @@ def command_payload(number: int, arg: int | str | bytes | None = None) -> bytes:
         return head + _int_arg(arg)
     text = arg.encode("latin-1") if isinstance(arg, str) else arg
     if len(text) > 200:
-        raise P2OSError(f"command {number}: a string argument holds at most 200 bytes, not {len(text)}")
+        raise P2OSError(f"command {number}: a string argument holds at most 200 bytes, "
+                        f"not {len(text)}")
     return head + bytes([ARG_STR, len(text)]) + text
 
 
@@ -268,7 +269,8 @@ def decode_command(payload: bytes) -> CommandPacket:
         if len(payload) < 3 or len(payload) < 3 + payload[2]:
             raise P2OSError(f"command {number}: string argument cut short ({len(payload)} bytes)")
         return CommandPacket(number, bytes(payload[3:3 + payload[2]]))
-    raise P2OSError(f"command {number}: unknown argument type 0x{kind:02x}; expected 0x3b, 0x1b or 0x2b")
+    raise P2OSError(f"command {number}: unknown argument type 0x{kind:02x}; "
+                    "expected 0x3b, 0x1b or 0x2b")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -292,9 +294,12 @@ class ConversionFactors:
 
 
 SUBCLASS_FACTORS = {
-    "p2dx": ConversionFactors(dist_mm=0.84, angle_rad=0.001534, vel=1.0, range_mm=0.268, diff=0.0056),
-    "p3dx": ConversionFactors(dist_mm=0.485, angle_rad=0.001534, vel=1.0, range_mm=1.0, diff=0.0056),
-    "amigo": ConversionFactors(dist_mm=0.5083, angle_rad=0.001534, vel=0.6154, range_mm=1.0, diff=0.011),
+    "p2dx": ConversionFactors(dist_mm=0.84, angle_rad=0.001534, vel=1.0, range_mm=0.268,
+                              diff=0.0056),
+    "p3dx": ConversionFactors(dist_mm=0.485, angle_rad=0.001534, vel=1.0, range_mm=1.0,
+                              diff=0.0056),
+    "amigo": ConversionFactors(dist_mm=0.5083, angle_rad=0.001534, vel=0.6154, range_mm=1.0,
+                               diff=0.011),
 }
 
 
@@ -415,7 +420,8 @@ class Sip:
                 and not self.wheels_stalled)
 
 
-_SIP_HEAD = struct.Struct("<HHhhhBHhHBB")  # x, y, th, lvel, rvel, battery, stall, control, flags, compass, count
+# x, y, th, lvel, rvel, battery, stall+bumpers, control, flags, compass, sonar count
+_SIP_HEAD = struct.Struct("<HHhhhBHhHBB")
 _SONAR = struct.Struct("<BH")
 # Trailing SIP fields in ARIA's order: (field, struct format). Each is read only if all its
 # bytes are there.
@@ -463,8 +469,10 @@ def decode_sip(payload: bytes, factors: ConversionFactors) -> Sip:
     if not payload or payload[0] not in SIP_TYPES:
         raise P2OSError(f"packet type 0x{payload[0] if payload else 0:02x} is not a SIP")
     if len(payload) < 1 + _SIP_HEAD.size:
-        raise P2OSError(f"SIP of {len(payload)} bytes is shorter than its {1 + _SIP_HEAD.size} fixed bytes")
-    x, y, th, lvel, rvel, battery, stall, control, flags, compass, count = _SIP_HEAD.unpack_from(payload, 1)
+        raise P2OSError(f"SIP of {len(payload)} bytes is shorter than its "
+                        f"{1 + _SIP_HEAD.size} fixed bytes")
+    x, y, th, lvel, rvel, battery, stall, control, flags, compass, count = \
+        _SIP_HEAD.unpack_from(payload, 1)
     pos = 1 + _SIP_HEAD.size
     if len(payload) < pos + count * _SONAR.size:
         raise P2OSError(f"SIP of {len(payload)} bytes is too short for its {count} sonar readings")
@@ -485,7 +493,8 @@ def decode_sip(payload: bytes, factors: ConversionFactors) -> Sip:
         theta=wrap_angle(th * factors.angle_rad),
         left_mps=lvel * factors.vel / 1000.0, right_mps=rvel * factors.vel / 1000.0,
         battery_v=battery / 10.0, stall_bumpers=stall, control=control * factors.angle_rad,
-        flags=flags, compass_deg=2 * compass, sonars=tuple(sonars), extra=bytes(payload[pos:]), **tail)
+        flags=flags, compass_deg=2 * compass, sonars=tuple(sonars), extra=bytes(payload[pos:]),
+        **tail)
 
 
 def encode_sip(sip: Sip, factors: ConversionFactors) -> bytes:
@@ -498,7 +507,8 @@ def encode_sip(sip: Sip, factors: ConversionFactors) -> bytes:
         round(sip.battery_v * 10.0), sip.stall_bumpers, round(sip.control / factors.angle_rad),
         sip.flags, sip.compass_deg // 2, len(sip.sonars))]
     for r in sip.sonars:
-        parts.append(_SONAR.pack(r.index, min(0xFFFF, round(r.range_m * 1000.0 / factors.range_mm))))
+        units = min(0xFFFF, round(r.range_m * 1000.0 / factors.range_mm))
+        parts.append(_SONAR.pack(r.index, units))
     for name, fmt in _SIP_TAIL:
         value = getattr(sip, name)
         if value is None:
@@ -684,7 +694,8 @@ class ConfigPacket:
 def decode_config(payload: bytes) -> ConfigPacket:
     """Decode a CONFIGpac payload; fields past the end of the packet are None."""
     if not payload or payload[0] != CONFIG_PAC:
-        raise P2OSError(f"packet type 0x{payload[0] if payload else 0:02x} is not a CONFIGpac (0x20)")
+        kind = payload[0] if payload else 0
+        raise P2OSError(f"packet type 0x{kind:02x} is not a CONFIGpac (0x20)")
     values: dict[str, object] = {}
     pos = 1
     for name, fmt in _CONFIG_FIELDS:
@@ -713,5 +724,8 @@ def encode_config(config: ConfigPacket) -> bytes:
         value = getattr(config, name)
         if value is None:
             break
-        parts.append(value.encode("latin-1") + b"\0" if fmt == "s" else struct.pack("<" + fmt, value))
+        if fmt == "s":
+            parts.append(value.encode("latin-1") + b"\0")
+        else:
+            parts.append(struct.pack("<" + fmt, value))
     return b"".join(parts)

@@ -25,7 +25,7 @@ from beliefbot.maps import PIONEER_3DX, Pose, RobotGeometry
 from .base import Robot
 from .errors import ConnectionLost, RobotURLError
 from .p2os import (
-    CONFIG_PAC, SIP_TYPES, SYNC0, SYNC1, SYNC2, Cmd, ConfigPacket, ConversionFactors,
+    CONFIG_PAC, SIP_TYPES, SYNC0, SYNC2, Cmd, ConfigPacket, ConversionFactors,
     OdometryTracker, P2OSError, PacketReader, ReaderStats, RobotIdentity, Sip, decode_config,
     decode_sip, decode_sync2, encode_command, factors_for,
 )
@@ -74,7 +74,7 @@ class MotionLimits:
     rot_decel_radps2: float | None = None
 
     def commands(self) -> list[tuple[int, int]]:
-        """(command, argument) pairs in mm and degrees; deceleration goes as a negative SETA/SETRA."""
+        """(command, argument) pairs in mm and degrees; decelerations go as negative SETA/SETRA."""
         out = []
         for value, cmd, sign, scale in (
                 (self.max_vel_mps, Cmd.SETV, 1, 1000.0), (self.accel_mps2, Cmd.SETA, 1, 1000.0),
@@ -232,16 +232,17 @@ class PioneerRobot(Robot):
             if self._factors is None:
                 self._factors = factors_for(self.identity.subclass)
             self._opened = True
-            frames = [encode_command(Cmd.OPEN), encode_command(Cmd.CONFIG), encode_command(Cmd.SETO)]
-            frames += [encode_command(cmd, arg) for cmd, arg in self.limits.commands()]
-            frames += [encode_command(Cmd.ENABLE, 1), encode_command(Cmd.SONAR, 1)]
-            self._write(b"".join(frames))
+            commands = [(Cmd.OPEN, None), (Cmd.CONFIG, None), (Cmd.SETO, None),
+                        *self.limits.commands(), (Cmd.ENABLE, 1), (Cmd.SONAR, 1)]
+            self._write(b"".join(encode_command(cmd, arg) for cmd, arg in commands))
             now = self._clock.now()
             self._opened_at = self._last_sip_at = now
-            self._thread = threading.Thread(target=self._run, name=f"p2os-reader {self.name}", daemon=True)
+            self._thread = threading.Thread(target=self._run, name=f"p2os-reader {self.name}",
+                                            daemon=True)
             self._thread.start()
             self._wait(lambda: self._tracker is not None, self.connect_timeout_s,
-                       "a SIP with the motors enabled (is the motor power on and the stop button out?)")
+                       "a SIP with the motors enabled "
+                       "(is the motor power on and the stop button out?)")
             with self._cond:
                 first = self._sip_seq
             self._wait_for_sonars(after_seq=first - 1)
@@ -313,7 +314,8 @@ class PioneerRobot(Robot):
                 now = self._clock.now()
                 if now >= deadline:
                     raise P2OSError(
-                        f"{self.name}: no answer to SYNC{expected} within {self.connect_timeout_s:g} s; "
+                        f"{self.name}: no answer to SYNC{expected} within "
+                        f"{self.connect_timeout_s:g} s; "
                         "is the robot on, and is the baud rate right?")
                 if now - sent_at >= self.reply_timeout_s:   # no echo: start over, as ARIA does
                     expected = SYNC0
@@ -332,7 +334,7 @@ class PioneerRobot(Robot):
                 recoveries += 1
                 if recoveries > 3:
                     raise P2OSError(f"{self.name}: the robot keeps streaming SIPs after CLOSE")
-                log.info("%s: robot still open from an earlier client; closing it and syncing again",
+                log.info("%s: robot still open from an earlier client; closing it, syncing again",
                          self.name)
                 self._send(Cmd.CLOSE)
                 self._clock.sleep(self.reply_timeout_s)
@@ -391,7 +393,7 @@ class PioneerRobot(Robot):
             self._cond.notify_all()
 
     def _check_link(self) -> None:
-        """Raise ConnectionLost if the reader failed or SIPs stopped coming; call with _cond held."""
+        """ConnectionLost if the reader failed or SIPs stopped coming; call with _cond held."""
         if self._closed:
             raise P2OSError(f"{self.name} is closed")
         if self._thread is None:
@@ -431,7 +433,8 @@ class PioneerRobot(Robot):
         except P2OSError as exc:
             with self._cond:
                 stale = [int(i) for i in np.flatnonzero(self._range_seq <= after_seq)]
-            raise P2OSError(f"{exc}; no fresh reading from sonars {stale} (are the sonars on?)") from None
+            raise P2OSError(f"{exc}; no fresh reading from sonars {stale} "
+                            "(are the sonars on?)") from None
 
 
 def open_serial_url(url: str, **kwargs) -> PioneerRobot:
@@ -461,7 +464,8 @@ def open_serial_url(url: str, **kwargs) -> PioneerRobot:
         port_url = f"socket://{host}:{port_text}"
     elif scheme == "serial":
         if not body:
-            raise RobotURLError(f"malformed robot URL {url!r}; expected serial:///dev/ttyUSB0[?baud=9600]")
+            raise RobotURLError(f"malformed robot URL {url!r}; "
+                                "expected serial:///dev/ttyUSB0[?baud=9600]")
         port_url = body
     else:
         raise RobotURLError(f"{url!r} is not a serial:// or tcp:// URL")

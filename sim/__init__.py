@@ -1,6 +1,7 @@
 """The PyBullet simulation of a Pioneer in a map, and the P2OS emulator served from it."""
 
 from . import _quiet  # noqa: F401  (first: pybullet without its stderr banner)
+from .emulator import Emulator, EmulatorError, Faults, P2OSServer, PtyLink, TcpLink
 from .errors import SimError
 from .odometry import OdometryModel
 from .pioneer import DriveModel, PioneerSim
@@ -9,4 +10,5 @@ from .sonar import SonarModel
 from .world import build_world
 
 __all__ = ["DriveModel", "OdometryModel", "PioneerSim", "SimError", "SimRobot", "SonarModel",
-           "build_world", "open_sim_url"]
+           "build_world", "open_sim_url",
+           "Emulator", "EmulatorError", "Faults", "P2OSServer", "PtyLink", "TcpLink"]

@@ -34,7 +34,7 @@ import threading
 import tty
 from collections import OrderedDict, deque
 from collections.abc import Iterator
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from dataclasses import dataclass
 
 import numpy as np
@@ -84,7 +84,8 @@ class Faults:
             value = getattr(self, name)
             if not 0.0 <= value <= 1.0:
                 raise EmulatorError(f"fault {name}={value!r}: expected a probability in [0, 1]")
-        for name in ("sip_delay_s", "pause_sips_after_s", "drop_connection_after_s", "drop_connection_for_s"):
+        for name in ("sip_delay_s", "pause_sips_after_s", "drop_connection_after_s",
+                     "drop_connection_for_s"):
             value = getattr(self, name)
             if value is not None and not (math.isfinite(value) and value >= 0.0):
                 raise EmulatorError(f"fault {name}={value!r}: expected seconds >= 0")
@@ -146,7 +147,8 @@ class P2OSServer:
     over the bytes the robot sends. ``rng`` (a numpy Generator) drives the faults only.
     """
 
-    def __init__(self, body, *, rng: np.random.Generator, identity: RobotIdentity = DEFAULT_IDENTITY,
+    def __init__(self, body, *, rng: np.random.Generator,
+                 identity: RobotIdentity = DEFAULT_IDENTITY,
                  config: ConfigPacket | None = None, faults: Faults = Faults(),
                  n_sonars: int = 8, sip_period_s: float = 0.1, sonar_period_s: float = 0.04,
                  watchdog_s: float = 2.0):
@@ -164,7 +166,8 @@ class P2OSServer:
         self._max_v = c.trans_vel_max_mm_s / 1000.0
         self._max_w = math.radians(c.rot_vel_max_deg_s)
         self._accel, self._decel = c.trans_accel_mm_s2 / 1000.0, c.trans_decel_mm_s2 / 1000.0
-        self._rot_accel, self._rot_decel = math.radians(c.rot_accel_deg_s2), math.radians(c.rot_decel_deg_s2)
+        self._rot_accel = math.radians(c.rot_accel_deg_s2)
+        self._rot_decel = math.radians(c.rot_decel_deg_s2)
         self.n_sonars = n_sonars
         self.sip_period_s = sip_period_s
         self.sonar_period_s = sonar_period_s
@@ -268,7 +271,8 @@ class P2OSServer:
 
     def _send(self, payload: bytes) -> bytes:
         raw = frame(payload)
-        if self.faults.corrupt_checksum_prob > 0.0 and self._rng.random() < self.faults.corrupt_checksum_prob:
+        p = self.faults.corrupt_checksum_prob
+        if p > 0.0 and self._rng.random() < p:
             raw = raw[:-1] + bytes([raw[-1] ^ 0x5A])
         return raw
 
@@ -387,10 +391,12 @@ class P2OSServer:
         return dataclasses.replace(
             self._config, trans_vel_max_mm_s=round(self._max_v * 1000.0),
             rot_vel_max_deg_s=round(math.degrees(self._max_w)),
-            trans_accel_mm_s2=round(self._accel * 1000.0), trans_decel_mm_s2=round(self._decel * 1000.0),
+            trans_accel_mm_s2=round(self._accel * 1000.0),
+            trans_decel_mm_s2=round(self._decel * 1000.0),
             rot_accel_deg_s2=round(math.degrees(self._rot_accel)),
             rot_decel_deg_s2=round(math.degrees(self._rot_decel)),
-            watchdog_ms=round(self.watchdog_s * 1000.0), sip_cycle_ms=round(self.sip_period_s * 1000.0))
+            watchdog_ms=round(self.watchdog_s * 1000.0),
+            sip_cycle_ms=round(self.sip_period_s * 1000.0))
 
     # --- the body, the sonars, the SIPs -------------------------------------------------------
 
@@ -411,7 +417,8 @@ class P2OSServer:
 
     def _paused_now(self) -> bool:
         after, opened_at = self.faults.pause_sips_after_s, self.opened_at
-        return self._paused or (after is not None and opened_at is not None and self.time_s - opened_at >= after)
+        scheduled = after is not None and opened_at is not None and self.time_s - opened_at >= after
+        return self._paused or scheduled
 
     def _emit_sip(self) -> None:
         if self._paused_now():
@@ -424,7 +431,8 @@ class P2OSServer:
         self._fired.clear()
         sip = Sip(
             moving=abs(v) > STOPPED_VEL_MPS or abs(w) > STOPPED_ROT_VEL_RADPS,
-            x_raw=position_units(odometry.x, self.factors), y_raw=position_units(odometry.y, self.factors),
+            x_raw=position_units(odometry.x, self.factors),
+            y_raw=position_units(odometry.y, self.factors),
             theta=odometry.theta, left_mps=float(left), right_mps=float(right), battery_v=13.0,
             stall_bumpers=(0x0001 if left_stalled else 0) | (0x0100 if right_stalled else 0),
             control=odometry.theta,
@@ -432,7 +440,8 @@ class P2OSServer:
             sonars=sonars, io=SipIO(0, 0, 0, 0xFF, 0xFF), battery_x10_v=13.0, charge_state=0,
             rot_vel_radps=float(w), fault_flags=0, lat_vel_mps=0.0, temperature_c=-127,
             state_of_charge=0)
-        self._sips.append((self._t + self.faults.sip_delay_s, self._send(encode_sip(sip, self.factors))))
+        raw = self._send(encode_sip(sip, self.factors))
+        self._sips.append((self._t + self.faults.sip_delay_s, raw))
         self._sips_sent += 1
 
 
@@ -493,10 +502,8 @@ class PtyLink:
 
     def close(self) -> None:
         for fd in (self._master, self._slave):
-            try:
+            with suppress(OSError):
                 os.close(fd)
-            except OSError:
-                pass
 
 
 class TcpLink:

@@ -36,7 +36,8 @@ def read_capture() -> list[Captured]:
     for line in CAPTURE.read_text().splitlines():
         m = _LINE.fullmatch(line.strip())
         assert m and m["chk"] == "ok", line
-        rows.append(Captured(float(m["t"]), m["dir"], int(m["len"]), int(m["id"], 16), bytes.fromhex(m["hex"])))
+        rows.append(Captured(float(m["t"]), m["dir"], int(m["len"]), int(m["id"], 16),
+                             bytes.fromhex(m["hex"])))
     return rows
 
 
@@ -66,7 +67,8 @@ class KinematicBody:
     def advance(self, dt_s: float) -> None:
         p, v, w = self.pose, self._v, self._w
         if abs(w) < 1e-12:
-            moved = Pose(p.x + v * dt_s * math.cos(p.theta), p.y + v * dt_s * math.sin(p.theta), p.theta)
+            moved = Pose(p.x + v * dt_s * math.cos(p.theta), p.y + v * dt_s * math.sin(p.theta),
+                         p.theta)
         else:
             moved = p @ Pose(v / w * math.sin(w * dt_s), v / w * (1 - math.cos(w * dt_s)), w * dt_s)
         r = self.geometry.radius
@@ -100,7 +102,8 @@ class KinematicBody:
         s = self.pose @ self.geometry.sonars[i]
         c, sn = math.cos(s.theta), math.sin(s.theta)
         hits = []
-        for wall, origin, direction in ((0.0, s.x, c), (self.width, s.x, c), (0.0, s.y, sn), (self.height, s.y, sn)):
+        walls = ((0.0, s.x, c), (self.width, s.x, c), (0.0, s.y, sn), (self.height, s.y, sn))
+        for wall, origin, direction in walls:
             if abs(direction) > 1e-12 and (t := (wall - origin) / direction) > 0:
                 hits.append(t)
         return min(min(hits), self.geometry.max_range)

@@ -102,7 +102,8 @@ def test_replaying_arias_requests_gives_amrisims_stream(wire):
     config = decode_config(wire.received[3][1])
     amrisim = decode_config(next(c.raw for c in CAPTURED if c.kind == 0x20)[3:-2])
     present = [f.name for f in dataclasses.fields(config) if getattr(config, f.name) is not None]
-    assert present == [f.name for f in dataclasses.fields(amrisim) if getattr(amrisim, f.name) is not None]
+    assert present == [f.name for f in dataclasses.fields(amrisim)
+                       if getattr(amrisim, f.name) is not None]
     assert (config.robot_class, config.subclass, config.name) == ("Pioneer", "p3dx", "beliefbot")
     sips = wire.sips()
     times = np.array([t for t, _ in sips])
@@ -115,7 +116,8 @@ def test_replaying_arias_requests_gives_amrisims_stream(wire):
     speeds = np.array([s.left_mps for _, s in sips]) * 1000
     rising = np.diff(speeds)[(speeds[:-1] > 0) & (speeds[:-1] < 170) & (np.diff(speeds) > 0)]
     assert_allclose(rising, 30.0, atol=0.5)
-    amrisim_speeds = [decode_sip(c.raw[3:-2], P3DX).left_mps * 1000 for c in CAPTURED if c.kind == 0x32]
+    amrisim_speeds = [decode_sip(c.raw[3:-2], P3DX).left_mps * 1000
+                      for c in CAPTURED if c.kind == 0x32]
     assert max(speeds) == max(amrisim_speeds) == 200.0
     # after VEL 0 (2.240 s), SETA -300: down by 30 mm/s per 100 ms (the first SIP catches the
     # slowing part way); ENABLE 0 stops the wheels
@@ -235,10 +237,12 @@ def test_faults_are_seeded_and_do_what_they_say():
     assert dropped != run_with_faults(Faults(drop_byte_prob=0.1), 2)[0]
     assert 0.85 * len(clean) < len(dropped) < 0.95 * len(clean)
     _, corrupt = run_with_faults(Faults(corrupt_checksum_prob=0.5), 3)
-    assert 3 <= corrupt.stats.bad_checksums <= 17 and corrupt.stats.packets == 20 - corrupt.stats.bad_checksums
+    assert 3 <= corrupt.stats.bad_checksums <= 17
+    assert corrupt.stats.packets == 20 - corrupt.stats.bad_checksums
     _, paused = run_with_faults(Faults(pause_sips_after_s=0.95), 1)
     assert paused.stats.packets == 9       # the SIPs at 0.1 ... 0.9 s after OPEN, then none
-    server = P2OSServer(KinematicBody(), rng=np.random.default_rng(0), faults=Faults(sip_delay_s=0.25))
+    server = P2OSServer(KinematicBody(), rng=np.random.default_rng(0),
+                        faults=Faults(sip_delay_s=0.25))
     w = Wire(server)
     w.open()
     w.run(0.34)
@@ -248,8 +252,8 @@ def test_faults_are_seeded_and_do_what_they_say():
 
 
 @pytest.mark.parametrize("faults, message", [
-    (dict(drop_byte_prob=1.5), "drop_byte_prob=1.5: expected a probability"),
-    (dict(sip_delay_s=-1.0), "sip_delay_s=-1.0: expected seconds >= 0"),
+    ({"drop_byte_prob": 1.5}, "drop_byte_prob=1.5: expected a probability"),
+    ({"sip_delay_s": -1.0}, "sip_delay_s=-1.0: expected seconds >= 0"),
 ])
 def test_fault_options_are_checked(faults, message):
     with pytest.raises(EmulatorError, match=message):
@@ -258,25 +262,28 @@ def test_fault_options_are_checked(faults, message):
 
 def test_default_config_is_a_p3dx_with_one_ring():
     config = default_config()
-    assert (config.subclass, config.front_sonar, config.rear_sonar, config.watchdog_ms) == ("p3dx", 1, 0, 2000)
+    assert (config.subclass, config.front_sonar, config.rear_sonar, config.watchdog_ms) == \
+        ("p3dx", 1, 0, 2000)
     assert config.trans_vel_top_mm_s == 2200 and config.rot_vel_top_deg_s == 500
 
 
 # --- end to end: the driver, the emulator and the real simulator, over a pty and TCP ----------
 
-FAST_LIMITS = MotionLimits(accel_mps2=2.0, decel_mps2=2.0, rot_accel_radps2=8.0, rot_decel_radps2=8.0)
+FAST_LIMITS = MotionLimits(accel_mps2=2.0, decel_mps2=2.0, rot_accel_radps2=8.0,
+                          rot_decel_radps2=8.0)
 TUTORIAL = load_map("tutorial")
 
 
 def pioneer_sim(seed: int = 0, sonar: SonarModel = SonarModel.ideal()) -> PioneerSim:
-    return PioneerSim(TUTORIAL, start=Pose(1.0, 1.5, 0.3), sonar=sonar, rng=np.random.default_rng(seed))
+    return PioneerSim(TUTORIAL, start=Pose(1.0, 1.5, 0.3), sonar=sonar,
+                      rng=np.random.default_rng(seed))
 
 
 @contextlib.contextmanager
 def serving(link, *, sim: PioneerSim | None = None, faults: Faults = Faults(), fast: bool = True):
     """A PioneerSim served in real time on ``link``; stopped, and checked, on the way out."""
     sim = sim or pioneer_sim()
-    rates = dict(sip_period_s=0.05, sonar_period_s=0.01) if fast else {}
+    rates = {"sip_period_s": 0.05, "sonar_period_s": 0.01} if fast else {}
     emulator = Emulator(P2OSServer(sim, rng=np.random.default_rng(7), faults=faults, **rates), link)
     try:
         yield emulator.start()
@@ -295,7 +302,7 @@ def live(request):
 
 
 def connect(emulator, **options):
-    options = dict(dict(step_duration_s=0.2, limits=FAST_LIMITS, connect_timeout_s=3.0), **options)
+    options = {"step_duration_s": 0.2, "limits": FAST_LIMITS, "connect_timeout_s": 3.0, **options}
     return open_robot(emulator.url, **options)
 
 
@@ -306,7 +313,8 @@ def test_driver_steps_and_reads_what_the_simulator_produces(live):
             robot.step(forward, rotate)
         with live.hold() as sim:
             truth, resting, moved = sim.odometry(), sim.fire_sonars(), sim.true_pose()
-        assert moved.distance_to(Pose(1.0, 1.5, 0.3)) > 0.05 and abs(wrap_angle(moved.theta - 0.3)) > 0.05
+        assert moved.distance_to(Pose(1.0, 1.5, 0.3)) > 0.05
+        assert abs(wrap_angle(moved.theta - 0.3)) > 0.05
         odo = robot.odometry()
         assert_allclose([odo.x, odo.y], [truth.x, truth.y], atol=0.001)
         assert abs(wrap_angle(odo.theta - truth.theta)) < 0.002
@@ -332,7 +340,8 @@ def test_a_brain_exception_leaves_the_emulated_robot_stopped_and_disabled(live):
 def test_a_paused_sip_stream_raises_connection_lost(live):
     with connect(live, sip_timeout_s=0.3) as robot:
         live.pause_sips()
-        with pytest.raises(ConnectionLost, match=r"no SIP from the robot for 0\.\d s \(limit 0\.3 s\)"):
+        with pytest.raises(ConnectionLost,
+                           match=r"no SIP from the robot for 0\.\d s \(limit 0\.3 s\)"):
             robot.step(0.2, 0.0)
     assert not live.status().motors_enabled      # close() still reached the robot
 
@@ -340,7 +349,8 @@ def test_a_paused_sip_stream_raises_connection_lost(live):
 def test_a_dropped_connection_raises_connection_lost(live):
     with connect(live, sip_timeout_s=0.3) as robot:
         live.drop_connection()
-        with pytest.raises(ConnectionLost, match="cannot read from the robot" if live.kind == "tcp" else "no SIP"):
+        expected = "cannot read from the robot" if live.kind == "tcp" else "no SIP"
+        with pytest.raises(ConnectionLost, match=expected):
             for _ in range(20):
                 robot.step(0.0, 0.0)
 
@@ -355,7 +365,7 @@ def test_a_scheduled_connection_drop_and_the_next_client(kind):
                 for _ in range(50):
                     robot.step(0.0, 0.0)
             assert robot.time_s > 0.5
-        time.sleep(0.6)                 # a pty's line is dead for 0.5 s; TCP takes a new client at once
+        time.sleep(0.6)   # a pty's line is dead for 0.5 s; TCP takes a new client at once
         assert emulator.status().state == "open"     # the lost client's CLOSE never arrived
         with connect(emulator) as robot:
             assert robot.identity == DEFAULT_IDENTITY
@@ -378,7 +388,8 @@ def read_line(process: subprocess.Popen, timeout_s: float = 20.0) -> str:
 
 
 def test_a_client_killed_without_close_does_not_block_the_next(live):
-    child = subprocess.Popen([sys.executable, "-c", CLIENT, live.url], stdout=subprocess.PIPE, text=True)
+    child = subprocess.Popen([sys.executable, "-c", CLIENT, live.url], stdout=subprocess.PIPE,
+                             text=True)
     try:
         assert read_line(child) == "stepped"
         assert live.status().state == "open"
@@ -407,7 +418,8 @@ def test_steps_survive_dropped_and_corrupted_bytes_over_tcp():
 
 def test_driving_into_a_wall_reports_a_stall():
     # the tutorial's thin wall runs along x = 2.5 m; the body (radius 0.25 m) touches it at 2.25
-    sim = PioneerSim(TUTORIAL, start=Pose(2.05, 1.5, 0.0), sonar=SonarModel.ideal(), rng=np.random.default_rng(0))
+    sim = PioneerSim(TUTORIAL, start=Pose(2.05, 1.5, 0.0), sonar=SonarModel.ideal(),
+                     rng=np.random.default_rng(0))
     with serving(TcpLink("127.0.0.1", 0), sim=sim) as emulator:
         with connect(emulator, step_duration_s=0.6) as robot:
             robot.step(0.4, 0.0)
@@ -434,7 +446,8 @@ def test_default_rates_and_noisy_sonars_over_a_pty():
 
 @pytest.mark.parametrize("where", [["--tcp", "0"], ["--pty"]])
 def test_beliefbot_emulate_serves_a_driver(where):
-    command = [sys.executable, "-m", "beliefbot.tools.cli", "emulate", *where, "--seed", "3", "--duration", "30"]
+    command = [sys.executable, "-m", "beliefbot.tools.cli", "emulate", *where, "--seed", "3",
+               "--duration", "30"]
     server = subprocess.Popen(command, stdout=subprocess.PIPE, text=True)
     try:
         line = read_line(server)
@@ -453,7 +466,8 @@ def test_beliefbot_emulate_serves_a_driver(where):
 def test_tcp_port_in_use_is_a_clear_error():
     first = TcpLink("127.0.0.1", 0)
     try:
-        with pytest.raises(EmulatorError, match=rf"cannot listen on 127.0.0.1:{first.port}: .*in use"):
+        with pytest.raises(EmulatorError,
+                           match=rf"cannot listen on 127.0.0.1:{first.port}: .*in use"):
             TcpLink("127.0.0.1", first.port)
     finally:
         first.close()

@@ -1,4 +1,5 @@
-"""P2OS frames, packets and commands against the reference's bytes and a real ARIA<->AMRISim capture."""
+"""P2OS frames, packets and commands, against the reference's bytes and a real ARIA<->AMRISim
+capture."""
 
 from __future__ import annotations
 
@@ -61,7 +62,7 @@ def test_checksum_by_hand_odd_and_even():
     # the sum keeps 16 bits: 0xFFFF + 0x0002 = 0x10001 -> 0x0001
     assert checksum(bytes([0xFF, 0xFF, 0x00, 0x02])) == 0x0001
     # the public-driver bug of treating an odd payload as even (padding a zero) differs
-    assert checksum(b"\x01") == 0x0001 != 0x0100
+    assert checksum(b"\x01") == 0x0001   # not 0x0100
 
 
 def test_every_capture_checksum_verifies():
@@ -193,7 +194,7 @@ CAPTURE_COMMANDS = [
 
 def test_every_capture_command_encodes_byte_for_byte():
     assert len(TO_ROBOT) == len(CAPTURE_COMMANDS)
-    for c, (number, arg) in zip(TO_ROBOT, CAPTURE_COMMANDS):
+    for c, (number, arg) in zip(TO_ROBOT, CAPTURE_COMMANDS, strict=True):
         assert encode_command(number, arg) == c.raw, (c.t, number, arg)
         assert decode_command(payload_of(c.raw)) == CommandPacket(number, arg)
 
@@ -237,7 +238,8 @@ def test_vel2_packs_left_high_right_low_as_aria_com2bytes():
 
 
 def test_factors_follow_the_reference_table():
-    assert (P3DX.dist_mm, P3DX.angle_rad, P3DX.vel, P3DX.range_mm, P3DX.diff) == (0.485, 0.001534, 1.0, 1.0, 0.0056)
+    assert (P3DX.dist_mm, P3DX.angle_rad, P3DX.vel, P3DX.range_mm, P3DX.diff) == \
+        (0.485, 0.001534, 1.0, 1.0, 0.0056)
     p2 = SUBCLASS_FACTORS["p2dx"]
     assert (p2.dist_mm, p2.range_mm) == (0.84, 0.268)
     amigo = SUBCLASS_FACTORS["amigo"]
@@ -268,15 +270,18 @@ def test_capture_configpac_decodes_by_hand():
     config = decode_config(payload_of(raw))
     assert (config.robot_class, config.subclass, config.serial_number, config.name) == \
         ("Pioneer", "p3dx", "SIM", "AMRISim")
-    assert (config.trans_vel_top_mm_s, config.rot_vel_top_deg_s, config.pwm_max) == (9999, 9999, 400)
+    assert (config.trans_vel_top_mm_s, config.rot_vel_top_deg_s, config.pwm_max) == \
+        (9999, 9999, 400)
     assert (config.trans_vel_max_mm_s, config.rot_vel_max_deg_s) == (3000, 150)
     assert (config.trans_accel_mm_s2, config.trans_decel_mm_s2) == (300, 300)
     assert (config.rot_accel_deg_s2, config.rot_decel_deg_s2) == (100, 100)
-    assert (config.watchdog_ms, config.sip_cycle_ms, config.front_sonar, config.rear_sonar) == (2000, 100, 1, 1)
+    assert (config.watchdog_ms, config.sip_cycle_ms, config.front_sonar, config.rear_sonar) == \
+        (2000, 100, 1, 1)
     assert config.reset_baud == 2 and config.firmware_version == "S.0"
     assert config.lat_vel_top_mm_s == 9999 and config.powerbot_charge_threshold == 0
     # AMRISim's packet ends there: the newer fields are absent, not zero
-    assert config.pdb_port is None and config.bootloader_version is None and config.gyro_fw_version is None
+    assert config.pdb_port is None and config.bootloader_version is None
+    assert config.gyro_fw_version is None
     assert_allclose([config.trans_vel_max_mps, config.rot_vel_max_radps, config.trans_accel_mps2,
                      config.watchdog_s], [3.0, math.radians(150), 0.3, 2.0])
     assert frame(encode_config(config)) == raw
@@ -300,7 +305,8 @@ def test_first_capture_sip_by_hand():
     assert sip.flags == 0x1E and sip.sonars_on and not sip.motors_enabled
     assert [r.index for r in sip.sonars] == list(range(16))
     # readings 0, 3, 4, 15: 0x0917, 0x0246, 0x029f, 0x08ab mm; 0x1388 (5000 mm) is no echo
-    assert_allclose([sip.sonars[i].range_m for i in (0, 1, 3, 4, 15)], [2.327, 5.0, 0.582, 0.671, 2.219])
+    assert_allclose([sip.sonars[i].range_m for i in (0, 1, 3, 4, 15)],
+                    [2.327, 5.0, 0.582, 0.671, 2.219])
     assert sip.io.digin == 0xFF and sip.io.digout == 0xFF
     assert sip.battery_x10_v == 13.0 and sip.charge_state == 0 and sip.rot_vel_radps == 0.0
     assert sip.fault_flags == 0 and sip.lat_vel_mps == 0.0
@@ -345,7 +351,8 @@ def test_sip_round_trip_with_heading_motion_and_optional_fields():
     assert back.sonars == sip.sonars
     # p2dx sonar units are 0.268 mm: 1.234 m -> 4604 units -> 1.233872 m
     p2 = SUBCLASS_FACTORS["p2dx"]
-    assert_allclose(decode_sip(encode_sip(sip, p2), p2).sonars[0].range_m, round(1234 / 0.268) * 0.268e-3)
+    assert_allclose(decode_sip(encode_sip(sip, p2), p2).sonars[0].range_m,
+                    round(1234 / 0.268) * 0.268e-3)
 
 
 def test_sip_decode_errors():

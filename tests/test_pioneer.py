@@ -32,14 +32,16 @@ CAPTURE_SIPS = [c.raw for c in FROM_ROBOT if c.kind == 0x32]
 CAPTURE_SYNC = {c.kind: c.raw for c in FROM_ROBOT if c.kind in (0, 1, 2)}
 CAPTURE_CONFIG = next(c.raw for c in FROM_ROBOT if c.kind == 0x20)
 
-STOP, ENABLE_OFF, CLOSE = encode_command(Cmd.STOP), encode_command(Cmd.ENABLE, 0), encode_command(Cmd.CLOSE)
+STOP, ENABLE_OFF, CLOSE = (encode_command(Cmd.STOP), encode_command(Cmd.ENABLE, 0),
+                          encode_command(Cmd.CLOSE))
 
 
 class CaptureRobot:
     """Answers as AMRISim did in the capture: its sync echoes and CONFIGpac, then its SIPs,
     one every 0.1 s after OPEN, until they run out. Records every command with its state."""
 
-    def __init__(self, *, open_already: bool = False, sips=CAPTURE_SIPS, sync2: bytes | None = None):
+    def __init__(self, *, open_already: bool = False, sips=CAPTURE_SIPS,
+                 sync2: bytes | None = None):
         self._sips = list(sips)
         self._sync2 = sync2 or CAPTURE_SYNC[2]
         self.state = "sync0"
@@ -123,8 +125,9 @@ def emulated(rng):
     """A driver (not yet connected) on the emulator's server over a kinematic body."""
     body = KinematicBody()
     server = P2OSServer(body, rng=rng)
-    r = rig(server, step_duration_s=1.0, limits=MotionLimits(accel_mps2=1.0, decel_mps2=1.0,
-                                                              rot_accel_radps2=3.0, rot_decel_radps2=3.0))
+    limits = MotionLimits(accel_mps2=1.0, decel_mps2=1.0, rot_accel_radps2=3.0,
+                          rot_decel_radps2=3.0)
+    r = rig(server, step_duration_s=1.0, limits=limits)
     r.body, r.server = body, server
     yield r
     r.robot.close()
@@ -157,8 +160,10 @@ def test_connection_lost_once_the_stream_runs_out():
     r = rig(CaptureRobot())
     with r.robot.connect() as robot:
         eventually(lambda: robot.latest_sip.x_raw == 0x198)
-        with pytest.raises(ConnectionLost, match=r"test: no SIP from the robot for 1\.\d s \(limit 1 s\)"):
-            eventually(lambda: robot.sonar() is None)   # sonar() raises once the SIPs have stopped for 1 s
+        # sonar() raises once the SIPs have stopped for 1 s
+        with pytest.raises(ConnectionLost,
+                           match=r"test: no SIP from the robot for 1\.\d s \(limit 1 s\)"):
+            eventually(lambda: robot.sonar() is None)
 
 
 def test_recovers_a_robot_left_open_by_an_earlier_client():
@@ -174,7 +179,8 @@ def test_recovers_a_robot_left_open_by_an_earlier_client():
 def test_motors_that_never_enable_fail_the_connect_clearly():
     motors_off = [raw for raw in CAPTURE_SIPS if raw[19] & 1 == 0] * 30
     r = rig(CaptureRobot(sips=motors_off))
-    with pytest.raises(P2OSError, match=r"waited 5 s for a SIP with the motors enabled \(is the motor power on"):
+    with pytest.raises(P2OSError,
+                       match=r"waited 5 s for a SIP with the motors enabled \(is the motor"):
         r.robot.connect()
     assert not r.port.is_open
     assert [n for _, n, _ in r.far.commands[-3:]] == [Cmd.STOP, Cmd.ENABLE, Cmd.CLOSE]
@@ -192,7 +198,8 @@ def test_unknown_subclass_needs_factors():
 
 def test_no_answer_fails_after_the_connect_timeout():
     r = rig(Silent())
-    with pytest.raises(P2OSError, match=r"no answer to SYNC0 within 5 s; is the robot on, and is the baud rate right\?"):
+    with pytest.raises(P2OSError, match=r"no answer to SYNC0 within 5 s; "
+                                        r"is the robot on, and is the baud rate right\?"):
         r.robot.connect()
     # SYNC0 was sent again every reply_timeout_s (0.5 s), as ARIA does
     assert 9 <= len(r.port.frames()) <= 11 and set(r.port.frames()) == {encode_command(0)}
@@ -245,7 +252,8 @@ def test_stall_is_reported_for_the_blocked_step_only(rng):
 def test_keepalive_pulses_when_the_brain_is_quiet(emulated):
     emulated.robot.connect()
     start = emulated.clock.now()
-    eventually(lambda: emulated.clock.now() > start + 5.0)   # time passes as the reader waits on the port
+    # time passes as the reader waits on the port
+    eventually(lambda: emulated.clock.now() > start + 5.0)
     times = [t for t, _ in emulated.port.written if t >= start - 1.0]
     assert max(np.diff(times)) <= 0.5 + 0.05     # the pulse interval, plus one read timeout
     assert emulated.port.frames()[-1] == encode_command(Cmd.PULSE)
@@ -290,19 +298,22 @@ def test_ctrl_c_while_moving_stops_the_robot(rng):
             robot.step(0.3, 0.0)
     assert port.frames()[-3:] == [STOP, ENABLE_OFF, CLOSE]
     status = server.status()
-    assert status.target == (0.0, 0.0) and status.velocity == (0.0, 0.0) and not status.motors_enabled
+    assert status.target == (0.0, 0.0) and status.velocity == (0.0, 0.0)
+    assert not status.motors_enabled
 
 
 def test_read_failure_is_connection_lost(emulated):
     robot = emulated.robot.connect()
-    emulated.port.read_error = serial.SerialException("device reports readiness to read but returned no data")
+    emulated.port.read_error = serial.SerialException(
+        "device reports readiness to read but returned no data")
     with pytest.raises(ConnectionLost, match="cannot read from the robot"):
         eventually(lambda: robot.sonar() is None)
 
 
 def test_survives_dropped_bytes_and_bad_checksums(rng):
     body = KinematicBody()
-    server = P2OSServer(body, rng=rng, faults=Faults(drop_byte_prob=0.002, corrupt_checksum_prob=0.05))
+    faults = Faults(drop_byte_prob=0.002, corrupt_checksum_prob=0.05)
+    server = P2OSServer(body, rng=rng, faults=faults)
     r = rig(server, step_duration_s=0.5)
     with r.robot.connect() as robot:
         for _ in range(3):
@@ -330,11 +341,12 @@ def test_calls_before_connect_and_after_close_say_so(emulated):
 
 
 def test_limits_go_out_as_aria_sends_them():
-    limits = MotionLimits(max_vel_mps=3.0, accel_mps2=0.3, decel_mps2=0.3, max_rot_vel_radps=np.radians(150),
-                          rot_accel_radps2=np.radians(100), rot_decel_radps2=np.radians(100))
+    limits = MotionLimits(max_vel_mps=3.0, accel_mps2=0.3, decel_mps2=0.3,
+                          max_rot_vel_radps=np.radians(150), rot_accel_radps2=np.radians(100),
+                          rot_decel_radps2=np.radians(100))
     # the capture's SETV 3000, SETA 300, SETA -300, SETRV 150, SETRA 100, SETRA -100
-    assert limits.commands() == [(Cmd.SETV, 3000), (Cmd.SETA, 300), (Cmd.SETA, -300), (Cmd.SETRV, 150),
-                                 (Cmd.SETRA, 100), (Cmd.SETRA, -100)]
+    assert limits.commands() == [(Cmd.SETV, 3000), (Cmd.SETA, 300), (Cmd.SETA, -300),
+                                 (Cmd.SETRV, 150), (Cmd.SETRA, 100), (Cmd.SETRA, -100)]
     with pytest.raises(P2OSError, match="motion limit -1.0 must be a positive number"):
         MotionLimits(accel_mps2=-1.0).commands()
 

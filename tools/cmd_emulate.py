@@ -38,20 +38,27 @@ def add_parser(sub) -> None:
     where.add_argument("--pty", action="store_true",
                        help="serve on a pseudo-terminal (the default); prints serial:///dev/pts/N")
     where.add_argument("--tcp", type=int, nargs="?", const=DEFAULT_TCP_PORT, metavar="PORT",
-                       help=f"serve on TCP (port {DEFAULT_TCP_PORT} if not given; 0 picks a free one)")
-    parser.add_argument("--host", default="127.0.0.1", help="TCP address to listen on (default 127.0.0.1)")
-    parser.add_argument("--seed", type=int, default=0, help="seeds the simulator's noise and the faults")
+                       help=f"serve on TCP (port {DEFAULT_TCP_PORT} if not given; "
+                            "0 picks a free one)")
+    parser.add_argument("--host", default="127.0.0.1",
+                        help="TCP address to listen on (default 127.0.0.1)")
+    parser.add_argument("--seed", type=int, default=0,
+                        help="seeds the simulator's noise and the faults")
     parser.add_argument("--name", default="beliefbot", help="the robot name in the SYNC2 reply")
-    parser.add_argument("--duration", type=seconds, metavar="S", help="stop after S seconds (default: until Ctrl-C)")
+    parser.add_argument("--duration", type=seconds, metavar="S",
+                        help="stop after S seconds (default: until Ctrl-C)")
     faults = parser.add_argument_group("faults (all off by default; seeded by --seed)")
     faults.add_argument("--drop-bytes", type=probability, default=0.0, metavar="P",
                         help="lose each byte sent with probability P")
     faults.add_argument("--corrupt", type=probability, default=0.0, metavar="P",
                         help="send each packet with a wrong checksum with probability P")
-    faults.add_argument("--sip-delay", type=seconds, default=0.0, metavar="S", help="send every SIP S seconds late")
-    faults.add_argument("--pause-sips-after", type=seconds, metavar="S", help="stop the SIP stream S seconds after OPEN")
+    faults.add_argument("--sip-delay", type=seconds, default=0.0, metavar="S",
+                        help="send every SIP S seconds late")
+    faults.add_argument("--pause-sips-after", type=seconds, metavar="S",
+                        help="stop the SIP stream S seconds after OPEN")
     faults.add_argument("--drop-connection-after", type=seconds, metavar="S",
-                        help="drop the link S seconds after each OPEN (TCP: close the socket; pty: dead for 5 s)")
+                        help="drop the link S seconds after each OPEN "
+                             "(TCP: close the socket; pty: dead for 5 s)")
     parser.set_defaults(func=_emulate)
 
 
