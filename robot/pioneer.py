@@ -147,6 +147,7 @@ class PioneerRobot(Robot):
         n = geometry.n_sonars
         self._ranges = np.full(n, geometry.max_range, dtype=np.float64)
         self._range_seq = np.zeros(n, dtype=np.int64)   # the SIP each reading came in
+        self._range_at = np.full(n, -np.inf)              # and when, on the clock
         self._stall_seen = False
         self._stalled = False
 
@@ -198,6 +199,12 @@ class PioneerRobot(Robot):
         return 0.0 if self._thread is None else self._clock.now() - self._opened_at
 
     # --- what else a P2OS robot tells ----------------------------------------------------------
+
+    def sonar_times(self) -> np.ndarray:
+        """When each sonar's latest reading arrived: ndarray shape (n_sonars,), float64
+        seconds on the time_s clock; -inf for a sonar not heard from yet."""
+        with self._cond:
+            return self._range_at - self._opened_at
 
     @property
     def config(self) -> ConfigPacket | None:
@@ -389,6 +396,7 @@ class PioneerRobot(Robot):
                 if reading.index < n:
                     self._ranges[reading.index] = min(reading.range_m, self.geometry.max_range)
                     self._range_seq[reading.index] = self._sip_seq
+                    self._range_at[reading.index] = now
             self._stall_seen |= sip.stalled
             self._cond.notify_all()
 

@@ -214,6 +214,10 @@ def test_step_drives_stops_and_refreshes_every_sonar(emulated):
     before = len(emulated.port.frames())
     robot.step(0.3, 0.0)
     step_frames = emulated.port.frames()[before:]
+    # every reading arrived after the STOP went out (times on the robot's time_s clock)
+    clock_at_open = emulated.clock.now() - robot.time_s
+    stop_at = next(t for t, data in emulated.port.written if data == STOP) - clock_at_open
+    assert np.all(robot.sonar_times() > stop_at) and np.all(robot.sonar_times() <= robot.time_s)
     assert step_frames[:2] == [encode_command(Cmd.VEL, 300), encode_command(Cmd.RVEL, 0)]
     assert step_frames.count(STOP) == 1
     body = emulated.body
