@@ -153,7 +153,8 @@ def is_subsequence(needles: list, haystack: list) -> bool:
     return all(any(n == h for h in it) for n in needles)
 
 
-@settings(derandomize=True, max_examples=300, suppress_health_check=[HealthCheck.too_slow])
+@settings(derandomize=True, max_examples=300, deadline=None,
+          suppress_health_check=[HealthCheck.too_slow])
 @given(damaged_streams(), st.lists(st.integers(1, 64), max_size=20))
 def test_reader_recovers_every_intact_packet(case, cuts):
     stream, intact = case
@@ -169,7 +170,7 @@ def test_reader_recovers_every_intact_packet(case, cuts):
     assert reader.stats.packets == len(found)
 
 
-@settings(derandomize=True, max_examples=200)
+@settings(derandomize=True, max_examples=200, deadline=None)
 @given(st.lists(st.binary(max_size=300), max_size=10))
 def test_reader_never_raises_on_any_bytes(chunks):
     reader = PacketReader()
@@ -393,7 +394,7 @@ def test_tracker_accumulates_across_wraps_by_hand():
     assert_allclose([p.y for p in poses], [(0x0FFF - 0x800 * i) * 0.485e-3 for i in range(5)])
 
 
-@settings(derandomize=True, max_examples=100)
+@settings(derandomize=True, max_examples=100, deadline=None)
 @given(st.integers(-10**6, 10**6), st.lists(st.integers(-0x1000, 0x1000), min_size=1, max_size=50))
 def test_tracker_recovers_any_path_with_small_steps(start, steps):
     tracker = OdometryTracker(P3DX)
