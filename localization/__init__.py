@@ -5,5 +5,6 @@ Runs on recorded data alone: nothing here imports a robot driver or the simulato
 
 from .errors import LocalizationError
 from .grid import PoseGrid
+from .ranges import expected_ranges
 
-__all__ = ["LocalizationError", "PoseGrid"]
+__all__ = ["LocalizationError", "PoseGrid", "expected_ranges"]

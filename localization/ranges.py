@@ -1,0 +1,434 @@
+"""The expected-range table: every sonar's nominal reading from every cell of a pose grid.
+
+For cell (ix, iy) and heading bin itheta, sonar i sits at the cell's pose composed with its
+mounting (``geometry.sonars[i]``) and reads the distance along its centre ray to the nearest
+wall of ``map.walls``, clipped to [min_range, max_range] (max_range when nothing is in range).
+
+The structure that makes this fast: for one (theta, sonar) every cell casts in the same
+direction from the same offset, so a wall's ray parameter t and segment parameter u are affine
+in the cell's coordinates; the direct kernel evaluates them for a whole column of cells with a
+few multiply-adds per wall. Maps with many walls (rasters, ARIA DATA points) instead walk each
+ray through a uniform grid of wall buckets, testing only the walls near it. Both are compiled
+with numba and checked against ``expected_ranges_reference``, plain numpy.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import math
+import os
+import re
+import tempfile
+import time
+from pathlib import Path
+
+import numba
+import numpy as np
+from tqdm import tqdm
+
+from beliefbot.maps import PIONEER_3DX, Map, RobotGeometry
+
+from .errors import LocalizationError
+from .grid import PoseGrid
+
+log = logging.getLogger(__name__)
+
+#: Bump when the table's numbers could change for the same inputs; old cache files then miss.
+ALGORITHM_VERSION = 1
+
+#: Above this many walls the bucket walk beats testing every wall (see `beliefbot bench ranges`).
+BUCKET_WALLS = 256
+
+#: Slack on the segment parameter u in [0, 1], so a ray through a shared vertex hits a wall.
+_U_SLACK = 1e-9
+#: A ray is parallel to a wall when |cross(d, e)| <= this times |e| (d is a unit vector).
+_PARALLEL = 1e-12
+#: Target mean number of walls per bucket, and the most buckets a grid may have.
+_WALLS_PER_BUCKET = 2.0
+_MAX_BUCKETS = 1 << 22
+_FAR = 1e300
+
+METHODS = ("auto", "direct", "buckets")
+
+
+# -- public API ----------------------------------------------------------------------------
+
+
+def expected_ranges(map: Map, grid: PoseGrid, geometry: RobotGeometry = PIONEER_3DX, *,
+                    cache: bool = True, progress: bool | None = None) -> np.ndarray:
+    """The nominal reading of every sonar from every cell: ndarray (nx, ny, ntheta, n_sonars).
+
+    float32 metres in [geometry.min_range, geometry.max_range], read-only. With ``cache``, a
+    table built before for the same map, grid, geometry and range limits is loaded from
+    ``ranges_cache_path`` instead of computed, and a new one is stored there (a file that is
+    unreadable or does not fit is rebuilt). ``progress``: a bar while building; None shows it
+    only on a terminal.
+    """
+    _check_inputs(map, grid, geometry)
+    if not cache:
+        return build_expected_ranges(map, grid, geometry, progress=progress)
+    path = ranges_cache_path(map, grid, geometry)
+    table = _load_table(path, (*grid.shape, geometry.n_sonars), geometry)
+    if table is not None:
+        log.debug("expected ranges: loaded %s", path)
+        return table
+    table = build_expected_ranges(map, grid, geometry, progress=progress)
+    try:
+        _save_table(path, table)
+    except OSError as exc:
+        log.warning("expected ranges: cannot write the cache %s (%s); set BELIEFBOT_CACHE to a "
+                    "writable folder", path, exc.strerror or exc)
+    return table
+
+
+def build_expected_ranges(map: Map, grid: PoseGrid, geometry: RobotGeometry = PIONEER_3DX, *,
+                          method: str = "auto", progress: bool | None = None) -> np.ndarray:
+    """Compute the table without the cache; same result as ``expected_ranges``.
+
+    method: "direct" tests every wall for every ray, "buckets" walks a grid of wall buckets,
+    "auto" picks buckets above BUCKET_WALLS walls.
+    """
+    _check_inputs(map, grid, geometry)
+    if method not in METHODS:
+        raise LocalizationError(f"expected-range method '{method}': expected one of {', '.join(METHODS)}")
+    if method == "auto":
+        method = "buckets" if len(map.walls) > BUCKET_WALLS else "direct"
+    offsets, directions = sonar_offsets(grid, geometry)
+    walls = np.ascontiguousarray(map.walls, dtype=np.float64)
+    xs, ys = np.ascontiguousarray(grid.xs), np.ascontiguousarray(grid.ys)
+    rmin, rmax = float(geometry.min_range), float(geometry.max_range)
+    out = np.empty((*grid.shape, geometry.n_sonars), dtype=np.float32)
+    if method == "buckets":
+        buckets = WallBuckets.build(walls, map.bounds, rmax)
+    start = time.perf_counter()
+    chunks = np.array_split(np.arange(grid.ntheta), min(grid.ntheta, 24))
+    with tqdm(total=grid.ntheta, desc=f"expected ranges {map.name} {grid.nx}x{grid.ny}x{grid.ntheta}",
+              unit="theta", disable=None if progress is None else not progress, leave=False) as bar:
+        for chunk in chunks:
+            it0, it1 = int(chunk[0]), int(chunk[-1]) + 1
+            if method == "direct":
+                _direct_kernel(xs, ys, offsets, directions, walls, it0, it1, rmin, rmax, out)
+            else:
+                _bucket_kernel(xs, ys, offsets, directions, walls, buckets.origin[0], buckets.origin[1],
+                               buckets.cell, buckets.shape[0], buckets.shape[1], buckets.starts,
+                               buckets.ids, it0, it1, rmin, rmax, out)
+            bar.update(it1 - it0)
+    log.debug("expected ranges: %s %s by %s in %.3f s", map.name, grid.shape, method,
+              time.perf_counter() - start)
+    out.setflags(write=False)
+    return out
+
+
+def expected_ranges_reference(map: Map, grid: PoseGrid,
+                              geometry: RobotGeometry = PIONEER_3DX) -> np.ndarray:
+    """The same table by the textbook ray-segment formula in plain numpy (slow; for tests)."""
+    _check_inputs(map, grid, geometry)
+    offsets, directions = sonar_offsets(grid, geometry)
+    walls = np.asarray(map.walls, dtype=np.float64)
+    a, e = walls[:, 0:2], walls[:, 2:4] - walls[:, 0:2]
+    cx, cy = np.meshgrid(grid.xs, grid.ys, indexing="ij")
+    out = np.empty((*grid.shape, geometry.n_sonars), dtype=np.float32)
+    for it in range(grid.ntheta):
+        for k in range(geometry.n_sonars):
+            p = np.stack([cx.ravel() + offsets[it, k, 0], cy.ravel() + offsets[it, k, 1]], axis=1)
+            d = directions[it, k]
+            # p + t d = a + u e  =>  t = cross(a - p, e) / cross(d, e), u = cross(a - p, d) / cross(d, e)
+            denom = d[0] * e[:, 1] - d[1] * e[:, 0]
+            parallel = np.abs(denom) <= _PARALLEL * np.abs(e).sum(axis=1)
+            denom = np.where(parallel, 1.0, denom)
+            ap = a[None, :, :] - p[:, None, :]
+            t = (ap[..., 0] * e[:, 1] - ap[..., 1] * e[:, 0]) / denom
+            u = (ap[..., 0] * d[1] - ap[..., 1] * d[0]) / denom
+            hit = ~parallel & (t >= 0.0) & (u >= -_U_SLACK) & (u <= 1.0 + _U_SLACK)
+            nearest = np.where(hit, t, np.inf).min(axis=1, initial=np.inf)
+            ranges = np.clip(nearest, geometry.min_range, geometry.max_range)
+            out[:, :, it, k] = ranges.reshape(grid.nx, grid.ny)
+    return out
+
+
+def sonar_offsets(grid: PoseGrid, geometry: RobotGeometry = PIONEER_3DX) -> tuple[np.ndarray, np.ndarray]:
+    """Where each sonar sits and points for each heading bin, the same for every cell.
+
+    Returns offsets (ntheta, n_sonars, 2) [m], the sonar's origin minus the cell centre in the
+    world frame, and directions (ntheta, n_sonars, 2), unit vectors; both float64. The origin of
+    sonar k from cell (ix, iy, it) is (xs[ix], ys[iy]) + offsets[it, k].
+    """
+    mount = geometry.sonar_array()
+    th = grid.thetas[:, None]
+    c, s = np.cos(th), np.sin(th)
+    offsets = np.stack([c * mount[:, 0] - s * mount[:, 1], s * mount[:, 0] + c * mount[:, 1]], axis=-1)
+    heading = th + mount[:, 2]
+    directions = np.stack([np.cos(heading), np.sin(heading)], axis=-1)
+    return np.ascontiguousarray(offsets), np.ascontiguousarray(directions)
+
+
+def cache_dir() -> Path:
+    """Where caches live: $BELIEFBOT_CACHE, else ~/.cache/beliefbot."""
+    env = os.environ.get("BELIEFBOT_CACHE")
+    return Path(env).expanduser() if env else Path.home() / ".cache" / "beliefbot"
+
+
+def ranges_cache_path(map: Map, grid: PoseGrid, geometry: RobotGeometry = PIONEER_3DX) -> Path:
+    """The cache file for this table, named by the map, the grid and a hash of everything it depends on.
+
+    The key covers the algorithm version, the map's content, the grid's cell centres and
+    heading bins, the sonar mountings and the range limits (not the robot's radius, which
+    only decides the free mask).
+    """
+    h = hashlib.sha256()
+    h.update(json.dumps({
+        "algorithm": ALGORITHM_VERSION, "map": map.content_hash, "shape": list(grid.shape),
+        "sonars": np.round(geometry.sonar_array(), 9).tolist(),
+        "min_range": float(geometry.min_range), "max_range": float(geometry.max_range),
+    }, sort_keys=True).encode())
+    for axis in (grid.xs, grid.ys, grid.thetas):
+        h.update(np.round(axis, 9).tobytes())
+    name = re.sub(r"[^A-Za-z0-9_.-]+", "_", map.name)[:40] or "map"
+    shape = "x".join(str(n) for n in grid.shape)
+    return cache_dir() / "expected-ranges" / f"{name}-{shape}-{h.hexdigest()[:20]}.npy"
+
+
+# -- checks and the cache files ------------------------------------------------------------
+
+
+def _check_inputs(map: Map, grid: PoseGrid, geometry: RobotGeometry) -> None:
+    if grid.map is not map and grid.map.content_hash != map.content_hash:
+        raise LocalizationError(f"grid {grid!r} was made for map '{grid.map.name}', not for '{map.name}'")
+    lo, hi = geometry.min_range, geometry.max_range
+    if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 <= lo < hi):
+        raise LocalizationError(f"geometry {geometry.name}: range limits [{lo}, {hi}] m; expected "
+                                "0 <= min_range < max_range, finite")
+    if geometry.n_sonars == 0:
+        raise LocalizationError(f"geometry {geometry.name}: has no sonars")
+
+
+def _load_table(path: Path, shape: tuple[int, ...], geometry: RobotGeometry) -> np.ndarray | None:
+    """The cached table at ``path``, or None when missing, unreadable or not what was expected."""
+    if not path.is_file():
+        return None
+    try:
+        table = np.load(path, allow_pickle=False)
+    except (OSError, ValueError, EOFError) as exc:
+        log.warning("expected ranges: rebuilding unreadable cache %s (%s)", path, exc)
+        return None
+    problem = None
+    if table.dtype != np.float32 or table.shape != shape:
+        problem = f"holds {table.dtype} {table.shape}, expected float32 {shape}"
+    elif not (np.all(table >= geometry.min_range) and np.all(table <= geometry.max_range)):
+        problem = f"holds values outside [{geometry.min_range}, {geometry.max_range}] m or NaN"
+    if problem:
+        log.warning("expected ranges: rebuilding cache %s: it %s", path, problem)
+        return None
+    table.setflags(write=False)
+    return table
+
+
+def _save_table(path: Path, table: np.ndarray) -> None:
+    """Write ``table`` as .npy beside ``path`` under a unique name, then rename it into place."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".part")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            np.save(f, table, allow_pickle=False)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+# -- wall buckets --------------------------------------------------------------------------
+
+
+class WallBuckets:
+    """A uniform grid of square buckets over the walls; each bucket lists the walls touching it.
+
+    origin (x, y) [m] is the lower-left corner, cell the bucket side [m], shape (gnx, gny).
+    Bucket (bx, by) has index bx * gny + by; its walls are ids[starts[b]:starts[b + 1]] (int64),
+    indices into the wall array. A wall on a bucket border is listed in both buckets.
+    """
+
+    def __init__(self, origin: tuple[float, float], cell: float, shape: tuple[int, int],
+                 starts: np.ndarray, ids: np.ndarray):
+        self.origin, self.cell, self.shape = origin, cell, shape
+        self.starts, self.ids = starts, ids
+
+    @classmethod
+    def build(cls, walls: np.ndarray, bounds: tuple[float, float, float, float],
+              max_range: float) -> WallBuckets:
+        """Buckets over the map's bounds and every wall, sized for a few walls per bucket."""
+        ends = walls.reshape(-1, 2)
+        lo = np.minimum(bounds[:2], ends.min(axis=0, initial=np.inf))
+        hi = np.maximum(bounds[2:], ends.max(axis=0, initial=-np.inf))
+        width, height = float(hi[0] - lo[0]), float(hi[1] - lo[1])
+        cell = math.sqrt(width * height * _WALLS_PER_BUCKET / max(1, len(walls)))
+        cell = max(cell, math.sqrt(width * height / _MAX_BUCKETS), max_range / 512.0)
+        gnx = max(1, math.ceil(width / cell))
+        gny = max(1, math.ceil(height / cell))
+        starts, ids = _fill_buckets(walls, float(lo[0]), float(lo[1]), cell, gnx, gny)
+        return cls((float(lo[0]), float(lo[1])), cell, (gnx, gny), starts, ids)
+
+
+@numba.njit(cache=True)
+def _segment_touches_box(ax, ay, ex, ey, x0, y0, x1, y1):
+    """Liang-Barsky: does the segment a + u e, u in [0, 1], meet the box [x0, x1] x [y0, y1]?"""
+    u0, u1 = 0.0, 1.0
+    for p, q in ((-ex, ax - x0), (ex, x1 - ax), (-ey, ay - y0), (ey, y1 - ay)):
+        if p == 0.0:
+            if q < 0.0:
+                return False
+        else:
+            r = q / p
+            if p < 0.0:
+                u0 = max(u0, r)
+            else:
+                u1 = min(u1, r)
+    return u0 <= u1
+
+
+@numba.njit(cache=True)
+def _fill_buckets(walls, gx0, gy0, cell, gnx, gny):
+    """CSR lists of the walls touching each (slightly padded) bucket: starts, ids."""
+    starts = np.zeros(gnx * gny + 1, dtype=np.int64)
+    ids = np.empty(0, dtype=np.int64)
+    for fill in (False, True):  # count, then fill
+        if fill:
+            starts[1:] = np.cumsum(starts[1:])
+            ids = np.empty(starts[-1], dtype=np.int64)
+        pad = 1e-9 * cell
+        cursor = starts[:-1].copy()
+        for w in range(walls.shape[0]):
+            ax, ay, bx, by = walls[w, 0], walls[w, 1], walls[w, 2], walls[w, 3]
+            i0 = min(max(int(math.floor((min(ax, bx) - gx0 - pad) / cell)), 0), gnx - 1)
+            i1 = min(max(int(math.floor((max(ax, bx) - gx0 + pad) / cell)), 0), gnx - 1)
+            j0 = min(max(int(math.floor((min(ay, by) - gy0 - pad) / cell)), 0), gny - 1)
+            j1 = min(max(int(math.floor((max(ay, by) - gy0 + pad) / cell)), 0), gny - 1)
+            for i in range(i0, i1 + 1):
+                for j in range(j0, j1 + 1):
+                    x0, y0 = gx0 + i * cell - pad, gy0 + j * cell - pad
+                    size = cell + 2.0 * pad
+                    if not _segment_touches_box(ax, ay, bx - ax, by - ay, x0, y0, x0 + size, y0 + size):
+                        continue
+                    b = i * gny + j
+                    if fill:
+                        ids[cursor[b]] = w
+                        cursor[b] += 1
+                    else:
+                        starts[b + 1] += 1
+    return starts, ids
+
+
+# -- kernels -------------------------------------------------------------------------------
+
+
+@numba.njit(parallel=True, fastmath=True, cache=True)
+def _direct_kernel(xs, ys, offsets, directions, walls, it0, it1, rmin, rmax, out):
+    """Fill out[:, :, it0:it1, :] testing every wall: one job per (theta, x column).
+
+    In a column the origin is (px, ys[iy] + oy), so t and u are affine in ys[iy]: t = t0 + y t1,
+    u = u0 + y u1 with per-wall constants, and the loop over iy vectorises.
+    """
+    nx, ny = xs.size, ys.size
+    ns, nw = offsets.shape[1], walls.shape[0]
+    for job in numba.prange((it1 - it0) * nx):
+        it = it0 + job // nx
+        ix = job % nx
+        best = np.empty((ns, ny))
+        for k in range(ns):
+            px = xs[ix] + offsets[it, k, 0]
+            oy = offsets[it, k, 1]
+            dx, dy = directions[it, k, 0], directions[it, k, 1]
+            row = best[k]
+            for iy in range(ny):
+                row[iy] = rmax
+            for w in range(nw):
+                ax, ay = walls[w, 0], walls[w, 1]
+                ex, ey = walls[w, 2] - ax, walls[w, 3] - ay
+                denom = dx * ey - dy * ex
+                if abs(denom) <= _PARALLEL * (abs(ex) + abs(ey)):
+                    continue
+                inv = 1.0 / denom
+                # with p = (px, y): cross(a - p, e) = (ax - px) ey - (ay - y) ex, likewise for d
+                t0 = ((ax - px) * ey - (ay - oy) * ex) * inv
+                t1 = ex * inv
+                u0 = ((ax - px) * dy - (ay - oy) * dx) * inv
+                u1 = dx * inv
+                for iy in range(ny):
+                    y = ys[iy]
+                    t = t0 + y * t1
+                    u = u0 + y * u1
+                    old = row[iy]
+                    hit = (t >= 0.0) & (u >= -_U_SLACK) & (u <= 1.0 + _U_SLACK) & (t < old)
+                    row[iy] = t if hit else old
+        for iy in range(ny):
+            for k in range(ns):
+                out[ix, iy, it, k] = max(best[k, iy], rmin)
+
+
+@numba.njit(fastmath={"contract", "nsz", "arcp"}, cache=True)
+def _walk(px, py, dx, dy, walls, gx0, gy0, cell, gnx, gny, starts, ids, rmax):
+    """Distance along p + t d to the nearest wall, or rmax, visiting buckets in ray order (DDA)."""
+    gx1, gy1 = gx0 + gnx * cell, gy0 + gny * cell
+    tlo, thi = 0.0, rmax
+    for p, d, lo, hi in ((px, dx, gx0, gx1), (py, dy, gy0, gy1)):
+        if d == 0.0:
+            if p < lo or p > hi:
+                return rmax
+        else:
+            ta, tb = (lo - p) / d, (hi - p) / d
+            tlo = max(tlo, min(ta, tb))
+            thi = min(thi, max(ta, tb))
+    if tlo > thi:
+        return rmax
+    bx = min(max(int(math.floor((px + tlo * dx - gx0) / cell)), 0), gnx - 1)
+    by = min(max(int(math.floor((py + tlo * dy - gy0) / cell)), 0), gny - 1)
+    stepx = 1 if dx > 0.0 else -1
+    stepy = 1 if dy > 0.0 else -1
+    best = rmax
+    while True:
+        for n in range(starts[bx * gny + by], starts[bx * gny + by + 1]):
+            w = ids[n]
+            ax, ay = walls[w, 0], walls[w, 1]
+            ex, ey = walls[w, 2] - ax, walls[w, 3] - ay
+            denom = dx * ey - dy * ex
+            if abs(denom) <= _PARALLEL * (abs(ex) + abs(ey)):
+                continue
+            qx, qy = ax - px, ay - py
+            t = (qx * ey - qy * ex) / denom
+            u = (qx * dy - qy * dx) / denom
+            if t >= 0.0 and u >= -_U_SLACK and u <= 1.0 + _U_SLACK and t < best:
+                best = t
+        # where the ray leaves this bucket through its x and its y borders
+        tx = (gx0 + (bx + (stepx > 0)) * cell - px) / dx if dx != 0.0 else _FAR
+        ty = (gy0 + (by + (stepy > 0)) * cell - py) / dy if dy != 0.0 else _FAR
+        t_exit = min(tx, ty)
+        if best <= t_exit or t_exit >= thi:
+            return best
+        if tx < ty:
+            bx += stepx
+            if bx < 0 or bx >= gnx:
+                return best
+        else:
+            by += stepy
+            if by < 0 or by >= gny:
+                return best
+
+
+@numba.njit(parallel=True, cache=True)
+def _bucket_kernel(xs, ys, offsets, directions, walls, gx0, gy0, cell, gnx, gny, starts, ids,
+                   it0, it1, rmin, rmax, out):
+    """Fill out[:, :, it0:it1, :] by walking each ray through the wall buckets."""
+    nx, ny = xs.size, ys.size
+    ns = offsets.shape[1]
+    for job in numba.prange((it1 - it0) * nx):
+        it = it0 + job // nx
+        ix = job % nx
+        for iy in range(ny):
+            for k in range(ns):
+                t = _walk(xs[ix] + offsets[it, k, 0], ys[iy] + offsets[it, k, 1],
+                          directions[it, k, 0], directions[it, k, 1], walls, gx0, gy0, cell,
+                          gnx, gny, starts, ids, rmax)
+                out[ix, iy, it, k] = max(t, rmin)
