@@ -63,23 +63,19 @@ def expected_ranges(map: Map, grid: PoseGrid, geometry: RobotGeometry = PIONEER_
     float32 metres in [geometry.min_range, geometry.max_range], read-only. With ``cache``, a
     table built before for the same map, grid, geometry and range limits is loaded from
     ``ranges_cache_path`` instead of computed, and a new one is stored there (a file that is
-    unreadable or does not fit is rebuilt). ``progress``: a bar while building; None shows it
-    only on a terminal.
+    unreadable or does not fit is rebuilt; one that cannot be written is logged and skipped).
+    ``progress``: a bar while building; None shows it only on a terminal.
     """
     _check_inputs(map, grid, geometry)
     if not cache:
         return build_expected_ranges(map, grid, geometry, progress=progress)
-    path = ranges_cache_path(map, grid, geometry)
-    table = _load_table(path, (*grid.shape, geometry.n_sonars), geometry)
-    if table is not None:
-        log.debug("expected ranges: loaded %s", path)
-        return table
-    table = build_expected_ranges(map, grid, geometry, progress=progress)
-    try:
-        _save_table(path, table)
-    except OSError as exc:
-        log.warning("expected ranges: cannot write the cache %s (%s); set BELIEFBOT_CACHE to a "
-                    "writable folder", path, exc.strerror or exc)
+    table = load_cached_ranges(map, grid, geometry)
+    if table is None:
+        table = build_expected_ranges(map, grid, geometry, progress=progress)
+        try:
+            store_cached_ranges(map, grid, geometry, table)
+        except LocalizationError as exc:
+            log.warning("expected ranges: %s", exc)
     return table
 
 
@@ -92,7 +88,8 @@ def build_expected_ranges(map: Map, grid: PoseGrid, geometry: RobotGeometry = PI
     """
     _check_inputs(map, grid, geometry)
     if method not in METHODS:
-        raise LocalizationError(f"expected-range method '{method}': expected one of {', '.join(METHODS)}")
+        raise LocalizationError(f"expected-range method '{method}': expected one of "
+                                f"{', '.join(METHODS)}")
     if method == "auto":
         method = "buckets" if len(map.walls) > BUCKET_WALLS else "direct"
     offsets, directions = sonar_offsets(grid, geometry)
@@ -104,16 +101,17 @@ def build_expected_ranges(map: Map, grid: PoseGrid, geometry: RobotGeometry = PI
         buckets = WallBuckets.build(walls, map.bounds, rmax)
     start = time.perf_counter()
     chunks = np.array_split(np.arange(grid.ntheta), min(grid.ntheta, 24))
-    with tqdm(total=grid.ntheta, desc=f"expected ranges {map.name} {grid.nx}x{grid.ny}x{grid.ntheta}",
-              unit="theta", disable=None if progress is None else not progress, leave=False) as bar:
+    desc = f"expected ranges {map.name} {grid.nx}x{grid.ny}x{grid.ntheta}"
+    with tqdm(total=grid.ntheta, desc=desc, unit="theta", leave=False,
+              disable=None if progress is None else not progress) as bar:
         for chunk in chunks:
             it0, it1 = int(chunk[0]), int(chunk[-1]) + 1
             if method == "direct":
                 _direct_kernel(xs, ys, offsets, directions, walls, it0, it1, rmin, rmax, out)
             else:
-                _bucket_kernel(xs, ys, offsets, directions, walls, buckets.origin[0], buckets.origin[1],
-                               buckets.cell, buckets.shape[0], buckets.shape[1], buckets.starts,
-                               buckets.ids, it0, it1, rmin, rmax, out)
+                _bucket_kernel(xs, ys, offsets, directions, walls, *buckets.origin, buckets.cell,
+                               *buckets.shape, buckets.starts, buckets.ids, it0, it1, rmin, rmax,
+                               out)
             bar.update(it1 - it0)
     log.debug("expected ranges: %s %s by %s in %.3f s", map.name, grid.shape, method,
               time.perf_counter() - start)
@@ -134,7 +132,7 @@ def expected_ranges_reference(map: Map, grid: PoseGrid,
         for k in range(geometry.n_sonars):
             p = np.stack([cx.ravel() + offsets[it, k, 0], cy.ravel() + offsets[it, k, 1]], axis=1)
             d = directions[it, k]
-            # p + t d = a + u e  =>  t = cross(a - p, e) / cross(d, e), u = cross(a - p, d) / cross(d, e)
+            # p + t d = a + u e  =>  t = cross(a - p, e) / cross(d, e), u = cross(a - p, d) / same
             denom = d[0] * e[:, 1] - d[1] * e[:, 0]
             parallel = np.abs(denom) <= _PARALLEL * np.abs(e).sum(axis=1)
             denom = np.where(parallel, 1.0, denom)
@@ -148,7 +146,8 @@ def expected_ranges_reference(map: Map, grid: PoseGrid,
     return out
 
 
-def sonar_offsets(grid: PoseGrid, geometry: RobotGeometry = PIONEER_3DX) -> tuple[np.ndarray, np.ndarray]:
+def sonar_offsets(grid: PoseGrid,
+                  geometry: RobotGeometry = PIONEER_3DX) -> tuple[np.ndarray, np.ndarray]:
     """Where each sonar sits and points for each heading bin, the same for every cell.
 
     Returns offsets (ntheta, n_sonars, 2) [m], the sonar's origin minus the cell centre in the
@@ -158,7 +157,8 @@ def sonar_offsets(grid: PoseGrid, geometry: RobotGeometry = PIONEER_3DX) -> tupl
     mount = geometry.sonar_array()
     th = grid.thetas[:, None]
     c, s = np.cos(th), np.sin(th)
-    offsets = np.stack([c * mount[:, 0] - s * mount[:, 1], s * mount[:, 0] + c * mount[:, 1]], axis=-1)
+    offsets = np.stack([c * mount[:, 0] - s * mount[:, 1], s * mount[:, 0] + c * mount[:, 1]],
+                       axis=-1)
     heading = th + mount[:, 2]
     directions = np.stack([np.cos(heading), np.sin(heading)], axis=-1)
     return np.ascontiguousarray(offsets), np.ascontiguousarray(directions)
@@ -171,7 +171,7 @@ def cache_dir() -> Path:
 
 
 def ranges_cache_path(map: Map, grid: PoseGrid, geometry: RobotGeometry = PIONEER_3DX) -> Path:
-    """The cache file for this table, named by the map, the grid and a hash of everything it depends on.
+    """The cache file for this table: named by the map and the grid, keyed by a hash.
 
     The key covers the algorithm version, the map's content, the grid's cell centres and
     heading bins, the sonar mountings and the range limits (not the robot's radius, which
@@ -195,7 +195,8 @@ def ranges_cache_path(map: Map, grid: PoseGrid, geometry: RobotGeometry = PIONEE
 
 def _check_inputs(map: Map, grid: PoseGrid, geometry: RobotGeometry) -> None:
     if grid.map is not map and grid.map.content_hash != map.content_hash:
-        raise LocalizationError(f"grid {grid!r} was made for map '{grid.map.name}', not for '{map.name}'")
+        raise LocalizationError(f"grid {grid!r} was made for map '{grid.map.name}', "
+                                f"not for '{map.name}'")
     lo, hi = geometry.min_range, geometry.max_range
     if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 <= lo < hi):
         raise LocalizationError(f"geometry {geometry.name}: range limits [{lo}, {hi}] m; expected "
@@ -204,8 +205,10 @@ def _check_inputs(map: Map, grid: PoseGrid, geometry: RobotGeometry) -> None:
         raise LocalizationError(f"geometry {geometry.name}: has no sonars")
 
 
-def _load_table(path: Path, shape: tuple[int, ...], geometry: RobotGeometry) -> np.ndarray | None:
-    """The cached table at ``path``, or None when missing, unreadable or not what was expected."""
+def load_cached_ranges(map: Map, grid: PoseGrid,
+                       geometry: RobotGeometry = PIONEER_3DX) -> np.ndarray | None:
+    """The cached table (read-only), or None when missing, unreadable or not what was expected."""
+    path = ranges_cache_path(map, grid, geometry)
     if not path.is_file():
         return None
     try:
@@ -213,6 +216,7 @@ def _load_table(path: Path, shape: tuple[int, ...], geometry: RobotGeometry) -> 
     except (OSError, ValueError, EOFError) as exc:
         log.warning("expected ranges: rebuilding unreadable cache %s (%s)", path, exc)
         return None
+    shape = (*grid.shape, geometry.n_sonars)
     problem = None
     if table.dtype != np.float32 or table.shape != shape:
         problem = f"holds {table.dtype} {table.shape}, expected float32 {shape}"
@@ -225,19 +229,28 @@ def _load_table(path: Path, shape: tuple[int, ...], geometry: RobotGeometry) -> 
     return table
 
 
-def _save_table(path: Path, table: np.ndarray) -> None:
-    """Write ``table`` as .npy beside ``path`` under a unique name, then rename it into place."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".part")
+def store_cached_ranges(map: Map, grid: PoseGrid, geometry: RobotGeometry,
+                        table: np.ndarray) -> Path:
+    """Write ``table`` to its cache file atomically (a unique temporary name, then a rename)."""
+    path = ranges_cache_path(map, grid, geometry)
     try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".part")
+    except OSError as exc:
+        raise LocalizationError(f"cannot write the cache {path} ({exc.strerror}); set "
+                                "BELIEFBOT_CACHE to a writable folder") from None
+    try:
+        os.fchmod(fd, 0o644)  # mkstemp makes it private; a cache is not secret
         with os.fdopen(fd, "wb") as f:
-            np.save(f, table, allow_pickle=False)
+            np.save(f, np.asarray(table, dtype=np.float32), allow_pickle=False)
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
-    except BaseException:
+    except OSError as exc:
         Path(tmp).unlink(missing_ok=True)
-        raise
+        raise LocalizationError(f"cannot write the cache {path} ({exc.strerror}); set "
+                                "BELIEFBOT_CACHE to a writable folder") from None
+    return path
 
 
 # -- wall buckets --------------------------------------------------------------------------
@@ -302,15 +315,15 @@ def _fill_buckets(walls, gx0, gy0, cell, gnx, gny):
         cursor = starts[:-1].copy()
         for w in range(walls.shape[0]):
             ax, ay, bx, by = walls[w, 0], walls[w, 1], walls[w, 2], walls[w, 3]
-            i0 = min(max(int(math.floor((min(ax, bx) - gx0 - pad) / cell)), 0), gnx - 1)
-            i1 = min(max(int(math.floor((max(ax, bx) - gx0 + pad) / cell)), 0), gnx - 1)
-            j0 = min(max(int(math.floor((min(ay, by) - gy0 - pad) / cell)), 0), gny - 1)
-            j1 = min(max(int(math.floor((max(ay, by) - gy0 + pad) / cell)), 0), gny - 1)
+            i0 = min(max(math.floor((min(ax, bx) - gx0 - pad) / cell), 0), gnx - 1)
+            i1 = min(max(math.floor((max(ax, bx) - gx0 + pad) / cell), 0), gnx - 1)
+            j0 = min(max(math.floor((min(ay, by) - gy0 - pad) / cell), 0), gny - 1)
+            j1 = min(max(math.floor((max(ay, by) - gy0 + pad) / cell), 0), gny - 1)
             for i in range(i0, i1 + 1):
                 for j in range(j0, j1 + 1):
                     x0, y0 = gx0 + i * cell - pad, gy0 + j * cell - pad
-                    size = cell + 2.0 * pad
-                    if not _segment_touches_box(ax, ay, bx - ax, by - ay, x0, y0, x0 + size, y0 + size):
+                    x1, y1 = x0 + cell + 2.0 * pad, y0 + cell + 2.0 * pad
+                    if not _segment_touches_box(ax, ay, bx - ax, by - ay, x0, y0, x1, y1):
                         continue
                     b = i * gny + j
                     if fill:
@@ -383,8 +396,8 @@ def _walk(px, py, dx, dy, walls, gx0, gy0, cell, gnx, gny, starts, ids, rmax):
             thi = min(thi, max(ta, tb))
     if tlo > thi:
         return rmax
-    bx = min(max(int(math.floor((px + tlo * dx - gx0) / cell)), 0), gnx - 1)
-    by = min(max(int(math.floor((py + tlo * dy - gy0) / cell)), 0), gny - 1)
+    bx = min(max(math.floor((px + tlo * dx - gx0) / cell), 0), gnx - 1)
+    by = min(max(math.floor((py + tlo * dy - gy0) / cell), 0), gny - 1)
     stepx = 1 if dx > 0.0 else -1
     stepy = 1 if dy > 0.0 else -1
     best = rmax

@@ -10,7 +10,7 @@ import sys
 from beliefbot.maps.errors import BeliefbotError
 
 # Subcommand modules under beliefbot.tools; each defines add_parser(subparsers).
-COMMANDS = ("cmd_maps", "cmd_bench")
+COMMANDS = ("cmd_maps", "cmd_bench", "cmd_precompute")
 
 
 def build_parser() -> argparse.ArgumentParser:

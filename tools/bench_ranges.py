@@ -1,0 +1,170 @@
+"""Benchmark: the expected-range table against casting the same rays with PyBullet.
+
+The tutorial world on a 100 x 100 x 72 grid (5.76 million rays): the numba table (median of
+--repeat builds, cache off), PyBullet's rayTestBatch over a scene built from the same map (one
+run), and how often the two agree within 2 cm on rays from free cells. Also: numba's cold
+compile time (in a subprocess with an empty numba cache) and its first call here (loaded from
+numba's cache), the plain numpy reference, and the bucket walk on a large synthetic ARIA map.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from beliefbot.localization import PoseGrid
+from beliefbot.localization.ranges import (build_expected_ranges, expected_ranges_reference,
+                                           sonar_offsets)
+from beliefbot.maps import PIONEER_3DX, Map, load_aria_map, load_map
+
+from .bench_maps import write_large_aria_map
+
+SHAPE = (100, 100, 72)
+SONAR_HEIGHT_M = 0.25
+# rayTestBatch refuses more than 16384 rays and silently drops one at exactly 16384
+_RAY_BATCH = 16_000
+
+_COMPILE_SNIPPET = """
+import json, time
+t0 = time.perf_counter()
+from beliefbot.localization import PoseGrid
+from beliefbot.localization.ranges import build_expected_ranges
+from beliefbot.maps import load_map
+world = load_map("tutorial")
+t1 = time.perf_counter()
+build_expected_ranges(world, PoseGrid(world, 2), method="direct", progress=False)
+t2 = time.perf_counter()
+build_expected_ranges(world, PoseGrid(world, 2), method="buckets", progress=False)
+t3 = time.perf_counter()
+print(json.dumps({"import_s": t1 - t0, "direct_s": t2 - t1, "buckets_s": t3 - t2}))
+"""
+
+
+def _cold_compile_s() -> dict:
+    """Compile times of the kernels in a fresh process whose numba cache is empty."""
+    with tempfile.TemporaryDirectory() as tmp:
+        env = dict(os.environ, NUMBA_CACHE_DIR=tmp)
+        done = subprocess.run([sys.executable, "-c", _COMPILE_SNIPPET], env=env, check=True,
+                              capture_output=True, text=True)
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def _build_world_stand_in(map: Map, client: int, *, wall_height_m: float = 0.5) -> list[int]:
+    """Stand-in for beliefbot.sim.world.build_world until it is merged: static boxes only.
+
+    Boxes as boxes, segments as 1 mm thick boxes, the bounds as 0.2 m thick walls outside.
+    """
+    import pybullet as p
+
+    xmin, ymin, xmax, ymax = map.bounds
+    t = 0.2
+    rects = [tuple(b) for b in map.boxes] + [
+        (xmin - t, ymin - t, xmax + t, ymin), (xmin - t, ymax, xmax + t, ymax + t),
+        (xmin - t, ymin, xmin, ymax), (xmax, ymin, xmax + t, ymax)]
+    half_h = wall_height_m / 2
+    walls = [((x0 + x1) / 2, (y0 + y1) / 2, (x1 - x0) / 2, (y1 - y0) / 2, 0.0)
+             for x0, y0, x1, y1 in rects]
+    walls += [((x0 + x1) / 2, (y0 + y1) / 2, float(np.hypot(x1 - x0, y1 - y0)) / 2, 0.0005,
+               float(np.arctan2(y1 - y0, x1 - x0))) for x0, y0, x1, y1 in map.segments]
+    bodies = []
+    for cx, cy, half_x, half_y, yaw in walls:
+        shape = p.createCollisionShape(p.GEOM_BOX, halfExtents=[half_x, half_y, half_h],
+                                       physicsClientId=client)
+        bodies.append(p.createMultiBody(0, shape, basePosition=[cx, cy, half_h],
+                                        baseOrientation=p.getQuaternionFromEuler([0, 0, yaw]),
+                                        physicsClientId=client))
+    return bodies
+
+
+def _pybullet_ranges(world: Map, grid: PoseGrid) -> tuple[np.ndarray, float]:
+    """The table by rayTestBatch on all threads, shaped like expected_ranges; seconds casting."""
+    import pybullet as p
+
+    client = p.connect(p.DIRECT)
+    try:
+        _build_world_stand_in(world, client)
+        offsets, directions = sonar_offsets(grid, PIONEER_3DX)
+        cx, cy = np.meshgrid(grid.xs, grid.ys, indexing="ij")
+        origins = np.empty((*grid.shape, PIONEER_3DX.n_sonars, 3))
+        origins[..., 0] = cx[:, :, None, None] + offsets[None, None, :, :, 0]
+        origins[..., 1] = cy[:, :, None, None] + offsets[None, None, :, :, 1]
+        origins[..., 2] = SONAR_HEIGHT_M
+        ends = origins.copy()
+        ends[..., :2] += PIONEER_3DX.max_range * directions[None, None]
+        origins, ends = origins.reshape(-1, 3), ends.reshape(-1, 3)
+        fraction = np.empty(len(origins))
+        seconds = 0.0
+        for start in range(0, len(origins), _RAY_BATCH):
+            sl = slice(start, start + _RAY_BATCH)
+            frm, to = origins[sl].tolist(), ends[sl].tolist()
+            t0 = time.perf_counter()
+            hits = p.rayTestBatch(frm, to, numThreads=0, physicsClientId=client)
+            fraction[sl] = [h[2] if h[0] >= 0 else 1.0 for h in hits]
+            seconds += time.perf_counter() - t0
+            if len(hits) != len(frm):
+                raise RuntimeError(f"rayTestBatch returned {len(hits)} results for {len(frm)} rays")
+    finally:
+        p.disconnect(client)
+    ranges = np.clip(fraction * PIONEER_3DX.max_range, PIONEER_3DX.min_range, PIONEER_3DX.max_range)
+    return ranges.reshape(*grid.shape, PIONEER_3DX.n_sonars).astype(np.float32), seconds
+
+
+def _median_build_s(world: Map, grid: PoseGrid, repeat: int) -> tuple[np.ndarray, float]:
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        table = build_expected_ranges(world, grid, PIONEER_3DX, progress=False)
+        times.append(time.perf_counter() - t0)
+    return table, float(np.median(times))
+
+
+def run(args) -> dict:
+    repeat = args.repeat or 5
+    compile_s = _cold_compile_s()
+    world = load_map("tutorial")
+    grid = PoseGrid(world, *SHAPE)
+    t0 = time.perf_counter()
+    build_expected_ranges(world, PoseGrid(world, 2), PIONEER_3DX, progress=False)
+    first_call_s = time.perf_counter() - t0
+    table, fast_s = _median_build_s(world, grid, repeat)
+
+    t0 = time.perf_counter()
+    reference = expected_ranges_reference(world, grid, PIONEER_3DX)
+    numpy_s = time.perf_counter() - t0
+    bullet, bullet_s = _pybullet_ranges(world, grid)
+    free = np.broadcast_to(grid.free[:, :, None, None], table.shape)
+    error = np.abs(table - bullet)[free]
+
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "large.map"
+        write_large_aria_map(path)
+        large = load_aria_map(path)
+    _, large_s = _median_build_s(large, PoseGrid(large, *SHAPE), max(1, repeat // 2))
+
+    return {
+        "grid": "x".join(map(str, SHAPE)), "rays": int(table.size), "walls": len(world.walls),
+        "numba_compile_s": compile_s["direct_s"] + compile_s["buckets_s"],
+        "numba_compile_direct_s": compile_s["direct_s"],
+        "numba_first_call_cached_s": first_call_s,
+        "fast_s_median": fast_s,
+        "fast_mrays_per_s": table.size / fast_s / 1e6,
+        "pybullet_s": bullet_s,
+        "pybullet_mrays_per_s": table.size / bullet_s / 1e6,
+        "speedup_vs_pybullet": bullet_s / fast_s,
+        "numpy_reference_s": numpy_s,
+        "speedup_vs_numpy": numpy_s / fast_s,
+        "reference_max_abs_diff_m": float(np.abs(table - reference).max()),
+        "free_rays": int(error.size),
+        "agree_2cm_fraction_free": float(np.mean(error <= 0.02)),
+        "error_p99_m_free": float(np.percentile(error, 99)),
+        "error_max_m_free": float(error.max()),
+        "large_map_walls": len(large.walls),
+        "large_map_buckets_s_median": large_s,
+    }

@@ -1,0 +1,39 @@
+"""``beliefbot precompute --world W --grid G``: build a world's expected-range table, cached."""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+from beliefbot.localization import PoseGrid
+from beliefbot.localization.ranges import (build_expected_ranges, load_cached_ranges,
+                                           ranges_cache_path, store_cached_ranges)
+from beliefbot.maps import PIONEER_3DX, load_map
+
+from .args import parse_grid
+
+
+def add_parser(sub) -> None:
+    parser = sub.add_parser("precompute", help="build the expected-range table of a world and "
+                            "grid into the cache")
+    parser.add_argument("--world", required=True, metavar="NAME|PATH",
+                        help="a built-in world or a .toml/.yaml/.map file")
+    parser.add_argument("--grid", required=True, type=parse_grid, metavar="G",
+                        help="K for a K x K x K grid, or NXxNYxNT (e.g. 100x100x72)")
+    parser.set_defaults(func=_run)
+
+
+def _run(args: argparse.Namespace) -> int:
+    world = load_map(args.world)
+    grid = PoseGrid(world, *args.grid)
+    what = f"{world.name} {grid.nx}x{grid.ny}x{grid.ntheta}"
+    if load_cached_ranges(world, grid, PIONEER_3DX) is not None:
+        print(f"{what}: already cached in {ranges_cache_path(world, grid, PIONEER_3DX)}")
+        return 0
+    start = time.perf_counter()
+    table = build_expected_ranges(world, grid, PIONEER_3DX)
+    seconds = time.perf_counter() - start
+    path = store_cached_ranges(world, grid, PIONEER_3DX, table)
+    print(f"{what}: {table.size:,} rays in {seconds:.2f} s ({len(world.walls)} walls), "
+          f"wrote {path} ({table.nbytes / 1e6:.1f} MB)")
+    return 0
