@@ -15,12 +15,12 @@ with numba and checked against ``expected_ranges_reference``, plain numpy.
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import logging
 import math
 import os
 import re
-import tempfile
 import time
 from pathlib import Path
 
@@ -29,6 +29,7 @@ import numpy as np
 from tqdm import tqdm
 
 from beliefbot.maps import PIONEER_3DX, Map, RobotGeometry
+from beliefbot.maps.files import OutputError, write_bytes_atomic
 
 from .errors import LocalizationError
 from .grid import PoseGrid
@@ -74,7 +75,7 @@ def expected_ranges(map: Map, grid: PoseGrid, geometry: RobotGeometry = PIONEER_
         table = build_expected_ranges(map, grid, geometry, progress=progress)
         try:
             store_cached_ranges(map, grid, geometry, table)
-        except LocalizationError as exc:
+        except OutputError as exc:
             log.warning("expected ranges: %s", exc)
     return table
 
@@ -231,25 +232,16 @@ def load_cached_ranges(map: Map, grid: PoseGrid,
 
 def store_cached_ranges(map: Map, grid: PoseGrid, geometry: RobotGeometry,
                         table: np.ndarray) -> Path:
-    """Write ``table`` to its cache file atomically (a unique temporary name, then a rename)."""
+    """Write ``table`` as .npy to its cache file, all or nothing; returns the path."""
     path = ranges_cache_path(map, grid, geometry)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".part")
     except OSError as exc:
-        raise LocalizationError(f"cannot write the cache {path} ({exc.strerror}); set "
-                                "BELIEFBOT_CACHE to a writable folder") from None
-    try:
-        os.fchmod(fd, 0o644)  # mkstemp makes it private; a cache is not secret
-        with os.fdopen(fd, "wb") as f:
-            np.save(f, np.asarray(table, dtype=np.float32), allow_pickle=False)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except OSError as exc:
-        Path(tmp).unlink(missing_ok=True)
-        raise LocalizationError(f"cannot write the cache {path} ({exc.strerror}); set "
-                                "BELIEFBOT_CACHE to a writable folder") from None
+        raise OutputError(f"cannot write the cache {path.parent} ({exc.strerror}); set "
+                          "BELIEFBOT_CACHE to a writable folder") from None
+    buffer = io.BytesIO()
+    np.save(buffer, np.asarray(table, dtype=np.float32), allow_pickle=False)
+    write_bytes_atomic(path, buffer.getvalue())
     return path
 
 
