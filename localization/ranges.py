@@ -218,10 +218,11 @@ def load_cached_ranges(map: Map, grid: PoseGrid,
         log.warning("expected ranges: rebuilding unreadable cache %s (%s)", path, exc)
         return None
     shape = (*grid.shape, geometry.n_sonars)
+    lo, hi = np.float32(geometry.min_range), np.float32(geometry.max_range)  # as stored
     problem = None
     if table.dtype != np.float32 or table.shape != shape:
         problem = f"holds {table.dtype} {table.shape}, expected float32 {shape}"
-    elif not (np.all(table >= geometry.min_range) and np.all(table <= geometry.max_range)):
+    elif not (np.all(table >= lo) and np.all(table <= hi)):
         problem = f"holds values outside [{geometry.min_range}, {geometry.max_range}] m or NaN"
     if problem:
         log.warning("expected ranges: rebuilding cache %s: it %s", path, problem)

@@ -211,6 +211,15 @@ def test_second_call_loads_the_cache(cache, tutorial, monkeypatch):
     assert not second.flags.writeable
 
 
+def test_limits_that_float32_rounds_still_load(cache, tutorial):
+    # float32(0.7) < 0.7 and float32(4.3) > 4.3 in float64: a stored table must still fit
+    awkward = RobotGeometry("awkward", PIONEER_3DX.sonars, 0.25, 0.7, 4.3)
+    grid = PoseGrid(tutorial, 6, 5, 4)
+    table = expected_ranges(tutorial, grid, awkward)
+    assert table.min() == np.float32(0.7) and table.max() == np.float32(4.3)
+    assert_allclose(load_cached_ranges(tutorial, grid, awkward), table, rtol=0, atol=0)
+
+
 def test_cache_key_changes_with_map_grid_geometry_and_limits(cache, tutorial):
     grid = PoseGrid(tutorial, 6, 5, 4)
     base = ranges_cache_path(tutorial, grid)
