@@ -101,10 +101,12 @@ def build_expected_ranges(map: Map, grid: PoseGrid, geometry: RobotGeometry = PI
     if method == "buckets":
         buckets = WallBuckets.build(walls, map.bounds, rmax)
     start = time.perf_counter()
-    chunks = np.array_split(np.arange(grid.ntheta), min(grid.ntheta, 24))
     desc = f"expected ranges {map.name} {grid.nx}x{grid.ny}x{grid.ntheta}"
     with tqdm(total=grid.ntheta, desc=desc, unit="theta", leave=False,
               disable=None if progress is None else not progress) as bar:
+        # Each call is one parallel region that waits for its slowest thread; on a shared
+        # machine a region per chunk costs more than the work, so split only for a bar.
+        chunks = np.array_split(np.arange(grid.ntheta), 1 if bar.disable else min(grid.ntheta, 24))
         for chunk in chunks:
             it0, it1 = int(chunk[0]), int(chunk[-1]) + 1
             if method == "direct":

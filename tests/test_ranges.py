@@ -294,9 +294,12 @@ def test_bad_inputs_are_refused(tutorial):
         build_expected_ranges(tutorial, PoseGrid(tutorial, 3), method="fast")
 
 
-def test_progress_bar_only_when_asked(tutorial, capsys):
-    grid = PoseGrid(tutorial, 3)
-    expected_ranges(tutorial, grid, cache=False, progress=False)
+@pytest.mark.parametrize("method", ["direct", "buckets"])
+def test_progress_bar_only_when_asked_and_same_table_in_chunks(tutorial, capsys, method):
+    grid = PoseGrid(tutorial, 5, 4, 30)
+    quiet = build_expected_ranges(tutorial, grid, method=method, progress=False)
     assert capsys.readouterr().err == ""
-    expected_ranges(tutorial, grid, cache=False, progress=True)
-    assert "expected ranges tutorial 3x3x3" in capsys.readouterr().err
+    shown = build_expected_ranges(tutorial, grid, method=method, progress=True)  # theta chunks
+    assert "expected ranges tutorial 5x4x30" in capsys.readouterr().err
+    assert_allclose(shown, quiet, rtol=0, atol=0)
+    assert_allclose(shown, expected_ranges_reference(tutorial, grid), atol=1e-5, rtol=0)
