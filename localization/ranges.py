@@ -22,6 +22,7 @@ import math
 import os
 import re
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numba
@@ -251,6 +252,7 @@ def store_cached_ranges(map: Map, grid: PoseGrid, geometry: RobotGeometry,
 # -- wall buckets --------------------------------------------------------------------------
 
 
+@dataclass(frozen=True)
 class WallBuckets:
     """A uniform grid of square buckets over the walls; each bucket lists the walls touching it.
 
@@ -259,10 +261,11 @@ class WallBuckets:
     indices into the wall array. A wall on a bucket border is listed in both buckets.
     """
 
-    def __init__(self, origin: tuple[float, float], cell: float, shape: tuple[int, int],
-                 starts: np.ndarray, ids: np.ndarray):
-        self.origin, self.cell, self.shape = origin, cell, shape
-        self.starts, self.ids = starts, ids
+    origin: tuple[float, float]
+    cell: float
+    shape: tuple[int, int]
+    starts: np.ndarray
+    ids: np.ndarray
 
     @classmethod
     def build(cls, walls: np.ndarray, bounds: tuple[float, float, float, float],
