@@ -1,11 +1,11 @@
 """Benchmark: the expected-range table against casting the same rays with PyBullet.
 
 The tutorial world on a 100 x 100 x 72 grid (5.76 million rays): the numba table (median of
---repeat builds, cache off), PyBullet's rayTestBatch over a scene built from the same map (one
-run), and how often the two agree within 2 cm on rays from free cells. Also: numba's cold
-compile time (in a subprocess with an empty numba cache) and its first call here (loaded from
-numba's cache), the plain numpy reference, and the bucket walk on a large synthetic ARIA map.
-"""
+--repeat builds, cache off), PyBullet's rayTestBatch over the simulator's scene of the same
+map (sim.world.build_world, one run), and how often the two agree within 2 cm on rays from
+free cells. Also: numba's cold compile time (in a subprocess with an empty numba cache) and
+its first call here (loaded from numba's cache), the plain numpy reference, and the bucket
+walk on a large synthetic ARIA map."""
 
 from __future__ import annotations
 
@@ -18,16 +18,19 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pybullet as p
 
 from beliefbot.localization import PoseGrid
 from beliefbot.localization.ranges import (build_expected_ranges, expected_ranges_reference,
                                            sonar_offsets)
 from beliefbot.maps import PIONEER_3DX, Map, load_aria_map, load_map
+from beliefbot.sim.sonar import SonarModel
+from beliefbot.sim.world import build_world
 
 from .bench_maps import write_large_aria_map
 
 SHAPE = (100, 100, 72)
-SONAR_HEIGHT_M = 0.25
+SONAR_HEIGHT_M = SonarModel.ideal().height_m  # the simulator's sonars, inside its walls
 # rayTestBatch refuses more than 16384 rays and silently drops one at exactly 16384
 _RAY_BATCH = 16_000
 
@@ -56,40 +59,11 @@ def _cold_compile_s() -> dict:
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 
-def _build_world_stand_in(map: Map, client: int, *, wall_height_m: float = 0.5) -> list[int]:
-    """Stand-in for beliefbot.sim.world.build_world until it is merged: static boxes only.
-
-    Boxes as boxes, segments as 1 mm thick boxes, the bounds as 0.2 m thick walls outside.
-    """
-    import pybullet as p
-
-    xmin, ymin, xmax, ymax = map.bounds
-    t = 0.2
-    rects = [tuple(b) for b in map.boxes] + [
-        (xmin - t, ymin - t, xmax + t, ymin), (xmin - t, ymax, xmax + t, ymax + t),
-        (xmin - t, ymin, xmin, ymax), (xmax, ymin, xmax + t, ymax)]
-    half_h = wall_height_m / 2
-    walls = [((x0 + x1) / 2, (y0 + y1) / 2, (x1 - x0) / 2, (y1 - y0) / 2, 0.0)
-             for x0, y0, x1, y1 in rects]
-    walls += [((x0 + x1) / 2, (y0 + y1) / 2, float(np.hypot(x1 - x0, y1 - y0)) / 2, 0.0005,
-               float(np.arctan2(y1 - y0, x1 - x0))) for x0, y0, x1, y1 in map.segments]
-    bodies = []
-    for cx, cy, half_x, half_y, yaw in walls:
-        shape = p.createCollisionShape(p.GEOM_BOX, halfExtents=[half_x, half_y, half_h],
-                                       physicsClientId=client)
-        bodies.append(p.createMultiBody(0, shape, basePosition=[cx, cy, half_h],
-                                        baseOrientation=p.getQuaternionFromEuler([0, 0, yaw]),
-                                        physicsClientId=client))
-    return bodies
-
-
 def _pybullet_ranges(world: Map, grid: PoseGrid) -> tuple[np.ndarray, float]:
     """The table by rayTestBatch on all threads, shaped like expected_ranges; seconds casting."""
-    import pybullet as p
-
     client = p.connect(p.DIRECT)
     try:
-        _build_world_stand_in(world, client)
+        build_world(world, client)
         offsets, directions = sonar_offsets(grid, PIONEER_3DX)
         cx, cy = np.meshgrid(grid.xs, grid.ys, indexing="ij")
         origins = np.empty((*grid.shape, PIONEER_3DX.n_sonars, 3))

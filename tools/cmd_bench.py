@@ -14,6 +14,7 @@ BENCHMARKS: dict[str, str] = {
     "maps": "bench_maps:run",
     "estimator": "bench_estimator:run",
     "ranges": "bench_ranges:run",
+    "sim": "bench_sim:run",
 }
 
 
