@@ -129,25 +129,53 @@ def expected_ranges_reference(map: Map, grid: PoseGrid,
     _check_inputs(map, grid, geometry)
     offsets, directions = sonar_offsets(grid, geometry)
     walls = np.asarray(map.walls, dtype=np.float64)
-    a, e = walls[:, 0:2], walls[:, 2:4] - walls[:, 0:2]
     cx, cy = np.meshgrid(grid.xs, grid.ys, indexing="ij")
     out = np.empty((*grid.shape, geometry.n_sonars), dtype=np.float32)
     for it in range(grid.ntheta):
         for k in range(geometry.n_sonars):
             p = np.stack([cx.ravel() + offsets[it, k, 0], cy.ravel() + offsets[it, k, 1]], axis=1)
-            d = directions[it, k]
-            # p + t d = a + u e  =>  t = cross(a - p, e) / cross(d, e), u = cross(a - p, d) / same
-            denom = d[0] * e[:, 1] - d[1] * e[:, 0]
-            parallel = np.abs(denom) <= _PARALLEL * np.abs(e).sum(axis=1)
-            denom = np.where(parallel, 1.0, denom)
-            ap = a[None, :, :] - p[:, None, :]
-            t = (ap[..., 0] * e[:, 1] - ap[..., 1] * e[:, 0]) / denom
-            u = (ap[..., 0] * d[1] - ap[..., 1] * d[0]) / denom
-            hit = ~parallel & (t >= 0.0) & (u >= -_U_SLACK) & (u <= 1.0 + _U_SLACK)
-            nearest = np.where(hit, t, np.inf).min(axis=1, initial=np.inf)
+            nearest = _cast_numpy(p, directions[it, k][None, :], walls)
             ranges = np.clip(nearest, geometry.min_range, geometry.max_range)
             out[:, :, it, k] = ranges.reshape(grid.nx, grid.ny)
     return out
+
+
+def ranges_at_poses(map: Map, poses: np.ndarray, geometry: RobotGeometry = PIONEER_3DX) -> np.ndarray:
+    """Nominal readings from arbitrary poses (not grid cells), for calibration and checks.
+
+    poses: (N, 3) [x m, y m, theta rad] in the map frame. Returns ndarray (N, n_sonars),
+    float64 metres, clipped to [min_range, max_range] exactly as the table is.
+    """
+    p = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
+    mount = geometry.sonar_array()
+    c, s = np.cos(p[:, 2:3]), np.sin(p[:, 2:3])
+    ox = p[:, 0:1] + c * mount[:, 0] - s * mount[:, 1]
+    oy = p[:, 1:2] + s * mount[:, 0] + c * mount[:, 1]
+    heading = p[:, 2:3] + mount[:, 2]
+    origins = np.stack([ox.ravel(), oy.ravel()], axis=1)
+    directions = np.stack([np.cos(heading).ravel(), np.sin(heading).ravel()], axis=1)
+    walls = np.asarray(map.walls, dtype=np.float64)
+    out = np.empty(len(origins))
+    chunk = max(1, 4_000_000 // max(1, len(walls)))
+    for i in range(0, len(origins), chunk):
+        out[i:i + chunk] = _cast_numpy(origins[i:i + chunk], directions[i:i + chunk], walls)
+    return np.clip(out, geometry.min_range, geometry.max_range).reshape(len(p), geometry.n_sonars)
+
+
+def _cast_numpy(p: np.ndarray, d: np.ndarray, walls: np.ndarray) -> np.ndarray:
+    """Distance from points p (M, 2) along unit directions d (M, 2) or (1, 2) to the nearest
+    wall (W, 4); inf where none is hit."""
+    a, e = walls[:, 0:2], walls[:, 2:4] - walls[:, 0:2]
+    dx, dy = d[:, 0:1], d[:, 1:2]
+    # p + t d = a + u e  =>  t = cross(a - p, e) / cross(d, e), u = cross(a - p, d) / same
+    denom = dx * e[None, :, 1] - dy * e[None, :, 0]
+    parallel = np.abs(denom) <= _PARALLEL * np.abs(e).sum(axis=1)[None, :]
+    denom = np.where(parallel, 1.0, denom)
+    ap = a[None, :, :] - p[:, None, :]
+    t = (ap[..., 0] * e[None, :, 1] - ap[..., 1] * e[None, :, 0]) / denom
+    u = (ap[..., 0] * dy - ap[..., 1] * dx) / denom
+    hit = ~parallel & (t >= 0.0) & (u >= -_U_SLACK) & (u <= 1.0 + _U_SLACK)
+    return np.where(hit, t, np.inf).min(axis=1, initial=np.inf)
 
 
 def sonar_offsets(grid: PoseGrid,

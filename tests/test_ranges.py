@@ -303,3 +303,24 @@ def test_progress_bar_only_when_asked_and_same_table_in_chunks(tutorial, capsys,
     assert "expected ranges tutorial 5x4x30" in capsys.readouterr().err
     assert_allclose(shown, quiet, rtol=0, atol=0)
     assert_allclose(shown, expected_ranges_reference(tutorial, grid), atol=1e-5, rtol=0)
+
+
+def test_ranges_at_poses_agree_with_the_table_at_cell_centres():
+    from beliefbot.localization.ranges import ranges_at_poses
+
+    world = load_map("tutorial")
+    grid = PoseGrid(world, 7, 6, 5)
+    table = build_expected_ranges(world, grid)
+    ix, iy, it = np.meshgrid(np.arange(7), np.arange(6), np.arange(5), indexing="ij")
+    poses = np.stack([grid.xs[ix.ravel()], grid.ys[iy.ravel()], grid.thetas[it.ravel()]], axis=1)
+    np.testing.assert_allclose(ranges_at_poses(world, poses), table.reshape(-1, 8), atol=2e-6)
+
+
+def test_ranges_at_a_hand_placed_pose():
+    from beliefbot.localization.ranges import ranges_at_poses
+
+    # tutorial, at (1.5, 1.0) facing north: sonar 0 looks west (x = 1.5 - 0.136 to the wall at 0),
+    # sonar 7 looks east to the thin wall's face at x = 2.5
+    r = ranges_at_poses(load_map("tutorial"), np.array([[1.5, 1.0, math.pi / 2]]))[0]
+    assert r[0] == pytest.approx(1.5 - 0.136)
+    assert r[7] == pytest.approx(2.5 - 1.5 - 0.136)
