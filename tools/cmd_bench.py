@@ -13,6 +13,7 @@ from beliefbot.maps.errors import BeliefbotError
 BENCHMARKS: dict[str, str] = {
     "maps": "bench_maps:run",
     "estimator": "bench_estimator:run",
+    "ranges": "bench_ranges:run",
     "sim": "bench_sim:run",
     "p2os": "bench_p2os:run",
 }
