@@ -11,7 +11,8 @@ import sys
 from beliefbot.maps.errors import BeliefbotError
 
 # Subcommand modules under beliefbot.tools; each defines add_parser(subparsers).
-COMMANDS = ("cmd_maps", "cmd_bench", "cmd_gridworld", "cmd_estimate", "cmd_precompute", "cmd_emulate")
+COMMANDS = ("cmd_maps", "cmd_bench", "cmd_gridworld", "cmd_estimate", "cmd_precompute",
+            "cmd_emulate")
 
 
 def build_parser() -> argparse.ArgumentParser:
