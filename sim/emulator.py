@@ -19,7 +19,9 @@ open, which the driver's recovery path handles. Faults are named, seeded and off
 
 The body is any object with PioneerSim's methods: ``set_velocity``, ``advance``,
 ``odometry``, ``reset_odometry``, ``velocity``, ``wheel_velocities``, ``stalled_wheels``,
-``fire_sonar``.
+``fire_sonar``. The P2OS limits (SETV, SETA, ...) shape the velocity the server asks of the
+body; the body may ramp it further (PioneerSim's DriveModel), as real motors lag their
+controller, and the SIPs report what the body did.
 """
 
 from __future__ import annotations
@@ -92,8 +94,9 @@ class Faults:
 
 
 def default_config(identity: RobotIdentity = DEFAULT_IDENTITY) -> ConfigPacket:
-    """A CONFIGpac laid out as AMRISim's in the reference capture (its fields, its values),
-    with this robot's names, one sonar ring, and the P3-DX's top speeds."""
+    """A CONFIGpac laid out as AMRISim's in the reference capture, with its fields and most
+    of its values; this robot's names, one sonar ring, the P3-DX's top speeds (2.2 m/s,
+    500 deg/s) and a 1.5 m/s speed limit are ours."""
     names = [f.name for f in dataclasses.fields(ConfigPacket)]
     sent = names[3:names.index("powerbot_charge_threshold") + 1]   # AMRISim stops there
     values = dict.fromkeys(sent, 0)
