@@ -12,14 +12,20 @@ from beliefbot.maps.errors import BeliefbotError
 
 # Subcommand modules under beliefbot.tools; each defines add_parser(subparsers).
 COMMANDS = ("cmd_maps", "cmd_bench", "cmd_gridworld", "cmd_estimate", "cmd_precompute",
-            "cmd_emulate")
+            "cmd_emulate", "cmd_run")
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse with one-line errors: what was wrong, and where to read the usage."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="beliefbot", description="A Pioneer robot stack that knows where it is.")
+    parser = Parser(prog="beliefbot", description="A Pioneer robot stack that knows where it is.")
     parser.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True, parser_class=Parser)
     for name in COMMANDS:
         importlib.import_module(f"beliefbot.tools.{name}").add_parser(sub)
     return parser

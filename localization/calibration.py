@@ -1,0 +1,195 @@
+"""Fitting the sonar model to recorded readings: per-sonar bias and sigma, the beam mixture by EM.
+
+Inputs are paired arrays: expected (N, n_sonars), the nominal ranges at the poses the robot was
+at, and observed (N, n_sonars), what it read there; metres, both clipped to [0, max_range].
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import cv2
+import numpy as np
+
+from .errors import LocalizationError
+from .sensor import BeamSensor, GaussianSensor, range_step
+
+_erf = np.frompyfunc(math.erf, 1, 1)
+
+
+def _phi_cdf(x: np.ndarray) -> np.ndarray:
+    return 0.5 * (1.0 + _erf(np.asarray(x, dtype=np.float64) / math.sqrt(2.0)).astype(np.float64))
+
+
+@dataclass(frozen=True)
+class SonarStats:
+    """Residuals (observed - expected) of one sonar over readings where both have an echo.
+
+    bias_m, sigma_m: mean and standard deviation; robust_*: median and 1.4826 x MAD, which
+    ignore the few readings that hit something else; no_echo: the fraction of readings at the
+    maximum range where a wall was expected within it.
+    """
+
+    sonar: int
+    n: int
+    bias_m: float
+    sigma_m: float
+    robust_bias_m: float
+    robust_sigma_m: float
+    no_echo: float
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def _check(expected: np.ndarray, observed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    e = np.asarray(expected, dtype=np.float64)
+    o = np.asarray(observed, dtype=np.float64)
+    if e.shape != o.shape or e.ndim != 2:
+        raise LocalizationError(f"calibration: expected and observed ranges must both be (N, n_sonars), "
+                                f"got {e.shape} and {o.shape}")
+    if len(e) == 0:
+        raise LocalizationError("calibration: no readings to fit")
+    return e, o
+
+
+def echo_mask(expected: np.ndarray, observed: np.ndarray, max_range: float) -> np.ndarray:
+    """Readings where a wall was expected within range and an echo came back."""
+    near_max = max_range - range_step(max_range)
+    return (expected < near_max) & (observed < near_max)
+
+
+def residual_stats(expected: np.ndarray, observed: np.ndarray, max_range: float) -> list[SonarStats]:
+    """Per-sonar residual statistics (see SonarStats)."""
+    e, o = _check(expected, observed)
+    mask = echo_mask(e, o, max_range)
+    out = []
+    for k in range(e.shape[1]):
+        r = (o[:, k] - e[:, k])[mask[:, k]]
+        wall_expected = e[:, k] < max_range - range_step(max_range)
+        no_echo = float(np.mean(o[wall_expected, k] >= max_range - range_step(max_range))) if wall_expected.any() else 0.0
+        if len(r) < 2:
+            out.append(SonarStats(k, len(r), math.nan, math.nan, math.nan, math.nan, no_echo))
+            continue
+        median = float(np.median(r))
+        out.append(SonarStats(k, len(r), float(r.mean()), float(r.std(ddof=1)), median,
+                              float(1.4826 * np.median(np.abs(r - median))), no_echo))
+    return out
+
+
+def fit_gaussian(expected: np.ndarray, observed: np.ndarray, max_range: float, *,
+                 robust: bool = False) -> GaussianSensor:
+    """The lab's Gaussian with a bias and sigma per sonar, fitted to the echoes.
+
+    Plain mean and standard deviation by default (the maximum-likelihood Gaussian, whose sigma
+    also absorbs readings off other walls); ``robust`` uses median and MAD instead.
+    """
+    stats = residual_stats(expected, observed, max_range)
+    bad = [s.sonar for s in stats if s.n < 2]
+    if bad:
+        raise LocalizationError(f"calibration: sonar {bad[0]} has fewer than 2 echoes to fit")
+    floor = range_step(max_range) / 2
+    if robust:
+        return GaussianSensor(sigma_m=tuple(max(floor, s.robust_sigma_m) for s in stats),
+                              bias_m=tuple(s.robust_bias_m for s in stats))
+    return GaussianSensor(sigma_m=tuple(max(floor, s.sigma_m) for s in stats),
+                          bias_m=tuple(s.bias_m for s in stats))
+
+
+@dataclass(frozen=True)
+class BeamFit:
+    """The fitted beam model, with how EM got there."""
+
+    model: BeamSensor
+    iterations: int
+    log_likelihood: float
+
+
+def fit_beam(expected: np.ndarray, observed: np.ndarray, max_range: float, *,
+             init: BeamSensor = BeamSensor(), iterations: int = 300, tol: float = 1e-7) -> BeamFit:
+    """Maximum-likelihood beam mixture by EM (Probabilistic Robotics, table 6.2), over all sonars.
+
+    Each reading's responsibility for the four components (hit, short, max, rand) is computed
+    from the current weights and densities; the weights, the hit bias and sigma and the short
+    rate are then their responsibility-weighted estimates. Densities are those of BeamSensor on
+    [0, max_range], the max-range mass spread over the last range bin.
+    """
+    e, o = _check(expected, observed)
+    zs, z = e.ravel(), np.clip(o.ravel(), 0.0, max_range)
+    step = range_step(max_range)
+    at_max = z >= max_range - step / 2
+    w = np.array([init.z_hit, init.z_short, init.z_max, init.z_rand], dtype=np.float64)
+    w = np.maximum(w, 1e-3)
+    w /= w.sum()
+    bias, sigma, lam = float(init.bias_m), float(init.sigma_hit_m), float(init.lambda_short_per_m)
+    previous = -math.inf
+    for it in range(1, iterations + 1):
+        mu = zs + bias
+        norm = np.maximum(_phi_cdf((max_range - mu) / sigma) - _phi_cdf(-mu / sigma), 1e-12)
+        p_hit = np.exp(-0.5 * ((z - mu) / sigma) ** 2) / (sigma * math.sqrt(2 * math.pi) * norm)
+        p_short = np.where(z <= zs, lam * np.exp(-lam * z) / np.maximum(1.0 - np.exp(-lam * zs), 1e-12), 0.0)
+        p_max = np.where(at_max, 1.0 / step, 0.0)
+        p_rand = np.full_like(z, 1.0 / max_range)
+        parts = w[:, None] * np.stack([p_hit, p_short, p_max, p_rand])
+        total = np.maximum(parts.sum(axis=0), 1e-300)
+        loglik = float(np.log(total).sum())
+        resp = parts / total
+        w = resp.mean(axis=1)
+        r_hit, r_short = resp[0], resp[1]
+        if r_hit.sum() > 1e-9:
+            bias = float((r_hit * (z - zs)).sum() / r_hit.sum())
+            sigma = max(step / 2, math.sqrt(float((r_hit * (z - zs - bias) ** 2).sum() / r_hit.sum())))
+        if (r_short * z).sum() > 1e-12:
+            lam = float(r_short.sum() / (r_short * z).sum())
+        if abs(loglik - previous) <= tol * abs(loglik):
+            break
+        previous = loglik
+    w = np.maximum(w, 0.0)
+    w /= w.sum()
+    model = BeamSensor(z_hit=float(w[0]), z_short=float(w[1]), z_max=float(w[2]),
+                       z_rand=float(1.0 - w[0] - w[1] - w[2]), sigma_hit_m=sigma,
+                       lambda_short_per_m=max(lam, 1e-6), bias_m=bias)
+    return BeamFit(model=model, iterations=it, log_likelihood=loglik)
+
+
+def residual_histogram(expected: np.ndarray, observed: np.ndarray, max_range: float, *,
+                       limit_m: float = 1.0, bins: int = 80, size: tuple[int, int] = (720, 360),
+                       sigma_m: float | None = None) -> np.ndarray:
+    """A histogram of the echoes' residuals (observed - expected) in [-limit_m, limit_m].
+
+    Bars in blue, the fitted Gaussian (mean 0 shifted by the pooled bias, ``sigma_m`` or the
+    pooled standard deviation) as a red curve, the axis labelled in metres. Returns (H, W, 3)
+    uint8 BGR.
+    """
+    e, o = _check(expected, observed)
+    r = (o - e)[echo_mask(e, o, max_range)]
+    width, height = size
+    img = np.full((height, width, 3), 255, np.uint8)
+    left, right, top, bottom = 50, 20, 30, 40
+    counts, edges = np.histogram(r, bins=bins, range=(-limit_m, limit_m))
+    peak = max(1, counts.max())
+    plot_w, plot_h = width - left - right, height - top - bottom
+    bar_w = plot_w / bins
+    for i, c in enumerate(counts):
+        x0 = int(left + i * bar_w)
+        x1 = max(x0 + 1, int(left + (i + 1) * bar_w) - 1)
+        y0 = int(top + plot_h * (1 - c / peak))
+        cv2.rectangle(img, (x0, y0), (x1, top + plot_h), (200, 120, 40), -1)
+    if len(r) > 1:
+        bias, sigma = float(r.mean()), float(sigma_m if sigma_m else r.std())
+        xs = np.linspace(-limit_m, limit_m, plot_w)
+        density = np.exp(-0.5 * ((xs - bias) / max(sigma, 1e-6)) ** 2) / (max(sigma, 1e-6) * math.sqrt(2 * math.pi))
+        expected_counts = density * len(r) * (edges[1] - edges[0])
+        ys = top + plot_h * (1 - expected_counts / peak)
+        pts = np.stack([left + np.arange(plot_w), np.clip(ys, top, top + plot_h)], axis=1).astype(np.int32)
+        cv2.polylines(img, [pts], False, (40, 40, 220), 2, cv2.LINE_AA)
+        label = f"{len(r)} echoes, mean {bias * 100:+.1f} cm, sd {sigma * 100:.1f} cm"
+        cv2.putText(img, label, (left, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
+    cv2.line(img, (left, top + plot_h), (left + plot_w, top + plot_h), (0, 0, 0), 1)
+    for tick in np.linspace(-limit_m, limit_m, 5):
+        x = int(left + (tick + limit_m) / (2 * limit_m) * plot_w)
+        cv2.line(img, (x, top + plot_h), (x, top + plot_h + 5), (0, 0, 0), 1)
+        cv2.putText(img, f"{tick:+.1f} m" if tick else "0", (x - 20, top + plot_h + 22),
+                    cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
+    return img

@@ -1,0 +1,83 @@
+import math
+
+import numpy as np
+import pytest
+
+from beliefbot.localization import LocalizationError
+from beliefbot.localization.calibration import fit_beam, fit_gaussian, residual_histogram, residual_stats
+from beliefbot.localization.sensor import BeamSensor
+
+MAX = 5.0
+
+
+def gaussian_data(rng, n=4000):
+    expected = rng.uniform(0.3, 4.0, (n, 8))
+    bias = np.linspace(-0.05, 0.05, 8)
+    sigma = np.linspace(0.02, 0.09, 8)
+    observed = np.clip(expected + bias + rng.normal(0, 1, (n, 8)) * sigma, 0, MAX)
+    return expected, observed, bias, sigma
+
+
+def test_gaussian_fit_recovers_known_bias_and_sigma_per_sonar(rng):
+    expected, observed, bias, sigma = gaussian_data(rng)
+    model = fit_gaussian(expected, observed, MAX)
+    np.testing.assert_allclose(model.bias_m, bias, atol=0.005)
+    np.testing.assert_allclose(model.sigma_m, sigma, rtol=0.05)
+    stats = residual_stats(expected, observed, MAX)
+    assert [s.n for s in stats] == [4000] * 8
+    np.testing.assert_allclose([s.robust_sigma_m for s in stats], sigma, rtol=0.08)
+
+
+def test_robust_fit_ignores_a_few_wild_readings(rng):
+    expected, observed, bias, sigma = gaussian_data(rng)
+    wild = rng.random(observed.shape) < 0.05
+    observed = np.where(wild, rng.uniform(0, 4.9, observed.shape), observed)
+    plain = fit_gaussian(expected, observed, MAX)
+    robust = fit_gaussian(expected, observed, MAX, robust=True)
+    assert min(plain.sigma_m) > 0.2                          # the outliers inflate the plain fit
+    np.testing.assert_allclose(robust.sigma_m, sigma, rtol=0.2)
+
+
+def sample_beam(rng, truth: BeamSensor, expected: np.ndarray) -> np.ndarray:
+    """Draw readings from the beam mixture by its generative story (independent of the EM code)."""
+    n = expected.size
+    zs = expected.ravel()
+    which = rng.choice(4, size=n, p=[truth.z_hit, truth.z_short, truth.z_max, truth.z_rand])
+    hit = zs + truth.bias_m + rng.normal(0, truth.sigma_hit_m, n)
+    while True:  # truncate the hit Gaussian to [0, max] by redrawing
+        bad = (hit < 0) | (hit > MAX)
+        if not bad.any():
+            break
+        hit[bad] = zs[bad] + truth.bias_m + rng.normal(0, truth.sigma_hit_m, bad.sum())
+    # exponential truncated to [0, zs] by inverse CDF
+    u = rng.random(n)
+    short = -np.log(1 - u * (1 - np.exp(-truth.lambda_short_per_m * zs))) / truth.lambda_short_per_m
+    z = np.select([which == 0, which == 1, which == 2], [hit, short, np.full(n, MAX)], rng.uniform(0, MAX, n))
+    return z.reshape(expected.shape)
+
+
+def test_beam_em_recovers_the_mixture_it_was_drawn_from(rng):
+    truth = BeamSensor(z_hit=0.7, z_short=0.12, z_max=0.1, z_rand=0.08, sigma_hit_m=0.06,
+                       lambda_short_per_m=1.5, bias_m=0.02)
+    expected = rng.uniform(0.5, 4.0, (3000, 8))
+    fit = fit_beam(expected, sample_beam(rng, truth, expected), MAX)
+    m = fit.model
+    assert m.z_hit == pytest.approx(0.7, abs=0.02)
+    assert m.z_short == pytest.approx(0.12, abs=0.02)
+    assert m.z_max == pytest.approx(0.10, abs=0.01)
+    assert m.z_rand == pytest.approx(0.08, abs=0.02)
+    assert m.sigma_hit_m == pytest.approx(0.06, rel=0.1)
+    assert m.bias_m == pytest.approx(0.02, abs=0.005)
+    assert m.lambda_short_per_m == pytest.approx(1.5, rel=0.25)
+    assert math.isfinite(fit.log_likelihood) and fit.iterations > 1
+
+
+def test_histogram_image_and_bad_input(rng):
+    expected, observed, _, _ = gaussian_data(rng, 200)
+    img = residual_histogram(expected, observed, MAX, size=(400, 200))
+    assert img.shape == (200, 400, 3) and img.dtype == np.uint8
+    assert (img[100:160, 150:250, 0] > 150).any() and (img[:, :, 2] > 150).any()
+    with pytest.raises(LocalizationError, match="must both be"):
+        fit_gaussian(expected, observed[:, :7], MAX)
+    with pytest.raises(LocalizationError, match="no readings"):
+        fit_beam(np.zeros((0, 8)), np.zeros((0, 8)), MAX)

@@ -1,0 +1,113 @@
+"""``beliefbot run``: the main job, a robot wandering with grid localization, and ``beliefbot replay``."""
+
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+
+from beliefbot.behaviors.runs import (LAB_SENSOR, ReplaySettings, RunConfig, RunError, kidnap_step, prepare_out_dir,
+                                     replay, run)
+from beliefbot.localization import BeamSensor, GaussianSensor, load_sensor_model
+from beliefbot.robot import split_query, split_url
+
+from .args import parse_grid
+
+
+def sensor_model(spec: str, sigma_m: float | None):
+    """gauss (the lab's, sigma 0.5 m unless --sigma), beam (Probabilistic Robotics), or a file."""
+    if spec == "gauss":
+        return LAB_SENSOR if sigma_m is None else GaussianSensor(sigma_m=sigma_m)
+    if sigma_m is not None:
+        raise RunError(f"--sigma goes with --sensor-model gauss, not {spec}")
+    if spec == "beam":
+        return BeamSensor()
+    return load_sensor_model(spec)
+
+
+def positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"'{text}': expected a positive integer")
+    return value
+
+
+def add_filter_options(parser: argparse.ArgumentParser, *, defaults: bool) -> None:
+    """Options that decide the filter; a replay defaults them to what the log recorded."""
+    parser.add_argument("--world", metavar="NAME|PATH", help="the map to localize in (default: the "
+                        "simulated robot's world, else tutorial)" if defaults else "(default: the log's)")
+    parser.add_argument("--grid", type=parse_grid, default=(20, 20, 20) if defaults else None, metavar="G",
+                        help="K for K x K x K, or NXxNYxNT (default " + ("20)" if defaults else "the log's)"))
+    parser.add_argument("--update-every", type=positive_int, default=5 if defaults else None, metavar="N",
+                        help="steps between filter updates (default " + ("5)" if defaults else "the log's)"))
+    parser.add_argument("--sensor-model", default="gauss" if defaults else None, metavar="gauss|beam|FILE",
+                        help="sonar model: the lab's Gaussian, the beam mixture, or a calibrated model file")
+    parser.add_argument("--sigma", type=float, metavar="M", help="sigma of the gauss model [m] (default 0.5)")
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("run", help="wander with grid localization; write log, video and metrics",
+                       description="The main job. With no arguments: the simulated Pioneer in the tutorial "
+                                   "world from an unknown pose, kidnapped halfway, written under runs/.")
+    p.add_argument("--robot", default=None, metavar="URL",
+                   help="sim:WORLD (default sim:tutorial), serial:///dev/ttyUSB0, tcp://HOST:PORT")
+    add_filter_options(p, defaults=True)
+    p.add_argument("--steps", type=positive_int, default=500, help="steps after the first (default 500)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the simulation, the wanderer, the kidnapping")
+    kidnap = p.add_mutually_exclusive_group()
+    kidnap.add_argument("--kidnap-at", type=positive_int, metavar="STEP",
+                        help="kidnap the simulated robot before this step (default: halfway)")
+    kidnap.add_argument("--no-kidnap", action="store_true", help="do not kidnap the robot")
+    p.add_argument("--no-video", action="store_true", help="skip belief.mp4 and belief.png")
+    p.add_argument("--fps", type=float, default=5.0, help="video frames (updates) per second (default 5)")
+    p.add_argument("--out", metavar="DIR", help="run folder (default runs/WORLD-seedS, numbered if taken)")
+    p.set_defaults(func=_run)
+
+    r = sub.add_parser("replay", help="re-run the filter over a recorded run, printing each update")
+    r.add_argument("log", metavar="LOG", help="a run's log.jsonl")
+    add_filter_options(r, defaults=False)
+    r.add_argument("--video", metavar="FILE.mp4", help="also write the belief video of the replay")
+    r.add_argument("--fps", type=float, default=5.0, help="video frames per second (default 5)")
+    r.set_defaults(func=_replay)
+
+
+def _sensor(args):
+    if args.sensor_model is None:
+        return None if args.sigma is None else GaussianSensor(sigma_m=args.sigma)
+    return sensor_model(args.sensor_model, args.sigma)
+
+
+def _run(args: argparse.Namespace) -> int:
+    robot = args.robot or f"sim:{args.world or 'tutorial'}"
+    config = RunConfig(robot=robot, world=args.world, grid=args.grid, update_every=args.update_every,
+                       steps=args.steps, seed=args.seed, sensor=_sensor(args),
+                       kidnap_at=None if args.no_kidnap else (args.kidnap_at or "auto"),
+                       video=not args.no_video, fps=args.fps)
+    kidnap_step(config)  # refuse a bad --kidnap-at before anything is created
+    scheme, rest = split_url(robot)
+    name = split_query(rest)[0] if scheme == "sim" else scheme
+    out = prepare_out_dir(args.out, f"{Path(args.world or name).stem}-seed{args.seed}")
+    result = run(config, out)
+    print(f"{out}: {result.summary.describe()}")
+    files = ["log.jsonl", "metrics.json"] + ([] if args.no_video else ["belief.mp4", "belief.png"])
+    print("wrote " + ", ".join(str(out / f) for f in files))
+    return 0
+
+
+def _replay(args: argparse.Namespace) -> int:
+    settings = ReplaySettings(world=args.world, grid=args.grid, update_every=args.update_every,
+                              sensor=_sensor(args))
+    video = Path(args.video) if args.video else None
+    result = replay(args.log, settings, video_path=video, fps=args.fps)
+    for u in result.updates:
+        line = f"update {u.index:4d}  step {u.step:5d}  best {u.best_pose}"
+        if u.quality is not None:
+            line += f"  error {u.quality.error_m:.2f} m {math.degrees(u.quality.error_rad):5.1f} deg"
+        print(line)
+    print(result.summary.describe())
+    if video:
+        print(f"wrote {video}")
+    return 0
