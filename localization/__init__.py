@@ -4,6 +4,14 @@ Runs on recorded data alone: nothing here imports a robot driver or the simulato
 """
 
 from .errors import LocalizationError
+from .filter import Correction, GridFilter, PoseSpread
 from .grid import PoseGrid
+from .metrics import Quality, quality
+from .motion import MotionModel
+from .sensor import BeamSensor, GaussianSensor, SensorModel, SensorModelError, load_sensor_model, save_sensor_model
 
-__all__ = ["LocalizationError", "PoseGrid"]
+__all__ = [
+    "LocalizationError", "PoseGrid", "GridFilter", "Correction", "PoseSpread", "MotionModel",
+    "SensorModel", "GaussianSensor", "BeamSensor", "SensorModelError", "load_sensor_model",
+    "save_sensor_model", "Quality", "quality",
+]

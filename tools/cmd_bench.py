@@ -12,6 +12,7 @@ from beliefbot.maps.errors import BeliefbotError
 # arguments and returns a dict of named figures (numbers or short strings).
 BENCHMARKS: dict[str, str] = {
     "maps": "bench_maps:run",
+    "filter": "bench_filter:run",
 }
 
 

@@ -1,0 +1,128 @@
+"""How well a belief over the pose grid localizes, against the true pose.
+
+The figures are meant to compare across grid resolutions, so the belief is read as what a
+histogram filter's belief is, a density that is uniform inside each cell: the expected
+distance and the mass near the truth integrate over the cells' areas (and heading bins)
+instead of treating each cell as its centre point. The best pose is the centre of the most
+likely cell, as the filter reports it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields
+
+import numpy as np
+
+from beliefbot.maps import Pose, wrap_angles
+
+from .errors import LocalizationError
+from .grid import PoseGrid
+
+NEAR_M = 0.25
+NEAR_RAD = math.radians(15.0)
+# sub-samples per cell side for the in-cell averages (expected distance, mass in the disc)
+_SUB = 4
+_SUB_NEAR = 16
+
+
+@dataclass(frozen=True)
+class Quality:
+    """Localization quality of one belief against the truth.
+
+    position_error_m: distance from the best pose (the most likely cell's centre) to the truth.
+    heading_error_rad: |best heading - true heading|, in [0, pi].
+    expected_distance_m: E[distance to the true position] under the belief.
+    mass_near_truth: probability within NEAR_M (0.25 m) and NEAR_RAD (15 deg) of the truth.
+    normalized_entropy: entropy / log(number of occupiable cells): 1 uniform, 0 one cell.
+    """
+
+    position_error_m: float
+    heading_error_rad: float
+    expected_distance_m: float
+    mass_near_truth: float
+    normalized_entropy: float
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def quality(grid: PoseGrid, belief: np.ndarray, true_pose: Pose, *, near_m: float = NEAR_M,
+            near_rad: float = NEAR_RAD) -> Quality:
+    """The quality figures of ``belief``, ndarray (nx, ny, ntheta) summing to 1, on ``grid``."""
+    b = np.asarray(belief, dtype=np.float64)
+    if b.shape != grid.shape:
+        raise LocalizationError(f"belief of shape {b.shape}; the grid {grid!r} needs {grid.shape}")
+    best = grid.indices_to_pose(*np.unravel_index(int(np.argmax(b)), b.shape))
+    xy = b.sum(axis=2)
+    dist = _mean_cell_distance(grid, true_pose.x, true_pose.y)
+    near_xy = _disc_fraction(grid, true_pose.x, true_pose.y, near_m)
+    near_th = _arc_fraction(grid, true_pose.theta, near_rad)
+    return Quality(
+        position_error_m=best.distance_to(true_pose),
+        heading_error_rad=best.angle_to(true_pose),
+        expected_distance_m=float((xy * dist).sum()),
+        mass_near_truth=float(np.einsum("ij,ijk,k->", near_xy, b, near_th)),
+        normalized_entropy=normalized_entropy(b, int(grid.free.sum()) * grid.ntheta),
+    )
+
+
+def normalized_entropy(belief: np.ndarray, n_cells: int) -> float:
+    """-sum b log b / log(n_cells), for a belief over n_cells occupiable cells."""
+    if n_cells <= 1:
+        return 0.0
+    p = np.asarray(belief, dtype=np.float64).ravel()
+    p = p[p > 0]
+    return float(-(p * np.log(p)).sum() / math.log(n_cells))
+
+
+def summarize(qualities: list[Quality]) -> dict:
+    """Per figure, its mean over the updates and its final value: {"mean": {...}, "final": {...}}."""
+    if not qualities:
+        return {"updates": 0}
+    names = [f.name for f in fields(Quality)]
+    table = np.array([[getattr(q, n) for n in names] for q in qualities])
+    return {"updates": len(qualities), "mean": dict(zip(names, table.mean(axis=0).tolist())),
+            "final": dict(zip(names, table[-1].tolist()))}
+
+
+def _sub_offsets(n: int) -> np.ndarray:
+    """Midpoints of n equal parts of a unit cell, centred on 0."""
+    return (np.arange(n) + 0.5) / n - 0.5
+
+
+def _mean_cell_distance(grid: PoseGrid, x: float, y: float) -> np.ndarray:
+    """Mean distance from (x, y) to the points of each cell: ndarray (nx, ny), metres."""
+    ox = _sub_offsets(_SUB) * grid.dx
+    oy = _sub_offsets(_SUB) * grid.dy
+    px = (grid.xs[:, None] + ox[None, :] - x) ** 2  # (nx, S)
+    py = (grid.ys[:, None] + oy[None, :] - y) ** 2  # (ny, S)
+    d = np.sqrt(px[:, None, :, None] + py[None, :, None, :])  # (nx, ny, S, S)
+    return d.mean(axis=(2, 3))
+
+
+def _disc_fraction(grid: PoseGrid, x: float, y: float, r: float) -> np.ndarray:
+    """Share of each cell's area within r of (x, y): ndarray (nx, ny) in [0, 1]."""
+    out = np.zeros((grid.nx, grid.ny))
+    xmin, ymin = grid.map.bounds[0], grid.map.bounds[1]
+    i0 = max(0, int(math.floor((x - r - xmin) / grid.dx)))
+    i1 = min(grid.nx, int(math.floor((x + r - xmin) / grid.dx)) + 1)
+    j0 = max(0, int(math.floor((y - r - ymin) / grid.dy)))
+    j1 = min(grid.ny, int(math.floor((y + r - ymin) / grid.dy)) + 1)
+    if i0 >= i1 or j0 >= j1:
+        return out
+    ox = _sub_offsets(_SUB_NEAR) * grid.dx
+    oy = _sub_offsets(_SUB_NEAR) * grid.dy
+    px = (grid.xs[i0:i1, None] + ox[None, :] - x) ** 2
+    py = (grid.ys[j0:j1, None] + oy[None, :] - y) ** 2
+    inside = (px[:, None, :, None] + py[None, :, None, :]) <= r * r
+    out[i0:i1, j0:j1] = inside.mean(axis=(2, 3))
+    return out
+
+
+def _arc_fraction(grid: PoseGrid, theta: float, half_width: float) -> np.ndarray:
+    """Share of each heading bin within half_width of theta: ndarray (ntheta,) in [0, 1]."""
+    h = grid.dtheta / 2.0
+    delta = np.abs(wrap_angles(grid.thetas - theta))
+    overlap = np.minimum(delta + h, half_width) - np.maximum(delta - h, -half_width)
+    return np.clip(overlap / grid.dtheta, 0.0, 1.0)

@@ -1,0 +1,332 @@
+"""Sonar models, evaluated through one lookup table over quantised expected and observed ranges.
+
+Ranges are quantised to RANGE_BINS = 256 bins over [0, max_range]: bin k holds readings within
+half a step of k * step, step = max_range / 255 (about 2 cm for a 5 m sonar), so bin 255 is
+the maximum range, a "no echo" reading. A model is a table ``log_lut(n_sonars, max_range)``,
+ndarray (n_sonars, 256, 256) float64, [sonar, expected bin, observed bin] = log Pr(the reading
+falls in the observed bin | the nominal range is the expected bin's centre), each row a proper
+distribution over the 256 observed bins. The filter then costs the same per cell whatever the
+model: eight table look-ups.
+
+Models are stored as JSON: ``{"model": "gauss", "sigma_m": 0.5, "bias_m": [8 values]}`` or
+``{"model": "beam", "z_hit": ..., ...}``; see GaussianSensor and BeamSensor.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, fields
+from functools import lru_cache
+from pathlib import Path
+from typing import ClassVar
+
+import numba
+import numpy as np
+
+from .errors import LocalizationError
+
+RANGE_BINS = 256
+#: log-probabilities in a table are at least this (1e-300), so no reading is ever -inf
+LOG_FLOOR = math.log(1e-300)
+#: per-reading factors below this are flushed to zero (denormals are slow and meaningless)
+FACTOR_FLOOR = 1e-300
+
+
+class SensorModelError(LocalizationError):
+    """A sensor model with bad parameters, or a model file that cannot be read."""
+
+
+def range_step(max_range: float) -> float:
+    """The width of one range bin [m]."""
+    return float(max_range) / (RANGE_BINS - 1)
+
+
+def quantize_ranges(ranges: np.ndarray, max_range: float) -> np.ndarray:
+    """Ranges [m], any shape, to bin indices: uint8, same shape; clipped to [0, max_range]."""
+    r = np.clip(np.asarray(ranges, dtype=np.float64), 0.0, float(max_range))
+    return np.rint(r / range_step(max_range)).astype(np.uint8)
+
+
+def reading_factors(log_lut: np.ndarray, observed: np.ndarray) -> tuple[np.ndarray, float]:
+    """Per-sonar likelihood factors of one quantised reading.
+
+    log_lut: (n_sonars, 256, 256) from a model; observed: (n_sonars,) uint8 bins. Returns
+    factors, ndarray (n_sonars, 256) float64, factors[i, e] = Pr(o_i | e) / max_e' Pr(o_i | e')
+    in [0, 1] (values below 1e-300 flushed to 0), and log_peak = sum_i log max_e Pr(o_i | e), so
+    that log Pr(o | cell) = log_peak + sum_i log factors[i, e_i(cell)].
+    """
+    columns = log_lut[np.arange(len(observed)), :, observed]  # (n_sonars, 256)
+    peaks = columns.max(axis=1)
+    factors = np.exp(columns - peaks[:, None])
+    factors[factors < FACTOR_FLOOR] = 0.0
+    return factors, float(peaks.sum())
+
+
+class SensorModel(ABC):
+    """A sonar model: the distribution of a reading given the nominal range."""
+
+    model: ClassVar[str]
+
+    @abstractmethod
+    def log_lut(self, n_sonars: int, max_range: float) -> np.ndarray:
+        """log Pr(observed bin | expected bin) per sonar: read-only (n_sonars, 256, 256) float64."""
+
+    @abstractmethod
+    def to_dict(self) -> dict:
+        """The model as a JSON-ready dict with its "model" name."""
+
+    def check_sonars(self, n_sonars: int, *, source: str = "sensor model") -> None:
+        """Raise SensorModelError if a per-sonar parameter does not have ``n_sonars`` values."""
+
+
+def _per_sonar(value, name: str, *, positive: bool) -> float | tuple[float, ...]:
+    """A scalar or a list of finite numbers, as a float or a tuple of floats."""
+    items = value if isinstance(value, (list, tuple)) else [value]
+    if len(items) == 0:
+        raise SensorModelError(f"sensor model: field '{name}': expected a number or a non-empty list")
+    out = []
+    for v in items:
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise SensorModelError(f"sensor model: field '{name}': {v!r} is not a finite number")
+        if positive and not v > 0:
+            raise SensorModelError(f"sensor model: field '{name}': {v!r} must be positive")
+        out.append(float(v))
+    return tuple(out) if isinstance(value, (list, tuple)) else out[0]
+
+
+def _broadcast(value, n: int) -> np.ndarray:
+    return np.full(n, value, dtype=np.float64) if isinstance(value, float) else np.asarray(value, dtype=np.float64)
+
+
+@dataclass(frozen=True)
+class GaussianSensor(SensorModel):
+    """The lab's sonar model: reading = nominal range + bias + N(0, sigma^2), clipped to [0, max].
+
+    sigma_m [m] and bias_m [m]: one number for every sonar, or one per sonar (as a calibration
+    from recorded readings gives them). Clipping means a reading beyond the maximum range reads
+    as the maximum range, like a sonar with no echo; the lab's Gaussian is this model's
+    density inside the range.
+    """
+
+    sigma_m: float | tuple[float, ...] = 0.5
+    bias_m: float | tuple[float, ...] = 0.0
+    model: ClassVar[str] = "gauss"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "sigma_m", _per_sonar(self.sigma_m, "sigma_m", positive=True))
+        object.__setattr__(self, "bias_m", _per_sonar(self.bias_m, "bias_m", positive=False))
+
+    def check_sonars(self, n_sonars: int, *, source: str = "sensor model") -> None:
+        for name in ("sigma_m", "bias_m"):
+            value = getattr(self, name)
+            if isinstance(value, tuple) and len(value) != n_sonars:
+                raise SensorModelError(f"{source}: field '{name}' has {len(value)} values; "
+                                       f"the robot has {n_sonars} sonars")
+
+    def log_lut(self, n_sonars: int, max_range: float) -> np.ndarray:
+        self.check_sonars(n_sonars)
+        return _cached_lut(self, n_sonars, float(max_range))
+
+    def _build(self, n_sonars: int, max_range: float) -> np.ndarray:
+        sigma = _broadcast(self.sigma_m, n_sonars)
+        bias = _broadcast(self.bias_m, n_sonars)
+        return _gauss_lut(sigma, bias, range_step(max_range))
+
+    def to_dict(self) -> dict:
+        return {"model": self.model, "sigma_m": _jsonable(self.sigma_m), "bias_m": _jsonable(self.bias_m)}
+
+
+@dataclass(frozen=True)
+class BeamSensor(SensorModel):
+    """Probabilistic Robotics' beam model (Table 6.1): a mixture of four ways a reading arises.
+
+    z_hit: the echo of the nominal wall, N(nominal + bias_m, sigma_hit_m^2) truncated to
+        [0, max_range]; z_short: an unexpected obstacle in front, exponential with rate
+        lambda_short_per_m [1/m] on [0, nominal]; z_max: no echo, the maximum range exactly;
+        z_rand: anything, uniform on [0, max_range]. The weights must sum to 1.
+    """
+
+    z_hit: float = 0.75
+    z_short: float = 0.10
+    z_max: float = 0.10
+    z_rand: float = 0.05
+    sigma_hit_m: float = 0.15
+    lambda_short_per_m: float = 1.0
+    bias_m: float = 0.0
+    model: ClassVar[str] = "beam"
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            positive = f.name in ("sigma_hit_m", "lambda_short_per_m")
+            value = _per_sonar(getattr(self, f.name), f.name, positive=positive)
+            if isinstance(value, tuple):
+                raise SensorModelError(f"sensor model: field '{f.name}': expected one number")
+            if f.name.startswith("z_") and value < 0:
+                raise SensorModelError(f"sensor model: field '{f.name}': {value!r} must be >= 0")
+            object.__setattr__(self, f.name, value)
+        total = self.z_hit + self.z_short + self.z_max + self.z_rand
+        if abs(total - 1.0) > 1e-6:
+            raise SensorModelError(f"sensor model: beam weights z_hit + z_short + z_max + z_rand = "
+                                   f"{total:.6g}; expected them to sum to 1")
+
+    def log_lut(self, n_sonars: int, max_range: float) -> np.ndarray:
+        return _cached_lut(self, n_sonars, float(max_range))
+
+    def _build(self, n_sonars: int, max_range: float) -> np.ndarray:
+        one = _beam_lut(self.z_hit, self.z_short, self.z_max, self.z_rand, self.sigma_hit_m,
+                        self.lambda_short_per_m, self.bias_m, range_step(max_range))
+        return np.broadcast_to(one, (n_sonars,) + one.shape)
+
+    def to_dict(self) -> dict:
+        return {"model": self.model, **{f.name: getattr(self, f.name) for f in fields(self)}}
+
+
+_MODELS: dict[str, type[SensorModel]] = {"gauss": GaussianSensor, "beam": BeamSensor}
+
+
+def _jsonable(value):
+    return list(value) if isinstance(value, tuple) else value
+
+
+@lru_cache(maxsize=16)
+def _cached_lut(model: SensorModel, n_sonars: int, max_range: float) -> np.ndarray:
+    if not (math.isfinite(max_range) and max_range > 0):
+        raise SensorModelError(f"sensor model: max_range {max_range!r} must be a positive number")
+    lut = np.ascontiguousarray(model._build(n_sonars, max_range), dtype=np.float64)
+    lut.setflags(write=False)
+    return lut
+
+
+def sensor_model_from_dict(data, *, source: str = "sensor model") -> SensorModel:
+    """A model from its dict form; errors name ``source`` and the offending field."""
+    if not isinstance(data, dict):
+        raise SensorModelError(f"{source}: expected a JSON object with a \"model\" field")
+    if "model" not in data:
+        raise SensorModelError(f"{source}: missing field 'model'; expected one of {sorted(_MODELS)}")
+    name = data["model"]
+    cls = _MODELS.get(name) if isinstance(name, str) else None
+    if cls is None:
+        raise SensorModelError(f"{source}: field 'model' is {name!r}; expected one of {sorted(_MODELS)}")
+    known = {f.name for f in fields(cls)}
+    params = {k: v for k, v in data.items() if k != "model"}
+    unknown = sorted(set(params) - known)
+    if unknown:
+        raise SensorModelError(f"{source}: unknown field '{unknown[0]}' for model '{name}'; "
+                               f"expected some of {sorted(known)}")
+    try:
+        return cls(**params)
+    except SensorModelError as exc:
+        raise SensorModelError(str(exc).replace("sensor model", source, 1)) from None
+
+
+def load_sensor_model(path: str | Path) -> SensorModel:
+    """Read a sensor model JSON file."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise SensorModelError(f"{path}: cannot read sensor model ({exc.strerror})") from None
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise SensorModelError(f"{path}: not JSON (line {exc.lineno}: {exc.msg})") from None
+    return sensor_model_from_dict(data, source=str(path))
+
+
+def save_sensor_model(path: str | Path, model: SensorModel) -> None:
+    """Write ``model`` as JSON to ``path``, atomically (a temporary file moved into place)."""
+    path = Path(path)
+    if not path.parent.is_dir():
+        raise SensorModelError(f"{path}: folder {path.parent} does not exist")
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".part")
+    try:
+        with os.fdopen(fd, "w") as f:
+            json.dump(model.to_dict(), f, indent=2)
+            f.write("\n")
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+# -- the tables -------------------------------------------------------------------------------
+
+@numba.njit(cache=True)
+def _log_q(x: float) -> float:
+    """log of the standard normal upper tail Q(x) = Pr(N(0,1) > x), for x >= 0, never -inf."""
+    if x < 30.0:
+        return math.log(0.5 * math.erfc(x / math.sqrt(2.0)))
+    # asymptotic series (error below 1e-10 relative at x = 30)
+    x2 = x * x
+    return (-0.5 * x2 - math.log(x) - 0.5 * math.log(2.0 * math.pi)
+            + math.log1p(-1.0 / x2 + 3.0 / (x2 * x2) - 15.0 / (x2 * x2 * x2)))
+
+
+@numba.njit(cache=True)
+def _log_normal_mass(a: float, b: float) -> float:
+    """log Pr(a < N(0,1) < b) for a < b (either may be infinite), accurate far in the tails."""
+    if a >= 0.0:
+        lo, hi = a, b
+    elif b <= 0.0:
+        lo, hi = -b, -a
+    else:  # the interval straddles 0: 1 - Q(-a) - Q(b), no cancellation
+        return math.log(1.0 - 0.5 * math.erfc(-a / math.sqrt(2.0)) - 0.5 * math.erfc(b / math.sqrt(2.0)))
+    # Q(lo) - Q(hi) with 0 <= lo < hi
+    lq_lo = _log_q(lo)
+    if hi == math.inf:
+        return lq_lo
+    d = _log_q(hi) - lq_lo
+    return lq_lo + math.log(-math.expm1(d))
+
+
+@numba.njit(cache=True)
+def _bin_edges(step: float, k: int) -> tuple[float, float]:
+    lo = 0.0 if k == 0 else (k - 0.5) * step
+    hi = (RANGE_BINS - 1) * step if k == RANGE_BINS - 1 else (k + 0.5) * step
+    return lo, hi
+
+
+@numba.njit(cache=True)
+def _gauss_lut(sigma: np.ndarray, bias: np.ndarray, step: float) -> np.ndarray:
+    n = sigma.shape[0]
+    out = np.empty((n, RANGE_BINS, RANGE_BINS))
+    for i in range(n):
+        for e in range(RANGE_BINS):
+            mu = e * step + bias[i]
+            for k in range(RANGE_BINS):
+                lo, hi = _bin_edges(step, k)
+                # clipped to [0, max]: the end bins take the tails
+                a = -math.inf if k == 0 else (lo - mu) / sigma[i]
+                b = math.inf if k == RANGE_BINS - 1 else (hi - mu) / sigma[i]
+                out[i, e, k] = max(_log_normal_mass(a, b), LOG_FLOOR)
+    return out
+
+
+@numba.njit(cache=True)
+def _beam_lut(z_hit, z_short, z_max, z_rand, sigma, lam, bias, step) -> np.ndarray:
+    zmax_m = (RANGE_BINS - 1) * step
+    out = np.empty((RANGE_BINS, RANGE_BINS))
+    for e in range(RANGE_BINS):
+        mu = e * step + bias
+        nominal = e * step
+        # the hit Gaussian is truncated to [0, max]: its mass there normalises it
+        hit_total = math.exp(_log_normal_mass(-mu / sigma, (zmax_m - mu) / sigma))
+        short_total = -math.expm1(-lam * nominal)
+        for k in range(RANGE_BINS):
+            lo, hi = _bin_edges(step, k)
+            p = z_rand * (hi - lo) / zmax_m
+            if hit_total > 0.0:
+                p += z_hit * math.exp(_log_normal_mass((lo - mu) / sigma, (hi - mu) / sigma)) / hit_total
+            if nominal == 0.0:
+                if k == 0:
+                    p += z_short
+            elif lo < nominal:
+                p += z_short * (math.exp(-lam * lo) - math.exp(-lam * min(hi, nominal))) / short_total
+            if k == RANGE_BINS - 1:
+                p += z_max
+            out[e, k] = max(math.log(p), LOG_FLOOR) if p > 0.0 else LOG_FLOOR
+    return out

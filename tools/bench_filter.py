@@ -1,0 +1,67 @@
+"""Benchmark: one grid-filter update (predict + correct), numba kernels against the numpy reference.
+
+Both implementations run the same sequence of odometry deltas and readings on the tutorial
+world, timed in the same run. The table is random (seeded): the cost of an update does not
+depend on the geometry, and this keeps the benchmark free of the table builder.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from beliefbot.localization import GridFilter, PoseGrid
+from beliefbot.maps import Pose, load_map
+
+
+def _updates(grid: PoseGrid, table: np.ndarray, n: int, seed: int) -> list[tuple[Pose, np.ndarray]]:
+    """n (odometry delta, reading) pairs: a robot creeping forward and turning, noisy sonars."""
+    rng = np.random.default_rng(seed)
+    ix, iy, ith = grid.nx // 3, grid.ny // 2, 0
+    steps = []
+    for _ in range(n):
+        delta = Pose(0.05 + rng.normal(0, 0.01), rng.normal(0, 0.005), 0.1 + rng.normal(0, 0.02))
+        ith = (ith + 1) % grid.ntheta
+        reading = np.clip(table[ix, iy, ith] + rng.normal(0, 0.1, table.shape[-1]), 0, 5.0)
+        steps.append((delta, reading))
+    return steps
+
+
+def _time_updates(filt: GridFilter, steps, warmup: int) -> list[float]:
+    times = []
+    for i, (delta, reading) in enumerate(steps):
+        t0 = time.perf_counter()
+        filt.predict(delta)
+        filt.correct(reading)
+        if i >= warmup:
+            times.append(time.perf_counter() - t0)
+    return times
+
+
+def _case(shape: tuple[int, int, int], repeat: int, numpy_repeat: int, seed: int) -> dict:
+    world = load_map("tutorial")
+    grid = PoseGrid(world, *shape)
+    rng = np.random.default_rng(seed)
+    table = rng.uniform(0.1, 5.0, grid.shape + (8,)).astype(np.float32)
+    fast = GridFilter(grid, table)
+    ref = GridFilter(grid, table, backend="numpy")
+    warmup = 3
+    fast_ms = np.median(_time_updates(fast, _updates(grid, table, repeat + warmup, seed), warmup)) * 1e3
+    ref_ms = np.median(_time_updates(ref, _updates(grid, table, numpy_repeat + warmup, seed), warmup)) * 1e3
+    # what reading the belief out costs (a copy in the public layout), for the record
+    t0 = time.perf_counter()
+    for _ in range(5):
+        fast.belief
+    belief_ms = (time.perf_counter() - t0) / 5 * 1e3
+    return {"fast_ms": float(fast_ms), "numpy_ms": float(ref_ms), "speedup": float(ref_ms / fast_ms),
+            "belief_copy_ms": float(belief_ms)}
+
+
+def run(args) -> dict:
+    repeat = args.repeat or 40
+    figures: dict = {}
+    for name, shape, numpy_repeat in (("100x100x72", (100, 100, 72), 5), ("20x20x20", (20, 20, 20), 20)):
+        for key, value in _case(shape, repeat, numpy_repeat, seed=0).items():
+            figures[f"{name}_{key}"] = value
+    return figures
