@@ -4,14 +4,16 @@ Runs on recorded data alone: nothing here imports a robot driver or the simulato
 """
 
 from .errors import LocalizationError
+from .estimator import EstimatorError, ImpossibleObservation, ModelError, StateEstimator, UnknownValueError
 from .filter import Correction, GridFilter, PoseSpread
 from .grid import PoseGrid
+from .gridworld import GridWorldError, World, named_world
 from .metrics import Quality, quality
 from .motion import MotionModel
 from .sensor import BeamSensor, GaussianSensor, SensorModel, SensorModelError, load_sensor_model, save_sensor_model
 
-__all__ = [
-    "LocalizationError", "PoseGrid", "GridFilter", "Correction", "PoseSpread", "MotionModel",
-    "SensorModel", "GaussianSensor", "BeamSensor", "SensorModelError", "load_sensor_model",
-    "save_sensor_model", "Quality", "quality",
-]
+__all__ = ["LocalizationError", "PoseGrid", "StateEstimator", "EstimatorError", "ModelError",
+           "UnknownValueError", "ImpossibleObservation", "World", "GridWorldError", "named_world",
+           "GridFilter", "Correction", "PoseSpread", "MotionModel", "SensorModel", "GaussianSensor",
+           "BeamSensor", "SensorModelError", "load_sensor_model", "save_sensor_model", "Quality",
+           "quality"]
