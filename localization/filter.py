@@ -194,6 +194,11 @@ class GridFilter:
             return np.broadcast_to(self._free[:, :, None], self.grid.shape).astype(np.float64)
         return self._impl.likelihood(self._factors)
 
+    @property
+    def degenerate(self) -> bool:
+        """True when the last correct found the reading impossible everywhere (and ignored it)."""
+        return self.last_correction is not None and self.last_correction.degenerate
+
     # -- estimates -----------------------------------------------------------------------
 
     def best_indices(self) -> tuple[int, int, int]:

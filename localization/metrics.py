@@ -10,7 +10,7 @@ likely cell, as the filter reports it.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass
 
 import numpy as np
 
@@ -30,15 +30,15 @@ _SUB_NEAR = 16
 class Quality:
     """Localization quality of one belief against the truth.
 
-    position_error_m: distance from the best pose (the most likely cell's centre) to the truth.
-    heading_error_rad: |best heading - true heading|, in [0, pi].
+    error_m: distance from the best pose (the most likely cell's centre) to the truth.
+    error_rad: |best heading - true heading|, in [0, pi].
     expected_distance_m: E[distance to the true position] under the belief.
     mass_near_truth: probability within NEAR_M (0.25 m) and NEAR_RAD (15 deg) of the truth.
     normalized_entropy: entropy / log(number of occupiable cells): 1 uniform, 0 one cell.
     """
 
-    position_error_m: float
-    heading_error_rad: float
+    error_m: float
+    error_rad: float
     expected_distance_m: float
     mass_near_truth: float
     normalized_entropy: float
@@ -59,8 +59,8 @@ def quality(grid: PoseGrid, belief: np.ndarray, true_pose: Pose, *, near_m: floa
     near_xy = _disc_fraction(grid, true_pose.x, true_pose.y, near_m)
     near_th = _arc_fraction(grid, true_pose.theta, near_rad)
     return Quality(
-        position_error_m=best.distance_to(true_pose),
-        heading_error_rad=best.angle_to(true_pose),
+        error_m=best.distance_to(true_pose),
+        error_rad=best.angle_to(true_pose),
         expected_distance_m=float((xy * dist).sum()),
         mass_near_truth=float(np.einsum("ij,ijk,k->", near_xy, b, near_th)),
         normalized_entropy=normalized_entropy(b, int(grid.free.sum()) * grid.ntheta),
@@ -74,16 +74,6 @@ def normalized_entropy(belief: np.ndarray, n_cells: int) -> float:
     p = np.asarray(belief, dtype=np.float64).ravel()
     p = p[p > 0]
     return float(-(p * np.log(p)).sum() / math.log(n_cells))
-
-
-def summarize(qualities: list[Quality]) -> dict:
-    """Per figure, its mean over the updates and its final value: {"mean": {...}, "final": {...}}."""
-    if not qualities:
-        return {"updates": 0}
-    names = [f.name for f in fields(Quality)]
-    table = np.array([[getattr(q, n) for n in names] for q in qualities])
-    return {"updates": len(qualities), "mean": dict(zip(names, table.mean(axis=0).tolist())),
-            "final": dict(zip(names, table[-1].tolist()))}
 
 
 def _sub_offsets(n: int) -> np.ndarray:

@@ -1,0 +1,330 @@
+import dataclasses
+import itertools
+import math
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+from range_table_reference import brute_force_table
+from raycast_reference import cast
+
+from beliefbot.localization import BeamSensor, GaussianSensor, GridFilter, LocalizationError, MotionModel, PoseGrid
+from beliefbot.localization.filter import correct_reference, predict_reference
+from beliefbot.localization.metrics import normalized_entropy
+from beliefbot.localization.motion import MotionKernels
+from beliefbot.localization.sensor import LOG_FLOOR, quantize_ranges, reading_factors
+from beliefbot.maps import PIONEER_3DX, Pose, load_map
+
+TUTORIAL = load_map("tutorial")
+
+
+def random_table(grid, rng):
+    return rng.uniform(0.1, 5.6, grid.shape + (8,)).astype(np.float32)
+
+
+def assert_same_filters(a: GridFilter, b: GridFilter):
+    assert_allclose(a.belief, b.belief, rtol=1e-9, atol=1e-15)
+    assert a.best_indices() == b.best_indices()
+
+
+# -- the fast filter against the reference ---------------------------------------------------
+
+@pytest.mark.parametrize("shape, sensor, threads", [
+    ((13, 9, 11), GaussianSensor(0.5), 1),
+    ((13, 9, 11), GaussianSensor(0.2, 0.05), 2),
+    ((20, 20, 20), BeamSensor(), 2),
+    ((7, 16, 5), GaussianSensor([0.3, 0.4, 0.5, 0.6, 0.3, 0.4, 0.5, 0.6]), 3),
+    ((30, 24, 36), GaussianSensor(0.5), 2),
+])
+def test_fast_filter_matches_the_reference_on_random_tables(rng, shape, sensor, threads):
+    grid = PoseGrid(TUTORIAL, *shape)
+    table = random_table(grid, rng)
+    motion = MotionModel(jump_probability=0.01)
+    fast = GridFilter(grid, table, motion=motion, sensor=sensor, threads=threads)
+    ref = GridFilter(grid, table, motion=motion, sensor=sensor, backend="numpy")
+    fast.set_pose(Pose(1.5, 1.2, 0.4), (0.5, 0.8))
+    ref.set_pose(Pose(1.5, 1.2, 0.4), (0.5, 0.8))
+    for step in range(8):
+        delta = Pose(*rng.normal(0, [0.25, 0.08, 0.6]))
+        reading = rng.uniform(0, 5.2, 8)
+        fast.predict(delta)
+        ref.predict(delta)
+        if step == 3:  # reading the belief between predict and correct runs the predict alone
+            assert_same_filters(fast, ref)
+        if step == 5:  # two predicts in a row
+            fast.predict(delta)
+            ref.predict(delta)
+        cf, cr = fast.correct(reading), ref.correct(reading)
+        assert cf.degenerate is cr.degenerate is False
+        assert cf.log_evidence == pytest.approx(cr.log_evidence, rel=1e-12)
+        assert cf.lost_mass == pytest.approx(cr.lost_mass, abs=1e-12)
+        assert_same_filters(fast, ref)
+    assert_allclose(fast.likelihood(), ref.likelihood(), rtol=1e-12, atol=1e-300)
+    assert fast.best_pose() == ref.best_pose()
+
+
+def test_fast_filter_matches_the_reference_with_large_motions(rng):
+    grid = PoseGrid(TUTORIAL, 40, 40, 12)
+    table = random_table(grid, rng)
+    fast, ref = (GridFilter(grid, table, backend=b) for b in ("numba", "numpy"))
+    for delta in (Pose(1.4, 0.0, 0.0), Pose(-0.3, 1.1, 2.5), Pose(0.0, 0.0, -3.0), Pose(2.0, -2.0, 0.1)):
+        reading = rng.uniform(0, 5, 8)
+        fast.predict(delta)
+        ref.predict(delta)
+        fast.correct(reading)
+        ref.correct(reading)
+        assert_same_filters(fast, ref)
+
+
+def test_reference_predict_is_the_sum_over_every_source_cell(rng):
+    """predict_reference against the motion model written as one loop over sources and taps."""
+    grid = PoseGrid(TUTORIAL, 6, 5, 7)
+    free = grid.free
+    n_free = int(free.sum()) * grid.ntheta
+    b = rng.random(grid.shape) * free[:, :, None]
+    b /= b.sum()
+    k = MotionModel(jump_probability=0.05).kernels(Pose(0.6, -0.4, 1.1), grid)
+    got, lost = predict_reference(b, k, free, n_free)
+    moved = np.zeros(grid.shape)
+    for (i, j, t), mass in np.ndenumerate(b):
+        for (a, wa), (c, wc), (e, we) in itertools.product(enumerate(k.x_weights[t]), enumerate(k.y_weights[t]),
+                                                            enumerate(k.theta_weights)):
+            ii, jj = i + k.x_base[t] + a, j + k.y_base[t] + c
+            if 0 <= ii < grid.nx and 0 <= jj < grid.ny:
+                moved[ii, jj, (t + k.theta_base + e) % grid.ntheta] += mass * wa * wc * we
+    moved *= free[:, :, None]
+    expected = 0.95 * moved + 0.05 / n_free * free[:, :, None]
+    assert_allclose(got, expected / expected.sum(), rtol=1e-12)
+    assert lost == pytest.approx(1 - moved.sum())
+
+
+def test_reference_correct_is_bayes_rule_cell_by_cell(rng):
+    grid = PoseGrid(TUTORIAL, 5, 4, 3)
+    b = rng.random(grid.shape)
+    b /= b.sum()
+    table_q = rng.integers(0, 256, grid.shape + (8,)).astype(np.uint8)
+    factors = rng.random((8, 256))
+    got, sums = correct_reference(b, table_q, factors)
+    expected = np.zeros(grid.shape)
+    for idx in np.ndindex(grid.shape):
+        expected[idx] = b[idx] * math.prod(factors[i, table_q[idx][i]] for i in range(8))
+    assert sums.evidence == pytest.approx(expected.sum())
+    assert_allclose(got, expected / expected.sum(), rtol=1e-12)
+
+
+# -- behaviour on a realistic table ----------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def tutorial_table():
+    grid = PoseGrid(TUTORIAL, 20, 20, 24)
+    return grid, brute_force_table(TUTORIAL, grid, PIONEER_3DX)
+
+
+def test_the_brute_force_table_agrees_with_the_reference_ray_caster(tutorial_table, rng):
+    grid, table = tutorial_table
+    geometry = PIONEER_3DX
+    for _ in range(20):
+        ix, iy, it = rng.integers(0, grid.nx), rng.integers(0, grid.ny), rng.integers(0, grid.ntheta)
+        pose = grid.indices_to_pose(ix, iy, it)
+        sonars = [pose @ s for s in geometry.sonars]
+        d = cast(TUTORIAL.walls, np.array([[s.x, s.y] for s in sonars]), np.array([s.theta for s in sonars]),
+                 geometry.max_range)
+        assert_allclose(table[ix, iy, it], np.minimum(d, geometry.max_range), atol=1e-5)
+
+
+@pytest.mark.parametrize("backend", ["numba", "numpy"])
+def test_a_standing_robot_sharpens_its_belief_with_every_reading(tutorial_table, backend):
+    """The lab's question: repeated corrects of the same reading, from the uniform belief."""
+    grid, table = tutorial_table
+    filt = GridFilter(grid, table, backend=backend)
+    truth = (5, 10, 12)
+    reading = table[truth]
+    n = int(grid.free.sum()) * grid.ntheta
+    entropies = [normalized_entropy(filt.belief, n)]
+    for _ in range(12):
+        assert not filt.correct(reading).degenerate
+        entropies.append(normalized_entropy(filt.belief, n))
+    assert entropies[0] == pytest.approx(1.0)
+    assert np.all(np.diff(entropies) < 0)
+    assert entropies[-1] < 0.05
+    assert filt.best_indices() == truth
+
+
+def test_a_standing_robot_with_motion_noise_settles_above_certainty(tutorial_table):
+    grid, table = tutorial_table
+    n = int(grid.free.sum()) * grid.ntheta
+    reading = table[5, 10, 12]
+    pure = GridFilter(grid, table)
+    noisy = GridFilter(grid, table)
+    entropies = []
+    for _ in range(30):
+        pure.correct(reading)
+        noisy.predict(Pose(0, 0, 0))
+        noisy.correct(reading)
+        entropies.append(normalized_entropy(noisy.belief, n))
+    # pure repetition heads for certainty; motion noise and jumps hold the belief at a fixed point
+    assert normalized_entropy(pure.belief, n) < 1e-6 and pure.belief.max() > 0.99999
+    assert abs(entropies[-1] - entropies[-2]) < 1e-6
+    assert entropies[-1] > 0.004 and noisy.belief.max() < 0.995
+
+
+@pytest.mark.parametrize("backend", ["numba", "numpy"])
+def test_the_filter_follows_a_robot_driving_through_the_tutorial_world(tutorial_table, backend, rng):
+    grid, table = tutorial_table
+    filt = GridFilter(grid, table, backend=backend)
+    pose = Pose(0.8, 2.2, 0.0)
+    path = [Pose(0.25, 0, 0)] * 6 + [Pose(0, 0, math.pi / 2)] + [Pose(0.2, 0, 0)] * 5
+    filt.correct(table[grid.pose_to_indices(pose)] + rng.normal(0, 0.05, 8))
+    for delta in path:
+        pose = pose @ delta
+        filt.predict(delta)
+        filt.correct(np.clip(table[grid.pose_to_indices(pose)] + rng.normal(0, 0.05, 8), 0, 5))
+    best = filt.best_pose()
+    assert best.distance_to(pose) < 0.3 and best.angle_to(pose) < 0.3
+
+
+# -- degenerate cases ------------------------------------------------------------------------
+
+@pytest.mark.parametrize("backend", ["numba", "numpy"])
+def test_an_impossible_reading_leaves_the_prediction_and_says_so(backend):
+    grid = PoseGrid(TUTORIAL, 12, 12, 8)
+    table = np.full(grid.shape + (8,), 0.5, dtype=np.float32)
+    sensor = GaussianSensor(0.05)
+    filt = GridFilter(grid, table, sensor=sensor, backend=backend)
+    only_motion = GridFilter(grid, table, sensor=sensor, backend=backend)
+    for f in (filt, only_motion):
+        f.set_pose(Pose(1.2, 1.2, 0.0), (0.3, 0.3))
+        f.predict(Pose(0.2, 0.0, 0.1))
+    c = filt.correct(np.full(8, 5.0))  # 90 sigma from every cell's expectation
+    assert c.degenerate and filt.degenerate
+    b = filt.belief
+    assert np.isfinite(b).all() and b.sum() == pytest.approx(1.0)
+    assert_allclose(b, only_motion.belief)
+    # every cell expects the same ranges, so the evidence is the table's entry, in log space
+    lut = sensor.log_lut(8, 5.0)
+    e, o = quantize_ranges(0.5, 5.0), quantize_ranges(5.0, 5.0)
+    assert c.log_evidence == pytest.approx(8 * lut[0, e, o])
+    assert c.log_evidence == pytest.approx(8 * LOG_FLOOR)  # floored, finite
+    # an ordinary reading afterwards is used again
+    assert not filt.correct(np.full(8, 0.5)).degenerate
+    assert not filt.degenerate
+
+
+@pytest.mark.parametrize("backend", ["numba", "numpy"])
+def test_all_mass_driven_into_a_wall_without_jumps_starts_over(backend):
+    grid = PoseGrid(TUTORIAL, 12, 12, 8)
+    table = np.full(grid.shape + (8,), 1.0, dtype=np.float32)
+    motion = MotionModel(trans_per_m=0, sigma_xy_floor_m=0, jump_probability=0.0)
+    filt = GridFilter(grid, table, motion=motion, backend=backend)
+    filt.set_pose(Pose(0.6, 2.5, 0.0), (0, 0))
+    filt.predict(Pose(-3.0, 0, 0))  # straight through the west wall
+    c = filt.correct(np.full(8, 1.0))
+    assert c.lost_mass == pytest.approx(1.0) and not c.degenerate
+    b = filt.belief
+    free = grid.free
+    assert_allclose(b[free], 1 / (free.sum() * grid.ntheta))
+
+
+def test_the_flushed_tail_never_makes_nan_after_many_sharp_readings(tutorial_table):
+    grid, table = tutorial_table
+    filt = GridFilter(grid, table, sensor=GaussianSensor(0.02), motion=MotionModel(jump_probability=0))
+    for i in range(10):
+        filt.predict(Pose(0.0, 0.0, 0.0))
+        filt.correct(table[5, 10, 12])
+        b = filt.belief
+        assert np.isfinite(b).all() and b.sum() == pytest.approx(1.0)
+
+
+# -- set_pose, reset, estimates, validation --------------------------------------------------
+
+@pytest.mark.parametrize("backend", ["numba", "numpy"])
+def test_set_pose_and_reset(backend):
+    grid = PoseGrid(TUTORIAL, 20, 20, 16)
+    filt = GridFilter(grid, np.ones(grid.shape + (8,), dtype=np.float32), backend=backend)
+    filt.set_pose(Pose(1.1, 1.6, 0.7), (0.0, 0.0))
+    b = filt.belief
+    assert b.max() == 1.0 and filt.best_indices() == grid.pose_to_indices(Pose(1.1, 1.6, 0.7))
+    filt.set_pose(Pose(1.1, 1.6, 0.7), (0.3, 0.2))
+    b = filt.belief
+    assert filt.best_indices() == grid.pose_to_indices(Pose(1.1, 1.6, 0.7))
+    assert b.max() < 0.1 and b.sum() == pytest.approx(1.0)
+    filt.set_pose(Pose(2.55, 1.0, 0.0), (0.0, 0.0))  # inside the thin wall: the nearest free cells
+    ix, iy, _ = filt.best_indices()
+    assert grid.free[ix, iy] and abs(grid.xs[ix] - 2.55) < 0.55
+    with pytest.raises(LocalizationError, match="outside the map"):
+        filt.set_pose(Pose(7.0, 1.0, 0.0))
+    with pytest.raises(LocalizationError, match="non-negative sigmas"):
+        filt.set_pose(Pose(1.0, 1.0, 0.0), (-1.0, 0.1))
+    filt.reset_uniform()
+    free = grid.free
+    assert_allclose(filt.belief[free], 1 / (free.sum() * grid.ntheta))
+    assert (filt.belief[~free] == 0).all()
+    # ties go to the first occupiable cell in [ix, iy, itheta] order
+    first = np.argwhere(free)[0]
+    assert filt.best_indices() == (first[0], first[1], 0)
+    with np.errstate(divide="ignore"):
+        assert_allclose(filt.log_belief, np.log(filt.belief))
+    assert np.isneginf(filt.log_belief[~free]).all()
+
+
+def test_likelihood_before_and_after_a_reading(tutorial_table):
+    grid, table = tutorial_table
+    filt = GridFilter(grid, table)
+    assert_allclose(filt.likelihood(), np.broadcast_to(grid.free[:, :, None], grid.shape))
+    reading = table[5, 10, 12]
+    filt.correct(reading)
+    lik = filt.likelihood()
+    assert lik.max() == 1.0 and lik[5, 10, 12] == 1.0
+    factors, _ = reading_factors(GaussianSensor(0.5).log_lut(8, 5.0), quantize_ranges(reading, 5.0))
+    q = quantize_ranges(table[3, 4, 5], 5.0)
+    assert lik[3, 4, 5] == pytest.approx(np.prod(factors[np.arange(8), q]))
+
+
+def test_bad_construction_and_readings():
+    grid = PoseGrid(TUTORIAL, 6, 6, 4)
+    good = np.ones(grid.shape + (8,), dtype=np.float32)
+    with pytest.raises(LocalizationError, match=r"table of shape \(6, 6, 4\); the grid .* needs \(6, 6, 4, 8\)"):
+        GridFilter(grid, good[..., 0])
+    with pytest.raises(LocalizationError, match="finite non-negative"):
+        GridFilter(grid, np.where(good > 0, np.nan, good))
+    with pytest.raises(LocalizationError, match="backend 'cuda'"):
+        GridFilter(grid, good, backend="cuda")
+    with pytest.raises(LocalizationError, match="field 'bias_m' has 2 values; the robot has 8 sonars"):
+        GridFilter(grid, good, sensor=GaussianSensor(0.5, [0.1, 0.2]))
+    ring16 = dataclasses.replace(PIONEER_3DX, sonars=PIONEER_3DX.sonars * 2)
+    grid16 = PoseGrid(TUTORIAL, 6, 6, 4, geometry=ring16)
+    with pytest.raises(LocalizationError, match="up to 8 sonars, the robot has 16; use backend='numpy'"):
+        GridFilter(grid16, np.ones(grid16.shape + (16,), dtype=np.float32))
+    GridFilter(grid16, np.ones(grid16.shape + (16,), dtype=np.float32), backend="numpy").correct(np.ones(16))
+    filt = GridFilter(grid, good)
+    with pytest.raises(LocalizationError, match=r"reading of shape \(7,\); expected \(8,\)"):
+        filt.correct(np.ones(7))
+    with pytest.raises(LocalizationError, match="expected finite ranges"):
+        filt.correct(np.array([1, 1, 1, np.nan, 1, 1, 1, 1.0]))
+    no_room = dataclasses.replace(PIONEER_3DX, radius=10.0)
+    with pytest.raises(LocalizationError, match="no cell of the grid can hold the robot"):
+        GridFilter(PoseGrid(TUTORIAL, 6, 6, 4, geometry=no_room), good)
+
+
+def test_fewer_than_eight_sonars_work_in_both_backends(rng):
+    five = dataclasses.replace(PIONEER_3DX, sonars=PIONEER_3DX.sonars[:5])
+    grid = PoseGrid(TUTORIAL, 10, 10, 6, geometry=five)
+    table = rng.uniform(0.1, 5, grid.shape + (5,)).astype(np.float32)
+    fast, ref = (GridFilter(grid, table, backend=b) for b in ("numba", "numpy"))
+    for _ in range(3):
+        reading = rng.uniform(0, 5, 5)
+        fast.predict(Pose(0.2, 0, 0.3))
+        ref.predict(Pose(0.2, 0, 0.3))
+        fast.correct(reading)
+        ref.correct(reading)
+        assert_same_filters(fast, ref)
+    assert_allclose(fast.likelihood(), ref.likelihood(), rtol=1e-12)
+
+
+def test_identity_kernels_leave_the_belief_alone(rng):
+    grid = PoseGrid(TUTORIAL, 8, 8, 6)
+    free = grid.free
+    b = rng.random(grid.shape) * free[:, :, None]
+    b /= b.sum()
+    got, lost = predict_reference(b, MotionKernels.identity(grid), free, int(free.sum()) * 6)
+    assert_allclose(got, b, rtol=1e-14) and lost == pytest.approx(0.0)
