@@ -1,0 +1,127 @@
+import numpy as np
+import pytest
+
+from beliefbot.localization import LocalizationError, PoseGrid
+from beliefbot.localization.render import (BLUE, GREEN, PURPLE, RED, TRUE_POSE, belief_panel, level_colors,
+                                           likelihood_panel, render_frame)
+from beliefbot.localization.video import VideoWriter
+from beliefbot.maps import Pose, load_map
+from beliefbot.maps.render import ORANGE, MapView
+
+TUTORIAL = load_map("tutorial")
+GRID = PoseGrid(TUTORIAL, 25, 25, 12)
+WIDTH = 300
+
+
+def pixel(view, x, y):
+    col, row = view.to_px(np.array([[x, y]]))[0]
+    return int(row), int(col)
+
+
+def near_color(img, color, tol=40):
+    return np.all(np.abs(img.astype(int) - np.array(color)) <= tol, axis=2)
+
+
+def peaked_belief(idx, rng=None):
+    b = np.full(GRID.shape, 1e-9) * GRID.free[:, :, None]
+    b[idx] = 1.0
+    return b / b.sum()
+
+
+def test_level_colors_by_decade():
+    values = np.array([[1.0, 0.5, 0.05], [0.005, 1e-4, 0.0]])
+    free = np.array([[True, True, True], [True, True, False]])
+    colors = level_colors(values, free)
+    assert colors.dtype == np.uint8
+    assert [tuple(c) for c in colors.reshape(-1, 3)] == [RED, RED, GREEN, BLUE, PURPLE, (0, 0, 0)]
+    assert (level_colors(np.zeros((2, 2)), np.ones((2, 2), bool)) == PURPLE).all()
+
+
+def test_panel_squares_are_colored_by_their_best_heading_and_blocked_ones_black():
+    b = np.zeros(GRID.shape)
+    cells = {(3, 15): (1.0, RED), (8, 3): (0.05, GREEN), (20, 18): (0.005, BLUE), (16, 8): (1e-5, PURPLE)}
+    for (ix, iy), (value, _) in cells.items():
+        assert GRID.free[ix, iy]
+        b[ix, iy, 4] = value
+        b[ix, iy, 7] = value / 3  # only the best heading counts
+    img = belief_panel(GRID, b / b.sum(), width_px=WIDTH)
+    view = MapView.fit(TUTORIAL, WIDTH)
+    for (ix, iy), (_, color) in cells.items():
+        if color == RED:
+            continue  # the robot is drawn there
+        assert tuple(img[pixel(view, GRID.xs[ix], GRID.ys[iy])]) == color
+    blocked = np.argwhere(~GRID.free)
+    ix, iy = blocked[len(blocked) // 2]
+    r, c = pixel(view, GRID.xs[ix], GRID.ys[iy])
+    assert (img[r - 1:r + 2, c - 1:c + 2] < 200).all()  # black, or a grey wall across it
+
+
+@pytest.mark.parametrize("idx", [(5, 12, 0), (18, 20, 7), (20, 4, 3)])
+def test_the_orange_robot_is_drawn_at_the_best_pose(idx):
+    img = belief_panel(GRID, peaked_belief(idx), width_px=WIDTH)
+    view = MapView.fit(TUTORIAL, WIDTH)
+    assert img.shape == (view.size[1], view.size[0], 3)
+    best = GRID.indices_to_pose(*idx)
+    orange = np.argwhere(near_color(img, ORANGE))
+    r, c = pixel(view, best.x, best.y)
+    dist = np.hypot(orange[:, 0] - r, orange[:, 1] - c)
+    radius_px = GRID.geometry.radius * view.px_per_m
+    assert len(orange) > 20
+    assert dist.max() <= radius_px + 3
+    # the nose points along the heading
+    nose = pixel(view, best.x + 0.8 * radius_px / view.px_per_m * np.cos(best.theta),
+                 best.y + 0.8 * radius_px / view.px_per_m * np.sin(best.theta))
+    assert near_color(img[nose[0] - 1:nose[0] + 2, nose[1] - 1:nose[1] + 2], ORANGE).any()
+
+
+def test_the_odometry_line_and_the_true_pose():
+    idx = (18, 20, 7)
+    previous = Pose(1.0, 1.2, 0.5)
+    delta = Pose(1.2, 0.3, 0.4)
+    truth = Pose(3.2, 1.5, 1.0)
+    img = belief_panel(GRID, peaked_belief(idx), previous_best=previous, delta=delta, true_pose=truth, width_px=WIDTH)
+    view = MapView.fit(TUTORIAL, WIDTH)
+    end = previous @ delta
+    for t in (0.3, 0.5, 0.7):
+        r, c = pixel(view, previous.x + t * (end.x - previous.x), previous.y + t * (end.y - previous.y))
+        assert (img[r - 1:r + 2, c - 1:c + 2].max(axis=2) < 60).any()
+    cyan = np.argwhere(near_color(img, TRUE_POSE))
+    r, c = pixel(view, truth.x, truth.y)
+    assert len(cyan) > 20
+    assert np.hypot(cyan[:, 0] - r, cyan[:, 1] - c).max() <= GRID.geometry.radius * view.px_per_m + 3
+
+
+def test_the_likelihood_panel_puts_its_robot_where_the_reading_fits_best(rng):
+    lik = rng.random(GRID.shape) * 1e-3
+    lik[9, 14, 2] = 1.0
+    img = likelihood_panel(GRID, lik, width_px=WIDTH)
+    view = MapView.fit(TUTORIAL, WIDTH)
+    best = GRID.indices_to_pose(9, 14, 2)
+    orange = np.argwhere(near_color(img, ORANGE))
+    r, c = pixel(view, best.x, best.y)
+    assert len(orange) > 20 and np.hypot(orange[:, 0] - r, orange[:, 1] - c).max() <= 0.25 * view.px_per_m + 3
+
+
+def test_frames_have_one_size_for_a_map_and_make_a_video(rng, tmp_path):
+    frames = [
+        render_frame(GRID, peaked_belief((5, 12, 0)), rng.random(GRID.shape), width_px=WIDTH),
+        render_frame(GRID, peaked_belief((18, 20, 7)), rng.random(GRID.shape), update=12345, step=61725,
+                     previous_best=Pose(1, 1, 0), delta=Pose(0.5, 0, 0), true_pose=Pose(3, 3, 1), width_px=WIDTH),
+    ]
+    assert frames[0].shape == frames[1].shape and frames[0].dtype == np.uint8
+    view = MapView.fit(TUTORIAL, WIDTH)
+    h, w = view.size[1], view.size[0]
+    assert frames[0].shape[0] > h and frames[0].shape[1] > 2 * w
+    # the left panel is the belief panel, under the title line
+    left = belief_panel(GRID, peaked_belief((5, 12, 0)), width_px=WIDTH)
+    top = next(r for r in range(frames[0].shape[0]) if np.array_equal(frames[0][r:r + h, :w], left))
+    assert 0 < top < frames[0].shape[0] - h
+    with VideoWriter(tmp_path / "belief.mp4") as video:
+        for f in frames:
+            video.write(f)
+    assert (tmp_path / "belief.mp4").stat().st_size > 1000
+
+
+def test_a_belief_of_the_wrong_shape_is_refused():
+    with pytest.raises(LocalizationError, match=r"belief of shape \(25, 25\)"):
+        belief_panel(GRID, np.zeros((25, 25)))
