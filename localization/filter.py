@@ -47,6 +47,9 @@ _FAST_SONARS = 8
 _ROW_PAD = 8
 
 BACKENDS = ("numba", "numpy")
+#: the default models: the lab's Gaussian sonars (sigma 0.5 m) and MotionModel's defaults
+LAB_MOTION = MotionModel()
+LAB_SENSOR = GaussianSensor(sigma_m=0.5)
 
 
 @dataclass(frozen=True)
@@ -83,8 +86,8 @@ class GridFilter:
     threads: worker threads for the numba backend (default: numba's, on large grids only).
     """
 
-    def __init__(self, grid: PoseGrid, table: np.ndarray, *, motion: MotionModel = MotionModel(),
-                 sensor: SensorModel = GaussianSensor(sigma_m=0.5), backend: str = "numba",
+    def __init__(self, grid: PoseGrid, table: np.ndarray, *, motion: MotionModel = LAB_MOTION,
+                 sensor: SensorModel = LAB_SENSOR, backend: str = "numba",
                  threads: int | None = None):
         if backend not in BACKENDS:
             raise LocalizationError(f"filter backend {backend!r}; expected one of {', '.join(BACKENDS)}")
@@ -239,7 +242,7 @@ def _shift_add(out: np.ndarray, src: np.ndarray, d: int, w: float, axis: int) ->
 def predict_reference(belief: np.ndarray, kernels: MotionKernels, free: np.ndarray,
                       n_free: int) -> tuple[np.ndarray, float]:
     """The motion update, written plainly: belief (nx, ny, ntheta) sums to 1 -> (new belief, lost mass)."""
-    nx, ny, nt = belief.shape
+    nt = belief.shape[2]
     bx = np.zeros_like(belief)
     by = np.zeros_like(belief)
     for k in range(nt):

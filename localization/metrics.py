@@ -95,10 +95,10 @@ def _disc_fraction(grid: PoseGrid, x: float, y: float, r: float) -> np.ndarray:
     """Share of each cell's area within r of (x, y): ndarray (nx, ny) in [0, 1]."""
     out = np.zeros((grid.nx, grid.ny))
     xmin, ymin = grid.map.bounds[0], grid.map.bounds[1]
-    i0 = max(0, int(math.floor((x - r - xmin) / grid.dx)))
-    i1 = min(grid.nx, int(math.floor((x + r - xmin) / grid.dx)) + 1)
-    j0 = max(0, int(math.floor((y - r - ymin) / grid.dy)))
-    j1 = min(grid.ny, int(math.floor((y + r - ymin) / grid.dy)) + 1)
+    i0 = max(0, math.floor((x - r - xmin) / grid.dx))
+    i1 = min(grid.nx, math.floor((x + r - xmin) / grid.dx) + 1)
+    j0 = max(0, math.floor((y - r - ymin) / grid.dy))
+    j1 = min(grid.ny, math.floor((y + r - ymin) / grid.dy) + 1)
     if i0 >= i1 or j0 >= j1:
         return out
     ox = _sub_offsets(_SUB_NEAR) * grid.dx

@@ -149,7 +149,7 @@ def shift_kernels(shifts: np.ndarray, variance: float) -> tuple[np.ndarray, np.n
     wide = v > _THREE_TAP_MAX_VARIANCE
     radius = 1
     if wide.any():
-        radius = max(1, int(math.ceil(_TRUNCATE_SIGMAS * math.sqrt(float(v.max())))))
+        radius = max(1, math.ceil(_TRUNCATE_SIGMAS * math.sqrt(float(v.max()))))
     offsets = np.arange(-radius, radius + 1, dtype=np.float64)
     # the symmetric part g: (n, 2R+1), centred on column R
     g = np.zeros((len(shifts), 2 * radius + 1))

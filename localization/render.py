@@ -73,7 +73,7 @@ def belief_panel(grid: PoseGrid, belief: np.ndarray, *, previous_best: Pose | No
     b = _check(grid, belief, "belief")
     img, view = _cells(grid, b.max(axis=2), width_px)
     if previous_best is not None and delta is not None:
-        ends = np.array([[previous_best.x, previous_best.y], list((previous_best @ delta))[:2]])
+        ends = np.array([[previous_best.x, previous_best.y], list(previous_best @ delta)[:2]])
         a, e = (tuple(int(v) for v in p) for p in view.to_px(ends))
         cv2.circle(img, a, 3, BLACK, -1, cv2.LINE_AA)
         cv2.line(img, a, e, BLACK, 2, cv2.LINE_AA)

@@ -1,5 +1,6 @@
 import json
 import math
+
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
@@ -10,6 +11,11 @@ from beliefbot.localization.sensor import (LOG_FLOOR, RANGE_BINS, quantize_range
 
 MAX = 5.0
 STEP = MAX / 255
+
+
+def normal_cdf(x, mu, sigma):
+    """Pr(N(mu, sigma^2) < x) through erfc, accurate in the lower tail."""
+    return 0.5 * math.erfc(-(x - mu) / (sigma * math.sqrt(2)))
 
 
 def bin_edges(k):
@@ -42,8 +48,7 @@ def test_the_gaussian_table_is_the_clipped_normal_mass_of_each_bin():
         hi = math.inf if k == 255 else hi     # bin 255 takes readings beyond the range
         if lo > mu:  # reflect, so the upper tail does not cancel against 1
             lo, hi, mu = -hi, -lo, -mu
-        cdf = lambda x: 0.5 * math.erfc(-(x - mu) / (sigma * math.sqrt(2)))  # noqa: E731
-        mass = cdf(hi) - cdf(lo)
+        mass = normal_cdf(hi, mu, sigma) - normal_cdf(lo, mu, sigma)
         assert lut[i, e, k] == pytest.approx(math.log(mass), rel=1e-9), (i, e, k)
 
 
@@ -85,11 +90,11 @@ def test_beam_components_by_hand():
         assert short[k] == pytest.approx(expected, rel=1e-9)
     assert (short[103:] < 1e-290).all()
     hit = np.exp(BeamSensor(1, 0, 0, 0, 0.3, 1).log_lut(1, MAX)[0, 250])  # truncated at 5 m
-    cdf = lambda x: 0.5 * math.erfc(-(x - 250 * STEP) / (0.3 * math.sqrt(2)))  # noqa: E731
-    inside = cdf(MAX) - cdf(0)
+    mu = 250 * STEP
+    inside = normal_cdf(MAX, mu, 0.3) - normal_cdf(0, mu, 0.3)
     for k in (200, 250, 255):
         lo, hi = bin_edges(k)
-        assert hit[k] == pytest.approx((cdf(hi) - cdf(lo)) / inside, rel=1e-9)
+        assert hit[k] == pytest.approx((normal_cdf(hi, mu, 0.3) - normal_cdf(lo, mu, 0.3)) / inside, rel=1e-9)
 
 
 def test_mixture_is_the_weighted_sum_of_its_components():

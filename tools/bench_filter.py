@@ -52,7 +52,7 @@ def _case(shape: tuple[int, int, int], repeat: int, numpy_repeat: int, seed: int
     # what reading the belief out costs (a copy in the public layout), for the record
     t0 = time.perf_counter()
     for _ in range(5):
-        fast.belief
+        _ = fast.belief
     belief_ms = (time.perf_counter() - t0) / 5 * 1e3
     return {"fast_ms": float(fast_ms), "numpy_ms": float(ref_ms), "speedup": float(ref_ms / fast_ms),
             "belief_copy_ms": float(belief_ms)}
