@@ -21,6 +21,7 @@ a plain reference written for clarity, which the tests hold the fast one to.
 from __future__ import annotations
 
 import math
+import types
 from dataclasses import dataclass
 
 import numba
@@ -119,8 +120,11 @@ class GridFilter:
             if threads is None:
                 threads = numba.get_num_threads() if grid.size >= _PARALLEL_MIN_CELLS else 1
             self._impl = _NumbaBelief(grid, quantised, self._free, self._n_free, int(threads))
+            #: worker threads of the update (1 on small grids, where threads cost more than they save)
+            self.threads = self._impl._threads
         else:
             self._impl = _NumpyBelief(grid, quantised, self._free, self._n_free)
+            self.threads = 1
         self._factors: np.ndarray | None = None
         self._log_peak = 0.0
         self.last_correction: Correction | None = None
@@ -585,8 +589,17 @@ def _fused_update(buf, pad, x_base, x_weights, y_base, y_weights, t_base, t_weig
         sums[c, 2] = evidence
 
 
+def _renamed(func, name: str):
+    """A copy of ``func`` under another name: numba's on-disk cache is keyed by the function's
+    name, so a serial and a parallel compilation of one function would overwrite each other."""
+    copy = types.FunctionType(func.__code__.replace(co_name=name, co_qualname=name), func.__globals__, name)
+    copy.__qualname__ = name
+    return copy
+
+
 _fused_update_serial = numba.njit(fastmath={"contract"}, cache=True)(_fused_update)
-_fused_update_parallel = numba.njit(fastmath={"contract"}, cache=True, parallel=True)(_fused_update)
+_fused_update_parallel = numba.njit(fastmath={"contract"}, cache=True, parallel=True)(
+    _renamed(_fused_update, "_fused_update_parallel"))
 
 
 @numba.njit(cache=True)

@@ -46,6 +46,12 @@ def _case(shape: tuple[int, int, int], repeat: int, numpy_repeat: int, seed: int
     table = rng.uniform(0.1, 5.0, grid.shape + (8,)).astype(np.float32)
     fast = GridFilter(grid, table)
     ref = GridFilter(grid, table, backend="numpy")
+    # first calls load (or compile) the kernels: keep them out of the timings
+    for filt in (fast, ref):
+        filt.predict(Pose(0.0, 0.0, 0.0))
+        filt.correct(table[0, 0, 0])
+        _ = filt.belief
+        filt.reset_uniform()
     warmup = 3
     fast_ms = np.median(_time_updates(fast, _updates(grid, table, repeat + warmup, seed), warmup)) * 1e3
     ref_ms = np.median(_time_updates(ref, _updates(grid, table, numpy_repeat + warmup, seed), warmup)) * 1e3
@@ -55,7 +61,7 @@ def _case(shape: tuple[int, int, int], repeat: int, numpy_repeat: int, seed: int
         _ = fast.belief
     belief_ms = (time.perf_counter() - t0) / 5 * 1e3
     return {"fast_ms": float(fast_ms), "numpy_ms": float(ref_ms), "speedup": float(ref_ms / fast_ms),
-            "belief_copy_ms": float(belief_ms)}
+            "belief_copy_ms": float(belief_ms), "threads": fast.threads}
 
 
 def run(args) -> dict:
