@@ -10,10 +10,11 @@ from .grid import PoseGrid
 from .gridworld import GridWorldError, World, named_world
 from .metrics import Quality, quality
 from .motion import MotionModel
+from .render import render_frame
 from .sensor import BeamSensor, GaussianSensor, SensorModel, SensorModelError, load_sensor_model, save_sensor_model
 
 __all__ = ["LocalizationError", "PoseGrid", "StateEstimator", "EstimatorError", "ModelError",
            "UnknownValueError", "ImpossibleObservation", "World", "GridWorldError", "named_world",
            "GridFilter", "Correction", "PoseSpread", "MotionModel", "SensorModel", "GaussianSensor",
            "BeamSensor", "SensorModelError", "load_sensor_model", "save_sensor_model", "Quality",
-           "quality"]
+           "quality", "render_frame"]

@@ -616,15 +616,17 @@ def _to_public(buf, pad, scale, out):
 
 @numba.njit(cache=True)
 def _likelihood_public(table_q, factors, freef, out):
-    """out[ix, iy, k] = free * prod_i factors[i, table_q[k, ix, iy, i]]."""
-    nt, nx, ny, ns = table_q.shape
+    """out[ix, iy, k] = free * prod_i factors[i, table_q[k, ix, iy, i]], table_q (nt, nx, ny, 8)."""
+    nt, nx, ny, _ = table_q.shape
+    f0, f1, f2, f3 = factors[0], factors[1], factors[2], factors[3]
+    f4, f5, f6, f7 = factors[4], factors[5], factors[6], factors[7]
     for ix in range(nx):
+        fv = freef[ix]
         for k in range(nt):
+            qv = table_q[k, ix]
             for iy in range(ny):
-                p = freef[ix, iy]
-                for i in range(ns):
-                    p *= factors[i, table_q[k, ix, iy, i]]
-                out[ix, iy, k] = p
+                out[ix, iy, k] = fv[iy] * (f0[qv[iy, 0]] * f1[qv[iy, 1]] * f2[qv[iy, 2]] * f3[qv[iy, 3]]
+                                           * f4[qv[iy, 4]] * f5[qv[iy, 5]] * f6[qv[iy, 6]] * f7[qv[iy, 7]])
 
 
 @numba.njit(cache=True)

@@ -56,13 +56,13 @@ def quality(grid: PoseGrid, belief: np.ndarray, true_pose: Pose, *, near_m: floa
     best = grid.indices_to_pose(*np.unravel_index(int(np.argmax(b)), b.shape))
     xy = b.sum(axis=2)
     dist = _mean_cell_distance(grid, true_pose.x, true_pose.y)
-    near_xy = _disc_fraction(grid, true_pose.x, true_pose.y, near_m)
+    (i0, i1, j0, j1), near_xy = _disc_fraction(grid, true_pose.x, true_pose.y, near_m)
     near_th = _arc_fraction(grid, true_pose.theta, near_rad)
     return Quality(
         error_m=best.distance_to(true_pose),
         error_rad=best.angle_to(true_pose),
         expected_distance_m=float((xy * dist).sum()),
-        mass_near_truth=float(np.einsum("ij,ijk,k->", near_xy, b, near_th)),
+        mass_near_truth=float(np.einsum("ij,ijk,k->", near_xy, b[i0:i1, j0:j1], near_th)),
         normalized_entropy=normalized_entropy(b, int(grid.free.sum()) * grid.ntheta),
     )
 
@@ -71,9 +71,9 @@ def normalized_entropy(belief: np.ndarray, n_cells: int) -> float:
     """-sum b log b / log(n_cells), for a belief over n_cells occupiable cells."""
     if n_cells <= 1:
         return 0.0
-    p = np.asarray(belief, dtype=np.float64).ravel()
-    p = p[p > 0]
-    return float(-(p * np.log(p)).sum() / math.log(n_cells))
+    p = np.asarray(belief, dtype=np.float64)
+    # 0 log 0 = 0; taking log(1) there also keeps numpy's log off its slow path for zeros
+    return float(-(p * np.log(np.where(p > 0, p, 1.0))).sum() / math.log(n_cells))
 
 
 def _sub_offsets(n: int) -> np.ndarray:
@@ -91,23 +91,20 @@ def _mean_cell_distance(grid: PoseGrid, x: float, y: float) -> np.ndarray:
     return d.mean(axis=(2, 3))
 
 
-def _disc_fraction(grid: PoseGrid, x: float, y: float, r: float) -> np.ndarray:
-    """Share of each cell's area within r of (x, y): ndarray (nx, ny) in [0, 1]."""
-    out = np.zeros((grid.nx, grid.ny))
+def _disc_fraction(grid: PoseGrid, x: float, y: float, r: float):
+    """Share of each cell's area within r of (x, y), over the cells the disc can touch:
+    ((i0, i1, j0, j1), ndarray (i1 - i0, j1 - j0) in [0, 1]); every other cell has none."""
     xmin, ymin = grid.map.bounds[0], grid.map.bounds[1]
-    i0 = max(0, math.floor((x - r - xmin) / grid.dx))
-    i1 = min(grid.nx, math.floor((x + r - xmin) / grid.dx) + 1)
-    j0 = max(0, math.floor((y - r - ymin) / grid.dy))
-    j1 = min(grid.ny, math.floor((y + r - ymin) / grid.dy) + 1)
-    if i0 >= i1 or j0 >= j1:
-        return out
+    i0 = min(max(0, math.floor((x - r - xmin) / grid.dx)), grid.nx)
+    i1 = max(min(grid.nx, math.floor((x + r - xmin) / grid.dx) + 1), i0)
+    j0 = min(max(0, math.floor((y - r - ymin) / grid.dy)), grid.ny)
+    j1 = max(min(grid.ny, math.floor((y + r - ymin) / grid.dy) + 1), j0)
     ox = _sub_offsets(_SUB_NEAR) * grid.dx
     oy = _sub_offsets(_SUB_NEAR) * grid.dy
     px = (grid.xs[i0:i1, None] + ox[None, :] - x) ** 2
     py = (grid.ys[j0:j1, None] + oy[None, :] - y) ** 2
     inside = (px[:, None, :, None] + py[None, :, None, :]) <= r * r
-    out[i0:i1, j0:j1] = inside.mean(axis=(2, 3))
-    return out
+    return (i0, i1, j0, j1), inside.mean(axis=(2, 3)) if inside.size else np.zeros((i1 - i0, j1 - j0))
 
 
 def _arc_fraction(grid: PoseGrid, theta: float, half_width: float) -> np.ndarray:

@@ -16,8 +16,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, fields
 from functools import lru_cache
@@ -26,6 +24,8 @@ from typing import ClassVar
 
 import numba
 import numpy as np
+
+from beliefbot.maps.files import write_text_atomic
 
 from .errors import LocalizationError
 
@@ -78,6 +78,11 @@ class SensorModel(ABC):
     @abstractmethod
     def to_dict(self) -> dict:
         """The model as a JSON-ready dict with its "model" name."""
+
+    @staticmethod
+    def from_dict(data, *, source: str = "sensor model") -> SensorModel:
+        """The model a ``to_dict()`` dict describes, whichever its kind."""
+        return sensor_model_from_dict(data, source=source)
 
     def check_sonars(self, n_sonars: int, *, source: str = "sensor model") -> None:
         """Raise SensorModelError if a per-sonar parameter does not have ``n_sonars`` values."""
@@ -238,19 +243,8 @@ def load_sensor_model(path: str | Path) -> SensorModel:
 
 
 def save_sensor_model(path: str | Path, model: SensorModel) -> None:
-    """Write ``model`` as JSON to ``path``, atomically (a temporary file moved into place)."""
-    path = Path(path)
-    if not path.parent.is_dir():
-        raise SensorModelError(f"{path}: folder {path.parent} does not exist")
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".part")
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(model.to_dict(), f, indent=2)
-            f.write("\n")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    """Write ``model`` as JSON to ``path``, all or nothing."""
+    write_text_atomic(path, json.dumps(model.to_dict(), indent=2) + "\n")
 
 
 # -- the tables -------------------------------------------------------------------------------

@@ -5,9 +5,11 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from beliefbot.localization import BeamSensor, GaussianSensor, SensorModelError, load_sensor_model, save_sensor_model
+from beliefbot.localization import (BeamSensor, GaussianSensor, SensorModel, SensorModelError, load_sensor_model,
+                                    save_sensor_model)
 from beliefbot.localization.sensor import (LOG_FLOOR, RANGE_BINS, quantize_ranges, range_step, reading_factors,
                                            sensor_model_from_dict)
+from beliefbot.maps import BeliefbotError
 
 MAX = 5.0
 STEP = MAX / 255
@@ -129,6 +131,7 @@ def test_model_files_round_trip(tmp_path, model):
     assert json.loads(path.read_text())["model"] == model.model
     assert load_sensor_model(path) == model
     assert sensor_model_from_dict(model.to_dict()) == model
+    assert SensorModel.from_dict(json.loads(json.dumps(model.to_dict()))) == model
     assert [p.name for p in tmp_path.iterdir()] == ["sensor.json"]
 
 
@@ -155,7 +158,7 @@ def test_bad_model_files_give_one_line_errors(tmp_path, text, message):
 def test_missing_file_and_missing_folder(tmp_path):
     with pytest.raises(SensorModelError, match="cannot read sensor model"):
         load_sensor_model(tmp_path / "nope.json")
-    with pytest.raises(SensorModelError, match="does not exist"):
+    with pytest.raises(BeliefbotError, match="does not exist"):
         save_sensor_model(tmp_path / "no" / "s.json", GaussianSensor())
 
 
