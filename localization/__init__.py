@@ -5,10 +5,17 @@ Runs on recorded data alone: nothing here imports a robot driver or the simulato
 
 from .errors import LocalizationError
 from .estimator import EstimatorError, ImpossibleObservation, ModelError, StateEstimator, UnknownValueError
+from .filter import Correction, GridFilter, PoseSpread
 from .grid import PoseGrid
 from .gridworld import GridWorldError, World, named_world
+from .metrics import Quality, quality
+from .motion import MotionModel
 from .ranges import expected_ranges
+from .render import render_frame
+from .sensor import BeamSensor, GaussianSensor, SensorModel, SensorModelError, load_sensor_model, save_sensor_model
 
 __all__ = ["LocalizationError", "PoseGrid", "StateEstimator", "EstimatorError", "ModelError",
            "UnknownValueError", "ImpossibleObservation", "World", "GridWorldError", "named_world",
-           "expected_ranges"]
+           "expected_ranges", "GridFilter", "Correction", "PoseSpread", "MotionModel", "SensorModel",
+           "GaussianSensor", "BeamSensor", "SensorModelError", "load_sensor_model", "save_sensor_model",
+           "Quality", "quality", "render_frame"]

@@ -16,6 +16,7 @@ BENCHMARKS: dict[str, str] = {
     "ranges": "bench_ranges:run",
     "sim": "bench_sim:run",
     "p2os": "bench_p2os:run",
+    "filter": "bench_filter:run",
 }
 
 
