@@ -18,7 +18,7 @@ import numpy as np
 from beliefbot.localization import (GaussianSensor, GridFilter, MotionModel, PoseGrid, SensorModel,
                                     expected_ranges, render_frame)
 from beliefbot.localization.sensor import sensor_model_from_dict
-from beliefbot.maps import BeliefbotError, Map, load_map
+from beliefbot.maps import PIONEER_3DX, BeliefbotError, Map, load_map
 from beliefbot.robot import RecordingRobot, ReplayRobot, open_robot, split_query, split_url
 
 from .brain import Brain, Hook, Update
@@ -48,6 +48,9 @@ class RunConfig:
     sensor: SensorModel = LAB_SENSOR
     motion: MotionModel = field(default_factory=MotionModel)
     kidnap_at: int | str | None = "auto"
+    #: where a simulated robot starts: "random" (a seeded free pose; the filter starts uniform
+    #: either way) or "map" (the map's start pose)
+    start: str = "random"
     video: bool = True
     fps: float = 5.0
     progress: bool | None = None
@@ -90,6 +93,21 @@ def kidnap_step(config: RunConfig) -> int | None:
             raise RunError(f"--kidnap-at {config.kidnap_at}: expected a step in 1..{config.steps}")
         return int(config.kidnap_at)
     return None
+
+
+def sim_options(config: RunConfig, world: Map, rng: np.random.Generator) -> dict:
+    """Keyword options for a simulated robot: the run's seed and start, unless its URL sets them."""
+    if not _is_sim(config.robot):
+        return {}
+    if config.start not in ("random", "map"):
+        raise RunError(f"start {config.start!r}: expected random or map")
+    query = split_query(split_url(config.robot)[1])[1]
+    options: dict = {}
+    if "seed" not in query:
+        options["seed"] = config.seed
+    if "start" not in query and config.start == "random":
+        options["start"] = world.random_free_pose(rng, PIONEER_3DX.radius + 0.15)
+    return options
 
 
 def make_filter(world: Map, grid_shape: tuple[int, int, int], sensor: SensorModel, motion: MotionModel,
@@ -136,9 +154,8 @@ def run(config: RunConfig, out_dir: Path | None = None) -> RunResult:
     """Run the brain with localization; write the run's files into ``out_dir`` if given."""
     world_name, world = resolve_world(config)
     at_step = kidnap_step(config)
-    seeds = np.random.SeedSequence(config.seed).spawn(2)
-    robot_kwargs = {"seed": config.seed} if _is_sim(config.robot) and "seed" not in split_query(
-        split_url(config.robot)[1])[1] else {}
+    seeds = np.random.SeedSequence(config.seed).spawn(3)
+    robot_kwargs = sim_options(config, world, np.random.default_rng(seeds[2]))
     files = _out_files(out_dir, config.video)
     with ExitStack() as stack:  # the robot is stopped and closed whatever happens below
         robot = stack.enter_context(open_robot(config.robot, **robot_kwargs))

@@ -140,8 +140,8 @@ def fit_beam(expected: np.ndarray, observed: np.ndarray, max_range: float, *,
         if r_hit.sum() > 1e-9:
             bias = float((r_hit * (z - zs)).sum() / r_hit.sum())
             sigma = max(step / 2, math.sqrt(float((r_hit * (z - zs - bias) ** 2).sum() / r_hit.sum())))
-        if (r_short * z).sum() > 1e-12:
-            lam = float(r_short.sum() / (r_short * z).sum())
+        if r_short.sum() > 1e-9:
+            lam = _truncated_exponential_rate(z, zs, r_short, lam)
         if abs(loglik - previous) <= tol * abs(loglik):
             break
         previous = loglik
@@ -151,6 +151,31 @@ def fit_beam(expected: np.ndarray, observed: np.ndarray, max_range: float, *,
                        z_rand=float(1.0 - w[0] - w[1] - w[2]), sigma_hit_m=sigma,
                        lambda_short_per_m=max(lam, 1e-6), bias_m=bias)
     return BeamFit(model=model, iterations=it, log_likelihood=loglik)
+
+
+def _truncated_exponential_rate(z: np.ndarray, limit: np.ndarray, weight: np.ndarray, guess: float) -> float:
+    """Weighted MLE of lambda for exponentials truncated to [0, limit_i] (bisection on the score).
+
+    score(lam) = sum w (1/lam - z - limit / (exp(lam limit) - 1)) falls with lam; Probabilistic
+    Robotics' sum(w) / sum(w z) ignores the truncation and overestimates lambda.
+    """
+    w, z, limit = weight, z, np.maximum(limit, 1e-9)
+
+    def score(lam: float) -> float:
+        return float((w * (1.0 / lam - z - limit / np.expm1(np.minimum(lam * limit, 700.0)))).sum())
+
+    lo, hi = 1e-4, 1e3
+    if score(hi) > 0:
+        return hi
+    if score(lo) < 0:
+        return lo
+    for _ in range(60):
+        mid = math.sqrt(lo * hi)
+        if score(mid) > 0:
+            lo = mid
+        else:
+            hi = mid
+    return math.sqrt(lo * hi)
 
 
 def residual_histogram(expected: np.ndarray, observed: np.ndarray, max_range: float, *,

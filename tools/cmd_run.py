@@ -61,6 +61,9 @@ def add_parser(sub) -> None:
     kidnap.add_argument("--kidnap-at", type=positive_int, metavar="STEP",
                         help="kidnap the simulated robot before this step (default: halfway)")
     kidnap.add_argument("--no-kidnap", action="store_true", help="do not kidnap the robot")
+    p.add_argument("--start", choices=("random", "map"), default="random",
+                   help="where a simulated robot starts: a seeded random free pose (default) or the "
+                        "map's start pose; the filter starts from a uniform belief either way")
     p.add_argument("--no-video", action="store_true", help="skip belief.mp4 and belief.png")
     p.add_argument("--fps", type=float, default=5.0, help="video frames (updates) per second (default 5)")
     p.add_argument("--out", metavar="DIR", help="run folder (default runs/WORLD-seedS, numbered if taken)")
@@ -85,7 +88,7 @@ def _run(args: argparse.Namespace) -> int:
     config = RunConfig(robot=robot, world=args.world, grid=args.grid, update_every=args.update_every,
                        steps=args.steps, seed=args.seed, sensor=_sensor(args),
                        kidnap_at=None if args.no_kidnap else (args.kidnap_at or "auto"),
-                       video=not args.no_video, fps=args.fps)
+                       video=not args.no_video, fps=args.fps, start=args.start)
     kidnap_step(config)  # refuse a bad --kidnap-at before anything is created
     scheme, rest = split_url(robot)
     name = split_query(rest)[0] if scheme == "sim" else scheme
