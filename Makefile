@@ -16,9 +16,7 @@ $(STAMP): pyproject.toml
 install: $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/beliefbot maps list
-	mkdir -p runs/demo
-	$(BIN)/beliefbot maps show tutorial --png runs/demo/tutorial.png
+	$(BIN)/beliefbot run
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

@@ -7,7 +7,7 @@ import math
 from pathlib import Path
 
 from beliefbot.behaviors.runs import (LAB_SENSOR, ReplaySettings, RunConfig, RunError, kidnap_step, prepare_out_dir,
-                                     replay, run)
+                                     replay, resolve_world, run)
 from beliefbot.localization import BeamSensor, GaussianSensor, load_sensor_model
 from beliefbot.robot import split_query, split_url
 
@@ -89,7 +89,8 @@ def _run(args: argparse.Namespace) -> int:
                        steps=args.steps, seed=args.seed, sensor=_sensor(args),
                        kidnap_at=None if args.no_kidnap else (args.kidnap_at or "auto"),
                        video=not args.no_video, fps=args.fps, start=args.start)
-    kidnap_step(config)  # refuse a bad --kidnap-at before anything is created
+    resolve_world(config)  # refuse a bad world or --kidnap-at before anything is created
+    kidnap_step(config)
     scheme, rest = split_url(robot)
     name = split_query(rest)[0] if scheme == "sim" else scheme
     out = prepare_out_dir(args.out, f"{Path(args.world or name).stem}-seed{args.seed}")
