@@ -107,13 +107,17 @@ class BeamFit:
 
 
 def fit_beam(expected: np.ndarray, observed: np.ndarray, max_range: float, *,
-             init: BeamSensor = BeamSensor(), iterations: int = 300, tol: float = 1e-7) -> BeamFit:
+             init: BeamSensor = BeamSensor(), iterations: int = 300, tol: float = 1e-7,
+             min_weight: float = 0.01) -> BeamFit:
     """Maximum-likelihood beam mixture by EM (Probabilistic Robotics, table 6.2), over all sonars.
 
     Each reading's responsibility for the four components (hit, short, max, rand) is computed
     from the current weights and densities; the weights, the hit bias and sigma and the short
     rate are then their responsibility-weighted estimates. Densities are those of BeamSensor on
-    [0, max_range], the max-range mass spread over the last range bin.
+    [0, max_range], the max-range mass spread over the last range bin. Each weight is finally
+    raised to at least ``min_weight`` (and all renormalised): a component the data never showed
+    (no echo in a small room, say) still happens on a real robot, and a zero would make that
+    reading all but impossible to the filter.
     """
     e, o = _check(expected, observed)
     zs, z = e.ravel(), np.clip(o.ravel(), 0.0, max_range)
@@ -145,8 +149,8 @@ def fit_beam(expected: np.ndarray, observed: np.ndarray, max_range: float, *,
         if abs(loglik - previous) <= tol * abs(loglik):
             break
         previous = loglik
-    w = np.maximum(w, 0.0)
-    w /= w.sum()
+    low = w < min_weight
+    w = np.where(low, min_weight, w * (1.0 - min_weight * low.sum()) / max(w[~low].sum(), 1e-300))
     model = BeamSensor(z_hit=float(w[0]), z_short=float(w[1]), z_max=float(w[2]),
                        z_rand=float(1.0 - w[0] - w[1] - w[2]), sigma_hit_m=sigma,
                        lambda_short_per_m=max(lam, 1e-6), bias_m=bias)

@@ -60,7 +60,7 @@ def test_beam_em_recovers_the_mixture_it_was_drawn_from(rng):
     truth = BeamSensor(z_hit=0.7, z_short=0.12, z_max=0.1, z_rand=0.08, sigma_hit_m=0.06,
                        lambda_short_per_m=1.5, bias_m=0.02)
     expected = rng.uniform(0.5, 4.0, (3000, 8))
-    fit = fit_beam(expected, sample_beam(rng, truth, expected), MAX)
+    fit = fit_beam(expected, sample_beam(rng, truth, expected), MAX, min_weight=0.0)
     m = fit.model
     assert m.z_hit == pytest.approx(0.7, abs=0.02)
     assert m.z_short == pytest.approx(0.12, abs=0.02)
@@ -81,3 +81,10 @@ def test_histogram_image_and_bad_input(rng):
         fit_gaussian(expected, observed[:, :7], MAX)
     with pytest.raises(LocalizationError, match="no readings"):
         fit_beam(np.zeros((0, 8)), np.zeros((0, 8)), MAX)
+
+
+def test_beam_weights_keep_a_floor(rng):
+    expected, observed, _, _ = gaussian_data(rng, 500)  # pure Gaussian: no short, max or rand readings
+    m = fit_beam(expected, observed, MAX, min_weight=0.01).model
+    assert min(m.z_short, m.z_max, m.z_rand) >= 0.0099 and m.z_hit > 0.95
+    assert m.z_hit + m.z_short + m.z_max + m.z_rand == pytest.approx(1.0)

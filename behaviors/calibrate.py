@@ -1,0 +1,76 @@
+"""Sonar calibration from recorded runs: pair each reading with the nominal ranges where it was taken.
+
+Simulated runs know their true poses, so every step counts. Real runs do not: the filter is
+replayed over the log and the readings taken where its belief was confident (most of its mass
+within 0.25 m and 15 degrees of its best pose) are paired with that best pose.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from beliefbot.localization.metrics import quality
+from beliefbot.localization.ranges import ranges_at_poses
+from beliefbot.maps import load_map
+from beliefbot.robot import read_log
+
+from .brain import Brain, Hook, Update
+from .runs import RunError, replay
+
+
+@dataclass(frozen=True)
+class Pairs:
+    """Readings and the nominal ranges at the poses they were taken from, both (N, n_sonars) m."""
+
+    expected: np.ndarray
+    observed: np.ndarray
+    max_range: float
+    #: how many readings came from true poses and how many from confident estimates
+    from_truth: int
+    from_estimates: int
+
+
+class _Confidence(Hook):
+    def __init__(self):
+        self.confident: list[tuple[int, float]] = []
+
+    def on_update(self, brain: Brain, update: Update) -> None:
+        near = quality(brain.filter.grid, brain.filter.belief, update.best_pose).mass_near_truth
+        self.confident.append((update.step, near))
+
+
+def reading_pairs(logs: list[str | Path], *, world: str | None = None, min_confidence: float = 0.8) -> Pairs:
+    """All the (expected, observed) pairs of the given logs."""
+    expected, observed = [], []
+    from_truth = from_estimates = 0
+    max_range = None
+    for path in logs:
+        log = read_log(path)
+        geometry = log.header.geometry
+        if max_range is not None and geometry.max_range != max_range:
+            raise RunError(f"{path}: sonar max_range {geometry.max_range} differs from the other logs' {max_range}")
+        max_range = geometry.max_range
+        world_map = load_map(world or log.header.extra.get("world") or log.header.map_name)
+        if world_map.content_hash != log.header.map_hash:
+            raise RunError(f"{path}: recorded in map '{log.header.map_name}', not in '{world_map.name}'")
+        if all(step.true_pose is not None for step in log.steps):
+            poses = np.array([step.true_pose.to_list() for step in log.steps])
+            readings = np.array([step.sonar for step in log.steps])
+            from_truth += len(poses)
+        else:
+            hook = _Confidence()
+            result = replay(path, hooks=[hook])
+            chosen = [(u, step) for u, (step, near) in zip(result.updates, hook.confident) if near >= min_confidence]
+            poses = np.array([u.best_pose.to_list() for u, _ in chosen]).reshape(-1, 3)
+            readings = np.array([log.steps[step - 1].sonar for _, step in chosen]).reshape(-1, geometry.n_sonars)
+            from_estimates += len(poses)
+        expected.append(ranges_at_poses(world_map, poses, geometry))
+        observed.append(readings)
+    e, o = np.concatenate(expected), np.concatenate(observed)
+    if len(e) == 0:
+        raise RunError(f"no readings to calibrate with: no true poses, and the filter was never "
+                       f"confident (>= {min_confidence:.0%} of its mass near its best pose)")
+    return Pairs(e, o, float(max_range), from_truth, from_estimates)

@@ -1,0 +1,53 @@
+"""``beliefbot calibrate LOG...``: estimate the sonar noise; write a model file and a histogram."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from beliefbot.behaviors.calibrate import reading_pairs
+from beliefbot.localization.calibration import fit_beam, fit_gaussian, residual_histogram, residual_stats
+from beliefbot.localization.sensor import save_sensor_model
+from beliefbot.maps.files import write_png
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("calibrate", help="estimate the sonar noise from recorded runs; write a sensor model")
+    p.add_argument("logs", nargs="+", metavar="LOG", help="run logs (log.jsonl)")
+    p.add_argument("--model", choices=("beam", "gauss"), default="beam",
+                   help="which model file to write (default beam; both are printed)")
+    p.add_argument("--robust", action="store_true", help="gauss: median and MAD instead of mean and sd")
+    p.add_argument("--out", metavar="FILE.json", help="model file (default: sensor-MODEL.json beside the first log)")
+    p.add_argument("--histogram", metavar="FILE.png", help="residual histogram (default: residuals.png beside it)")
+    p.add_argument("--world", metavar="NAME|PATH", help="the map (default: the one each log names)")
+    p.add_argument("--min-confidence", type=float, default=0.8, metavar="P",
+                   help="runs without true poses: use updates with at least this much mass near the best pose")
+    p.set_defaults(func=_run)
+
+
+def _run(args: argparse.Namespace) -> int:
+    pairs = reading_pairs(args.logs, world=args.world, min_confidence=args.min_confidence)
+    source = (f"{pairs.from_truth} readings at true poses" if pairs.from_truth else "") + (
+        (", " if pairs.from_truth and pairs.from_estimates else "")
+        + (f"{pairs.from_estimates} at confident estimates" if pairs.from_estimates else ""))
+    print(f"calibrating from {source} ({len(args.logs)} log{'s' * (len(args.logs) > 1)})")
+    print("sonar   echoes   bias cm   sd cm   robust bias   robust sd   no echo")
+    for s in residual_stats(pairs.expected, pairs.observed, pairs.max_range):
+        print(f"{s.sonar:5d} {s.n:8d} {100 * s.bias_m:9.2f} {100 * s.sigma_m:7.2f} {100 * s.robust_bias_m:13.2f}"
+              f" {100 * s.robust_sigma_m:11.2f} {s.no_echo:9.1%}")
+    gauss = fit_gaussian(pairs.expected, pairs.observed, pairs.max_range, robust=args.robust)
+    beam = fit_beam(pairs.expected, pairs.observed, pairs.max_range)
+    m = beam.model
+    print(f"beam mixture (EM, {beam.iterations} iterations): z_hit {m.z_hit:.3f}  z_short {m.z_short:.3f}  "
+          f"z_max {m.z_max:.3f}  z_rand {m.z_rand:.3f}  sigma_hit {100 * m.sigma_hit_m:.2f} cm  "
+          f"lambda_short {m.lambda_short_per_m:.2f} /m  bias {100 * m.bias_m:+.2f} cm")
+    folder = Path(args.logs[0]).parent
+    out = Path(args.out) if args.out else folder / f"sensor-{args.model}.json"
+    save_sensor_model(out, beam.model if args.model == "beam" else gauss)
+    histogram = Path(args.histogram) if args.histogram else folder / "residuals.png"
+    write_png(histogram, residual_histogram(pairs.expected, pairs.observed, pairs.max_range))
+    print(f"wrote {out} (use it with --sensor-model {out}) and {histogram}")
+    if args.model == "gauss":
+        print("gauss model: " + json.dumps(gauss.to_dict()))
+    return 0
