@@ -42,7 +42,7 @@ class _Confidence(Hook):
         self.confident.append((update.step, near))
 
 
-def reading_pairs(logs: list[str | Path], *, world: str | None = None, min_confidence: float = 0.8) -> Pairs:
+def reading_pairs(logs: list[str | Path], *, world: str | None = None, min_confidence: float = 0.5) -> Pairs:
     """All the (expected, observed) pairs of the given logs."""
     expected, observed = [], []
     from_truth = from_estimates = 0

@@ -21,7 +21,7 @@ def add_parser(sub) -> None:
     p.add_argument("--out", metavar="FILE.json", help="model file (default: sensor-MODEL.json beside the first log)")
     p.add_argument("--histogram", metavar="FILE.png", help="residual histogram (default: residuals.png beside it)")
     p.add_argument("--world", metavar="NAME|PATH", help="the map (default: the one each log names)")
-    p.add_argument("--min-confidence", type=float, default=0.8, metavar="P",
+    p.add_argument("--min-confidence", type=float, default=0.5, metavar="P",
                    help="runs without true poses: use updates with at least this much mass near the best pose")
     p.set_defaults(func=_run)
 
