@@ -24,7 +24,7 @@ from beliefbot.robot import RecordingRobot, ReplayRobot, open_robot, split_query
 from .brain import Brain, Hook, Update
 from .hooks import KidnapHook, MetricsHook, ProgressHook, VideoHook, run_summary
 from .scoring import RunSummary
-from .wander import AvoidAndWander
+from .wander import AvoidAndWander, Stay
 
 #: the lab's sonar model
 LAB_SENSOR = GaussianSensor(sigma_m=0.5)
@@ -51,6 +51,8 @@ class RunConfig:
     #: where a simulated robot starts: "random" (a seeded free pose; the filter starts uniform
     #: either way) or "map" (the map's start pose)
     start: str = "random"
+    #: "wander" (avoid-and-wander) or "stay" (never move)
+    behavior: str = "wander"
     video: bool = True
     fps: float = 5.0
     progress: bool | None = None
@@ -154,6 +156,8 @@ def run(config: RunConfig, out_dir: Path | None = None) -> RunResult:
     """Run the brain with localization; write the run's files into ``out_dir`` if given."""
     world_name, world = resolve_world(config)
     at_step = kidnap_step(config)
+    if config.behavior not in ("wander", "stay"):
+        raise RunError(f"behavior {config.behavior!r}: expected wander or stay")
     seeds = np.random.SeedSequence(config.seed).spawn(3)
     robot_kwargs = sim_options(config, world, np.random.default_rng(seeds[2]))
     files = _out_files(out_dir, config.video)
@@ -178,8 +182,8 @@ def run(config: RunConfig, out_dir: Path | None = None) -> RunResult:
             hooks.append(MetricsHook(files["metrics"], kidnap, extra={"world": world_name, "seed": config.seed}))
         if "video" in files:
             hooks.append(VideoHook(files["video"], files["png"], frame_renderer, fps=config.fps))
-        brain = Brain(robot, filt, behavior=AvoidAndWander(rng=np.random.default_rng(seeds[0])),
-                      update_every=config.update_every, hooks=hooks)
+        behavior = AvoidAndWander(rng=np.random.default_rng(seeds[0])) if config.behavior == "wander" else Stay()
+        brain = Brain(robot, filt, behavior=behavior, update_every=config.update_every, hooks=hooks)
         brain.run(config.steps)
     kidnap_update = kidnap.kidnap_update if kidnap else None
     return RunResult(brain.updates, run_summary(brain, kidnap_update), out_dir, kidnap_update)

@@ -74,3 +74,10 @@ class AvoidAndWander:
         if right < p.side_m:
             rotate += 0.5 * p.turn_radps
         return forward, float(np.clip(rotate, -p.turn_radps, p.turn_radps))
+
+
+class Stay:
+    """A brain that never moves: for the lab's question of repeated updates at one pose."""
+
+    def command(self, ranges: np.ndarray, stalled: bool) -> tuple[float, float]:
+        return 0.0, 0.0
