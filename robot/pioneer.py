@@ -448,6 +448,8 @@ class PioneerRobot(Robot):
 def open_serial_url(url: str, **kwargs) -> PioneerRobot:
     """``serial:///dev/ttyUSB0[?baud=9600]`` or ``tcp://HOST[:PORT]`` -> a connected PioneerRobot.
 
+    Both take ``?step_duration_s=S`` too (the fixed step's length).
+
     The serial body is anything ``serial.serial_for_url`` opens (a device path, or a pyserial
     URL such as ``loop://`` or ``spy:///dev/ttyUSB0``); ``tcp://`` maps to pyserial's
     ``socket://``, port 8101 by default. Keyword arguments go to PioneerRobot.
@@ -456,13 +458,21 @@ def open_serial_url(url: str, **kwargs) -> PioneerRobot:
     body, query = split_query(rest)
     body = body[2:] if body.startswith("//") else body
     baud_text = query.pop("baud", "9600")
+    step_text = query.pop("step_duration_s", None)
     if query:
         raise RobotURLError(f"unknown option(s) {', '.join(sorted(query))} in {url!r}; "
-                            "a Pioneer URL takes ?baud=N")
+                            "a Pioneer URL takes ?baud=N&step_duration_s=S")
     try:
         baud = int(baud_text)
     except ValueError:
         raise RobotURLError(f"baud={baud_text!r} in {url!r} is not a whole number") from None
+    if step_text is not None:
+        if "step_duration_s" in kwargs:
+            raise RobotURLError(f"{url!r}: step_duration_s given both in the URL and as a keyword")
+        try:
+            kwargs["step_duration_s"] = float(step_text)
+        except ValueError:
+            raise RobotURLError(f"step_duration_s={step_text!r} in {url!r} is not a number of seconds") from None
     if scheme == "tcp":
         host, colon, port_text = body.rpartition(":")
         if not colon:
