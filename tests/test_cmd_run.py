@@ -114,3 +114,17 @@ def test_the_same_brain_drives_the_emulated_pioneer_over_tcp(tmp_path):
     assert all(step.true_pose is None for step in log.steps)  # a P2OS robot does not know its truth
     assert truth.distance_to(Pose(1.0, 1.5, 0.3)) > 0.02      # the wanderer moved the simulated body
     assert len(result.updates) == 3 and result.summary.final_error_m is None
+
+
+def test_a_replay_needs_no_simulator_in_the_process(short_run):
+    import subprocess
+    import sys
+
+    code = ("import sys; sys.modules['pybullet'] = None  # any import of it fails\n"
+            "from beliefbot.tools.cli import main\n"
+            f"rc = main(['replay', {str(short_run / 'log.jsonl')!r}])\n"
+            "assert 'beliefbot.sim' not in sys.modules\n"
+            "sys.exit(rc)\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert "update   24" in done.stdout
