@@ -21,18 +21,28 @@ a plain reference written for clarity, which the tests hold the fast one to.
 from __future__ import annotations
 
 import math
+import os
 import types
 from dataclasses import dataclass
 
-import numba
-import numpy as np
+# GNU OpenMP (numba's threading layer here) spins at the end of a parallel region. When the
+# scheduler puts its worker on the same core as the caller, the spin holds the worker off
+# for a time slice: an update then takes 8 ms instead of 2.3 (measured on the 2-core machine
+# this runs on). Waiting passively costs nothing measurable when the threads are on different
+# cores and turns the bad case into serial speed. It must be set before the OpenMP runtime
+# loads, i.e. before the first parallel numba call (this module is imported with the package);
+# a value the user set is kept.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
-from beliefbot.maps import Pose, wrap_angles
+import numba  # noqa: E402
+import numpy as np  # noqa: E402
 
-from .errors import LocalizationError
-from .grid import PoseGrid
-from .motion import MotionKernels, MotionModel
-from .sensor import GaussianSensor, SensorModel, quantize_ranges, reading_factors
+from beliefbot.maps import Pose, wrap_angles  # noqa: E402
+
+from .errors import LocalizationError  # noqa: E402
+from .grid import PoseGrid  # noqa: E402
+from .motion import MotionKernels, MotionModel  # noqa: E402
+from .sensor import GaussianSensor, SensorModel, quantize_ranges, reading_factors  # noqa: E402
 
 #: a correct whose evidence (relative to a perfect match everywhere) is below this is refused
 DEGENERATE_EVIDENCE = 1e-150
@@ -363,6 +373,12 @@ class _NumbaBelief:
         self._pending: MotionKernels | None = None
         self._threads = max(1, min(int(threads), grid.ntheta))
         self._kernel = _fused_update_parallel if self._threads > 1 else _fused_update_serial
+        # the kernel's scratch, per chunk of slices: a ring of moved slices (grown to the widest
+        # theta kernel seen), the x-moved slice and the theta sum
+        slice_size = grid.nx * (grid.ny + 2 * self._pad)
+        self._rings = np.zeros((self._threads, 4, slice_size))
+        self._moves = np.zeros((self._threads, slice_size))
+        self._accs = np.zeros((self._threads, slice_size))
         self._identity = MotionKernels.identity(grid)
         self._ones = np.ones((_FAST_SONARS, 256))
 
@@ -447,9 +463,13 @@ class _NumbaBelief:
         sum of prediction * likelihood), for a normalised buf."""
         sums = np.zeros((self._threads, 3))
         eps = k.jump_probability
+        kt = len(k.theta_weights)
+        if self._rings.shape[1] < kt:
+            self._rings = np.zeros((self._threads, kt, self._rings.shape[2]))
         self._kernel(self._buf, self._pad, k.x_base, k.x_weights * self._scale, k.y_base, k.y_weights,
                      k.theta_base, k.theta_weights, 1.0 - eps, eps / self._n_free, self._freef,
-                     self._table_q, factors, use_factors, self._out, sums)
+                     self._table_q, factors, use_factors, self._out, sums, self._rings, self._moves,
+                     self._accs)
         kept, total, evid = (float(v) for v in sums.sum(axis=0))
         return kept, total, evid
 
@@ -462,7 +482,7 @@ class _NumbaBelief:
 
 
 def _fused_update(buf, pad, x_base, x_weights, y_base, y_weights, t_base, t_weights, keep, jump,
-                  freef, table_q, factors, use_factors, out, sums):
+                  freef, table_q, factors, use_factors, out, sums, rings, moves, accs):
     """One predict (x, y, then theta kernels; mask; jump mixing) times the reading's likelihood.
 
     buf, out: (nt, nx, ny + 2*pad) float64, rows padded with zeros on both sides so that a
@@ -471,7 +491,8 @@ def _fused_update(buf, pad, x_base, x_weights, y_base, y_weights, t_base, t_weig
     (keep*t + jump*free) * prod factors (or without the factors), and per chunk of slices
     sums[c] = (sum t, sum (keep*t + jump*free), sum out). Each chunk keeps a ring of
     xy-moved source slices, so every source slice is moved once per chunk and the theta
-    kernel reads them from cache.
+    kernel reads them from cache. Scratch per chunk c: rings[c] (>= kt, nx * width),
+    moves[c] and accs[c] (nx * width), allocated by the caller once.
     """
     nt, nx, width = buf.shape
     ny = width - 2 * pad
@@ -482,15 +503,17 @@ def _fused_update(buf, pad, x_base, x_weights, y_base, y_weights, t_base, t_weig
     nchunks = sums.shape[0]
     buf2 = buf.reshape(nt, n2p)
     out2 = out.reshape(nt, n2p)
+    # a cell's eight bins are one 64-bit word: one load, then shifts
+    words = table_q.view(np.uint64).reshape(nt, nx, ny)
     f0, f1, f2, f3 = factors[0], factors[1], factors[2], factors[3]
     f4, f5, f6, f7 = factors[4], factors[5], factors[6], factors[7]
     for c in numba.prange(nchunks):
         k0 = c * nt // nchunks
         k1 = (c + 1) * nt // nchunks
-        ring = np.zeros((kt, n2p))
+        ring = rings[c]
         ring_tag = np.full(kt, -(1 << 40), dtype=np.int64)
-        moved = np.zeros(n2p)
-        acc = np.zeros(n2p)
+        moved = moves[c]
+        acc = accs[c]
         kept = 0.0
         total = 0.0
         evidence = 0.0
@@ -555,20 +578,20 @@ def _fused_update(buf, pad, x_base, x_weights, y_base, y_weights, t_base, t_weig
                         acc[i] += w * sv[i]
             # mask, jump, likelihood, on the interior of each row
             dst = out2[k]
-            tq = table_q[k]
             for ix in range(nx):
                 row = ix * width + pad
                 av = acc[row:row + ny]
                 ov = dst[row:row + ny]
                 fv = freef[ix]
-                qv = tq[ix]
+                qv = words[k, ix]
                 if use_factors:
                     for iy in range(ny):
                         fr = fv[iy]
                         t = av[iy] * fr
                         num = keep * t + jump * fr
-                        p = (f0[qv[iy, 0]] * f1[qv[iy, 1]] * f2[qv[iy, 2]] * f3[qv[iy, 3]]
-                             * f4[qv[iy, 4]] * f5[qv[iy, 5]] * f6[qv[iy, 6]] * f7[qv[iy, 7]])
+                        q = qv[iy]
+                        p = ((f0[q & 255] * f1[(q >> 8) & 255]) * (f2[(q >> 16) & 255] * f3[(q >> 24) & 255])) * (
+                            (f4[(q >> 32) & 255] * f5[(q >> 40) & 255]) * (f6[(q >> 48) & 255] * f7[q >> 56]))
                         v = num * p
                         v = v if v >= 1e-300 else 0.0
                         ov[iy] = v
@@ -597,8 +620,8 @@ def _renamed(func, name: str):
     return copy
 
 
-_fused_update_serial = numba.njit(fastmath={"contract"}, cache=True)(_fused_update)
-_fused_update_parallel = numba.njit(fastmath={"contract"}, cache=True, parallel=True)(
+_fused_update_serial = numba.njit(fastmath={"contract", "reassoc"}, cache=True)(_fused_update)
+_fused_update_parallel = numba.njit(fastmath={"contract", "reassoc"}, cache=True, parallel=True)(
     _renamed(_fused_update, "_fused_update_parallel"))
 
 

@@ -5,13 +5,12 @@ import math
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
-from range_table_reference import brute_force_table
-from raycast_reference import cast
 
 from beliefbot.localization import BeamSensor, GaussianSensor, GridFilter, LocalizationError, MotionModel, PoseGrid
 from beliefbot.localization.filter import correct_reference, predict_reference
 from beliefbot.localization.metrics import normalized_entropy
 from beliefbot.localization.motion import MotionKernels
+from beliefbot.localization.ranges import expected_ranges
 from beliefbot.localization.sensor import LOG_FLOOR, quantize_ranges, reading_factors
 from beliefbot.maps import PIONEER_3DX, Pose, load_map
 
@@ -117,19 +116,7 @@ def test_reference_correct_is_bayes_rule_cell_by_cell(rng):
 @pytest.fixture(scope="module")
 def tutorial_table():
     grid = PoseGrid(TUTORIAL, 20, 20, 24)
-    return grid, brute_force_table(TUTORIAL, grid, PIONEER_3DX)
-
-
-def test_the_brute_force_table_agrees_with_the_reference_ray_caster(tutorial_table, rng):
-    grid, table = tutorial_table
-    geometry = PIONEER_3DX
-    for _ in range(20):
-        ix, iy, it = rng.integers(0, grid.nx), rng.integers(0, grid.ny), rng.integers(0, grid.ntheta)
-        pose = grid.indices_to_pose(ix, iy, it)
-        sonars = [pose @ s for s in geometry.sonars]
-        d = cast(TUTORIAL.walls, np.array([[s.x, s.y] for s in sonars]), np.array([s.theta for s in sonars]),
-                 geometry.max_range)
-        assert_allclose(table[ix, iy, it], np.minimum(d, geometry.max_range), atol=1e-5)
+    return grid, expected_ranges(TUTORIAL, grid, PIONEER_3DX, cache=False)
 
 
 @pytest.mark.parametrize("backend", ["numba", "numpy"])

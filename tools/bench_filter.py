@@ -1,8 +1,7 @@
 """Benchmark: one grid-filter update (predict + correct), numba kernels against the numpy reference.
 
 Both implementations run the same sequence of odometry deltas and readings on the tutorial
-world, timed in the same run. The table is random (seeded): the cost of an update does not
-depend on the geometry, and this keeps the benchmark free of the table builder.
+world's expected-range table (from the cache, built on the first run), timed in the same run.
 """
 
 from __future__ import annotations
@@ -11,14 +10,14 @@ import time
 
 import numpy as np
 
-from beliefbot.localization import GridFilter, PoseGrid
+from beliefbot.localization import GridFilter, PoseGrid, expected_ranges
 from beliefbot.maps import Pose, load_map
 
 
 def _updates(grid: PoseGrid, table: np.ndarray, n: int, seed: int) -> list[tuple[Pose, np.ndarray]]:
-    """n (odometry delta, reading) pairs: a robot creeping forward and turning, noisy sonars."""
+    """n (odometry delta, reading) pairs: a robot turning on the spot, noisy sonars."""
     rng = np.random.default_rng(seed)
-    ix, iy, ith = grid.nx // 3, grid.ny // 2, 0
+    ix, iy, ith = grid.nx // 10, grid.ny // 2, 0
     steps = []
     for _ in range(n):
         delta = Pose(0.05 + rng.normal(0, 0.01), rng.normal(0, 0.005), 0.1 + rng.normal(0, 0.02))
@@ -42,8 +41,7 @@ def _time_updates(filt: GridFilter, steps, warmup: int) -> list[float]:
 def _case(shape: tuple[int, int, int], repeat: int, numpy_repeat: int, seed: int) -> dict:
     world = load_map("tutorial")
     grid = PoseGrid(world, *shape)
-    rng = np.random.default_rng(seed)
-    table = rng.uniform(0.1, 5.0, grid.shape + (8,)).astype(np.float32)
+    table = expected_ranges(world, grid)
     fast = GridFilter(grid, table)
     ref = GridFilter(grid, table, backend="numpy")
     # first calls load (or compile) the kernels: keep them out of the timings
