@@ -25,24 +25,24 @@ import os
 import types
 from dataclasses import dataclass
 
+import numba
+import numpy as np
+
+from beliefbot.maps import Pose, wrap_angles
+
+from .errors import LocalizationError
+from .grid import PoseGrid
+from .motion import MotionKernels, MotionModel
+from .sensor import GaussianSensor, SensorModel, quantize_ranges, reading_factors
+
 # GNU OpenMP (numba's threading layer here) spins at the end of a parallel region. When the
-# scheduler puts its worker on the same core as the caller, the spin holds the worker off
-# for a time slice: an update then takes 8 ms instead of 2.3 (measured on the 2-core machine
-# this runs on). Waiting passively costs nothing measurable when the threads are on different
-# cores and turns the bad case into serial speed. It must be set before the OpenMP runtime
-# loads, i.e. before the first parallel numba call (this module is imported with the package);
-# a value the user set is kept.
+# scheduler puts its worker on the same core as the caller, the spin holds the worker off for
+# a time slice: an update then takes 8 ms instead of 2.3 (measured on the 2-core machine this
+# runs on). Waiting passively costs nothing measurable when the threads are on different cores
+# and turns the bad case into serial speed. The OpenMP runtime reads this when it starts, at
+# the first parallel numba call; this module is imported with the package, before any. A value
+# the user set is kept.
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
-
-import numba  # noqa: E402
-import numpy as np  # noqa: E402
-
-from beliefbot.maps import Pose, wrap_angles  # noqa: E402
-
-from .errors import LocalizationError  # noqa: E402
-from .grid import PoseGrid  # noqa: E402
-from .motion import MotionKernels, MotionModel  # noqa: E402
-from .sensor import GaussianSensor, SensorModel, quantize_ranges, reading_factors  # noqa: E402
 
 #: a correct whose evidence (relative to a perfect match everywhere) is below this is refused
 DEGENERATE_EVIDENCE = 1e-150
