@@ -1,7 +1,9 @@
 """Benchmark: one grid-filter update (predict + correct), numba kernels against the numpy reference.
 
 Both implementations run the same sequence of odometry deltas and readings on the tutorial
-world's expected-range table (from the cache, built on the first run), timed in the same run.
+world's expected-range table (from the cache, built on the first run), timed in the same run:
+fast_ms is the default numba filter (threads on large grids), one_thread_ms the same on one
+thread, numpy_ms the plain reference; all medians of one update (predict + correct).
 """
 
 from __future__ import annotations
@@ -43,15 +45,17 @@ def _case(shape: tuple[int, int, int], repeat: int, numpy_repeat: int, seed: int
     grid = PoseGrid(world, *shape)
     table = expected_ranges(world, grid)
     fast = GridFilter(grid, table)
+    serial = GridFilter(grid, table, threads=1)
     ref = GridFilter(grid, table, backend="numpy")
     # first calls load (or compile) the kernels: keep them out of the timings
-    for filt in (fast, ref):
+    for filt in (fast, serial, ref):
         filt.predict(Pose(0.0, 0.0, 0.0))
         filt.correct(table[0, 0, 0])
         _ = filt.belief
         filt.reset_uniform()
     warmup = 3
     fast_ms = np.median(_time_updates(fast, _updates(grid, table, repeat + warmup, seed), warmup)) * 1e3
+    serial_ms = np.median(_time_updates(serial, _updates(grid, table, repeat + warmup, seed), warmup)) * 1e3
     ref_ms = np.median(_time_updates(ref, _updates(grid, table, numpy_repeat + warmup, seed), warmup)) * 1e3
     # what reading the belief out costs (a copy in the public layout), for the record
     t0 = time.perf_counter()
@@ -59,13 +63,17 @@ def _case(shape: tuple[int, int, int], repeat: int, numpy_repeat: int, seed: int
         _ = fast.belief
     belief_ms = (time.perf_counter() - t0) / 5 * 1e3
     return {"fast_ms": float(fast_ms), "numpy_ms": float(ref_ms), "speedup": float(ref_ms / fast_ms),
-            "belief_copy_ms": float(belief_ms), "threads": fast.threads}
+            "threads": fast.threads, "one_thread_ms": float(serial_ms), "belief_copy_ms": float(belief_ms)}
+
+
+#: (name, grid shape, updates timed for the numpy reference)
+CASES = (("100x100x72", (100, 100, 72), 5), ("20x20x20", (20, 20, 20), 20))
 
 
 def run(args) -> dict:
     repeat = args.repeat or 40
     figures: dict = {}
-    for name, shape, numpy_repeat in (("100x100x72", (100, 100, 72), 5), ("20x20x20", (20, 20, 20), 20)):
+    for name, shape, numpy_repeat in CASES:
         for key, value in _case(shape, repeat, numpy_repeat, seed=0).items():
             figures[f"{name}_{key}"] = value
     return figures
