@@ -15,6 +15,7 @@ BENCHMARKS: dict[str, str] = {
     "estimator": "bench_estimator:run",
     "ranges": "bench_ranges:run",
     "sim": "bench_sim:run",
+    "p2os": "bench_p2os:run",
     "filter": "bench_filter:run",
 }
 
