@@ -22,7 +22,9 @@ from __future__ import annotations
 
 import math
 import os
+import time
 import types
+from collections import deque
 from dataclasses import dataclass
 
 import numba
@@ -50,6 +52,8 @@ DEGENERATE_EVIDENCE = 1e-150
 _FLUSH = 1e-300
 # grids smaller than this run single-threaded: starting threads costs more than it saves
 _PARALLEL_MIN_CELLS = 200_000
+# on larger grids the update is split into this many chunks of heading slices by default
+_AUTO_CHUNKS = 2
 # set_pose treats a zero spread as this (m, rad): the nearest cell takes everything
 _TINY_SPREAD = 1e-9
 # the fused kernel multiplies exactly this many factors per cell
@@ -94,7 +98,11 @@ class GridFilter:
     table: ndarray (nx, ny, ntheta, n_sonars), metres, the nominal reading of each sonar in
     each cell (``expected_ranges``); it is quantised to 2 cm bins here. motion, sensor: the
     models (the lab's by default: sigma 0.5 m Gaussian sonars). backend: "numba" or "numpy".
-    threads: worker threads for the numba backend (default: numba's, on large grids only).
+    threads: for the numba backend, the number of chunks of heading slices an update is split
+    into, each on its own thread. The default (None) splits grids of 200 000 cells or more in
+    two and runs the chunks on two threads or one after the other on one, whichever the last
+    updates found faster: on a machine shared with other work, one thread is often quicker.
+    Either way the arithmetic is the same, so the result does not depend on the choice.
     """
 
     def __init__(self, grid: PoseGrid, table: np.ndarray, *, motion: MotionModel = LAB_MOTION,
@@ -127,11 +135,11 @@ class GridFilter:
             raise LocalizationError(f"{grid!r}: no cell of the grid can hold the robot")
         quantised = quantize_ranges(table, self._max_range)
         if backend == "numba":
-            if threads is None:
-                threads = numba.get_num_threads() if grid.size >= _PARALLEL_MIN_CELLS else 1
-            self._impl = _NumbaBelief(grid, quantised, self._free, self._n_free, int(threads))
-            #: worker threads of the update (1 on small grids, where threads cost more than they save)
-            self.threads = self._impl._threads
+            if threads is not None and not (isinstance(threads, (int, np.integer)) and threads >= 1):
+                raise LocalizationError(f"threads={threads!r}: expected a positive integer or None")
+            self._impl = _NumbaBelief(grid, quantised, self._free, self._n_free, threads)
+            #: chunks an update is split into, each on its own thread when run in parallel
+            self.threads = self._impl.chunks
         else:
             self._impl = _NumpyBelief(grid, quantised, self._free, self._n_free)
             self.threads = 1
@@ -353,7 +361,7 @@ class _NumbaBelief:
     """
 
     def __init__(self, grid: PoseGrid, table_q: np.ndarray, free: np.ndarray, n_free: int,
-                 threads: int):
+                 threads: int | None):
         self._grid = grid
         self._n_sonars = table_q.shape[-1]
         if self._n_sonars > _FAST_SONARS:
@@ -371,14 +379,18 @@ class _NumbaBelief:
         self._scale = 1.0
         self._lost = 0.0
         self._pending: MotionKernels | None = None
-        self._threads = max(1, min(int(threads), grid.ntheta))
-        self._kernel = _fused_update_parallel if self._threads > 1 else _fused_update_serial
+        # chunks of heading slices; with auto, they run on one thread or on several, whichever
+        # was faster lately (same arithmetic, so the same result)
+        self._auto = threads is None and grid.size >= _PARALLEL_MIN_CELLS
+        chunks = (_AUTO_CHUNKS if self._auto else 1) if threads is None else int(threads)
+        self.chunks = max(1, min(chunks, grid.ntheta))
+        self._timer = _KernelTimer() if self._auto and self.chunks > 1 else None
         # the kernel's scratch, per chunk of slices: a ring of moved slices (grown to the widest
         # theta kernel seen), the x-moved slice and the theta sum
         slice_size = grid.nx * (grid.ny + 2 * self._pad)
-        self._rings = np.zeros((self._threads, 4, slice_size))
-        self._moves = np.zeros((self._threads, slice_size))
-        self._accs = np.zeros((self._threads, slice_size))
+        self._rings = np.zeros((self.chunks, 4, slice_size))
+        self._moves = np.zeros((self.chunks, slice_size))
+        self._accs = np.zeros((self.chunks, slice_size))
         self._identity = MotionKernels.identity(grid)
         self._ones = np.ones((_FAST_SONARS, 256))
 
@@ -461,15 +473,19 @@ class _NumbaBelief:
     def _run(self, k: MotionKernels, factors: np.ndarray, use_factors: bool) -> tuple[float, float, float]:
         """One pass from buf into out: (mass kept on the map, sum of the prediction,
         sum of prediction * likelihood), for a normalised buf."""
-        sums = np.zeros((self._threads, 3))
+        sums = np.zeros((self.chunks, 3))
         eps = k.jump_probability
         kt = len(k.theta_weights)
         if self._rings.shape[1] < kt:
-            self._rings = np.zeros((self._threads, kt, self._rings.shape[2]))
-        self._kernel(self._buf, self._pad, k.x_base, k.x_weights * self._scale, k.y_base, k.y_weights,
-                     k.theta_base, k.theta_weights, 1.0 - eps, eps / self._n_free, self._freef,
-                     self._table_q, factors, use_factors, self._out, sums, self._rings, self._moves,
-                     self._accs)
+            self._rings = np.zeros((self.chunks, kt, self._rings.shape[2]))
+        parallel = self.chunks > 1 if self._timer is None else self._timer.choose_parallel()
+        kernel = _fused_update_parallel if parallel else _fused_update_serial
+        t0 = time.perf_counter()
+        kernel(self._buf, self._pad, k.x_base, k.x_weights * self._scale, k.y_base, k.y_weights,
+               k.theta_base, k.theta_weights, 1.0 - eps, eps / self._n_free, self._freef,
+               self._table_q, factors, use_factors, self._out, sums, self._rings, self._moves, self._accs)
+        if self._timer is not None and use_factors:
+            self._timer.record(parallel, time.perf_counter() - t0)
         kept, total, evid = (float(v) for v in sums.sum(axis=0))
         return kept, total, evid
 
@@ -479,6 +495,33 @@ class _NumbaBelief:
     def _swap(self, total: float) -> None:
         self._buf, self._out = self._out, self._buf
         self._scale = 1.0 / total
+
+
+class _KernelTimer:
+    """Picks serial or parallel runs of the fused kernel by the median of recent timings."""
+
+    KEEP = 9          # timings remembered per way
+    EXPLORE = 16      # every this many runs, time the other way again
+
+    def __init__(self):
+        self.times: dict[bool, deque] = {False: deque(maxlen=self.KEEP), True: deque(maxlen=self.KEEP)}
+        self.runs = 0
+        self.parallel_runs = 0
+
+    def choose_parallel(self) -> bool:
+        self.runs += 1
+        for parallel in (True, False):
+            if len(self.times[parallel]) < 3:
+                return self._count(parallel)
+        best = min(self.times, key=lambda p: float(np.median(self.times[p])))
+        return self._count(not best if self.runs % self.EXPLORE == 0 else best)
+
+    def record(self, parallel: bool, seconds: float) -> None:
+        self.times[parallel].append(seconds)
+
+    def _count(self, parallel: bool) -> bool:
+        self.parallel_runs += parallel
+        return parallel
 
 
 def _fused_update(buf, pad, x_base, x_weights, y_base, y_weights, t_base, t_weights, keep, jump,
@@ -620,8 +663,8 @@ def _renamed(func, name: str):
     return copy
 
 
-_fused_update_serial = numba.njit(fastmath={"contract", "reassoc"}, cache=True)(_fused_update)
-_fused_update_parallel = numba.njit(fastmath={"contract", "reassoc"}, cache=True, parallel=True)(
+_fused_update_serial = numba.njit(fastmath={"contract"}, cache=True)(_fused_update)
+_fused_update_parallel = numba.njit(fastmath={"contract"}, cache=True, parallel=True)(
     _renamed(_fused_update, "_fused_update_parallel"))
 
 

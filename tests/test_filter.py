@@ -7,6 +7,7 @@ import pytest
 from numpy.testing import assert_allclose
 
 from beliefbot.localization import BeamSensor, GaussianSensor, GridFilter, LocalizationError, MotionModel, PoseGrid
+from beliefbot.localization import filter as filter_module
 from beliefbot.localization.filter import correct_reference, predict_reference
 from beliefbot.localization.metrics import normalized_entropy
 from beliefbot.localization.motion import MotionKernels
@@ -60,6 +61,23 @@ def test_fast_filter_matches_the_reference_on_random_tables(rng, shape, sensor, 
         assert_same_filters(fast, ref)
     assert_allclose(fast.likelihood(), ref.likelihood(), rtol=1e-12, atol=1e-300)
     assert fast.best_pose() == ref.best_pose()
+
+
+def test_one_thread_or_two_give_the_same_bits(rng, monkeypatch):
+    """On large grids the default runs the two chunks of an update on one thread or two,
+    whichever was faster lately: the result must not depend on it."""
+    grid = PoseGrid(TUTORIAL, 64, 64, 56)
+    table = random_table(grid, rng)
+    auto = GridFilter(grid, table)
+    two = GridFilter(grid, table, threads=2)
+    assert auto.threads == two.threads == 2
+    monkeypatch.setattr(filter_module._KernelTimer, "choose_parallel", lambda self: False)
+    for _ in range(3):
+        delta, reading = Pose(*rng.normal(0, [0.2, 0.05, 0.3])), rng.uniform(0, 5, 8)
+        for f in (auto, two):
+            f.predict(delta)
+            f.correct(reading)
+        np.testing.assert_array_equal(auto.belief, two.belief)
 
 
 def test_fast_filter_matches_the_reference_with_large_motions(rng):
@@ -276,6 +294,8 @@ def test_bad_construction_and_readings():
         GridFilter(grid, np.where(good > 0, np.nan, good))
     with pytest.raises(LocalizationError, match="backend 'cuda'"):
         GridFilter(grid, good, backend="cuda")
+    with pytest.raises(LocalizationError, match="threads=0: expected a positive integer or None"):
+        GridFilter(grid, good, threads=0)
     with pytest.raises(LocalizationError, match="field 'bias_m' has 2 values; the robot has 8 sonars"):
         GridFilter(grid, good, sensor=GaussianSensor(0.5, [0.1, 0.2]))
     ring16 = dataclasses.replace(PIONEER_3DX, sonars=PIONEER_3DX.sonars * 2)

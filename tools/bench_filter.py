@@ -2,8 +2,10 @@
 
 Both implementations run the same sequence of odometry deltas and readings on the tutorial
 world's expected-range table (from the cache, built on the first run), timed in the same run:
-fast_ms is the default numba filter (threads on large grids), one_thread_ms the same on one
-thread, numpy_ms the plain reference; all medians of one update (predict + correct).
+fast_ms is the default numba filter (on large grids, two chunks per update run on one thread
+or two, whichever the last updates found faster), one_thread_ms and two_threads_ms the numba
+filter fixed to one and to two threads, numpy_ms the plain reference; all medians of one
+update (predict + correct).
 """
 
 from __future__ import annotations
@@ -46,9 +48,10 @@ def _case(shape: tuple[int, int, int], repeat: int, numpy_repeat: int, seed: int
     table = expected_ranges(world, grid)
     fast = GridFilter(grid, table)
     serial = GridFilter(grid, table, threads=1)
+    parallel = GridFilter(grid, table, threads=2)
     ref = GridFilter(grid, table, backend="numpy")
     # first calls load (or compile) the kernels: keep them out of the timings
-    for filt in (fast, serial, ref):
+    for filt in (fast, serial, parallel, ref):
         filt.predict(Pose(0.0, 0.0, 0.0))
         filt.correct(table[0, 0, 0])
         _ = filt.belief
@@ -56,6 +59,7 @@ def _case(shape: tuple[int, int, int], repeat: int, numpy_repeat: int, seed: int
     warmup = 3
     fast_ms = np.median(_time_updates(fast, _updates(grid, table, repeat + warmup, seed), warmup)) * 1e3
     serial_ms = np.median(_time_updates(serial, _updates(grid, table, repeat + warmup, seed), warmup)) * 1e3
+    parallel_ms = np.median(_time_updates(parallel, _updates(grid, table, repeat + warmup, seed), warmup)) * 1e3
     ref_ms = np.median(_time_updates(ref, _updates(grid, table, numpy_repeat + warmup, seed), warmup)) * 1e3
     # what reading the belief out costs (a copy in the public layout), for the record
     t0 = time.perf_counter()
@@ -63,7 +67,8 @@ def _case(shape: tuple[int, int, int], repeat: int, numpy_repeat: int, seed: int
         _ = fast.belief
     belief_ms = (time.perf_counter() - t0) / 5 * 1e3
     return {"fast_ms": float(fast_ms), "numpy_ms": float(ref_ms), "speedup": float(ref_ms / fast_ms),
-            "threads": fast.threads, "one_thread_ms": float(serial_ms), "belief_copy_ms": float(belief_ms)}
+            "chunks": fast.threads, "one_thread_ms": float(serial_ms), "two_threads_ms": float(parallel_ms),
+            "belief_copy_ms": float(belief_ms)}
 
 
 #: (name, grid shape, updates timed for the numpy reference)
