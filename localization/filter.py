@@ -21,7 +21,10 @@ a plain reference written for clarity, which the tests hold the fast one to.
 from __future__ import annotations
 
 import math
+import os
+import time
 import types
+from collections import deque
 from dataclasses import dataclass
 
 import numba
@@ -34,12 +37,23 @@ from .grid import PoseGrid
 from .motion import MotionKernels, MotionModel
 from .sensor import GaussianSensor, SensorModel, quantize_ranges, reading_factors
 
+# GNU OpenMP (numba's threading layer here) spins at the end of a parallel region. When the
+# scheduler puts its worker on the same core as the caller, the spin holds the worker off for
+# a time slice: an update then takes 8 ms instead of 2.3 (measured on the 2-core machine this
+# runs on). Waiting passively costs nothing measurable when the threads are on different cores
+# and turns the bad case into serial speed. The OpenMP runtime reads this when it starts, at
+# the first parallel numba call; this module is imported with the package, before any. A value
+# the user set is kept.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
 #: a correct whose evidence (relative to a perfect match everywhere) is below this is refused
 DEGENERATE_EVIDENCE = 1e-150
 #: posterior values below this (before normalising) are flushed to zero
 _FLUSH = 1e-300
 # grids smaller than this run single-threaded: starting threads costs more than it saves
 _PARALLEL_MIN_CELLS = 200_000
+# on larger grids the update is split into this many chunks of heading slices by default
+_AUTO_CHUNKS = 2
 # set_pose treats a zero spread as this (m, rad): the nearest cell takes everything
 _TINY_SPREAD = 1e-9
 # the fused kernel multiplies exactly this many factors per cell
@@ -84,7 +98,11 @@ class GridFilter:
     table: ndarray (nx, ny, ntheta, n_sonars), metres, the nominal reading of each sonar in
     each cell (``expected_ranges``); it is quantised to 2 cm bins here. motion, sensor: the
     models (the lab's by default: sigma 0.5 m Gaussian sonars). backend: "numba" or "numpy".
-    threads: worker threads for the numba backend (default: numba's, on large grids only).
+    threads: for the numba backend, the number of chunks of heading slices an update is split
+    into, each on its own thread. The default (None) splits grids of 200 000 cells or more in
+    two and runs the chunks on two threads or one after the other on one, whichever the last
+    updates found faster: on a machine shared with other work, one thread is often quicker.
+    Either way the arithmetic is the same, so the result does not depend on the choice.
     """
 
     def __init__(self, grid: PoseGrid, table: np.ndarray, *, motion: MotionModel = LAB_MOTION,
@@ -117,11 +135,11 @@ class GridFilter:
             raise LocalizationError(f"{grid!r}: no cell of the grid can hold the robot")
         quantised = quantize_ranges(table, self._max_range)
         if backend == "numba":
-            if threads is None:
-                threads = numba.get_num_threads() if grid.size >= _PARALLEL_MIN_CELLS else 1
-            self._impl = _NumbaBelief(grid, quantised, self._free, self._n_free, int(threads))
-            #: worker threads of the update (1 on small grids, where threads cost more than they save)
-            self.threads = self._impl._threads
+            if threads is not None and not (isinstance(threads, (int, np.integer)) and threads >= 1):
+                raise LocalizationError(f"threads={threads!r}: expected a positive integer or None")
+            self._impl = _NumbaBelief(grid, quantised, self._free, self._n_free, threads)
+            #: chunks an update is split into, each on its own thread when run in parallel
+            self.threads = self._impl.chunks
         else:
             self._impl = _NumpyBelief(grid, quantised, self._free, self._n_free)
             self.threads = 1
@@ -343,7 +361,7 @@ class _NumbaBelief:
     """
 
     def __init__(self, grid: PoseGrid, table_q: np.ndarray, free: np.ndarray, n_free: int,
-                 threads: int):
+                 threads: int | None):
         self._grid = grid
         self._n_sonars = table_q.shape[-1]
         if self._n_sonars > _FAST_SONARS:
@@ -361,8 +379,18 @@ class _NumbaBelief:
         self._scale = 1.0
         self._lost = 0.0
         self._pending: MotionKernels | None = None
-        self._threads = max(1, min(int(threads), grid.ntheta))
-        self._kernel = _fused_update_parallel if self._threads > 1 else _fused_update_serial
+        # chunks of heading slices; with auto, they run on one thread or on several, whichever
+        # was faster lately (same arithmetic, so the same result)
+        self._auto = threads is None and grid.size >= _PARALLEL_MIN_CELLS
+        chunks = (_AUTO_CHUNKS if self._auto else 1) if threads is None else int(threads)
+        self.chunks = max(1, min(chunks, grid.ntheta))
+        self._timer = _KernelTimer() if self._auto and self.chunks > 1 else None
+        # the kernel's scratch, per chunk of slices: a ring of moved slices (grown to the widest
+        # theta kernel seen), the x-moved slice and the theta sum
+        slice_size = grid.nx * (grid.ny + 2 * self._pad)
+        self._rings = np.zeros((self.chunks, 4, slice_size))
+        self._moves = np.zeros((self.chunks, slice_size))
+        self._accs = np.zeros((self.chunks, slice_size))
         self._identity = MotionKernels.identity(grid)
         self._ones = np.ones((_FAST_SONARS, 256))
 
@@ -445,11 +473,19 @@ class _NumbaBelief:
     def _run(self, k: MotionKernels, factors: np.ndarray, use_factors: bool) -> tuple[float, float, float]:
         """One pass from buf into out: (mass kept on the map, sum of the prediction,
         sum of prediction * likelihood), for a normalised buf."""
-        sums = np.zeros((self._threads, 3))
+        sums = np.zeros((self.chunks, 3))
         eps = k.jump_probability
-        self._kernel(self._buf, self._pad, k.x_base, k.x_weights * self._scale, k.y_base, k.y_weights,
-                     k.theta_base, k.theta_weights, 1.0 - eps, eps / self._n_free, self._freef,
-                     self._table_q, factors, use_factors, self._out, sums)
+        kt = len(k.theta_weights)
+        if self._rings.shape[1] < kt:
+            self._rings = np.zeros((self.chunks, kt, self._rings.shape[2]))
+        parallel = self.chunks > 1 if self._timer is None else self._timer.choose_parallel()
+        kernel = _fused_update_parallel if parallel else _fused_update_serial
+        t0 = time.perf_counter()
+        kernel(self._buf, self._pad, k.x_base, k.x_weights * self._scale, k.y_base, k.y_weights,
+               k.theta_base, k.theta_weights, 1.0 - eps, eps / self._n_free, self._freef,
+               self._table_q, factors, use_factors, self._out, sums, self._rings, self._moves, self._accs)
+        if self._timer is not None and use_factors:
+            self._timer.record(parallel, time.perf_counter() - t0)
         kept, total, evid = (float(v) for v in sums.sum(axis=0))
         return kept, total, evid
 
@@ -461,8 +497,35 @@ class _NumbaBelief:
         self._scale = 1.0 / total
 
 
+class _KernelTimer:
+    """Picks serial or parallel runs of the fused kernel by the median of recent timings."""
+
+    KEEP = 9          # timings remembered per way
+    EXPLORE = 16      # every this many runs, time the other way again
+
+    def __init__(self):
+        self.times: dict[bool, deque] = {False: deque(maxlen=self.KEEP), True: deque(maxlen=self.KEEP)}
+        self.runs = 0
+        self.parallel_runs = 0
+
+    def choose_parallel(self) -> bool:
+        self.runs += 1
+        for parallel in (True, False):
+            if len(self.times[parallel]) < 3:
+                return self._count(parallel)
+        best = min(self.times, key=lambda p: float(np.median(self.times[p])))
+        return self._count(not best if self.runs % self.EXPLORE == 0 else best)
+
+    def record(self, parallel: bool, seconds: float) -> None:
+        self.times[parallel].append(seconds)
+
+    def _count(self, parallel: bool) -> bool:
+        self.parallel_runs += parallel
+        return parallel
+
+
 def _fused_update(buf, pad, x_base, x_weights, y_base, y_weights, t_base, t_weights, keep, jump,
-                  freef, table_q, factors, use_factors, out, sums):
+                  freef, table_q, factors, use_factors, out, sums, rings, moves, accs):
     """One predict (x, y, then theta kernels; mask; jump mixing) times the reading's likelihood.
 
     buf, out: (nt, nx, ny + 2*pad) float64, rows padded with zeros on both sides so that a
@@ -471,7 +534,8 @@ def _fused_update(buf, pad, x_base, x_weights, y_base, y_weights, t_base, t_weig
     (keep*t + jump*free) * prod factors (or without the factors), and per chunk of slices
     sums[c] = (sum t, sum (keep*t + jump*free), sum out). Each chunk keeps a ring of
     xy-moved source slices, so every source slice is moved once per chunk and the theta
-    kernel reads them from cache.
+    kernel reads them from cache. Scratch per chunk c: rings[c] (>= kt, nx * width),
+    moves[c] and accs[c] (nx * width), allocated by the caller once.
     """
     nt, nx, width = buf.shape
     ny = width - 2 * pad
@@ -482,15 +546,17 @@ def _fused_update(buf, pad, x_base, x_weights, y_base, y_weights, t_base, t_weig
     nchunks = sums.shape[0]
     buf2 = buf.reshape(nt, n2p)
     out2 = out.reshape(nt, n2p)
+    # a cell's eight bins are one 64-bit word: one load, then shifts
+    words = table_q.view(np.uint64).reshape(nt, nx, ny)
     f0, f1, f2, f3 = factors[0], factors[1], factors[2], factors[3]
     f4, f5, f6, f7 = factors[4], factors[5], factors[6], factors[7]
     for c in numba.prange(nchunks):
         k0 = c * nt // nchunks
         k1 = (c + 1) * nt // nchunks
-        ring = np.zeros((kt, n2p))
+        ring = rings[c]
         ring_tag = np.full(kt, -(1 << 40), dtype=np.int64)
-        moved = np.zeros(n2p)
-        acc = np.zeros(n2p)
+        moved = moves[c]
+        acc = accs[c]
         kept = 0.0
         total = 0.0
         evidence = 0.0
@@ -555,20 +621,20 @@ def _fused_update(buf, pad, x_base, x_weights, y_base, y_weights, t_base, t_weig
                         acc[i] += w * sv[i]
             # mask, jump, likelihood, on the interior of each row
             dst = out2[k]
-            tq = table_q[k]
             for ix in range(nx):
                 row = ix * width + pad
                 av = acc[row:row + ny]
                 ov = dst[row:row + ny]
                 fv = freef[ix]
-                qv = tq[ix]
+                qv = words[k, ix]
                 if use_factors:
                     for iy in range(ny):
                         fr = fv[iy]
                         t = av[iy] * fr
                         num = keep * t + jump * fr
-                        p = (f0[qv[iy, 0]] * f1[qv[iy, 1]] * f2[qv[iy, 2]] * f3[qv[iy, 3]]
-                             * f4[qv[iy, 4]] * f5[qv[iy, 5]] * f6[qv[iy, 6]] * f7[qv[iy, 7]])
+                        q = qv[iy]
+                        p = ((f0[q & 255] * f1[(q >> 8) & 255]) * (f2[(q >> 16) & 255] * f3[(q >> 24) & 255])) * (
+                            (f4[(q >> 32) & 255] * f5[(q >> 40) & 255]) * (f6[(q >> 48) & 255] * f7[q >> 56]))
                         v = num * p
                         v = v if v >= 1e-300 else 0.0
                         ov[iy] = v

@@ -5,13 +5,13 @@ import math
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
-from range_table_reference import brute_force_table
-from raycast_reference import cast
 
 from beliefbot.localization import BeamSensor, GaussianSensor, GridFilter, LocalizationError, MotionModel, PoseGrid
+from beliefbot.localization import filter as filter_module
 from beliefbot.localization.filter import correct_reference, predict_reference
 from beliefbot.localization.metrics import normalized_entropy
 from beliefbot.localization.motion import MotionKernels
+from beliefbot.localization.ranges import expected_ranges
 from beliefbot.localization.sensor import LOG_FLOOR, quantize_ranges, reading_factors
 from beliefbot.maps import PIONEER_3DX, Pose, load_map
 
@@ -61,6 +61,23 @@ def test_fast_filter_matches_the_reference_on_random_tables(rng, shape, sensor, 
         assert_same_filters(fast, ref)
     assert_allclose(fast.likelihood(), ref.likelihood(), rtol=1e-12, atol=1e-300)
     assert fast.best_pose() == ref.best_pose()
+
+
+def test_one_thread_or_two_give_the_same_bits(rng, monkeypatch):
+    """On large grids the default runs the two chunks of an update on one thread or two,
+    whichever was faster lately: the result must not depend on it."""
+    grid = PoseGrid(TUTORIAL, 64, 64, 56)
+    table = random_table(grid, rng)
+    auto = GridFilter(grid, table)
+    two = GridFilter(grid, table, threads=2)
+    assert auto.threads == two.threads == 2
+    monkeypatch.setattr(filter_module._KernelTimer, "choose_parallel", lambda self: False)
+    for _ in range(3):
+        delta, reading = Pose(*rng.normal(0, [0.2, 0.05, 0.3])), rng.uniform(0, 5, 8)
+        for f in (auto, two):
+            f.predict(delta)
+            f.correct(reading)
+        np.testing.assert_array_equal(auto.belief, two.belief)
 
 
 def test_fast_filter_matches_the_reference_with_large_motions(rng):
@@ -117,19 +134,7 @@ def test_reference_correct_is_bayes_rule_cell_by_cell(rng):
 @pytest.fixture(scope="module")
 def tutorial_table():
     grid = PoseGrid(TUTORIAL, 20, 20, 24)
-    return grid, brute_force_table(TUTORIAL, grid, PIONEER_3DX)
-
-
-def test_the_brute_force_table_agrees_with_the_reference_ray_caster(tutorial_table, rng):
-    grid, table = tutorial_table
-    geometry = PIONEER_3DX
-    for _ in range(20):
-        ix, iy, it = rng.integers(0, grid.nx), rng.integers(0, grid.ny), rng.integers(0, grid.ntheta)
-        pose = grid.indices_to_pose(ix, iy, it)
-        sonars = [pose @ s for s in geometry.sonars]
-        d = cast(TUTORIAL.walls, np.array([[s.x, s.y] for s in sonars]), np.array([s.theta for s in sonars]),
-                 geometry.max_range)
-        assert_allclose(table[ix, iy, it], np.minimum(d, geometry.max_range), atol=1e-5)
+    return grid, expected_ranges(TUTORIAL, grid, PIONEER_3DX, cache=False)
 
 
 @pytest.mark.parametrize("backend", ["numba", "numpy"])
@@ -289,6 +294,8 @@ def test_bad_construction_and_readings():
         GridFilter(grid, np.where(good > 0, np.nan, good))
     with pytest.raises(LocalizationError, match="backend 'cuda'"):
         GridFilter(grid, good, backend="cuda")
+    with pytest.raises(LocalizationError, match="threads=0: expected a positive integer or None"):
+        GridFilter(grid, good, threads=0)
     with pytest.raises(LocalizationError, match="field 'bias_m' has 2 values; the robot has 8 sonars"):
         GridFilter(grid, good, sensor=GaussianSensor(0.5, [0.1, 0.2]))
     ring16 = dataclasses.replace(PIONEER_3DX, sonars=PIONEER_3DX.sonars * 2)
