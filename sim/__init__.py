@@ -1,6 +1,5 @@
 """The PyBullet simulation of a Pioneer in a map, and the P2OS emulator served from it."""
 
-from . import _quiet  # noqa: F401  (first: pybullet without its stderr banner)
 from .emulator import Emulator, EmulatorError, Faults, P2OSServer, PtyLink, TcpLink
 from .errors import SimError
 from .odometry import OdometryModel

@@ -15,7 +15,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import pybullet as p
+from .bullet import p
 
 from beliefbot.maps import PIONEER_3DX, Map, Pose, RobotGeometry
 

@@ -12,7 +12,7 @@ one, which the simulator checks wherever it places the robot.
 from __future__ import annotations
 
 import numpy as np
-import pybullet as p
+from .bullet import p
 
 from beliefbot.maps import Map
 

@@ -1,7 +1,7 @@
 import math
 
 import numpy as np
-import pybullet as p
+from beliefbot.sim.bullet import p
 import pytest
 from numpy.testing import assert_allclose
 from raycast_reference import cast

@@ -18,7 +18,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-import pybullet as p
+from beliefbot.sim.bullet import p
 
 from beliefbot.localization import PoseGrid
 from beliefbot.localization.ranges import (build_expected_ranges, expected_ranges_reference,

@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-import pybullet as p
+from beliefbot.sim.bullet import p
 
 from beliefbot.maps import Pose, load_aria_map, load_map
 from beliefbot.sim import PioneerSim, SimRobot, build_world
