@@ -92,7 +92,8 @@ class MetricsHook(Hook):
         body = {"updates": [update_record(u) for u in brain.updates],
                 "summary": {**self.summary.to_dict(), "steps": brain.steps_taken,
                             "completed": error is None,
-                            "stopped_by": None if error is None else f"{type(error).__name__}: {error}",
+                            "stopped_by": None if error is None else
+                            ": ".join(filter(None, (type(error).__name__, str(error)))),
                             **self.extra}}
         if self.kidnap and self.kidnap.kidnapped_to is not None:
             body["summary"]["kidnapped_to"] = self.kidnap.kidnapped_to.to_list()

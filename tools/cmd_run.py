@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 from pathlib import Path
 
 from beliefbot.behaviors.runs import (LAB_SENSOR, ReplaySettings, RunConfig, RunError, kidnap_step, prepare_out_dir,
@@ -94,7 +95,12 @@ def _run(args: argparse.Namespace) -> int:
     scheme, rest = split_url(robot)
     name = split_query(rest)[0] if scheme == "sim" else scheme
     out = prepare_out_dir(args.out, f"{Path(args.world or name).stem}-seed{args.seed}")
-    result = run(config, out)
+    try:
+        result = run(config, out)
+    except KeyboardInterrupt:
+        print(f"beliefbot: interrupted; {out} holds the steps taken so far (metrics.json says "
+              "\"completed\": false)", file=sys.stderr)
+        return 130
     print(f"{out}: {result.summary.describe()}")
     files = ["log.jsonl", "metrics.json"] + ([] if args.no_video else ["belief.mp4", "belief.png"])
     print("wrote " + ", ".join(str(out / f) for f in files))
