@@ -29,7 +29,7 @@ import numba
 import numpy as np
 from tqdm import tqdm
 
-from beliefbot.maps import PIONEER_3DX, Map, RobotGeometry
+from beliefbot.maps import PIONEER_3DX, Map, RobotGeometry, compose_poses
 from beliefbot.maps.files import OutputError, write_bytes_atomic
 
 from .errors import LocalizationError
@@ -146,20 +146,15 @@ def ranges_at_poses(map: Map, poses: np.ndarray, geometry: RobotGeometry = PIONE
     poses: (N, 3) [x m, y m, theta rad] in the map frame. Returns ndarray (N, n_sonars),
     float64 metres, clipped to [min_range, max_range] exactly as the table is.
     """
-    p = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
-    mount = geometry.sonar_array()
-    c, s = np.cos(p[:, 2:3]), np.sin(p[:, 2:3])
-    ox = p[:, 0:1] + c * mount[:, 0] - s * mount[:, 1]
-    oy = p[:, 1:2] + s * mount[:, 0] + c * mount[:, 1]
-    heading = p[:, 2:3] + mount[:, 2]
-    origins = np.stack([ox.ravel(), oy.ravel()], axis=1)
-    directions = np.stack([np.cos(heading).ravel(), np.sin(heading).ravel()], axis=1)
+    sonars = compose_poses(poses, geometry.sonar_array()).reshape(-1, 3)
+    origins = sonars[:, 0:2]
+    directions = np.stack([np.cos(sonars[:, 2]), np.sin(sonars[:, 2])], axis=1)
     walls = np.asarray(map.walls, dtype=np.float64)
     out = np.empty(len(origins))
     chunk = max(1, 4_000_000 // max(1, len(walls)))
     for i in range(0, len(origins), chunk):
         out[i:i + chunk] = _cast_numpy(origins[i:i + chunk], directions[i:i + chunk], walls)
-    return np.clip(out, geometry.min_range, geometry.max_range).reshape(len(p), geometry.n_sonars)
+    return np.clip(out, geometry.min_range, geometry.max_range).reshape(-1, geometry.n_sonars)
 
 
 def _cast_numpy(p: np.ndarray, d: np.ndarray, walls: np.ndarray) -> np.ndarray:
@@ -186,13 +181,11 @@ def sonar_offsets(grid: PoseGrid,
     world frame, and directions (ntheta, n_sonars, 2), unit vectors; both float64. The origin of
     sonar k from cell (ix, iy, it) is (xs[ix], ys[iy]) + offsets[it, k].
     """
-    mount = geometry.sonar_array()
-    th = grid.thetas[:, None]
-    c, s = np.cos(th), np.sin(th)
-    offsets = np.stack([c * mount[:, 0] - s * mount[:, 1], s * mount[:, 0] + c * mount[:, 1]],
-                       axis=-1)
-    heading = th + mount[:, 2]
-    directions = np.stack([np.cos(heading), np.sin(heading)], axis=-1)
+    headings = np.zeros((grid.ntheta, 3))
+    headings[:, 2] = grid.thetas
+    sonars = compose_poses(headings, geometry.sonar_array())  # (ntheta, n_sonars, 3)
+    offsets = sonars[..., 0:2]
+    directions = np.stack([np.cos(sonars[..., 2]), np.sin(sonars[..., 2])], axis=-1)
     return np.ascontiguousarray(offsets), np.ascontiguousarray(directions)
 
 

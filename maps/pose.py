@@ -23,6 +23,23 @@ def wrap_angles(theta: np.ndarray) -> np.ndarray:
     return np.where(wrapped >= math.pi, wrapped - TWO_PI, wrapped)
 
 
+def compose_poses(parent_from_a: np.ndarray, a_from_b: np.ndarray) -> np.ndarray:
+    """Vectorised ``Pose.__matmul__``: every pose of one array composed with every pose of another.
+
+    parent_from_a (N, 3) and a_from_b (K, 3), rows [x m, y m, theta rad]. Returns
+    parent_from_b, ndarray (N, K, 3) float64, theta wrapped to [-pi, pi). For robot poses and
+    sonar mountings this gives every sonar's origin and heading in the world.
+    """
+    a = np.asarray(parent_from_a, dtype=np.float64).reshape(-1, 3)
+    b = np.asarray(a_from_b, dtype=np.float64).reshape(-1, 3)
+    c, s = np.cos(a[:, 2:3]), np.sin(a[:, 2:3])
+    out = np.empty((len(a), len(b), 3))
+    out[..., 0] = a[:, 0:1] + c * b[:, 0] - s * b[:, 1]
+    out[..., 1] = a[:, 1:2] + s * b[:, 0] + c * b[:, 1]
+    out[..., 2] = wrap_angles(a[:, 2:3] + b[:, 2])
+    return out
+
+
 @dataclass(frozen=True, slots=True)
 class Pose:
     """A pose (x [m], y [m], theta [rad]); theta is wrapped to [-pi, pi) on construction.

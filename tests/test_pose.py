@@ -58,3 +58,15 @@ def test_transform_points_and_unpacking():
     x, y, th = p
     assert (x, y) == (1.0, 0.0) and th == pytest.approx(math.pi / 2)
     assert p.angle_to(Pose(0, 0, -math.pi)) == pytest.approx(math.pi / 2)
+
+
+def test_compose_poses_is_pose_composition_for_every_pair(rng):
+    from beliefbot.maps import compose_poses
+
+    a = np.c_[rng.uniform(-5, 5, (4, 2)), rng.uniform(-4, 4, 4)]
+    b = np.c_[rng.uniform(-1, 1, (3, 2)), rng.uniform(-4, 4, 3)]
+    out = compose_poses(a, b)
+    assert out.shape == (4, 3, 3)
+    for i in range(4):
+        for k in range(3):
+            assert_allclose(out[i, k], (Pose(*a[i]) @ Pose(*b[k])).to_array(), atol=1e-12)
