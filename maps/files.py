@@ -7,6 +7,7 @@ a half-written file under the final name.
 from __future__ import annotations
 
 import os
+import tempfile
 from pathlib import Path
 
 import cv2
@@ -20,17 +21,30 @@ class OutputError(BeliefbotError):
 
 
 def write_bytes_atomic(path: str | Path, data: bytes) -> None:
-    """Write ``data`` to a temporary file beside ``path``, then rename it over ``path``."""
+    """Write ``data`` to a temporary file beside ``path``, flush it to disk, rename it over ``path``.
+
+    The temporary name is unique, so two processes writing the same file (two experiment
+    workers caching one table, say) each move a whole file into place.
+    """
     path = Path(path)
-    if not path.parent.exists():
+    if not path.parent.is_dir():
         raise OutputError(f"{path}: folder {path.parent} does not exist")
-    tmp = path.with_name(f".{path.name}.part")
     try:
-        tmp.write_bytes(data)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".part")
+    except OSError as exc:
+        raise OutputError(f"{path}: cannot write ({exc.strerror})") from None
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
         os.replace(tmp, path)
     except OSError as exc:
-        tmp.unlink(missing_ok=True)
+        Path(tmp).unlink(missing_ok=True)
         raise OutputError(f"{path}: cannot write ({exc.strerror})") from None
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
 
 
 def write_text_atomic(path: str | Path, text: str) -> None:

@@ -59,6 +59,12 @@ def _numbers(value, count: int, where: str) -> list[float]:
     return out
 
 
+def _number(value, where: str) -> float:
+    if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
+        raise MapError(f"{where}: expected a number, got {value!r}")
+    return float(value)
+
+
 def load_toml_world(path: str | Path) -> Map:
     """A world file in the schema of DESIGN.md; every field is checked and named on error."""
     path = Path(path)
@@ -111,8 +117,8 @@ def _check_start(world: Map, where: str) -> None:
     point = np.array([[world.start.x, world.start.y]])
     if not world.inside_bounds(point)[0]:
         raise MapError(f"{where}: start ({world.start.x}, {world.start.y}) is outside the map's bounds")
-    clearance = float(world.clearance(point)[0])
-    if clearance <= PIONEER_3DX.radius:
+    if not world.can_hold(point, PIONEER_3DX.radius)[0]:
+        clearance = float(world.clearance(point)[0])
         what = "inside a box" if clearance == 0.0 else f"{clearance:.3f} m from a wall"
         raise MapError(f"{where}: start ({world.start.x}, {world.start.y}) is {what}; the robot "
                        f"needs {PIONEER_3DX.radius} m of clearance")
@@ -179,8 +185,8 @@ def load_map_server(path: str | Path) -> Map:
     ox, oy, yaw = _numbers(meta["origin"], 3, f"{path}: field 'origin'")
     if abs(yaw) > 1e-9:
         raise MapError(f"{path}: field 'origin': a rotated map (yaw {yaw}) is not supported; expected yaw 0")
-    occupied_thresh = float(meta.get("occupied_thresh", 0.65))
-    free_thresh = float(meta.get("free_thresh", 0.196))
+    occupied_thresh = _number(meta.get("occupied_thresh", 0.65), f"{path}: field 'occupied_thresh'")
+    free_thresh = _number(meta.get("free_thresh", 0.196), f"{path}: field 'free_thresh'")
     if not 0.0 <= free_thresh <= occupied_thresh <= 1.0:
         raise MapError(f"{path}: fields 'free_thresh' {free_thresh} and 'occupied_thresh' "
                        f"{occupied_thresh}: expected 0 <= free_thresh <= occupied_thresh <= 1")
@@ -293,6 +299,9 @@ def load_aria_map(path: str | Path, *, resolution_m: float | None = None) -> Map
         raise MapError(f"{path}: map has neither LINES nor DATA")
     xmin, ymin = allpts.min(axis=0)
     xmax, ymax = allpts.max(axis=0)
+    if not (xmax > xmin and ymax > ymin):
+        raise MapError(f"{path}: its lines and points span {xmax - xmin:g} x {ymax - ymin:g} m; "
+                       "expected a map with some area")
     if len(points):
         # one cell of margin, so that points on the bounds still have free space beside them
         xmin, ymin = xmin - resolution_m, ymin - resolution_m

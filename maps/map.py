@@ -83,7 +83,8 @@ class Map:
     def __post_init__(self) -> None:
         xmin, ymin, xmax, ymax = (float(v) for v in self.bounds)
         if not (xmax > xmin and ymax > ymin):
-            raise MapError(f"{self.name}: bounds {self.bounds} are empty; expected xmin < xmax, ymin < ymax")
+            raise MapError(f"{self.source or self.name}: bounds ({xmin:g}, {ymin:g}, {xmax:g}, {ymax:g}) "
+                           "enclose no area; expected xmin < xmax and ymin < ymax")
         object.__setattr__(self, "bounds", (xmin, ymin, xmax, ymax))
         boxes = _as_rects(self.boxes, f"{self.name}: boxes")
         segments = _as_rects(self.segments, f"{self.name}: segments")
@@ -111,9 +112,10 @@ class Map:
 
     @cached_property
     def content_hash(self) -> str:
-        """A hex digest of the geometry (bounds, start, boxes, segments, walls), not the name."""
+        """A hex digest of the geometry (bounds, boxes, segments, walls): not the name, and not the
+        start pose, which decides nothing a sonar sees (moving it keeps caches and logs valid)."""
         h = hashlib.sha256()
-        for part in (np.array(self.bounds), self.start.to_array(), self.boxes, self.segments, self.walls):
+        for part in (np.array(self.bounds), self.boxes, self.segments, self.walls):
             h.update(np.round(np.asarray(part, dtype=np.float64), 6).tobytes())
             h.update(b"|")
         return h.hexdigest()[:16]
@@ -146,6 +148,13 @@ class Map:
             best[start:start + chunk] = _segment_distance(p[start:start + chunk], self.walls).min(axis=1)
         best[~self.inside_bounds(p) | self.inside_boxes(p)] = 0.0
         return best
+
+    def can_hold(self, points: np.ndarray, radius: float) -> np.ndarray:
+        """points (N, 2) -> bool (N,): a disc of ``radius`` metres centred there touches nothing.
+
+        The same rule as ``blocked`` (touching a wall, within 1e-9 m, counts as blocked).
+        """
+        return self.clearance(points) > float(radius) + _EPS
 
     def blocked(self, xs: np.ndarray, ys: np.ndarray, radius: float) -> np.ndarray:
         """Which lattice points a disc of ``radius`` cannot occupy.
@@ -183,7 +192,7 @@ class Map:
         xmin, ymin, xmax, ymax = self.bounds
         for _ in range(attempts // 100):
             pts = np.stack([rng.uniform(xmin, xmax, 100), rng.uniform(ymin, ymax, 100)], axis=1)
-            ok = self.clearance(pts) > clearance_m
+            ok = self.can_hold(pts, clearance_m)
             if away_from is not None:
                 ok &= np.hypot(pts[:, 0] - away_from.x, pts[:, 1] - away_from.y) >= min_distance_m
             if ok.any():

@@ -164,3 +164,22 @@ def test_aria_map_with_data_points(tmp_path):
 def test_bad_aria_maps(tmp_path, text, match):
     with pytest.raises(MapError, match=match):
         load_aria_map(write(tmp_path, text, "bad.map"))
+
+
+def test_map_server_thresholds_must_be_numbers(tmp_path):
+    path = write_map_server(tmp_path, "image: room.pgm\nresolution: 0.1\norigin: [0, 0, 0]\n"
+                            "occupied_thresh: abc\n", room_image())
+    with pytest.raises(MapError, match=r"field 'occupied_thresh': expected a number, got 'abc'"):
+        load_map(path)
+
+
+def test_an_aria_map_without_area_names_the_file(tmp_path):
+    path = write(tmp_path, "2D-Map\nLINES\n0 0 1000 0\n", "flat.map")
+    with pytest.raises(MapError, match=r"flat.map: its lines and points span 1 x 0 m"):
+        load_map(path)
+
+
+def test_moving_the_start_keeps_the_content_hash(tmp_path):
+    a = load_map(write(tmp_path, GOOD, "a.toml"))
+    b = load_map(write(tmp_path, GOOD.replace("start = [1.0, 1.0, 0.0]", "start = [1.2, 1.0, 1.0]"), "b.toml"))
+    assert a.content_hash == b.content_hash and a.start != b.start
