@@ -16,6 +16,7 @@ import numpy as np
 
 from beliefbot.localization.metrics import Quality, quality
 from beliefbot.maps import Pose
+from beliefbot.maps.pose import IDENTITY
 from beliefbot.robot import NotSupported, Robot
 
 
@@ -84,7 +85,7 @@ class Brain:
 
     def _update(self) -> Update:
         odom = self.robot.odometry()
-        delta = Pose(0.0, 0.0, 0.0) if self._last_odometry is None else odom.relative_to(self._last_odometry)
+        delta = IDENTITY if self._last_odometry is None else odom.relative_to(self._last_odometry)
         self._last_odometry = odom
         previous = self.updates[-1].best_pose if self.updates else None
         if self.updates:
@@ -126,6 +127,17 @@ class Brain:
             error = exc
             raise
         finally:
-            for hook in self.hooks:
-                hook.close(self, error)
+            self._close_hooks(error)
         return self.updates
+
+    def _close_hooks(self, error: BaseException | None) -> None:
+        """Close every hook, even when one fails; the first failure is raised after the rest
+        (unless the run already failed, whose error then stands)."""
+        failure: BaseException | None = None
+        for hook in self.hooks:
+            try:
+                hook.close(self, error)
+            except Exception as exc:
+                failure = failure or exc
+        if failure is not None and error is None:
+            raise failure

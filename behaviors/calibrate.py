@@ -14,11 +14,10 @@ import numpy as np
 
 from beliefbot.localization.metrics import quality
 from beliefbot.localization.ranges import ranges_at_poses
-from beliefbot.maps import load_map
 from beliefbot.robot import read_log
 
 from .brain import Brain, Hook, Update
-from .runs import RunError, replay
+from .runs import ReplaySettings, RunError, log_world, replay
 
 
 @dataclass(frozen=True)
@@ -53,16 +52,14 @@ def reading_pairs(logs: list[str | Path], *, world: str | None = None, min_confi
         if max_range is not None and geometry.max_range != max_range:
             raise RunError(f"{path}: sonar max_range {geometry.max_range} differs from the other logs' {max_range}")
         max_range = geometry.max_range
-        world_map = load_map(world or log.header.extra.get("world") or log.header.map_name)
-        if world_map.content_hash != log.header.map_hash:
-            raise RunError(f"{path}: recorded in map '{log.header.map_name}', not in '{world_map.name}'")
+        world_map = log_world(log, world)
         if all(step.true_pose is not None for step in log.steps):
             poses = np.array([step.true_pose.to_list() for step in log.steps])
             readings = np.array([step.sonar for step in log.steps])
             from_truth += len(poses)
         else:
             hook = _Confidence()
-            result = replay(path, hooks=[hook])
+            result = replay(log, ReplaySettings(world=world), hooks=[hook])
             chosen = [(u, step) for u, (step, near) in zip(result.updates, hook.confident) if near >= min_confidence]
             poses = np.array([u.best_pose.to_list() for u, _ in chosen]).reshape(-1, 3)
             readings = np.array([log.steps[step - 1].sonar for _, step in chosen]).reshape(-1, geometry.n_sonars)

@@ -8,26 +8,30 @@ and belief.png (the last frame).
 
 from __future__ import annotations
 
-import dataclasses
+import math
 from contextlib import ExitStack
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from beliefbot.localization import (GaussianSensor, GridFilter, MotionModel, PoseGrid, SensorModel,
-                                    expected_ranges, render_frame)
+from beliefbot.localization import GridFilter, MotionModel, PoseGrid, SensorModel, expected_ranges, render_frame
+from beliefbot.localization.filter import LAB_SENSOR
 from beliefbot.localization.sensor import sensor_model_from_dict
-from beliefbot.maps import PIONEER_3DX, BeliefbotError, Map, load_map
-from beliefbot.robot import RecordingRobot, ReplayRobot, open_robot, split_query, split_url
+from beliefbot.maps import PIONEER_3DX, BeliefbotError, Map, builtin_worlds, load_map
+from beliefbot.robot import (LogError, RecordingRobot, ReplayError, ReplayRobot, RunLog, open_robot, read_log,
+                             split_query, split_url)
 
 from .brain import Brain, Hook, Update
 from .hooks import KidnapHook, MetricsHook, ProgressHook, VideoHook, run_summary
 from .scoring import RunSummary
 from .wander import AvoidAndWander, Stay
 
-#: the lab's sonar model
-LAB_SENSOR = GaussianSensor(sigma_m=0.5)
+#: the lab's grid: 20 x 20 x 20
+DEFAULT_GRID = (20, 20, 20)
+DEFAULT_UPDATE_EVERY = 5
+BEHAVIORS = ("wander", "stay")
+STARTS = ("random", "map")
 
 
 class RunError(BeliefbotError):
@@ -37,12 +41,13 @@ class RunError(BeliefbotError):
 @dataclass(frozen=True)
 class RunConfig:
     """Everything that decides a run. kidnap_at: the step before which a simulated robot is
-    kidnapped ("auto": halfway for a simulated robot, never otherwise; None: never)."""
+    kidnapped ("auto": halfway for a simulated robot on a run long enough to see it, never
+    otherwise; None: never)."""
 
     robot: str = "sim:tutorial"
     world: str | None = None
-    grid: tuple[int, int, int] = (20, 20, 20)
-    update_every: int = 5
+    grid: tuple[int, int, int] = DEFAULT_GRID
+    update_every: int = DEFAULT_UPDATE_EVERY
     steps: int = 500
     seed: int = 0
     sensor: SensorModel = LAB_SENSOR
@@ -58,6 +63,20 @@ class RunConfig:
     progress: bool | None = None
 
 
+@dataclass(frozen=True)
+class RunPlan:
+    """A RunConfig checked and resolved: the map, the world as the log will name it, the kidnap."""
+
+    config: RunConfig
+    world: Map
+    #: a built-in world's name, or the absolute path of the map file
+    world_spec: str
+    #: the world named by a sim: URL and its query, None for other robots
+    sim_world: str | None
+    sim_query: dict
+    kidnap_at: int | None
+
+
 @dataclass
 class RunResult:
     """What a run produced: the updates, a summary, and where its files are (None: none written)."""
@@ -65,50 +84,63 @@ class RunResult:
     updates: list[Update]
     summary: RunSummary
     out_dir: Path | None
-    kidnap_update: int | None = None
 
 
-def _is_sim(url: str) -> bool:
-    return split_url(url)[0] == "sim"
+def world_spec(name: str) -> str:
+    """How a run log names its world: a built-in name as it is, a map file by absolute path."""
+    if name in builtin_worlds() and not Path(name).exists():
+        return name
+    return str(Path(name).resolve())
 
 
-def resolve_world(config: RunConfig) -> tuple[str, Map]:
-    """The map a run localizes in: --world, else the simulated robot's world, else tutorial."""
-    robot_world = None
-    if _is_sim(config.robot):
-        robot_world = split_query(split_url(config.robot)[1])[0]
-    name = config.world or robot_world or "tutorial"
+def plan(config: RunConfig) -> RunPlan:
+    """Check every option of a run before anything is opened or written; one-line errors."""
+    scheme, rest = split_url(config.robot)
+    if scheme == "replay":
+        raise RunError(f"--robot {config.robot}: to re-run the filter over a log, use `beliefbot replay LOG`")
+    sim_world, sim_query = (split_query(rest) if scheme == "sim" else (None, {}))
+    name = config.world or sim_world or "tutorial"
     world = load_map(name)
-    if robot_world is not None and config.world is not None:
-        if load_map(robot_world).content_hash != world.content_hash:
-            raise RunError(f"--world {config.world} is not the simulated robot's world {robot_world!r}")
-    return name, world
+    if sim_world is not None and config.world is not None:
+        if load_map(sim_world).content_hash != world.content_hash:
+            raise RunError(f"--world {config.world} is not the simulated robot's world {sim_world!r}")
+    if not (isinstance(config.seed, int) and config.seed >= 0):
+        raise RunError(f"seed {config.seed!r}: expected an integer >= 0")
+    if not (math.isfinite(config.fps) and config.fps > 0):
+        raise RunError(f"fps {config.fps!r}: expected a positive number of frames per second")
+    if config.behavior not in BEHAVIORS:
+        raise RunError(f"behavior {config.behavior!r}: expected one of {', '.join(BEHAVIORS)}")
+    if config.start not in STARTS:
+        raise RunError(f"start {config.start!r}: expected one of {', '.join(STARTS)}")
+    if config.update_every < 1 or config.steps < 1:
+        raise RunError("steps and update_every must be positive")
+    config.sensor.check_sonars(PIONEER_3DX.n_sonars, source=f"sensor model {config.sensor.model}")
+    return RunPlan(config, world, world_spec(name), sim_world, sim_query, _kidnap_step(config, sim_world))
 
 
-def kidnap_step(config: RunConfig) -> int | None:
+def _kidnap_step(config: RunConfig, sim_world: str | None) -> int | None:
     if config.kidnap_at == "auto":
-        return config.steps // 2 if _is_sim(config.robot) else None
-    if config.kidnap_at is not None:
-        if not _is_sim(config.robot):
-            raise RunError(f"--kidnap-at: only a simulated robot (sim:) can be kidnapped, not {config.robot}")
-        if not 0 < int(config.kidnap_at) <= config.steps:
-            raise RunError(f"--kidnap-at {config.kidnap_at}: expected a step in 1..{config.steps}")
-        return int(config.kidnap_at)
-    return None
+        # halfway, if an update comes before it and a few after it
+        long_enough = sim_world is not None and config.steps >= 4 * config.update_every
+        return config.steps // 2 if long_enough else None
+    if config.kidnap_at is None:
+        return None
+    if sim_world is None:
+        raise RunError(f"--kidnap-at: only a simulated robot (sim:) can be kidnapped, not {config.robot}")
+    if not 0 < int(config.kidnap_at) <= config.steps:
+        raise RunError(f"--kidnap-at {config.kidnap_at}: expected a step in 1..{config.steps}")
+    return int(config.kidnap_at)
 
 
-def sim_options(config: RunConfig, world: Map, rng: np.random.Generator) -> dict:
+def sim_options(p: RunPlan, rng: np.random.Generator) -> dict:
     """Keyword options for a simulated robot: the run's seed and start, unless its URL sets them."""
-    if not _is_sim(config.robot):
+    if p.sim_world is None:
         return {}
-    if config.start not in ("random", "map"):
-        raise RunError(f"start {config.start!r}: expected random or map")
-    query = split_query(split_url(config.robot)[1])[1]
     options: dict = {}
-    if "seed" not in query:
-        options["seed"] = config.seed
-    if "start" not in query and config.start == "random":
-        options["start"] = world.random_free_pose(rng, PIONEER_3DX.radius + 0.15)
+    if "seed" not in p.sim_query:
+        options["seed"] = p.config.seed
+    if "start" not in p.sim_query and p.config.start == "random":
+        options["start"] = p.world.random_free_pose(rng, PIONEER_3DX.radius + 0.15)
     return options
 
 
@@ -124,74 +156,66 @@ def frame_renderer(brain: Brain, update: Update) -> np.ndarray:
                         previous_best=update.previous_best, delta=update.delta, true_pose=update.true_pose)
 
 
-def _out_files(out_dir: Path | None, video: bool) -> dict:
-    if out_dir is None:
-        return {}
-    files = {"log": out_dir / "log.jsonl", "metrics": out_dir / "metrics.json"}
-    if video:
-        files.update(video=out_dir / "belief.mp4", png=out_dir / "belief.png")
-    return files
-
-
-def prepare_out_dir(out: str | Path | None, default_name: str, root: str | Path = "runs") -> Path:
-    """``out`` if given (it must be new or empty), else root/default_name, numbered if taken."""
+def choose_out_dir(out: str | Path | None, default_name: str, root: str | Path = "runs") -> Path:
+    """``out`` if given (it must be new or an empty folder), else root/default_name, numbered
+    if taken. Nothing is created: ``run`` makes the folder when it starts writing."""
     if out is not None:
         path = Path(out)
         if path.exists() and (not path.is_dir() or any(path.iterdir())):
             raise RunError(f"--out {path}: exists and is not an empty folder; choose another")
-    else:
-        path = Path(root) / default_name
-        n = 2
-        while path.exists():
-            path = Path(root) / f"{default_name}-{n}"
-            n += 1
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise RunError(f"{path}: cannot create the run folder ({exc.strerror})") from None
+        return path
+    path = Path(root) / default_name
+    n = 2
+    while path.exists():
+        path = Path(root) / f"{default_name}-{n}"
+        n += 1
     return path
 
 
-def run(config: RunConfig, out_dir: Path | None = None) -> RunResult:
-    """Run the brain with localization; write the run's files into ``out_dir`` if given."""
-    world_name, world = resolve_world(config)
-    at_step = kidnap_step(config)
-    if config.behavior not in ("wander", "stay"):
-        raise RunError(f"behavior {config.behavior!r}: expected wander or stay")
+def run(config: RunConfig | RunPlan, out_dir: Path | None = None) -> RunResult:
+    """Run the brain with localization; write the run's files into ``out_dir`` if given.
+
+    Nothing is written (and ``out_dir`` is not created) before the filter is built and the robot
+    is open, so a run refused or unable to connect leaves no trace.
+    """
+    p = config if isinstance(config, RunPlan) else plan(config)
+    config = p.config
     seeds = np.random.SeedSequence(config.seed).spawn(3)
-    robot_kwargs = sim_options(config, world, np.random.default_rng(seeds[2]))
-    files = _out_files(out_dir, config.video)
     with ExitStack() as stack:  # the robot is stopped and closed whatever happens below
-        robot = stack.enter_context(open_robot(config.robot, **robot_kwargs))
-        if files:
-            header_extra = {"world": world_name, "grid": list(config.grid), "update_every": config.update_every,
-                            "sensor_model": config.sensor.to_dict(),
-                            "motion_model": dataclasses.asdict(config.motion), "kidnap_at": at_step}
-            robot = stack.enter_context(RecordingRobot(robot, files["log"], map=world, url=config.robot,
-                                                       seed=config.seed, extra=header_extra))
-        filt = make_filter(world, config.grid, config.sensor, config.motion, robot.geometry)
+        robot = stack.enter_context(open_robot(config.robot, **sim_options(p, np.random.default_rng(seeds[2]))))
+        filt = make_filter(p.world, config.grid, config.sensor, config.motion, robot.geometry)
         hooks: list[Hook] = []
         if config.progress is not False:
-            hooks.append(ProgressHook(config.steps, desc=f"run {world_name}"))
+            hooks.append(ProgressHook(config.steps, desc=f"run {p.world.name}"))
         kidnap = None
-        if at_step is not None:
-            kidnap = KidnapHook(at_step, world, rng=np.random.default_rng(seeds[1]),
+        if p.kidnap_at is not None:
+            kidnap = KidnapHook(p.kidnap_at, p.world, rng=np.random.default_rng(seeds[1]),
                                 clearance_m=robot.geometry.radius + 0.1)
             hooks.append(kidnap)
-        if files:
-            hooks.append(MetricsHook(files["metrics"], kidnap, extra={"world": world_name, "seed": config.seed}))
-        if "video" in files:
-            hooks.append(VideoHook(files["video"], files["png"], frame_renderer, fps=config.fps))
+        if out_dir is not None:
+            try:
+                out_dir.mkdir(parents=True, exist_ok=True)
+            except OSError as exc:
+                raise RunError(f"{out_dir}: cannot create the run folder ({exc.strerror})") from None
+            if config.video:
+                hooks.append(VideoHook(out_dir / "belief.mp4", out_dir / "belief.png", frame_renderer,
+                                       fps=config.fps))
+            hooks.append(MetricsHook(out_dir / "metrics.json", kidnap,
+                                     extra={"world": p.world_spec, "seed": config.seed}))
+            settings = ReplaySettings(world=p.world_spec, grid=tuple(config.grid), update_every=config.update_every,
+                                      sensor=config.sensor, motion=config.motion)
+            robot = stack.enter_context(RecordingRobot(
+                robot, out_dir / "log.jsonl", map_name=p.world.name, map_hash=p.world.content_hash,
+                url=config.robot, seed=config.seed, extra={**settings.to_header(), "kidnap_at": p.kidnap_at}))
         behavior = AvoidAndWander(rng=np.random.default_rng(seeds[0])) if config.behavior == "wander" else Stay()
         brain = Brain(robot, filt, behavior=behavior, update_every=config.update_every, hooks=hooks)
         brain.run(config.steps)
-    kidnap_update = kidnap.kidnap_update if kidnap else None
-    return RunResult(brain.updates, run_summary(brain, kidnap_update), out_dir, kidnap_update)
+    return RunResult(brain.updates, run_summary(brain, kidnap.kidnap_update if kidnap else None), out_dir)
 
 
 @dataclass(frozen=True)
 class ReplaySettings:
-    """Filter settings of a replay; None takes what the log's header recorded."""
+    """Filter settings of a run, as its log's header records them; None: not given."""
 
     world: str | None = None
     grid: tuple[int, int, int] | None = None
@@ -199,28 +223,82 @@ class ReplaySettings:
     sensor: SensorModel | None = None
     motion: MotionModel | None = None
 
+    def to_header(self) -> dict:
+        return {"world": self.world, "grid": list(self.grid), "update_every": self.update_every,
+                "sensor_model": self.sensor.to_dict(), "motion_model": self.motion.to_dict()}
 
-def replay(log_path: str | Path, settings: ReplaySettings = ReplaySettings(), *,
+    @classmethod
+    def from_header(cls, extra: dict, source: str) -> ReplaySettings:
+        """The settings a log's header recorded, each checked; errors name the log and the field."""
+        def field_error(name: str, expected: str):
+            return LogError(f"{source}: line 1: field '{name}': expected {expected}, got {extra[name]!r}")
+
+        world = extra.get("world")
+        if world is not None and not isinstance(world, str):
+            raise field_error("world", "a world name or map path")
+        grid = extra.get("grid")
+        if grid is not None:
+            if not (isinstance(grid, list) and len(grid) == 3
+                    and all(isinstance(k, int) and not isinstance(k, bool) and k > 0 for k in grid)):
+                raise field_error("grid", "[nx, ny, ntheta], positive integers")
+            grid = tuple(grid)
+        update_every = extra.get("update_every")
+        if update_every is not None and not (isinstance(update_every, int) and update_every > 0):
+            raise field_error("update_every", "a positive integer")
+        sensor = motion = None
+        try:
+            if extra.get("sensor_model") is not None:
+                sensor = sensor_model_from_dict(extra["sensor_model"], source=f"{source}: sensor_model")
+            if extra.get("motion_model") is not None:
+                motion = MotionModel.from_dict(extra["motion_model"], source=f"{source}: motion_model")
+        except BeliefbotError as exc:
+            raise LogError(str(exc)) from None
+        return cls(world, grid, update_every, sensor, motion)
+
+    def over(self, base: ReplaySettings) -> ReplaySettings:
+        """These settings, with ``base``'s where these are None."""
+        return ReplaySettings(*(a if a is not None else b for a, b in zip(
+            (self.world, self.grid, self.update_every, self.sensor, self.motion),
+            (base.world, base.grid, base.update_every, base.sensor, base.motion))))
+
+
+def log_world(log: RunLog, world: str | None = None) -> Map:
+    """The map a log was recorded in: ``world`` if given, else the built-in world or map file its
+    header names (or a map file of that name beside the log), checked against the recorded hash."""
+    if world is None:
+        name = ReplaySettings.from_header(log.header.extra, str(log.path)).world or log.header.map_name
+        candidates = [name] if name in builtin_worlds() else [name, str(log.path.parent / Path(name).name)]
+        world = next((c for c in candidates if c in builtin_worlds() or Path(c).exists()), None)
+        if world is None:
+            raise RunError(f"{log.path}: recorded in world {name!r}, which is neither built in nor found "
+                           "(nor beside the log); give --world")
+    found = load_map(world)
+    if found.content_hash != log.header.map_hash:
+        raise ReplayError(f"{log.path}: recorded in map '{log.header.map_name}' (hash {log.header.map_hash}), "
+                          f"not in '{found.name}' (hash {found.content_hash})")
+    return found
+
+
+def replay(log: str | Path | RunLog, settings: ReplaySettings = ReplaySettings(), *,
            hooks: list[Hook] | None = None, video_path: Path | None = None, fps: float = 5.0) -> RunResult:
-    """Re-run the filter over a recorded run, through the same brain loop as the live run."""
-    probe = ReplayRobot(log_path)
-    extra = probe.header.extra
-    world_name = settings.world or extra.get("world") or probe.header.map_name
-    world = load_map(world_name)
-    robot = ReplayRobot(log_path, map=world)
-    grid = settings.grid or tuple(extra.get("grid", (20, 20, 20)))
-    update_every = settings.update_every or int(extra.get("update_every", 5))
-    sensor = settings.sensor or (sensor_model_from_dict(extra["sensor_model"], source=f"{log_path}: sensor_model")
-                                 if "sensor_model" in extra else LAB_SENSOR)
-    motion = settings.motion or (MotionModel(**extra["motion_model"]) if "motion_model" in extra else MotionModel())
-    filt = make_filter(world, grid, sensor, motion, robot.geometry)
+    """Re-run the filter over a recorded run, through the same brain loop as the live run.
+
+    ``settings`` override what the log's header recorded.
+    """
+    log = log if isinstance(log, RunLog) else read_log(log)
+    recorded = ReplaySettings.from_header(log.header.extra, str(log.path))
+    chosen = settings.over(recorded).over(ReplaySettings(
+        grid=DEFAULT_GRID, update_every=DEFAULT_UPDATE_EVERY, sensor=LAB_SENSOR, motion=MotionModel()))
+    world = log_world(log, settings.world)
+    robot = ReplayRobot(log, map=world)
+    if robot.steps_left == 0:
+        raise RunError(f"{log.path}: the log holds no steps to replay")
+    filt = make_filter(world, chosen.grid, chosen.sensor, chosen.motion, robot.geometry)
     all_hooks = list(hooks or [])
     if video_path is not None:
         all_hooks.append(VideoHook(video_path, None, frame_renderer, fps=fps))
-    brain = Brain(robot, filt, behavior=None, update_every=update_every, hooks=all_hooks)
-    if robot.steps_left == 0:
-        raise RunError(f"{log_path}: the log holds no steps to replay")
+    brain = Brain(robot, filt, behavior=None, update_every=chosen.update_every, hooks=all_hooks)
     brain.run(robot.steps_left - 1)
-    at_step = extra.get("kidnap_at")
-    kidnap_update = None if at_step is None else sum(1 for u in brain.updates if u.step <= at_step)
-    return RunResult(brain.updates, run_summary(brain, kidnap_update), None, kidnap_update)
+    at_step = log.header.extra.get("kidnap_at")
+    kidnap_update = None if not isinstance(at_step, int) else sum(1 for u in brain.updates if u.step <= at_step)
+    return RunResult(brain.updates, run_summary(brain, kidnap_update), None)

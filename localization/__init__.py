@@ -12,10 +12,12 @@ from .metrics import Quality, quality
 from .motion import MotionModel
 from .ranges import expected_ranges
 from .render import render_frame
-from .sensor import BeamSensor, GaussianSensor, SensorModel, SensorModelError, load_sensor_model, save_sensor_model
+from .sensor import (BeamSensor, GaussianSensor, SensorModel, SensorModelError, load_sensor_model,
+                     save_sensor_model, sensor_model_from_spec)
 
 __all__ = ["LocalizationError", "PoseGrid", "StateEstimator", "EstimatorError", "ModelError",
            "UnknownValueError", "ImpossibleObservation", "World", "GridWorldError", "named_world",
            "expected_ranges", "GridFilter", "Correction", "PoseSpread", "MotionModel", "SensorModel",
            "GaussianSensor", "BeamSensor", "SensorModelError", "load_sensor_model", "save_sensor_model",
+           "sensor_model_from_spec",
            "Quality", "quality", "render_frame"]

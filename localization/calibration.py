@@ -83,18 +83,26 @@ def fit_gaussian(expected: np.ndarray, observed: np.ndarray, max_range: float, *
     """The lab's Gaussian with a bias and sigma per sonar, fitted to the echoes.
 
     Plain mean and standard deviation by default (the maximum-likelihood Gaussian, whose sigma
-    also absorbs readings off other walls); ``robust`` uses median and MAD instead.
+    also absorbs readings off other walls); ``robust`` uses median and MAD instead. A sonar with
+    fewer than 2 echoes takes the figures of all sonars pooled.
     """
     stats = residual_stats(expected, observed, max_range)
-    bad = [s.sonar for s in stats if s.n < 2]
-    if bad:
-        raise LocalizationError(f"calibration: sonar {bad[0]} has fewer than 2 echoes to fit")
+    e, o = _check(expected, observed)
+    pooled = (o - e)[echo_mask(e, o, max_range)]
+    if len(pooled) < 2:
+        raise LocalizationError("calibration: fewer than 2 echoes where a wall was expected; nothing to fit")
     floor = range_step(max_range) / 2
     if robust:
-        return GaussianSensor(sigma_m=tuple(max(floor, s.robust_sigma_m) for s in stats),
-                              bias_m=tuple(s.robust_bias_m for s in stats))
-    return GaussianSensor(sigma_m=tuple(max(floor, s.sigma_m) for s in stats),
-                          bias_m=tuple(s.bias_m for s in stats))
+        centre = float(np.median(pooled))
+        fallback = (centre, float(1.4826 * np.median(np.abs(pooled - centre))))
+        per_sonar = [(s.robust_bias_m, s.robust_sigma_m) for s in stats]
+    else:
+        fallback = (float(pooled.mean()), float(pooled.std(ddof=1)))
+        per_sonar = [(s.bias_m, s.sigma_m) for s in stats]
+    # a sonar with too few echoes of its own (one that faces open space) gets the pooled figures
+    fitted = [fallback if s.n < 2 else pair for s, pair in zip(stats, per_sonar)]
+    return GaussianSensor(sigma_m=tuple(max(floor, sigma) for _, sigma in fitted),
+                          bias_m=tuple(bias for bias, _ in fitted))
 
 
 @dataclass(frozen=True)
@@ -187,9 +195,8 @@ def residual_histogram(expected: np.ndarray, observed: np.ndarray, max_range: fl
                        sigma_m: float | None = None) -> np.ndarray:
     """A histogram of the echoes' residuals (observed - expected) in [-limit_m, limit_m].
 
-    Bars in blue, the fitted Gaussian (mean 0 shifted by the pooled bias, ``sigma_m`` or the
-    pooled standard deviation) as a red curve, the axis labelled in metres. Returns (H, W, 3)
-    uint8 BGR.
+    Bars in blue; a red curve for the Gaussian with the residuals' mean and their standard
+    deviation (or ``sigma_m``); the axis labelled in metres. Returns (H, W, 3) uint8 BGR.
     """
     e, o = _check(expected, observed)
     r = (o - e)[echo_mask(e, o, max_range)]

@@ -64,24 +64,11 @@ class PoseGrid:
         ith = int(math.floor((pose.theta + math.pi) / self.dtheta + 0.5)) % self.ntheta
         return ix, iy, ith
 
-    def poses_to_indices(self, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Vectorised pose_to_indices for poses (N, 3) [x m, y m, theta rad]; clips to the grid."""
-        p = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
-        ix = np.clip(((p[:, 0] - self.map.bounds[0]) / self.dx).astype(np.int64), 0, self.nx - 1)
-        iy = np.clip(((p[:, 1] - self.map.bounds[1]) / self.dy).astype(np.int64), 0, self.ny - 1)
-        ith = np.floor((p[:, 2] + math.pi) / self.dtheta + 0.5).astype(np.int64) % self.ntheta
-        return ix, iy, ith
-
     def indices_to_pose(self, ix: int, iy: int, itheta: int) -> Pose:
         """The centre of cell (ix, iy, itheta)."""
         if not (0 <= ix < self.nx and 0 <= iy < self.ny and 0 <= itheta < self.ntheta):
             raise LocalizationError(f"cell ({ix}, {iy}, {itheta}) is outside the grid {self.shape}")
         return Pose(self.xs[ix], self.ys[iy], self.thetas[itheta])
-
-    def key(self) -> dict:
-        """What identifies this grid for caching: the map's content, the sizes, the geometry."""
-        return {"map": self.map.content_hash, "shape": list(self.shape),
-                "geometry": self.geometry.content_hash()}
 
     def __repr__(self) -> str:
         return f"PoseGrid({self.map.name!r}, {self.nx}, {self.ny}, {self.ntheta})"

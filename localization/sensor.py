@@ -232,14 +232,33 @@ def load_sensor_model(path: str | Path) -> SensorModel:
     """Read a sensor model JSON file."""
     path = Path(path)
     try:
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise SensorModelError(f"{path}: cannot read sensor model ({exc.strerror})") from None
+    except UnicodeDecodeError:
+        raise SensorModelError(f"{path}: not a sensor model (not UTF-8 text); expected a JSON file") from None
     try:
         data = json.loads(text)
     except json.JSONDecodeError as exc:
         raise SensorModelError(f"{path}: not JSON (line {exc.lineno}: {exc.msg})") from None
     return sensor_model_from_dict(data, source=str(path))
+
+
+def sensor_model_from_spec(spec: str, *, sigma_m: float | None = None,
+                           n_sonars: int | None = None) -> SensorModel:
+    """What a command line names: "gauss" (the lab's Gaussian, ``sigma_m`` or 0.5 m), "beam"
+    (Probabilistic Robotics' defaults), or the path of a model file (checked against
+    ``n_sonars`` when given, the file named on error)."""
+    if spec == "gauss":
+        return GaussianSensor(sigma_m=0.5 if sigma_m is None else sigma_m)
+    if sigma_m is not None:
+        raise SensorModelError(f"--sigma goes with --sensor-model gauss, not {spec}")
+    if spec == "beam":
+        return BeamSensor()
+    model = load_sensor_model(spec)
+    if n_sonars is not None:
+        model.check_sonars(n_sonars, source=spec)
+    return model
 
 
 def save_sensor_model(path: str | Path, model: SensorModel) -> None:

@@ -63,7 +63,11 @@ class VideoWriter:
         if self._writer is not None:
             self._writer.release()
             self._writer = None
-            os.replace(self._tmp, self.path)
+            try:
+                os.replace(self._tmp, self.path)
+            except OSError as exc:
+                self._tmp.unlink(missing_ok=True)
+                raise VideoError(f"{self.path}: cannot write the video ({exc.strerror})") from None
 
     def abort(self) -> None:
         """Drop the partial file."""

@@ -15,6 +15,7 @@ import numpy as np
 
 from beliefbot.maps import Pose, RobotGeometry
 from beliefbot.maps.errors import MapError
+from beliefbot.maps.files import OutputError
 
 from .errors import LogError
 
@@ -82,8 +83,11 @@ class LogWriter:
 
     def __init__(self, path: str | Path, header: LogHeader):
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._file = open(self.path, "w", encoding="utf-8")
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._file = open(self.path, "w", encoding="utf-8")
+        except OSError as exc:
+            raise OutputError(f"{self.path}: cannot write the run log ({exc.strerror})") from None
         self._write(header.to_json())
 
     def _write(self, obj: dict) -> None:

@@ -6,23 +6,26 @@ from pathlib import Path
 
 import numpy as np
 
-from beliefbot.maps import Map, Pose, RobotGeometry
+from beliefbot.maps import Pose, RobotGeometry
 
 from .base import Robot
-from .errors import NotSupported, ReplayError
-from .log import LogHeader, LogWriter, StepRecord, read_log
+from .errors import NotSupported, ReplayError, RobotURLError
+from .log import LogHeader, LogWriter, RunLog, StepRecord, read_log
 from .urls import split_query, split_url
 
 
 class RecordingRobot(Robot):
-    """Wraps a robot and writes every step it takes to a run log, flushed per step."""
+    """Wraps a robot and writes every step it takes to a run log, flushed per step.
 
-    def __init__(self, robot: Robot, path: str | Path, *, map: Map, url: str, seed: int | None = None,
-                 extra: dict | None = None):
+    map_name, map_hash: the map the run is in (``Map.name``, ``Map.content_hash``).
+    """
+
+    def __init__(self, robot: Robot, path: str | Path, *, map_name: str, map_hash: str, url: str,
+                 seed: int | None = None, extra: dict | None = None):
         self.inner = robot
         self.step_duration_s = robot.step_duration_s
         self.geometry = robot.geometry
-        header = LogHeader(robot=url, map_name=map.name, map_hash=map.content_hash, geometry=robot.geometry,
+        header = LogHeader(robot=url, map_name=map_name, map_hash=map_hash, geometry=robot.geometry,
                            step_duration_s=robot.step_duration_s, seed=seed, extra=dict(extra or {}))
         self._writer = LogWriter(path, header)
 
@@ -68,12 +71,14 @@ class ReplayRobot(Robot):
     """Serves a recorded run back, one step per ``step()`` call, in order.
 
     The commands given to ``step`` are not checked against the recorded ones: the replay is
-    what happened. Passing ``map`` or ``geometry`` refuses a log recorded with different ones.
+    what happened. ``log`` is a path or a log already read. Passing ``map`` (any object with
+    ``name`` and ``content_hash``, such as a Map) or ``geometry`` refuses a log recorded with
+    different ones.
     """
 
-    def __init__(self, path: str | Path, *, map: Map | None = None, geometry: RobotGeometry | None = None):
-        self.log = read_log(path)
-        header = self.log.header
+    def __init__(self, log: str | Path | RunLog, *, map=None, geometry: RobotGeometry | None = None):
+        self.log = log if isinstance(log, RunLog) else read_log(log)
+        header, path = self.log.header, self.log.path
         if map is not None and map.content_hash != header.map_hash:
             raise ReplayError(f"{path}: recorded in map '{header.map_name}' (hash {header.map_hash}), "
                               f"not in '{map.name}' (hash {map.content_hash})")
@@ -131,5 +136,7 @@ class ReplayRobot(Robot):
 def open_replay_url(url: str, **kwargs) -> ReplayRobot:
     """``replay:PATH`` -> ReplayRobot."""
     scheme, rest = split_url(url)
-    path, _ = split_query(rest)
+    path, query = split_query(rest)
+    if query:
+        raise RobotURLError(f"{url!r}: a replay URL takes no options, got {', '.join(sorted(query))}")
     return ReplayRobot(path, **kwargs)

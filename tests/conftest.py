@@ -1,5 +1,19 @@
+import os
+
 import numpy as np
 import pytest
+
+
+@pytest.fixture(autouse=True, scope="session")
+def _private_table_cache(tmp_path_factory):
+    """Expected-range tables go to a cache of this test session's own, not ~/.cache/beliefbot."""
+    saved = os.environ.get("BELIEFBOT_CACHE")
+    os.environ["BELIEFBOT_CACHE"] = str(tmp_path_factory.mktemp("beliefbot-cache"))
+    yield
+    if saved is None:
+        os.environ.pop("BELIEFBOT_CACHE", None)
+    else:
+        os.environ["BELIEFBOT_CACHE"] = saved
 
 
 @pytest.fixture

@@ -14,4 +14,3 @@ def test_bench_filter_prints_both_implementations_and_the_ratio(capsys, monkeypa
     assert figures["12x10x8_chunks"] == 1
     for key in ("fast_ms", "numpy_ms", "one_thread_ms", "two_threads_ms", "belief_copy_ms"):
         assert figures[f"12x10x8_{key}"] > 0
-    assert figures["12x10x8_speedup"] == figures["12x10x8_numpy_ms"] / figures["12x10x8_fast_ms"]

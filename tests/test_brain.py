@@ -32,7 +32,8 @@ class Recorder(Hook):
 
 
 def brain_on_sim(tmp_path, hooks, update_every=3):
-    robot = RecordingRobot(open_robot("sim:tutorial", seed=1), tmp_path / "log.jsonl", map=WORLD, url="sim:tutorial")
+    robot = RecordingRobot(open_robot("sim:tutorial", seed=1), tmp_path / "log.jsonl", map_name=WORLD.name,
+                           map_hash=WORLD.content_hash, url="sim:tutorial")
     filt = make_filter(WORLD, (10, 10, 12), GaussianSensor(sigma_m=0.5), MotionModel(), robot.geometry)
     return robot, Brain(robot, filt, behavior=AvoidAndWander(rng=np.random.default_rng(1)),
                         update_every=update_every, hooks=hooks)
@@ -78,3 +79,16 @@ def test_an_interrupted_run_closes_its_hooks_and_keeps_whole_outputs(tmp_path):
 def test_update_every_must_be_positive():
     with pytest.raises(ValueError, match="update_every"):
         Brain(None, None, behavior=None, update_every=0)
+
+
+def test_every_hook_is_closed_when_one_fails_to_close(tmp_path):
+    class Broken(Hook):
+        def close(self, brain, error):
+            raise OSError("disk full")
+
+    rec = Recorder()
+    robot, brain = brain_on_sim(tmp_path, [Broken(), rec])
+    with pytest.raises(OSError, match="disk full"):
+        with robot:
+            brain.run(3)
+    assert rec.closed is None  # the later hook was still closed, and saw a run that completed

@@ -88,3 +88,12 @@ def test_beam_weights_keep_a_floor(rng):
     m = fit_beam(expected, observed, MAX, min_weight=0.01).model
     assert min(m.z_short, m.z_max, m.z_rand) >= 0.0099 and m.z_hit > 0.95
     assert m.z_hit + m.z_short + m.z_max + m.z_rand == pytest.approx(1.0)
+
+
+def test_a_sonar_without_echoes_takes_the_pooled_fit(rng):
+    expected, observed, bias, sigma = gaussian_data(rng, 500)
+    expected[:, 0] = observed[:, 0] = MAX  # sonar 0 faces open space: never a wall, never an echo
+    model = fit_gaussian(expected, observed, MAX)
+    pooled = (observed[:, 1:] - expected[:, 1:]).ravel()
+    assert model.sigma_m[0] == pytest.approx(pooled.std(ddof=1))
+    np.testing.assert_allclose(model.sigma_m[1:], sigma[1:], rtol=0.1)

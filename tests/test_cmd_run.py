@@ -49,7 +49,7 @@ def test_replay_reproduces_the_live_estimates(short_run, capsys):
     result = replay(short_run / "log.jsonl")
     assert [u.best_pose.to_list() for u in result.updates] == [u["best_pose"] for u in metrics]
     assert [u.quality.mass_near_truth for u in result.updates] == [u["mass_near_truth"] for u in metrics]
-    assert result.kidnap_update == 12
+    assert result.summary.kidnap_update == 12
 
 
 def test_replay_with_another_grid_and_a_video(short_run, tmp_path, capsys):
@@ -75,6 +75,12 @@ def exit_code(argv) -> int:
     (["run", "--sensor-model", "nope.json", "--steps", "5"], "nope.json: cannot read sensor model"),
     (["replay", "missing.jsonl"], "missing.jsonl: no such log file"),
     (["run", "--steps", "0"], "argument --steps: '0': expected a positive integer"),
+    (["run", "--seed", "-1", "--steps", "5"], "argument --seed: '-1': expected a seed"),
+    (["run", "--fps", "0", "--steps", "5"], "argument --fps: '0': expected a positive number"),
+    (["run", "--robot", "tcp://127.0.0.1:1", "--steps", "5"], "cannot open tcp://127.0.0.1:1"),
+    (["run", "--robot", "sim:tutorial?sonar_rays=0", "--steps", "5"], "sonar_rays"),
+    (["run", "--robot", "replay:x.jsonl", "--steps", "5"], "use `beliefbot replay LOG`"),
+    (["run", "--sensor-model", "/bin/ls", "--steps", "5"], "/bin/ls: not a sensor model"),
 ])
 def test_bad_arguments_give_one_clear_line(argv, message, tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)
@@ -128,3 +134,40 @@ def test_a_replay_needs_no_simulator_in_the_process(short_run):
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
     assert "update   24" in done.stdout
+
+
+def test_a_run_in_a_world_file_replays_from_anywhere(tmp_path, monkeypatch, capsys):
+    (tmp_path / "w").mkdir()
+    (tmp_path / "w" / "room.toml").write_text('size = [3.0, 2.0]\nstart = [1.0, 1.0, 0.0]\n'
+                                               'boxes = [[2.0, 0.0, 3.0, 1.0]]\n')
+    monkeypatch.chdir(tmp_path)
+    assert main(["run", "--robot", "sim:w/room.toml", "--steps", "10", "--no-video", "--out", "r"]) == 0
+    monkeypatch.chdir("/")
+    assert main(["replay", str(tmp_path / "r" / "log.jsonl")]) == 0
+    # moved together with its map, a log still finds it beside itself
+    moved = tmp_path / "elsewhere"
+    moved.mkdir()
+    (tmp_path / "r" / "log.jsonl").rename(moved / "log.jsonl")
+    (tmp_path / "w" / "room.toml").rename(moved / "room.toml")
+    assert main(["replay", str(moved / "log.jsonl")]) == 0
+    assert "update    2" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("field, value, message", [
+    ("grid", [20, 0, 20], "field 'grid': expected \\[nx, ny, ntheta\\]"),
+    ("update_every", "x", "field 'update_every': expected a positive integer"),
+    ("motion_model", {"wobble": 1}, "motion_model: unknown field 'wobble'"),
+    ("sensor_model", {"model": "laser"}, "sensor_model: field 'model' is 'laser'"),
+])
+def test_malformed_filter_settings_in_a_header_name_the_field(short_run, tmp_path, field, value, message, capsys):
+    lines = (short_run / "log.jsonl").read_text().splitlines()
+    header = json.loads(lines[0])
+    header[field] = value
+    bad = tmp_path / "bad.jsonl"
+    bad.write_text("\n".join([json.dumps(header)] + lines[1:]) + "\n")
+    assert main(["replay", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert str(bad) in err and err.count("\n") == 1
+    import re
+
+    assert re.search(message, err), err

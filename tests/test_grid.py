@@ -16,8 +16,6 @@ def test_cell_centres_and_indices_by_hand():
     assert grid.pose_to_indices(Pose(0.6, 2.5, math.pi / 2 - 0.3)) == (1, 2, 6)
     assert grid.pose_to_indices(Pose(5.0, 5.0, -math.pi)) == (9, 4, 0)
     assert grid.indices_to_pose(1, 2, 6) == Pose(0.75, 2.5, math.pi / 2)
-    ix, iy, ith = grid.poses_to_indices(np.array([[0.6, 2.5, 0.0], [4.9, 0.1, 3.1]]))
-    assert ix.tolist() == [1, 9] and iy.tolist() == [2, 0] and ith.tolist() == [4, 0]
 
 
 def test_k_shorthand_and_bad_sizes():

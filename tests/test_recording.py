@@ -54,7 +54,8 @@ COMMANDS = [(0.2, 0.0), (0.2, 0.5), (0.0, -0.5), (0.1, 0.1)]
 def record(path, know_truth=True):
     world = load_map("tutorial")
     inner = UnicycleRobot(know_truth)
-    with RecordingRobot(inner, path, map=world, url="test:unicycle", seed=3) as robot:
+    with RecordingRobot(inner, path, map_name=world.name, map_hash=world.content_hash, url="test:unicycle",
+                        seed=3) as robot:
         seen = []
         for f, r in COMMANDS:
             robot.step(f, r)
@@ -105,9 +106,26 @@ def test_replay_refuses_another_map_or_geometry(tmp_path):
 def test_context_manager_closes_on_exception(tmp_path):
     inner = UnicycleRobot()
     with pytest.raises(RuntimeError):
-        with RecordingRobot(inner, tmp_path / "log.jsonl", map=load_map("tutorial"), url="test:") as robot:
+        with RecordingRobot(inner, tmp_path / "log.jsonl", map_name="tutorial", map_hash="x", url="test:") as robot:
             robot.step(0.1, 0.0)
             raise RuntimeError("brain failed")
     assert inner.closed
     assert len(read_log(tmp_path / "log.jsonl").steps) == 1
     assert math.isclose(inner.pose.x, 1.05)
+
+
+def test_replay_urls_take_no_options(tmp_path):
+    from beliefbot.robot import RobotURLError
+
+    path = tmp_path / "log.jsonl"
+    record(path)
+    with pytest.raises(RobotURLError, match="takes no options, got speed"):
+        open_robot(f"replay:{path}?speed=2")
+
+
+def test_a_log_that_cannot_be_written_is_a_clear_error(tmp_path):
+    from beliefbot.maps.files import OutputError
+
+    (tmp_path / "file").write_text("")
+    with pytest.raises(OutputError, match="cannot write the run log"):
+        RecordingRobot(UnicycleRobot(), tmp_path / "file" / "log.jsonl", map_name="m", map_hash="h", url="t:")

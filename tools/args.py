@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import re
 
 _GRID = re.compile(r"\s*(\d+)\s*(?:x\s*(\d+)\s*x\s*(\d+)\s*)?", re.IGNORECASE)
@@ -21,3 +22,47 @@ def parse_grid(text: str) -> tuple[int, int, int]:
             f"grid '{text}': expected K (a K x K x K grid) or NXxNYxNT, positive integers, "
             "e.g. 20 or 100x100x72")
     return sizes
+
+
+def positive_int(text: str) -> int:
+    """An integer >= 1, as an argparse ``type=``."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"'{text}': expected a positive integer")
+    return value
+
+
+def seed(text: str) -> int:
+    """A random seed: an integer >= 0, as an argparse ``type=``."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"'{text}': expected a seed, an integer >= 0")
+    return value
+
+
+def positive_float(text: str) -> float:
+    """A finite number > 0, as an argparse ``type=``."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"'{text}': expected a positive number")
+    return value
+
+
+def probability(text: str) -> float:
+    """A number in [0, 1], as an argparse ``type=``."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not 0.0 <= value <= 1.0:
+        raise argparse.ArgumentTypeError(f"'{text}': expected a probability in [0, 1]")
+    return value

@@ -11,6 +11,8 @@ from beliefbot.localization.calibration import fit_beam, fit_gaussian, residual_
 from beliefbot.localization.sensor import save_sensor_model
 from beliefbot.maps.files import write_png
 
+from .args import probability
+
 
 def add_parser(sub) -> None:
     p = sub.add_parser("calibrate", help="estimate the sonar noise from recorded runs; write a sensor model")
@@ -21,7 +23,7 @@ def add_parser(sub) -> None:
     p.add_argument("--out", metavar="FILE.json", help="model file (default: sensor-MODEL.json beside the first log)")
     p.add_argument("--histogram", metavar="FILE.png", help="residual histogram (default: residuals.png beside it)")
     p.add_argument("--world", metavar="NAME|PATH", help="the map (default: the one each log names)")
-    p.add_argument("--min-confidence", type=float, default=0.5, metavar="P",
+    p.add_argument("--min-confidence", type=probability, default=0.5, metavar="P",
                    help="runs without true poses: use updates with at least this much mass near the best pose")
     p.set_defaults(func=_run)
 
@@ -36,7 +38,6 @@ def _run(args: argparse.Namespace) -> int:
     for s in residual_stats(pairs.expected, pairs.observed, pairs.max_range):
         print(f"{s.sonar:5d} {s.n:8d} {100 * s.bias_m:9.2f} {100 * s.sigma_m:7.2f} {100 * s.robust_bias_m:13.2f}"
               f" {100 * s.robust_sigma_m:11.2f} {s.no_echo:9.1%}")
-    gauss = fit_gaussian(pairs.expected, pairs.observed, pairs.max_range, robust=args.robust)
     beam = fit_beam(pairs.expected, pairs.observed, pairs.max_range)
     m = beam.model
     print(f"beam mixture (EM, {beam.iterations} iterations): z_hit {m.z_hit:.3f}  z_short {m.z_short:.3f}  "
@@ -44,10 +45,13 @@ def _run(args: argparse.Namespace) -> int:
           f"lambda_short {m.lambda_short_per_m:.2f} /m  bias {100 * m.bias_m:+.2f} cm")
     folder = Path(args.logs[0]).parent
     out = Path(args.out) if args.out else folder / f"sensor-{args.model}.json"
-    save_sensor_model(out, beam.model if args.model == "beam" else gauss)
+    if args.model == "gauss":
+        model = fit_gaussian(pairs.expected, pairs.observed, pairs.max_range, robust=args.robust)
+        print("gauss model: " + json.dumps(model.to_dict()))
+    else:
+        model = beam.model
+    save_sensor_model(out, model)
     histogram = Path(args.histogram) if args.histogram else folder / "residuals.png"
     write_png(histogram, residual_histogram(pairs.expected, pairs.observed, pairs.max_range))
     print(f"wrote {out} (use it with --sensor-model {out}) and {histogram}")
-    if args.model == "gauss":
-        print("gauss model: " + json.dumps(gauss.to_dict()))
     return 0

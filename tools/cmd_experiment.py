@@ -12,7 +12,7 @@ from tqdm import tqdm
 from beliefbot.behaviors.experiments import (CONVERGE_BY, EXPERIMENTS, RECOVER_WITHIN, conditions, experiment,
                                              stationary_trace, table)
 
-from .cmd_run import positive_int
+from .args import positive_int
 
 
 def add_parser(sub) -> None:

@@ -10,6 +10,8 @@ from beliefbot.localization.video import VideoWriter
 
 from beliefbot.maps.files import write_png
 
+from .args import seed
+
 
 def _cell_px(text: str) -> int:
     value = int(text)
@@ -32,7 +34,7 @@ def add_parser(sub) -> None:
     parser.add_argument("name", metavar="NAME", help="one of: " + ", ".join(NAMED_WORLDS))
     parser.add_argument("--moves", default="", help='moves among north south east west stay, '
                         'separated by spaces, e.g. "east east stay"')
-    parser.add_argument("--seed", type=int, default=0, help="seed of the true moves and observations (default 0)")
+    parser.add_argument("--seed", type=seed, default=0, help="seed of the true moves and observations (default 0)")
     parser.add_argument("--png", metavar="FILE", help="write a picture of the final belief")
     parser.add_argument("--video", metavar="FILE.mp4",
                         help="write a video: the start, then each move after the transition and after the observation")

@@ -7,46 +7,27 @@ import math
 import sys
 from pathlib import Path
 
-from beliefbot.behaviors.runs import (LAB_SENSOR, ReplaySettings, RunConfig, RunError, kidnap_step, prepare_out_dir,
-                                     replay, resolve_world, run)
-from beliefbot.localization import BeamSensor, GaussianSensor, load_sensor_model
-from beliefbot.robot import split_query, split_url
+from beliefbot.behaviors.runs import (DEFAULT_GRID, DEFAULT_UPDATE_EVERY, STARTS, ReplaySettings, RunConfig,
+                                      choose_out_dir, plan, replay, run)
+from beliefbot.localization import sensor_model_from_spec
+from beliefbot.maps import PIONEER_3DX
 
-from .args import parse_grid
-
-
-def sensor_model(spec: str, sigma_m: float | None):
-    """gauss (the lab's, sigma 0.5 m unless --sigma), beam (Probabilistic Robotics), or a file."""
-    if spec == "gauss":
-        return LAB_SENSOR if sigma_m is None else GaussianSensor(sigma_m=sigma_m)
-    if sigma_m is not None:
-        raise RunError(f"--sigma goes with --sensor-model gauss, not {spec}")
-    if spec == "beam":
-        return BeamSensor()
-    return load_sensor_model(spec)
-
-
-def positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        value = 0
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"'{text}': expected a positive integer")
-    return value
+from .args import parse_grid, positive_float, positive_int, seed
 
 
 def add_filter_options(parser: argparse.ArgumentParser, *, defaults: bool) -> None:
     """Options that decide the filter; a replay defaults them to what the log recorded."""
     parser.add_argument("--world", metavar="NAME|PATH", help="the map to localize in (default: the "
                         "simulated robot's world, else tutorial)" if defaults else "(default: the log's)")
-    parser.add_argument("--grid", type=parse_grid, default=(20, 20, 20) if defaults else None, metavar="G",
+    parser.add_argument("--grid", type=parse_grid, default=DEFAULT_GRID if defaults else None, metavar="G",
                         help="K for K x K x K, or NXxNYxNT (default " + ("20)" if defaults else "the log's)"))
-    parser.add_argument("--update-every", type=positive_int, default=5 if defaults else None, metavar="N",
-                        help="steps between filter updates (default " + ("5)" if defaults else "the log's)"))
+    parser.add_argument("--update-every", type=positive_int, default=DEFAULT_UPDATE_EVERY if defaults else None,
+                        metavar="N", help="steps between filter updates (default "
+                        + ("5)" if defaults else "the log's)"))
     parser.add_argument("--sensor-model", default="gauss" if defaults else None, metavar="gauss|beam|FILE",
                         help="sonar model: the lab's Gaussian, the beam mixture, or a calibrated model file")
-    parser.add_argument("--sigma", type=float, metavar="M", help="sigma of the gauss model [m] (default 0.5)")
+    parser.add_argument("--sigma", type=positive_float, metavar="M",
+                        help="sigma of the gauss model [m] (default 0.5)")
 
 
 def add_parser(sub) -> None:
@@ -57,16 +38,16 @@ def add_parser(sub) -> None:
                    help="sim:WORLD (default sim:tutorial), serial:///dev/ttyUSB0, tcp://HOST:PORT")
     add_filter_options(p, defaults=True)
     p.add_argument("--steps", type=positive_int, default=500, help="steps after the first (default 500)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the simulation, the wanderer, the kidnapping")
+    p.add_argument("--seed", type=seed, default=0, help="seed of the simulation, the wanderer, the kidnapping")
     kidnap = p.add_mutually_exclusive_group()
     kidnap.add_argument("--kidnap-at", type=positive_int, metavar="STEP",
                         help="kidnap the simulated robot before this step (default: halfway)")
     kidnap.add_argument("--no-kidnap", action="store_true", help="do not kidnap the robot")
-    p.add_argument("--start", choices=("random", "map"), default="random",
+    p.add_argument("--start", choices=STARTS, default="random",
                    help="where a simulated robot starts: a seeded random free pose (default) or the "
                         "map's start pose; the filter starts from a uniform belief either way")
     p.add_argument("--no-video", action="store_true", help="skip belief.mp4 and belief.png")
-    p.add_argument("--fps", type=float, default=5.0, help="video frames (updates) per second (default 5)")
+    p.add_argument("--fps", type=positive_float, default=5.0, help="video frames (updates) per second (default 5)")
     p.add_argument("--out", metavar="DIR", help="run folder (default runs/WORLD-seedS, numbered if taken)")
     p.set_defaults(func=_run)
 
@@ -74,14 +55,38 @@ def add_parser(sub) -> None:
     r.add_argument("log", metavar="LOG", help="a run's log.jsonl")
     add_filter_options(r, defaults=False)
     r.add_argument("--video", metavar="FILE.mp4", help="also write the belief video of the replay")
-    r.add_argument("--fps", type=float, default=5.0, help="video frames per second (default 5)")
+    r.add_argument("--fps", type=positive_float, default=5.0, help="video frames per second (default 5)")
     r.set_defaults(func=_replay)
 
 
 def _sensor(args):
-    if args.sensor_model is None:
-        return None if args.sigma is None else GaussianSensor(sigma_m=args.sigma)
-    return sensor_model(args.sensor_model, args.sigma)
+    if args.sensor_model is None and args.sigma is None:
+        return None
+    return sensor_model_from_spec(args.sensor_model or "gauss", sigma_m=args.sigma, n_sonars=PIONEER_3DX.n_sonars)
+
+
+_OUTPUTS = ("log.jsonl", "metrics.json", "belief.mp4", "belief.png")
+
+
+def _new_folders(path: Path) -> list[Path]:
+    """The folders that making ``path`` would create, deepest first."""
+    new = []
+    while not path.exists():
+        new.append(path)
+        path = path.parent
+    return new
+
+
+def _discard_if_nothing_ran(out: Path, new_folders: list[Path]) -> None:
+    """After a failed start: remove what the run made, unless it recorded at least one step."""
+    log = out / "log.jsonl"
+    if log.exists() and len(log.read_text(encoding="utf-8", errors="replace").splitlines()) > 1:
+        return
+    for name in _OUTPUTS:
+        (out / name).unlink(missing_ok=True)
+    for folder in new_folders:
+        if folder.is_dir() and not any(folder.iterdir()):
+            folder.rmdir()
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -90,17 +95,23 @@ def _run(args: argparse.Namespace) -> int:
                        steps=args.steps, seed=args.seed, sensor=_sensor(args),
                        kidnap_at=None if args.no_kidnap else (args.kidnap_at or "auto"),
                        video=not args.no_video, fps=args.fps, start=args.start)
-    resolve_world(config)  # refuse a bad world or --kidnap-at before anything is created
-    kidnap_step(config)
-    scheme, rest = split_url(robot)
-    name = split_query(rest)[0] if scheme == "sim" else scheme
-    out = prepare_out_dir(args.out, f"{Path(args.world or name).stem}-seed{args.seed}")
+    checked = plan(config)  # every option checked before anything is created
+    name = Path(checked.sim_world).stem if checked.sim_world else robot.split(":", 1)[0]
+    out = choose_out_dir(args.out, f"{Path(args.world).stem if args.world else name}-seed{args.seed}")
+    new_folders = _new_folders(out)
     try:
-        result = run(config, out)
+        result = run(checked, out)
     except KeyboardInterrupt:
-        print(f"beliefbot: interrupted; {out} holds the steps taken so far (metrics.json says "
-              "\"completed\": false)", file=sys.stderr)
+        _discard_if_nothing_ran(out, new_folders)
+        if out.exists():
+            print(f"beliefbot: interrupted; {out} holds the steps taken so far (metrics.json says "
+                  "\"completed\": false)", file=sys.stderr)
+        else:
+            print("beliefbot: interrupted before the first step; nothing written", file=sys.stderr)
         return 130
+    except BaseException:
+        _discard_if_nothing_ran(out, new_folders)
+        raise
     print(f"{out}: {result.summary.describe()}")
     files = ["log.jsonl", "metrics.json"] + ([] if args.no_video else ["belief.mp4", "belief.png"])
     print("wrote " + ", ".join(str(out / f) for f in files))
