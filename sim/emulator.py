@@ -515,7 +515,7 @@ class TcpLink:
     def __init__(self, host: str = "127.0.0.1", port: int = DEFAULT_TCP_PORT):
         try:
             self._listener = socket.create_server((host, port))
-        except OSError as exc:
+        except (OSError, OverflowError) as exc:   # OverflowError: a port outside 0-65535
             raise EmulatorError(f"cannot listen on {host}:{port}: {exc}") from None
         self._listener.setblocking(False)
         self.host = host

@@ -33,6 +33,7 @@ from beliefbot.sim import PioneerSim, SonarModel
 from beliefbot.sim.emulator import (
     DEFAULT_IDENTITY, Emulator, EmulatorError, Faults, P2OSServer, PtyLink, TcpLink, default_config,
 )
+from beliefbot.tools.cli import main
 
 P3DX = SUBCLASS_FACTORS["p3dx"]
 CAPTURED = read_capture()
@@ -471,6 +472,21 @@ def test_tcp_port_in_use_is_a_clear_error():
             TcpLink("127.0.0.1", first.port)
     finally:
         first.close()
+
+
+def test_a_tcp_port_out_of_range_is_a_clear_error():
+    with pytest.raises(EmulatorError, match=r"cannot listen on 127.0.0.1:99999: .*0-65535"):
+        TcpLink("127.0.0.1", 99999)
+
+
+@pytest.mark.parametrize("port", ["99999", "65536", "-1", "http"])
+def test_beliefbot_emulate_refuses_a_bad_port_in_one_line(port, capsys):
+    with pytest.raises(SystemExit) as exited:
+        main(["emulate", "--tcp", port])
+    assert exited.value.code == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1
+    assert f"argument --tcp: {port} is not a TCP port (0 to 65535)" in err
 
 
 def test_pty_is_a_raw_serial_line_both_ways():

@@ -26,6 +26,16 @@ def seconds(text: str) -> float:
     return value
 
 
+def tcp_port(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if not 0 <= value <= 65535:
+        raise argparse.ArgumentTypeError(f"{text} is not a TCP port (0 to 65535)")
+    return value
+
+
 def add_parser(sub) -> None:
     parser = sub.add_parser(
         "emulate", help="serve P2OS from a simulated Pioneer 3-DX on a pty or TCP",
@@ -37,7 +47,7 @@ def add_parser(sub) -> None:
     where = parser.add_mutually_exclusive_group()
     where.add_argument("--pty", action="store_true",
                        help="serve on a pseudo-terminal (the default); prints serial:///dev/pts/N")
-    where.add_argument("--tcp", type=int, nargs="?", const=DEFAULT_TCP_PORT, metavar="PORT",
+    where.add_argument("--tcp", type=tcp_port, nargs="?", const=DEFAULT_TCP_PORT, metavar="PORT",
                        help=f"serve on TCP (port {DEFAULT_TCP_PORT} if not given; "
                             "0 picks a free one)")
     parser.add_argument("--host", default="127.0.0.1",
