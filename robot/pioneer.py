@@ -491,9 +491,9 @@ def open_serial_url(url: str, **kwargs) -> PioneerRobot:
         port = serial.serial_for_url(port_url, baudrate=baud, timeout=READ_TIMEOUT_S)
     except (serial.SerialException, ValueError, OSError) as exc:
         raise P2OSError(f"cannot open {url}: {exc}") from None
-    robot = PioneerRobot(port, name=url, **kwargs)
     try:
-        return robot.connect()
-    except BaseException:
-        robot.close()
+        robot = PioneerRobot(port, name=url, **kwargs)
+    except BaseException:   # a bad keyword: the robot never took the port, so close it here
+        port.close()
         raise
+    return robot.connect()   # on failure, connect() closes the robot and so the port

@@ -4,9 +4,12 @@ capture, and against the emulator's P2OS server over a kinematic body."""
 from __future__ import annotations
 
 import _thread
+import gc
+import os
 import socket
 import threading
 import time
+import tty
 from collections import deque
 from types import SimpleNamespace
 
@@ -371,6 +374,33 @@ def test_tcp_url_maps_to_socket():
         port = s.getsockname()[1]
     with pytest.raises(P2OSError, match=rf"cannot open tcp://127.0.0.1:{port}: .*refused"):
         open_robot(f"tcp://127.0.0.1:{port}")
+
+
+def open_fds() -> int:
+    return len(os.listdir("/proc/self/fd"))
+
+
+@pytest.mark.parametrize("kwargs, error", [
+    ({"step_duration_s": -1}, "step_duration_s must be a positive number"),   # refused at once
+    ({"colour": "red"}, "unexpected keyword argument 'colour'"),
+    ({"connect_timeout_s": 0.2}, "no answer to SYNC0 within 0.2 s"),           # nobody answers
+])
+def test_a_failed_open_does_not_leak_the_port(kwargs, error):
+    master, slave = os.openpty()
+    try:
+        tty.setraw(slave)
+        path = os.ttyname(slave)
+        gc.collect()   # ports other tests let go of close now, not in the middle of the count
+        before = open_fds()
+        kept = []   # the tracebacks keep every local alive: garbage collection closes nothing
+        for _ in range(3):
+            with pytest.raises((P2OSError, TypeError), match=error) as caught:
+                open_robot(f"serial://{path}", **kwargs)
+            kept.append(caught)
+        assert open_fds() == before
+    finally:
+        os.close(master)
+        os.close(slave)
 
 
 @pytest.mark.parametrize("url, message", [
