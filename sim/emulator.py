@@ -504,9 +504,12 @@ class PtyLink:
         return self._dead_until is not None and now < self._dead_until
 
     def close(self) -> None:
+        """Close both ends; again is a no-op (by then the numbers may be someone else's)."""
         for fd in (self._master, self._slave):
-            with suppress(OSError):
-                os.close(fd)
+            if fd >= 0:
+                with suppress(OSError):
+                    os.close(fd)
+        self._master = self._slave = -1
 
 
 class TcpLink:

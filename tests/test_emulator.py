@@ -489,6 +489,24 @@ def test_beliefbot_emulate_refuses_a_bad_port_in_one_line(port, capsys):
     assert f"argument --tcp: {port} is not a TCP port (0 to 65535)" in err
 
 
+def test_stopping_twice_closes_nobody_elses_descriptors(rng):
+    link = PtyLink()
+    ours = {link._master, link._slave}
+    emulator = Emulator(P2OSServer(KinematicBody(), rng=rng), link).start()
+    emulator.stop()
+    taken = []     # open files until the pty's freed numbers belong to someone else
+    try:
+        while not ours <= set(taken) and len(taken) < 1000:
+            taken.append(os.open(os.devnull, os.O_RDONLY))
+        assert ours <= set(taken)
+        emulator.stop()
+        for fd in taken:
+            os.fstat(fd)    # still open
+    finally:
+        for fd in taken:
+            os.close(fd)
+
+
 def test_pty_is_a_raw_serial_line_both_ways():
     link = PtyLink()
     try:
