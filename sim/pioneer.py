@@ -93,15 +93,34 @@ class PioneerSim:
         self.rng = rng
         start = map.start if start is None else start
         self._check_pose(start, "start")
+        self._ring = SonarRing(geometry, sonar)
+        self._odometer = Odometer(odometry, rng)
         cid = p.connect(p.GUI if gui else p.DIRECT)
         if cid < 0:
             raise SimError("cannot start a PyBullet GUI here (no display?); run without gui")
         self._client = cid
+        try:
+            self.bodies, self.body = self._build_scene(start, gui)
+        except BaseException:   # a failed scene (or Ctrl-C while a big map builds) leaks no client
+            self.close()
+            raise
+        self._x, self._y, self._theta = start.x, start.y, start.theta
+        self._target = (0.0, 0.0)      # commanded forward, rotate
+        self._ramped = (0.0, 0.0)      # what the motor controller drives right now
+        self._measured = (0.0, 0.0)    # forward, rotate the body made in the last physics step
+        self._stalled = (False, False)  # left, right wheel
+        self._time_s = 0.0
+        self._steps = 0
+        self._stall_time_s = 0.0
+
+    def _build_scene(self, start: Pose, gui: bool) -> tuple[list[int], int]:
+        """The walls, floor and robot body in this client: (static body ids, robot body id)."""
+        cid, map, geometry, drive = self._client, self.map, self.geometry, self.drive
         p.setGravity(0.0, 0.0, 0.0, physicsClientId=cid)
         p.setPhysicsEngineParameter(fixedTimeStep=drive.physics_dt_s, numSubSteps=0,
                                     physicsClientId=cid)
-        self.bodies = build_world(map, cid)
-        for wall in self.bodies[:-1]:
+        bodies = build_world(map, cid)
+        for wall in bodies[:-1]:
             p.changeDynamics(wall, -1, lateralFriction=drive.wall_friction, physicsClientId=cid)
         shape = p.createCollisionShape(p.GEOM_CYLINDER, radius=geometry.radius,
                                        height=_BODY_HEIGHT_M, physicsClientId=cid)
@@ -116,23 +135,14 @@ class PioneerSim:
             centre = [(xmin + xmax) / 2, (ymin + ymax) / 2, 0.0]
             p.resetDebugVisualizerCamera(max(map.width, map.height), 0.0, -89.0, centre,
                                          physicsClientId=cid)
-        self.body = p.createMultiBody(drive.mass_kg, shape, visual, [start.x, start.y, _BODY_Z_M],
-                                      _yaw_quaternion(start.theta), useMaximalCoordinates=True,
-                                      physicsClientId=cid)
+        robot = p.createMultiBody(drive.mass_kg, shape, visual, [start.x, start.y, _BODY_Z_M],
+                                  _yaw_quaternion(start.theta), useMaximalCoordinates=True,
+                                  physicsClientId=cid)
         # Bullet multiplies the two bodies' coefficients: the walls carry it, the robot has 1
-        p.changeDynamics(self.body, -1, linearDamping=0.0, angularDamping=0.0, lateralFriction=1.0,
+        p.changeDynamics(robot, -1, linearDamping=0.0, angularDamping=0.0, lateralFriction=1.0,
                          physicsClientId=cid)
-        p.setCollisionFilterGroupMask(self.body, -1, ROBOT, WORLD, physicsClientId=cid)
-        self._ring = SonarRing(geometry, sonar)
-        self._odometer = Odometer(odometry, rng)
-        self._x, self._y, self._theta = start.x, start.y, start.theta
-        self._target = (0.0, 0.0)      # commanded forward, rotate
-        self._ramped = (0.0, 0.0)      # what the motor controller drives right now
-        self._measured = (0.0, 0.0)    # forward, rotate the body made in the last physics step
-        self._stalled = (False, False)  # left, right wheel
-        self._time_s = 0.0
-        self._steps = 0
-        self._stall_time_s = 0.0
+        p.setCollisionFilterGroupMask(robot, -1, ROBOT, WORLD, physicsClientId=cid)
+        return bodies, robot
 
     # -- commands and time -----------------------------------------------------------------
 

@@ -57,12 +57,16 @@ class SimRobot(Robot):
         self.map = map
         self.geometry = geometry
         self.step_duration_s = float(step_duration_s)
+        self._gui = gui
+        self._stalled = False
         self.sim = PioneerSim(map, geometry=geometry, start=start, sonar=sonar, odometry=odometry,
                               drive=drive, rng=rng, gui=gui)
-        self._gui = gui
+        try:
+            self._sonar = self.sim.fire_sonars()
+        except BaseException:
+            self.sim.close()
+            raise
         self._opened_s = time.monotonic()
-        self._stalled = False
-        self._sonar = self.sim.fire_sonars()
 
     def step(self, forward: float, rotate: float) -> None:
         sim = self.sim

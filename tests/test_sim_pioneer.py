@@ -7,6 +7,8 @@ from raycast_reference import cast
 
 from beliefbot.maps import PIONEER_3DX, Map, Pose
 from beliefbot.sim import DriveModel, OdometryModel, PioneerSim, SimError, SonarModel
+from beliefbot.sim import pioneer as sim_pioneer
+from beliefbot.sim.bullet import p
 
 # A 5 x 3 m room with a thin wall, so that no two headings see the same ranges.
 ROOM = Map(name="room", bounds=(0.0, 0.0, 5.0, 3.0), start=Pose(1.5, 1.0, 0.0),
@@ -223,3 +225,27 @@ def test_bad_arguments():
         sim.advance(0.1)
     with pytest.raises(SimError, match="closed"):
         sim.fire_sonars()
+
+
+def connected_clients() -> int:
+    """PyBullet physics clients connected in this process (ids 0 to 1023, pybullet's maximum)."""
+    return sum(p.getConnectionInfo(physicsClientId=i)["isConnected"] for i in range(1024))
+
+
+def test_a_failed_construction_leaves_no_physics_client(monkeypatch):
+    before = connected_clients()
+    boxed = Map(name="boxed", bounds=(0.0, 0.0, 5.0, 3.0), start=Pose(1.0, 1.0, 0.0),
+                boxes=[[2.0, 1.0, 3.0, 2.0]])
+    with pytest.raises(SimError, match="inside an obstacle"):
+        make(start=Pose(2.5, 1.5, 0.0), world=boxed)
+    assert connected_clients() == before
+
+    def interrupted(map, client, **kwargs):      # Ctrl-C while the scene is being built
+        sim_pioneer_build(map, client, **kwargs)
+        raise KeyboardInterrupt
+
+    sim_pioneer_build = sim_pioneer.build_world
+    monkeypatch.setattr(sim_pioneer, "build_world", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        make()
+    assert connected_clients() == before

@@ -6,8 +6,9 @@ from numpy.testing import assert_allclose
 
 from beliefbot.maps import PIONEER_3DX, Map, Pose
 from beliefbot.robot import NotSupported, RobotURLError, open_robot
-from beliefbot.sim import DriveModel, OdometryModel, SimError, SimRobot, SonarModel
+from beliefbot.sim import DriveModel, OdometryModel, PioneerSim, SimError, SimRobot, SonarModel
 from beliefbot.sim.robot import DEFAULT_STEP_S, open_sim_url, valid_params
+from test_sim_pioneer import connected_clients
 
 HALL = Map(name="hall", bounds=(0.0, 0.0, 12.0, 12.0), start=Pose(6.0, 6.0, 0.0))
 
@@ -162,6 +163,17 @@ def test_bad_constructor_arguments():
         SimRobot(HALL, seed=-1)
     with SimRobot(HALL) as robot:
         assert robot.seed == 0
+
+
+def test_a_failure_after_the_sim_starts_closes_it(monkeypatch):
+    def broken(self):
+        raise SimError("the ring is broken")
+
+    before = connected_clients()
+    monkeypatch.setattr(PioneerSim, "fire_sonars", broken)
+    with pytest.raises(SimError, match="the ring is broken"):
+        SimRobot(HALL)
+    assert connected_clients() == before
 
 
 def test_close_is_idempotent_and_stops():
