@@ -147,7 +147,9 @@ class P2OSServer:
 
     ``receive(data, now)`` takes client bytes, ``advance(now)`` runs the body, the sonars and
     the SIP stream up to ``now`` (seconds on any monotonic clock), ``take_output(now)`` hands
-    over the bytes the robot sends. ``rng`` (a numpy Generator) drives the faults only.
+    over the bytes the robot sends. ``rng`` (a numpy Generator) drives the faults only: each
+    fault draws from its own generator spawned from it, so that a seed fixes which bytes are
+    lost and which packets are corrupted, however the output is taken in chunks.
     """
 
     def __init__(self, body, *, rng: np.random.Generator,
@@ -163,7 +165,7 @@ class P2OSServer:
         self.identity = identity
         self.factors = factors_for(identity.subclass)
         self.faults = faults
-        self._rng = rng
+        self._drop_rng, self._corrupt_rng = rng.spawn(2)
         self._config = config or default_config(identity)
         c = self._config
         self._max_v = c.trans_vel_max_mm_s / 1000.0
@@ -241,7 +243,7 @@ class P2OSServer:
             out += self._sips.popleft()[1]
         p = self.faults.drop_byte_prob
         if p > 0.0 and out:
-            keep = self._rng.random(len(out)) >= p
+            keep = self._drop_rng.random(len(out)) >= p
             out = bytearray(np.frombuffer(bytes(out), dtype=np.uint8)[keep].tobytes())
         return bytes(out)
 
@@ -275,7 +277,7 @@ class P2OSServer:
     def _send(self, payload: bytes) -> bytes:
         raw = frame(payload)
         p = self.faults.corrupt_checksum_prob
-        if p > 0.0 and self._rng.random() < p:
+        if p > 0.0 and self._corrupt_rng.random() < p:
             raw = raw[:-1] + bytes([raw[-1] ^ 0x5A])
         return raw
 

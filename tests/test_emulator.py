@@ -252,6 +252,29 @@ def test_faults_are_seeded_and_do_what_they_say():
     assert len(w.sips()) == 1
 
 
+def faulty_output(take_every: int) -> bytes:
+    """Two seconds of an open robot's output with both byte faults on, taken every
+    ``take_every`` 10 ms ticks."""
+    faults = Faults(drop_byte_prob=0.05, corrupt_checksum_prob=0.3)
+    server = P2OSServer(KinematicBody(), rng=np.random.default_rng(11), faults=faults)
+    w = Wire(server)
+    w.open()
+    out = bytearray()
+    for tick in range(1, 201):
+        server.advance(tick * 0.01)
+        if tick % take_every == 0:
+            out += server.take_output(tick * 0.01)
+    return bytes(out + server.take_output(2.0))
+
+
+def test_a_seed_fixes_the_faults_however_the_output_is_chunked():
+    every_tick = faulty_output(1)
+    assert faulty_output(7) == faulty_output(50) == every_tick
+    reader = PacketReader()
+    reader.feed(every_tick)
+    assert reader.stats.bad_checksums > 0 and reader.stats.garbage_bytes > 0
+
+
 @pytest.mark.parametrize("faults, message", [
     ({"drop_byte_prob": 1.5}, "drop_byte_prob=1.5: expected a probability"),
     ({"sip_delay_s": -1.0}, "sip_delay_s=-1.0: expected seconds >= 0"),
