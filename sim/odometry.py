@@ -7,7 +7,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from beliefbot.maps import Pose
+from beliefbot.maps import Pose, wrap_angle
 
 from .errors import SimError
 
@@ -98,4 +98,4 @@ class Odometer:
         mid = self.theta + a / 2
         self.x += d * math.cos(mid)
         self.y += d * math.sin(mid)
-        self.theta = math.remainder(self.theta + a, 2 * math.pi)
+        self.theta = wrap_angle(self.theta + a)

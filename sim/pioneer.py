@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 from .bullet import p
 
-from beliefbot.maps import PIONEER_3DX, Map, Pose, RobotGeometry
+from beliefbot.maps import PIONEER_3DX, Map, Pose, RobotGeometry, wrap_angle
 
 from .errors import SimError
 from .odometry import Odometer, OdometryModel
@@ -216,7 +216,7 @@ class PioneerSim:
         # the physics may only move the body in the plane; heading is the wheels' business
         p.resetBasePositionAndOrientation(body, [x1, y1, _BODY_Z_M], _yaw_quaternion(theta1),
                                           physicsClientId=cid)
-        self._x, self._y, self._theta = x1, y1, math.remainder(theta1, 2 * math.pi)
+        self._x, self._y, self._theta = x1, y1, wrap_angle(theta1)
         forward = (x1 - x0) * cos_mid + (y1 - y0) * sin_mid
         rotation = w * h
         self._measured = (forward / h, w)

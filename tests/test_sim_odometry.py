@@ -24,6 +24,16 @@ def test_perfect_odometry_closes_a_square():
     assert abs(odo.theta) < 1e-12
 
 
+def test_heading_wraps_to_minus_pi_inclusive_pi_exclusive():
+    odo = Odometer(OdometryModel.perfect(), np.random.default_rng(0))
+    odo.integrate(0.0, math.pi)                 # half a turn lands on the boundary: -pi
+    assert odo.theta == -math.pi
+    odo.integrate(0.0, 1.5 * math.pi)           # -pi + 3 pi / 2 = pi / 2
+    assert odo.theta == pytest.approx(math.pi / 2, abs=1e-12)
+    odo.integrate(0.0, -math.pi)                # pi / 2 - pi = -pi / 2
+    assert odo.theta == pytest.approx(-math.pi / 2, abs=1e-12)
+
+
 def test_systematic_errors_by_hand():
     model = OdometryModel(1.05, 0.9, 0.0, 0.0, 0.0, 0.0, 0.0)
     odo = Odometer(model, np.random.default_rng(0))

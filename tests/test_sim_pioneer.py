@@ -111,6 +111,17 @@ def test_rotating_by_a_quarter_turn_turns_the_readings():
     assert_allclose(readings, reference_ranges(ROOM, Pose(1.5, 1.0, math.pi / 2)), atol=1e-9)
 
 
+def test_the_heading_the_sim_keeps_wraps_to_minus_pi_at_half_a_turn():
+    # one 0.5 s physics step at 2 rad/s, reached in that step: exactly 1 rad, from pi - 1 to
+    # exactly pi, which [-pi, pi) writes as -pi. The sim's own heading (what its rays and its
+    # next step start from) must say so, not only the Pose it hands out.
+    drive = DriveModel(rot_accel_radps2=100.0, physics_dt_s=0.5)
+    with make(start=Pose(1.5, 1.0, math.pi - 1.0), drive=drive) as sim:
+        sim.set_velocity(0.0, 2.0)
+        sim.advance(0.5)
+        assert sim._theta == -math.pi and sim.true_pose().theta == -math.pi
+
+
 def test_the_ramp_and_measured_velocities_by_hand():
     drive = DriveModel(accel_mps2=1.0, physics_dt_s=0.01)
     with make(start=Pose(0.5, 1.5, 0.0), drive=drive) as sim:
