@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from beliefbot.maps import RobotGeometry
+from beliefbot.maps import RobotGeometry, compose_poses
 
 from .errors import SimError
 
@@ -86,7 +86,7 @@ class SonarRing:
         mounts = geometry.sonar_array()  # (n, 3)
         offsets = model.ray_offsets()
         n, r = len(mounts), len(offsets)
-        #: per ray, in the robot frame: origin x, y [m], heading [rad]; shape (n, r, 3)
+        #: robot_from_ray: per ray, its origin x, y [m] and heading [rad]; shape (n, r, 3)
         self.local = np.empty((n, r, 3))
         self.local[..., 0] = mounts[:, None, 0]
         self.local[..., 1] = mounts[:, None, 1]
@@ -99,13 +99,11 @@ class SonarRing:
         Returns (from, to, directions): lists of [x, y, z] for rayTestBatch, and the unit
         directions, shape (len(which) * rays, 2).
         """
-        local = self.local[which].reshape(-1, 3)
-        c, s = math.cos(theta), math.sin(theta)
-        origin = np.empty((len(local), 3))
-        origin[:, 0] = x + c * local[:, 0] - s * local[:, 1]
-        origin[:, 1] = y + s * local[:, 0] + c * local[:, 1]
+        world_from_ray = compose_poses([[x, y, theta]], self.local[which].reshape(-1, 3))[0]
+        origin = np.empty((len(world_from_ray), 3))
+        origin[:, 0:2] = world_from_ray[:, 0:2]
         origin[:, 2] = self.model.height_m
-        heading = theta + local[:, 2]
+        heading = world_from_ray[:, 2]
         direction = np.stack([np.cos(heading), np.sin(heading)], axis=1)
         end = origin.copy()
         end[:, 0:2] += self.geometry.max_range * direction

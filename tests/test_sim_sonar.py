@@ -20,10 +20,10 @@ def east(n):
     return np.tile([[1.0, 0.0]], (n, 1))
 
 
-def test_rays_start_at_the_mountings_and_fan_across_the_beam():
+@pytest.mark.parametrize("pose", [Pose(1.0, 2.0, 0.7), Pose(-0.5, 3.0, 3.1), Pose(2.0, 0.5, -3.0)])
+def test_rays_start_at_the_mountings_and_fan_across_the_beam(pose):
     model = SonarModel(beam_width_rad=math.radians(20), rays=3)
     ring = SonarRing(PIONEER_3DX, model)
-    pose = Pose(1.0, 2.0, 0.7)
     start, end, direction = ring.rays(pose.x, pose.y, pose.theta, np.array([1, 6]))
     start, end = np.array(start), np.array(end)
     mounts = [pose @ PIONEER_3DX.sonars[i] for i in (1, 6)]
