@@ -11,6 +11,7 @@ Three parts, layered like robot/p2os.py:
 - ``PtyLink`` and ``TcpLink``: a pseudo-terminal whose path a client opens as a serial port,
   or a TCP port (8101, as Pioneer simulators use).
 - ``Emulator``: runs a server on a link in real time, in one background thread.
+- ``serve``: the usual assembly of the three: a PioneerSim in a map, seeded, on a link.
 
 Like a robot on a serial cable, the emulated robot does not notice a client going away: it
 stays open and streaming (its watchdog stops it moving), and the next client's sync finds it
@@ -41,6 +42,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from beliefbot.maps import Map, Pose
 from beliefbot.robot.p2os import (
     STOPPED_ROT_VEL_RADPS, STOPPED_VEL_MPS, SYNC0, SYNC1, SYNC2, Cmd, ConfigPacket, P2OSError,
     PacketReader, RobotIdentity, Sip, SipIO, SonarReading, decode_command, encode_config,
@@ -49,6 +51,8 @@ from beliefbot.robot.p2os import (
 from beliefbot.robot.pioneer import DEFAULT_TCP_PORT, Clock, WallClock
 
 from .errors import SimError
+from .pioneer import PioneerSim
+from .sonar import SonarModel
 
 log = logging.getLogger(__name__)
 
@@ -600,16 +604,18 @@ class TcpLink:
 class Emulator:
     """Runs a P2OSServer on a link in real time, in one background thread.
 
-    ``start()`` starts the thread, ``stop()`` stops it and closes the link; or use ``with``.
-    The body is advanced by the server from this thread only; the other methods are safe to
-    call from any thread. ``failure`` holds the exception that stopped the thread, if any.
+    ``start()`` starts the thread, ``stop()`` stops it and closes the link, and the body too
+    when ``owns_body``; or use ``with``. The body is advanced by the server from this thread
+    only; the other methods are safe to call from any thread. ``failure`` holds the exception
+    that stopped the thread, if any.
     """
 
     def __init__(self, server: P2OSServer, link: PtyLink | TcpLink, *, clock: Clock | None = None,
-                 tick_s: float = 0.01):
+                 tick_s: float = 0.01, owns_body: bool = False):
         self.server = server
         self.link = link
         self.tick_s = tick_s
+        self.owns_body = owns_body
         self.failure: BaseException | None = None
         self._clock = clock or WallClock()
         self._lock = threading.Lock()
@@ -629,10 +635,22 @@ class Emulator:
         return self
 
     def stop(self) -> None:
+        """Stop the thread, close the link (and the body, if owned). Safe to call again."""
         self._stopping.set()
         if self._thread is not None:
             self._thread.join(timeout=5.0)
         self.link.close()
+        if self.owns_body:
+            self.server.body.close()
+
+    def wait(self, timeout_s: float | None = None) -> None:
+        """Block until ``timeout_s`` has passed (None: for ever) or the thread has stopped on
+        an error, which raises EmulatorError. The emulator goes on running after a timeout."""
+        if self._thread is None:
+            raise EmulatorError("the emulator was never started; call start() first")
+        self._thread.join(timeout_s)
+        if self.failure is not None:
+            raise EmulatorError(f"the emulator stopped: {self.failure}") from self.failure
 
     def __enter__(self) -> Emulator:
         return self.start()
@@ -692,3 +710,29 @@ class Emulator:
             return False
         self._dropped_open_at = opened_at
         return True
+
+
+def serve(map: Map, *, link: PtyLink | TcpLink, seed: int, faults: Faults = Faults(),
+          sonar: SonarModel = SonarModel(), start: Pose | None = None,
+          identity: RobotIdentity = DEFAULT_IDENTITY, **rates) -> Emulator:
+    """A PioneerSim in ``map`` served on ``link``: an Emulator, not yet started.
+
+    ``seed`` seeds the simulator's noise and the faults, through two independent streams.
+    ``start`` is the robot's pose in the map (default: the map's start). ``rates`` go to
+    P2OSServer (sip_period_s, sonar_period_s, watchdog_s). Start it with ``with`` or
+    ``start()``. The emulator owns the simulator and the link, and ``stop()`` closes both;
+    ``link`` is the emulator's from this call on, so if the simulator cannot be built the link
+    is closed before the error goes up.
+    """
+    sim = None
+    try:
+        sim_seed, fault_seed = np.random.SeedSequence(seed).spawn(2)
+        sim = PioneerSim(map, start=start, sonar=sonar, rng=np.random.default_rng(sim_seed))
+        server = P2OSServer(sim, rng=np.random.default_rng(fault_seed), faults=faults,
+                            identity=identity, **rates)
+    except BaseException:
+        if sim is not None:
+            sim.close()
+        link.close()
+        raise
+    return Emulator(server, link, owns_body=True)

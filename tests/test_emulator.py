@@ -10,6 +10,7 @@ import os
 import re
 import select
 import signal
+import socket
 import subprocess
 import sys
 import textwrap
@@ -29,9 +30,10 @@ from beliefbot.robot.p2os import (
     vel2_arg,
 )
 from beliefbot.robot.pioneer import MotionLimits
-from beliefbot.sim import PioneerSim, SonarModel
+from beliefbot.sim import SimError, SonarModel
 from beliefbot.sim.emulator import (
     DEFAULT_IDENTITY, Emulator, EmulatorError, Faults, P2OSServer, PtyLink, TcpLink, default_config,
+    serve,
 )
 from beliefbot.tools.cli import main
 
@@ -298,23 +300,40 @@ FAST_LIMITS = MotionLimits(accel_mps2=2.0, decel_mps2=2.0, rot_accel_radps2=8.0,
 TUTORIAL = load_map("tutorial")
 
 
-def pioneer_sim(seed: int = 0, sonar: SonarModel = SonarModel.ideal()) -> PioneerSim:
-    return PioneerSim(TUTORIAL, start=Pose(1.0, 1.5, 0.3), sonar=sonar,
-                      rng=np.random.default_rng(seed))
+START = Pose(1.0, 1.5, 0.3)
 
 
 @contextlib.contextmanager
-def serving(link, *, sim: PioneerSim | None = None, faults: Faults = Faults(), fast: bool = True):
+def serving(link, *, faults: Faults = Faults(), fast: bool = True, seed: int = 0,
+            start: Pose = START, sonar: SonarModel = SonarModel.ideal()):
     """A PioneerSim served in real time on ``link``; stopped, and checked, on the way out."""
-    sim = sim or pioneer_sim()
     rates = {"sip_period_s": 0.05, "sonar_period_s": 0.01} if fast else {}
-    emulator = Emulator(P2OSServer(sim, rng=np.random.default_rng(7), faults=faults, **rates), link)
+    emulator = serve(TUTORIAL, link=link, seed=seed, faults=faults, sonar=sonar, start=start,
+                     **rates)
     try:
         yield emulator.start()
     finally:
         emulator.stop()
-        sim.close()
     assert emulator.failure is None and not emulator._thread.is_alive()
+    assert emulator.server.body.closed
+
+
+def test_serve_closes_the_link_it_was_given_when_the_simulator_cannot_start():
+    link = TcpLink("127.0.0.1", 0)
+    with pytest.raises(SimError, match=r"start \(2.500 m, 1.500 m, .*\) .* inside an obstacle"):
+        serve(TUTORIAL, link=link, seed=0, start=Pose(2.5, 1.5, 0.0))   # on the thin wall
+    with pytest.raises(ConnectionRefusedError):
+        socket.create_connection(("127.0.0.1", link.port), timeout=1.0).close()
+
+
+def test_wait_raises_what_stopped_the_emulator(rng):
+    class Seized(KinematicBody):
+        def advance(self, dt_s: float) -> None:
+            raise RuntimeError("the motors seized")
+
+    with Emulator(P2OSServer(Seized(), rng=rng), TcpLink("127.0.0.1", 0)) as emulator:
+        with pytest.raises(EmulatorError, match="the emulator stopped: the motors seized"):
+            emulator.wait(10.0)
 
 
 @pytest.fixture(params=["pty", "tcp"])
@@ -337,8 +356,8 @@ def test_driver_steps_and_reads_what_the_simulator_produces(live):
             robot.step(forward, rotate)
         with live.hold() as sim:
             truth, resting, moved = sim.odometry(), sim.fire_sonars(), sim.true_pose()
-        assert moved.distance_to(Pose(1.0, 1.5, 0.3)) > 0.05
-        assert abs(wrap_angle(moved.theta - 0.3)) > 0.05
+        assert moved.distance_to(START) > 0.05
+        assert abs(wrap_angle(moved.theta - START.theta)) > 0.05
         odo = robot.odometry()
         assert_allclose([odo.x, odo.y], [truth.x, truth.y], atol=0.001)
         assert abs(wrap_angle(odo.theta - truth.theta)) < 0.002
@@ -442,9 +461,7 @@ def test_steps_survive_dropped_and_corrupted_bytes_over_tcp():
 
 def test_driving_into_a_wall_reports_a_stall():
     # the tutorial's thin wall runs along x = 2.5 m; the body (radius 0.25 m) touches it at 2.25
-    sim = PioneerSim(TUTORIAL, start=Pose(2.05, 1.5, 0.0), sonar=SonarModel.ideal(),
-                     rng=np.random.default_rng(0))
-    with serving(TcpLink("127.0.0.1", 0), sim=sim) as emulator:
+    with serving(TcpLink("127.0.0.1", 0), start=Pose(2.05, 1.5, 0.0)) as emulator:
         with connect(emulator, step_duration_s=0.6) as robot:
             robot.step(0.4, 0.0)
             assert robot.stalled
@@ -457,8 +474,7 @@ def test_driving_into_a_wall_reports_a_stall():
 
 
 def test_default_rates_and_noisy_sonars_over_a_pty():
-    sim = pioneer_sim(seed=3, sonar=SonarModel())
-    with serving(PtyLink(), sim=sim, fast=False) as emulator:
+    with serving(PtyLink(), seed=3, sonar=SonarModel(), fast=False) as emulator:
         with connect(emulator, step_duration_s=0.1) as robot:
             robot.step(0.2, 0.0)
             sip = robot.latest_sip

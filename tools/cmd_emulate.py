@@ -3,9 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import time
-
-import numpy as np
 
 from beliefbot.maps import load_map
 from beliefbot.robot.p2os import RobotIdentity
@@ -74,29 +71,18 @@ def add_parser(sub) -> None:
 
 def _emulate(args: argparse.Namespace) -> int:
     # the simulator (and PyBullet) load only for this command
-    from beliefbot.sim import PioneerSim
-    from beliefbot.sim.emulator import Emulator, EmulatorError, Faults, P2OSServer, PtyLink, TcpLink
+    from beliefbot.sim.emulator import Faults, PtyLink, TcpLink, serve
 
     faults = Faults(drop_byte_prob=args.drop_bytes, corrupt_checksum_prob=args.corrupt,
                     sip_delay_s=args.sip_delay, pause_sips_after_s=args.pause_sips_after,
                     drop_connection_after_s=args.drop_connection_after)
     world = load_map(args.world)
-    sim_seed, fault_seed = np.random.SeedSequence(args.seed).spawn(2)
-    sim = PioneerSim(world, rng=np.random.default_rng(sim_seed))
-    try:
-        link = TcpLink(args.host, args.tcp) if args.tcp is not None else PtyLink()
-        server = P2OSServer(sim, rng=np.random.default_rng(fault_seed), faults=faults,
-                            identity=RobotIdentity(args.name, "Pioneer", "p3dx"))
-        with Emulator(server, link) as emulator:
-            print(f"emulating a Pioneer 3-DX in '{world.name}' on {emulator.url}", flush=True)
-            end = None if args.duration is None else time.monotonic() + args.duration
-            try:
-                while emulator.failure is None and (end is None or time.monotonic() < end):
-                    time.sleep(0.05)
-            except KeyboardInterrupt:
-                pass
-        if emulator.failure is not None:
-            raise EmulatorError(f"the emulator stopped: {emulator.failure}")
-    finally:
-        sim.close()
+    link = TcpLink(args.host, args.tcp) if args.tcp is not None else PtyLink()
+    identity = RobotIdentity(args.name, "Pioneer", "p3dx")
+    with serve(world, link=link, seed=args.seed, faults=faults, identity=identity) as emulator:
+        print(f"emulating a Pioneer 3-DX in '{world.name}' on {emulator.url}", flush=True)
+        try:
+            emulator.wait(args.duration)
+        except KeyboardInterrupt:
+            pass
     return 0
