@@ -21,28 +21,20 @@ from pathlib import Path
 import numpy as np
 from beliefbot.sim.bullet import p
 
+from beliefbot.behaviors.wander import AvoidAndWander
 from beliefbot.maps import Pose, load_aria_map, load_map
 from beliefbot.sim import PioneerSim, SimRobot, build_world
 
 from .bench_maps import write_large_aria_map
 
 
-def wander_command(sonar: np.ndarray, stalled: bool,
-                   rng: np.random.Generator) -> tuple[float, float]:
-    """A crude sonar wander for the benchmark: ahead unless something is near, then turn away."""
-    front = min(sonar[2:6])
-    if front < 0.7 or stalled:
-        return 0.0, 1.2 if sonar[0] + sonar[1] > sonar[6] + sonar[7] else -1.2
-    return 0.3, float(rng.normal(0.0, 0.2))
-
-
 def bench_simrobot(steps: int, seed: int) -> dict:
-    rng = np.random.default_rng(seed)
+    brain = AvoidAndWander(rng=np.random.default_rng(seed))
     with SimRobot(load_map("tutorial"), seed=seed) as robot:
         t0 = time.perf_counter()
         stalls, travelled, last = 0, 0.0, robot.true_pose()
         for _ in range(steps):
-            robot.step(*wander_command(robot.sonar(), robot.stalled, rng))
+            robot.step(*brain.command(robot.sonar(), robot.stalled))
             stalls += robot.stalled
             travelled += robot.true_pose().distance_to(last)
             last = robot.true_pose()
@@ -53,7 +45,7 @@ def bench_simrobot(steps: int, seed: int) -> dict:
 
 
 def bench_pioneersim(sim_seconds: float, seed: int) -> dict:
-    rng = np.random.default_rng(seed)
+    brain = AvoidAndWander(rng=np.random.default_rng(seed))
     with PioneerSim(load_map("tutorial"), rng=np.random.default_rng(seed)) as sim:
         readings = sim.fire_sonars()
         t0 = time.perf_counter()
@@ -63,7 +55,7 @@ def bench_pioneersim(sim_seconds: float, seed: int) -> dict:
                 i = (k // 2) % sim.geometry.n_sonars
                 readings[i] = sim.fire_sonar(i)
             if k % 5 == 0:
-                sim.set_velocity(*wander_command(readings, sim.stalled, rng))
+                sim.set_velocity(*brain.command(readings, sim.stalled))
             sim.advance(0.02)
         wall = time.perf_counter() - t0
         return {"pioneersim_realtime_x": sim.time_s / wall, "pioneersim_sim_s": sim.time_s}
