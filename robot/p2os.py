@@ -365,7 +365,9 @@ class Sip:
     right_mps: wheel speeds. control: heading setpoint [rad], not wrapped. stall_bumpers: bit
     0 left wheel stalled, bit 8 right, other bits bumpers. flags: bit 0 motors enabled, bits
     1-4 sonar arrays on, bit 5 stop button. sonars: the readings fired since the last SIP.
-    Trailing fields are None when the firmware did not send them; ``extra`` holds any bytes
+    battery_v: BATTERY, one byte of tenths of a volt; real_battery_v: BATTERYX10, two bytes of
+    tenths of a volt (what ARIA calls the real battery voltage); both in volts. Trailing
+    fields are None when the firmware did not send them; ``extra`` holds any bytes
     past the known ones.
     """
 
@@ -382,7 +384,7 @@ class Sip:
     compass_deg: int
     sonars: tuple[SonarReading, ...]
     io: SipIO | None = None
-    battery_x10_v: float | None = None
+    real_battery_v: float | None = None
     charge_state: int | None = None
     rot_vel_radps: float | None = None
     fault_flags: int | None = None
@@ -427,7 +429,7 @@ _SONAR = struct.Struct("<BH")
 # bytes are there.
 _SIP_TAIL = (
     ("io", "<BBBBB"),
-    ("battery_x10_v", "<H"),
+    ("real_battery_v", "<H"),
     ("charge_state", "<B"),
     ("rot_vel_radps", "<h"),
     ("fault_flags", "<H"),
@@ -443,7 +445,7 @@ def _tail_from_raw(name: str, raw: tuple, f: ConversionFactors):
     if name == "io":
         return SipIO(*raw)
     value = raw[0]
-    if name == "battery_x10_v":
+    if name == "real_battery_v":
         return value / 10.0
     if name == "rot_vel_radps":
         return math.radians(value / 10.0)
@@ -455,7 +457,7 @@ def _tail_from_raw(name: str, raw: tuple, f: ConversionFactors):
 def _tail_to_raw(name: str, value, f: ConversionFactors) -> tuple:
     if name == "io":
         return (value.grip_state, value.anport, value.analog, value.digin, value.digout)
-    if name == "battery_x10_v":
+    if name == "real_battery_v":
         return (round(value * 10.0),)
     if name == "rot_vel_radps":
         return (round(math.degrees(value) * 10.0),)

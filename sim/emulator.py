@@ -446,7 +446,7 @@ class P2OSServer:
             stall_bumpers=(0x0001 if left_stalled else 0) | (0x0100 if right_stalled else 0),
             control=odometry.theta,
             flags=(0x01 if self._motors else 0) | (0x1E if self._sonars_on else 0), compass_deg=0,
-            sonars=sonars, io=SipIO(0, 0, 0, 0xFF, 0xFF), battery_x10_v=13.0, charge_state=0,
+            sonars=sonars, io=SipIO(0, 0, 0, 0xFF, 0xFF), real_battery_v=13.0, charge_state=0,
             rot_vel_radps=float(w), fault_flags=0, lat_vel_mps=0.0, temperature_c=-127,
             state_of_charge=0)
         raw = self._send(encode_sip(sip, self.factors))

@@ -309,7 +309,7 @@ def test_first_capture_sip_by_hand():
     assert_allclose([sip.sonars[i].range_m for i in (0, 1, 3, 4, 15)],
                     [2.327, 5.0, 0.582, 0.671, 2.219])
     assert sip.io.digin == 0xFF and sip.io.digout == 0xFF
-    assert sip.battery_x10_v == 13.0 and sip.charge_state == 0 and sip.rot_vel_radps == 0.0
+    assert sip.real_battery_v == 13.0 and sip.charge_state == 0 and sip.rot_vel_radps == 0.0
     assert sip.fault_flags == 0 and sip.lat_vel_mps == 0.0
     assert sip.temperature_c == -127 and sip.state_of_charge == 0
     assert sip.uc_time_us is None and sip.flags3 is None and sip.extra == b""
@@ -345,7 +345,7 @@ def test_sip_round_trip_with_heading_motion_and_optional_fields():
               battery_v=12.5, stall_bumpers=0x0101, control=0.5, flags=0x1F, compass_deg=180,
               sonars=(SonarReading(3, 1.234), SonarReading(4, 5.0)), rot_vel_radps=None)
     back = decode_sip(encode_sip(sip, P3DX), P3DX)
-    assert back.io is None and back.battery_x10_v is None
+    assert back.io is None and back.real_battery_v is None
     assert back.moving and back.stalled and back.x_raw == 0x7FF0 and back.compass_deg == 180
     assert_allclose(back.theta, -1.5, atol=P3DX.angle_rad / 2)
     assert_allclose([back.left_mps, back.right_mps, back.control], [-0.1, 0.25, 0.5], atol=1e-3)

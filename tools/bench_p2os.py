@@ -36,7 +36,7 @@ def sip_frames(n: int, rng: np.random.Generator) -> list[bytes]:
                   theta=float(rng.uniform(-3, 3)), left_mps=0.2, right_mps=0.25, battery_v=13.0,
                   stall_bumpers=0, control=0.0, flags=0x1F, compass_deg=0,
                   sonars=tuple(SonarReading(i, float(r)) for i, r in enumerate(ranges)),
-                  io=SipIO(0, 0, 0, 0xFF, 0xFF), battery_x10_v=13.0, charge_state=0,
+                  io=SipIO(0, 0, 0, 0xFF, 0xFF), real_battery_v=13.0, charge_state=0,
                   rot_vel_radps=0.1, fault_flags=0, lat_vel_mps=0.0, temperature_c=-127,
                   state_of_charge=0)
         frames.append(frame(encode_sip(sip, P3DX)))
