@@ -14,7 +14,6 @@ import socket
 import subprocess
 import sys
 import textwrap
-import time
 
 import numpy as np
 import pytest
@@ -401,16 +400,19 @@ def test_a_dropped_connection_raises_connection_lost(live):
 @pytest.mark.parametrize("kind", ["pty", "tcp"])
 def test_a_scheduled_connection_drop_and_the_next_client(kind):
     link = PtyLink() if kind == "pty" else TcpLink("127.0.0.1", 0)
-    faults = Faults(drop_connection_after_s=0.5, drop_connection_for_s=0.5)
+    # a pty's line stays dead for 2 s: four times the driver's SIP timeout, so that the driver
+    # has given up, and its CLOSE has been lost on the dead line, long before the line is back
+    faults = Faults(drop_connection_after_s=0.5, drop_connection_for_s=2.0)
     with serving(link, faults=faults) as emulator:
-        with connect(emulator, sip_timeout_s=0.3) as robot:
+        with connect(emulator, sip_timeout_s=0.5) as robot:
             with pytest.raises(ConnectionLost):
                 for _ in range(50):
                     robot.step(0.0, 0.0)
             assert robot.time_s > 0.5
-        time.sleep(0.6)   # a pty's line is dead for 0.5 s; TCP takes a new client at once
         assert emulator.status().state == "open"     # the lost client's CLOSE never arrived
-        with connect(emulator) as robot:
+        # TCP takes a new client at once; on the pty the driver repeats its SYNC0 until the
+        # line is back, well within the connect timeout
+        with connect(emulator, connect_timeout_s=10.0) as robot:
             assert robot.identity == DEFAULT_IDENTITY
 
 
@@ -450,10 +452,15 @@ def test_a_client_killed_without_close_does_not_block_the_next(live):
 def test_steps_survive_dropped_and_corrupted_bytes_over_tcp():
     faults = Faults(drop_byte_prob=0.001, corrupt_checksum_prob=0.05)
     with serving(TcpLink("127.0.0.1", 0), faults=faults) as emulator:
-        with connect(emulator) as robot:
-            for _ in range(3):
+        with connect(emulator, connect_timeout_s=10.0) as robot:
+            # the faults fall on seeded bytes and packets, but how many packets a step spans
+            # depends on real time: step (3 times at least) until the reader has rejected some
+            for steps in range(1, 41):
                 robot.step(0.2, 0.3)
-            assert robot.link_stats.bad_checksums + robot.link_stats.truncated > 0
+                rejected = robot.link_stats.bad_checksums + robot.link_stats.truncated
+                if steps >= 3 and rejected > 0:
+                    break
+            assert rejected > 0
             with emulator.hold() as sim:
                 truth = sim.odometry()
             assert_allclose(list(robot.odometry())[:2], [truth.x, truth.y], atol=0.001)
