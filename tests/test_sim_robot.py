@@ -148,10 +148,31 @@ def test_bad_urls_say_what_is_valid(url, kwargs, match):
         open_robot(url, **kwargs)
 
 
-def test_every_model_field_is_a_parameter():
-    params = valid_params()
-    assert {"seed", "step_duration_s", "start", "gui", "noise", "sonar_sigma_m", "sonar_dropout",
-            "odometry_sigma_distance_per_rad", "drive_physics_dt_s"} <= set(params)
+# Every knob the docstrings of open_sim_url, SonarModel, OdometryModel and DriveModel
+# document, written out by hand, each with a value other than its default.
+DOCUMENTED_KNOBS = {
+    "sonar": {"beam_width_rad": 0.3, "rays": 3, "sigma_m": 0.01, "specular_rad": 0.6,
+              "dropout": 0.1, "fire_interval_s": 0.05, "height_m": 0.2},
+    "odometry": {"distance_scale": 1.02, "rotation_scale": 0.97, "heading_drift_per_m": 0.001,
+                 "sigma_distance_per_m": 0.02, "sigma_rotation_per_rad": 0.03,
+                 "sigma_rotation_per_m": 0.004, "sigma_distance_per_rad": 0.006},
+    "drive": {"accel_mps2": 2.0, "rot_accel_radps2": 5.0, "max_forward_mps": 1.0,
+              "max_rotate_radps": 3.0, "track_width_m": 0.3, "mass_kg": 10.0,
+              "wall_friction": 0.5, "physics_dt_s": 0.005},
+}
+
+
+def test_the_documented_knobs_are_the_parameters_and_reach_their_models():
+    knobs = {f"{model}_{name}": value for model, fields in DOCUMENTED_KNOBS.items()
+             for name, value in fields.items()}
+    assert sorted(valid_params()) == sorted(["seed", "step_duration_s", "start", "gui", "noise",
+                                             *knobs])
+    query = "&".join(f"{name}={value}" for name, value in knobs.items())
+    with open_robot(f"sim:tutorial?{query}") as robot:
+        models = {"sonar": robot.sim.sonar_model, "odometry": robot.sim.odometry_model,
+                  "drive": robot.sim.drive}
+        for model, fields in DOCUMENTED_KNOBS.items():
+            assert {name: getattr(models[model], name) for name in fields} == fields
 
 
 def test_bad_constructor_arguments():
