@@ -11,6 +11,7 @@ Three parts, layered like robot/p2os.py:
 - ``PtyLink`` and ``TcpLink``: a pseudo-terminal whose path a client opens as a serial port,
   or a TCP port (8101, as Pioneer simulators use).
 - ``Emulator``: runs a server on a link in real time, in one background thread.
+- ``serve``: the usual assembly of the three: a PioneerSim in a map, seeded, on a link.
 
 Like a robot on a serial cable, the emulated robot does not notice a client going away: it
 stays open and streaming (its watchdog stops it moving), and the next client's sync finds it
@@ -41,6 +42,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from beliefbot.maps import Map, Pose
 from beliefbot.robot.p2os import (
     STOPPED_ROT_VEL_RADPS, STOPPED_VEL_MPS, SYNC0, SYNC1, SYNC2, Cmd, ConfigPacket, P2OSError,
     PacketReader, RobotIdentity, Sip, SipIO, SonarReading, decode_command, encode_config,
@@ -49,6 +51,8 @@ from beliefbot.robot.p2os import (
 from beliefbot.robot.pioneer import DEFAULT_TCP_PORT, Clock, WallClock
 
 from .errors import SimError
+from .pioneer import PioneerSim
+from .sonar import SonarModel
 
 log = logging.getLogger(__name__)
 
@@ -147,7 +151,9 @@ class P2OSServer:
 
     ``receive(data, now)`` takes client bytes, ``advance(now)`` runs the body, the sonars and
     the SIP stream up to ``now`` (seconds on any monotonic clock), ``take_output(now)`` hands
-    over the bytes the robot sends. ``rng`` (a numpy Generator) drives the faults only.
+    over the bytes the robot sends. ``rng`` (a numpy Generator) drives the faults only: each
+    fault draws from its own generator spawned from it, so that a seed fixes which bytes are
+    lost and which packets are corrupted, however the output is taken in chunks.
     """
 
     def __init__(self, body, *, rng: np.random.Generator,
@@ -163,7 +169,7 @@ class P2OSServer:
         self.identity = identity
         self.factors = factors_for(identity.subclass)
         self.faults = faults
-        self._rng = rng
+        self._drop_rng, self._corrupt_rng = rng.spawn(2)
         self._config = config or default_config(identity)
         c = self._config
         self._max_v = c.trans_vel_max_mm_s / 1000.0
@@ -241,7 +247,7 @@ class P2OSServer:
             out += self._sips.popleft()[1]
         p = self.faults.drop_byte_prob
         if p > 0.0 and out:
-            keep = self._rng.random(len(out)) >= p
+            keep = self._drop_rng.random(len(out)) >= p
             out = bytearray(np.frombuffer(bytes(out), dtype=np.uint8)[keep].tobytes())
         return bytes(out)
 
@@ -275,7 +281,7 @@ class P2OSServer:
     def _send(self, payload: bytes) -> bytes:
         raw = frame(payload)
         p = self.faults.corrupt_checksum_prob
-        if p > 0.0 and self._rng.random() < p:
+        if p > 0.0 and self._corrupt_rng.random() < p:
             raw = raw[:-1] + bytes([raw[-1] ^ 0x5A])
         return raw
 
@@ -440,7 +446,7 @@ class P2OSServer:
             stall_bumpers=(0x0001 if left_stalled else 0) | (0x0100 if right_stalled else 0),
             control=odometry.theta,
             flags=(0x01 if self._motors else 0) | (0x1E if self._sonars_on else 0), compass_deg=0,
-            sonars=sonars, io=SipIO(0, 0, 0, 0xFF, 0xFF), battery_x10_v=13.0, charge_state=0,
+            sonars=sonars, io=SipIO(0, 0, 0, 0xFF, 0xFF), real_battery_v=13.0, charge_state=0,
             rot_vel_radps=float(w), fault_flags=0, lat_vel_mps=0.0, temperature_c=-127,
             state_of_charge=0)
         raw = self._send(encode_sip(sip, self.factors))
@@ -504,9 +510,12 @@ class PtyLink:
         return self._dead_until is not None and now < self._dead_until
 
     def close(self) -> None:
+        """Close both ends; again is a no-op (by then the numbers may be someone else's)."""
         for fd in (self._master, self._slave):
-            with suppress(OSError):
-                os.close(fd)
+            if fd >= 0:
+                with suppress(OSError):
+                    os.close(fd)
+        self._master = self._slave = -1
 
 
 class TcpLink:
@@ -515,7 +524,7 @@ class TcpLink:
     def __init__(self, host: str = "127.0.0.1", port: int = DEFAULT_TCP_PORT):
         try:
             self._listener = socket.create_server((host, port))
-        except OSError as exc:
+        except (OSError, OverflowError) as exc:   # OverflowError: a port outside 0-65535
             raise EmulatorError(f"cannot listen on {host}:{port}: {exc}") from None
         self._listener.setblocking(False)
         self.host = host
@@ -595,16 +604,18 @@ class TcpLink:
 class Emulator:
     """Runs a P2OSServer on a link in real time, in one background thread.
 
-    ``start()`` starts the thread, ``stop()`` stops it and closes the link; or use ``with``.
-    The body is advanced by the server from this thread only; the other methods are safe to
-    call from any thread. ``failure`` holds the exception that stopped the thread, if any.
+    ``start()`` starts the thread, ``stop()`` stops it and closes the link, and the body too
+    when ``owns_body``; or use ``with``. The body is advanced by the server from this thread
+    only; the other methods are safe to call from any thread. ``failure`` holds the exception
+    that stopped the thread, if any.
     """
 
     def __init__(self, server: P2OSServer, link: PtyLink | TcpLink, *, clock: Clock | None = None,
-                 tick_s: float = 0.01):
+                 tick_s: float = 0.01, owns_body: bool = False):
         self.server = server
         self.link = link
         self.tick_s = tick_s
+        self.owns_body = owns_body
         self.failure: BaseException | None = None
         self._clock = clock or WallClock()
         self._lock = threading.Lock()
@@ -624,10 +635,22 @@ class Emulator:
         return self
 
     def stop(self) -> None:
+        """Stop the thread, close the link (and the body, if owned). Safe to call again."""
         self._stopping.set()
         if self._thread is not None:
             self._thread.join(timeout=5.0)
         self.link.close()
+        if self.owns_body:
+            self.server.body.close()
+
+    def wait(self, timeout_s: float | None = None) -> None:
+        """Block until ``timeout_s`` has passed (None: for ever) or the thread has stopped on
+        an error, which raises EmulatorError. The emulator goes on running after a timeout."""
+        if self._thread is None:
+            raise EmulatorError("the emulator was never started; call start() first")
+        self._thread.join(timeout_s)
+        if self.failure is not None:
+            raise EmulatorError(f"the emulator stopped: {self.failure}") from self.failure
 
     def __enter__(self) -> Emulator:
         return self.start()
@@ -687,3 +710,29 @@ class Emulator:
             return False
         self._dropped_open_at = opened_at
         return True
+
+
+def serve(map: Map, *, link: PtyLink | TcpLink, seed: int, faults: Faults = Faults(),
+          sonar: SonarModel = SonarModel(), start: Pose | None = None,
+          identity: RobotIdentity = DEFAULT_IDENTITY, **rates) -> Emulator:
+    """A PioneerSim in ``map`` served on ``link``: an Emulator, not yet started.
+
+    ``seed`` seeds the simulator's noise and the faults, through two independent streams.
+    ``start`` is the robot's pose in the map (default: the map's start). ``rates`` go to
+    P2OSServer (sip_period_s, sonar_period_s, watchdog_s). Start it with ``with`` or
+    ``start()``. The emulator owns the simulator and the link, and ``stop()`` closes both;
+    ``link`` is the emulator's from this call on, so if the simulator cannot be built the link
+    is closed before the error goes up.
+    """
+    sim = None
+    try:
+        sim_seed, fault_seed = np.random.SeedSequence(seed).spawn(2)
+        sim = PioneerSim(map, start=start, sonar=sonar, rng=np.random.default_rng(sim_seed))
+        server = P2OSServer(sim, rng=np.random.default_rng(fault_seed), faults=faults,
+                            identity=identity, **rates)
+    except BaseException:
+        if sim is not None:
+            sim.close()
+        link.close()
+        raise
+    return Emulator(server, link, owns_body=True)

@@ -10,10 +10,10 @@ import os
 import re
 import select
 import signal
+import socket
 import subprocess
 import sys
 import textwrap
-import time
 
 import numpy as np
 import pytest
@@ -29,10 +29,12 @@ from beliefbot.robot.p2os import (
     vel2_arg,
 )
 from beliefbot.robot.pioneer import MotionLimits
-from beliefbot.sim import PioneerSim, SonarModel
+from beliefbot.sim import SimError, SonarModel
 from beliefbot.sim.emulator import (
     DEFAULT_IDENTITY, Emulator, EmulatorError, Faults, P2OSServer, PtyLink, TcpLink, default_config,
+    serve,
 )
+from beliefbot.tools.cli import main
 
 P3DX = SUBCLASS_FACTORS["p3dx"]
 CAPTURED = read_capture()
@@ -251,6 +253,29 @@ def test_faults_are_seeded_and_do_what_they_say():
     assert len(w.sips()) == 1
 
 
+def faulty_output(take_every: int) -> bytes:
+    """Two seconds of an open robot's output with both byte faults on, taken every
+    ``take_every`` 10 ms ticks."""
+    faults = Faults(drop_byte_prob=0.05, corrupt_checksum_prob=0.3)
+    server = P2OSServer(KinematicBody(), rng=np.random.default_rng(11), faults=faults)
+    w = Wire(server)
+    w.open()
+    out = bytearray()
+    for tick in range(1, 201):
+        server.advance(tick * 0.01)
+        if tick % take_every == 0:
+            out += server.take_output(tick * 0.01)
+    return bytes(out + server.take_output(2.0))
+
+
+def test_a_seed_fixes_the_faults_however_the_output_is_chunked():
+    every_tick = faulty_output(1)
+    assert faulty_output(7) == faulty_output(50) == every_tick
+    reader = PacketReader()
+    reader.feed(every_tick)
+    assert reader.stats.bad_checksums > 0 and reader.stats.garbage_bytes > 0
+
+
 @pytest.mark.parametrize("faults, message", [
     ({"drop_byte_prob": 1.5}, "drop_byte_prob=1.5: expected a probability"),
     ({"sip_delay_s": -1.0}, "sip_delay_s=-1.0: expected seconds >= 0"),
@@ -274,23 +299,40 @@ FAST_LIMITS = MotionLimits(accel_mps2=2.0, decel_mps2=2.0, rot_accel_radps2=8.0,
 TUTORIAL = load_map("tutorial")
 
 
-def pioneer_sim(seed: int = 0, sonar: SonarModel = SonarModel.ideal()) -> PioneerSim:
-    return PioneerSim(TUTORIAL, start=Pose(1.0, 1.5, 0.3), sonar=sonar,
-                      rng=np.random.default_rng(seed))
+START = Pose(1.0, 1.5, 0.3)
 
 
 @contextlib.contextmanager
-def serving(link, *, sim: PioneerSim | None = None, faults: Faults = Faults(), fast: bool = True):
+def serving(link, *, faults: Faults = Faults(), fast: bool = True, seed: int = 0,
+            start: Pose = START, sonar: SonarModel = SonarModel.ideal()):
     """A PioneerSim served in real time on ``link``; stopped, and checked, on the way out."""
-    sim = sim or pioneer_sim()
     rates = {"sip_period_s": 0.05, "sonar_period_s": 0.01} if fast else {}
-    emulator = Emulator(P2OSServer(sim, rng=np.random.default_rng(7), faults=faults, **rates), link)
+    emulator = serve(TUTORIAL, link=link, seed=seed, faults=faults, sonar=sonar, start=start,
+                     **rates)
     try:
         yield emulator.start()
     finally:
         emulator.stop()
-        sim.close()
     assert emulator.failure is None and not emulator._thread.is_alive()
+    assert emulator.server.body.closed
+
+
+def test_serve_closes_the_link_it_was_given_when_the_simulator_cannot_start():
+    link = TcpLink("127.0.0.1", 0)
+    with pytest.raises(SimError, match=r"start \(2.500 m, 1.500 m, .*\) .* inside an obstacle"):
+        serve(TUTORIAL, link=link, seed=0, start=Pose(2.5, 1.5, 0.0))   # on the thin wall
+    with pytest.raises(ConnectionRefusedError):
+        socket.create_connection(("127.0.0.1", link.port), timeout=1.0).close()
+
+
+def test_wait_raises_what_stopped_the_emulator(rng):
+    class Seized(KinematicBody):
+        def advance(self, dt_s: float) -> None:
+            raise RuntimeError("the motors seized")
+
+    with Emulator(P2OSServer(Seized(), rng=rng), TcpLink("127.0.0.1", 0)) as emulator:
+        with pytest.raises(EmulatorError, match="the emulator stopped: the motors seized"):
+            emulator.wait(10.0)
 
 
 @pytest.fixture(params=["pty", "tcp"])
@@ -313,8 +355,8 @@ def test_driver_steps_and_reads_what_the_simulator_produces(live):
             robot.step(forward, rotate)
         with live.hold() as sim:
             truth, resting, moved = sim.odometry(), sim.fire_sonars(), sim.true_pose()
-        assert moved.distance_to(Pose(1.0, 1.5, 0.3)) > 0.05
-        assert abs(wrap_angle(moved.theta - 0.3)) > 0.05
+        assert moved.distance_to(START) > 0.05
+        assert abs(wrap_angle(moved.theta - START.theta)) > 0.05
         odo = robot.odometry()
         assert_allclose([odo.x, odo.y], [truth.x, truth.y], atol=0.001)
         assert abs(wrap_angle(odo.theta - truth.theta)) < 0.002
@@ -358,16 +400,19 @@ def test_a_dropped_connection_raises_connection_lost(live):
 @pytest.mark.parametrize("kind", ["pty", "tcp"])
 def test_a_scheduled_connection_drop_and_the_next_client(kind):
     link = PtyLink() if kind == "pty" else TcpLink("127.0.0.1", 0)
-    faults = Faults(drop_connection_after_s=0.5, drop_connection_for_s=0.5)
+    # a pty's line stays dead for 2 s: four times the driver's SIP timeout, so that the driver
+    # has given up, and its CLOSE has been lost on the dead line, long before the line is back
+    faults = Faults(drop_connection_after_s=0.5, drop_connection_for_s=2.0)
     with serving(link, faults=faults) as emulator:
-        with connect(emulator, sip_timeout_s=0.3) as robot:
+        with connect(emulator, sip_timeout_s=0.5) as robot:
             with pytest.raises(ConnectionLost):
                 for _ in range(50):
                     robot.step(0.0, 0.0)
             assert robot.time_s > 0.5
-        time.sleep(0.6)   # a pty's line is dead for 0.5 s; TCP takes a new client at once
         assert emulator.status().state == "open"     # the lost client's CLOSE never arrived
-        with connect(emulator) as robot:
+        # TCP takes a new client at once; on the pty the driver repeats its SYNC0 until the
+        # line is back, well within the connect timeout
+        with connect(emulator, connect_timeout_s=10.0) as robot:
             assert robot.identity == DEFAULT_IDENTITY
 
 
@@ -407,10 +452,15 @@ def test_a_client_killed_without_close_does_not_block_the_next(live):
 def test_steps_survive_dropped_and_corrupted_bytes_over_tcp():
     faults = Faults(drop_byte_prob=0.001, corrupt_checksum_prob=0.05)
     with serving(TcpLink("127.0.0.1", 0), faults=faults) as emulator:
-        with connect(emulator) as robot:
-            for _ in range(3):
+        with connect(emulator, connect_timeout_s=10.0) as robot:
+            # the faults fall on seeded bytes and packets, but how many packets a step spans
+            # depends on real time: step (3 times at least) until the reader has rejected some
+            for steps in range(1, 41):
                 robot.step(0.2, 0.3)
-            assert robot.link_stats.bad_checksums + robot.link_stats.truncated > 0
+                rejected = robot.link_stats.bad_checksums + robot.link_stats.truncated
+                if steps >= 3 and rejected > 0:
+                    break
+            assert rejected > 0
             with emulator.hold() as sim:
                 truth = sim.odometry()
             assert_allclose(list(robot.odometry())[:2], [truth.x, truth.y], atol=0.001)
@@ -418,9 +468,7 @@ def test_steps_survive_dropped_and_corrupted_bytes_over_tcp():
 
 def test_driving_into_a_wall_reports_a_stall():
     # the tutorial's thin wall runs along x = 2.5 m; the body (radius 0.25 m) touches it at 2.25
-    sim = PioneerSim(TUTORIAL, start=Pose(2.05, 1.5, 0.0), sonar=SonarModel.ideal(),
-                     rng=np.random.default_rng(0))
-    with serving(TcpLink("127.0.0.1", 0), sim=sim) as emulator:
+    with serving(TcpLink("127.0.0.1", 0), start=Pose(2.05, 1.5, 0.0)) as emulator:
         with connect(emulator, step_duration_s=0.6) as robot:
             robot.step(0.4, 0.0)
             assert robot.stalled
@@ -433,8 +481,7 @@ def test_driving_into_a_wall_reports_a_stall():
 
 
 def test_default_rates_and_noisy_sonars_over_a_pty():
-    sim = pioneer_sim(seed=3, sonar=SonarModel())
-    with serving(PtyLink(), sim=sim, fast=False) as emulator:
+    with serving(PtyLink(), seed=3, sonar=SonarModel(), fast=False) as emulator:
         with connect(emulator, step_duration_s=0.1) as robot:
             robot.step(0.2, 0.0)
             sip = robot.latest_sip
@@ -471,6 +518,39 @@ def test_tcp_port_in_use_is_a_clear_error():
             TcpLink("127.0.0.1", first.port)
     finally:
         first.close()
+
+
+def test_a_tcp_port_out_of_range_is_a_clear_error():
+    with pytest.raises(EmulatorError, match=r"cannot listen on 127.0.0.1:99999: .*0-65535"):
+        TcpLink("127.0.0.1", 99999)
+
+
+@pytest.mark.parametrize("port", ["99999", "65536", "-1", "http"])
+def test_beliefbot_emulate_refuses_a_bad_port_in_one_line(port, capsys):
+    with pytest.raises(SystemExit) as exited:
+        main(["emulate", "--tcp", port])
+    assert exited.value.code == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1
+    assert f"argument --tcp: {port} is not a TCP port (0 to 65535)" in err
+
+
+def test_stopping_twice_closes_nobody_elses_descriptors(rng):
+    link = PtyLink()
+    ours = {link._master, link._slave}
+    emulator = Emulator(P2OSServer(KinematicBody(), rng=rng), link).start()
+    emulator.stop()
+    taken = []     # open files until the pty's freed numbers belong to someone else
+    try:
+        while not ours <= set(taken) and len(taken) < 1000:
+            taken.append(os.open(os.devnull, os.O_RDONLY))
+        assert ours <= set(taken)
+        emulator.stop()
+        for fd in taken:
+            os.fstat(fd)    # still open
+    finally:
+        for fd in taken:
+            os.close(fd)
 
 
 def test_pty_is_a_raw_serial_line_both_ways():
