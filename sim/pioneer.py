@@ -306,8 +306,8 @@ class PioneerSim:
 
     def _check_pose(self, pose: Pose, what: str) -> None:
         point = np.array([[pose.x, pose.y]])
-        clearance = float(self.map.clearance(point)[0])
-        if clearance < self.geometry.radius - 1e-9:
+        if not self.map.can_hold(point, self.geometry.radius)[0]:
+            clearance = float(self.map.clearance(point)[0])
             where = (f"{clearance:.3f} m from a wall" if clearance > 0.0
                      else "inside an obstacle or outside the map")
             raise SimError(f"{what} {pose} in map '{self.map.name}' is {where}; the robot needs "

@@ -101,24 +101,23 @@ def test_an_existing_out_folder_is_refused(tmp_path, capsys):
 def test_the_same_brain_drives_the_emulated_pioneer_over_tcp(tmp_path):
     from beliefbot.behaviors.runs import RunConfig, run
     from beliefbot.maps import Pose, load_map
-    from beliefbot.sim import PioneerSim, SonarModel
-    from beliefbot.sim.emulator import Emulator, P2OSServer, TcpLink
+    from beliefbot.sim import SonarModel
+    from beliefbot.sim.emulator import TcpLink, serve
 
-    sim = PioneerSim(load_map("tutorial"), start=Pose(1.0, 1.5, 0.3), sonar=SonarModel.ideal(),
-                     rng=np.random.default_rng(0))
-    server = P2OSServer(sim, rng=np.random.default_rng(1), sip_period_s=0.05, sonar_period_s=0.01)
-    with Emulator(server, TcpLink("127.0.0.1", 0)) as emulator:
+    start = Pose(1.0, 1.5, 0.3)
+    with serve(load_map("tutorial"), link=TcpLink("127.0.0.1", 0), seed=0, sonar=SonarModel.ideal(), start=start,
+               sip_period_s=0.05, sonar_period_s=0.01) as emulator:
         config = RunConfig(robot=f"{emulator.url}?step_duration_s=0.2", world="tutorial", steps=4,
                            update_every=2, video=False, progress=False)
         result = run(config, tmp_path)
         status = emulator.status()
-        with emulator.hold() as s:
-            truth = s.true_pose()
+        with emulator.hold() as sim:
+            truth = sim.true_pose()
     assert not status.motors_enabled  # leaving the run closed the robot
     log = read_log(tmp_path / "log.jsonl")
     assert log.header.robot.startswith("tcp://") and len(log.steps) == 5
     assert all(step.true_pose is None for step in log.steps)  # a P2OS robot does not know its truth
-    assert truth.distance_to(Pose(1.0, 1.5, 0.3)) > 0.02      # the wanderer moved the simulated body
+    assert truth.distance_to(start) > 0.02                     # the wanderer moved the simulated body
     assert len(result.updates) == 3 and result.summary.final_error_m is None
 
 

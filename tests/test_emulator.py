@@ -532,7 +532,7 @@ def test_beliefbot_emulate_refuses_a_bad_port_in_one_line(port, capsys):
     assert exited.value.code == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1
-    assert f"argument --tcp: {port} is not a TCP port (0 to 65535)" in err
+    assert f"argument --tcp: '{port}': expected a TCP port, 0 to 65535" in err
 
 
 def test_stopping_twice_closes_nobody_elses_descriptors(rng):

@@ -66,3 +66,25 @@ def probability(text: str) -> float:
     if not 0.0 <= value <= 1.0:
         raise argparse.ArgumentTypeError(f"'{text}': expected a probability in [0, 1]")
     return value
+
+
+def seconds(text: str) -> float:
+    """A finite number of seconds >= 0, as an argparse ``type=``."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value >= 0.0):
+        raise argparse.ArgumentTypeError(f"'{text}': expected a number of seconds >= 0")
+    return value
+
+
+def tcp_port(text: str) -> int:
+    """A TCP port, 0 (any free one) to 65535, as an argparse ``type=``."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if not 0 <= value <= 65535:
+        raise argparse.ArgumentTypeError(f"'{text}': expected a TCP port, 0 to 65535")
+    return value

@@ -8,29 +8,7 @@ from beliefbot.maps import load_map
 from beliefbot.robot.p2os import RobotIdentity
 from beliefbot.robot.pioneer import DEFAULT_TCP_PORT
 
-
-def probability(text: str) -> float:
-    value = float(text)
-    if not 0.0 <= value <= 1.0:
-        raise argparse.ArgumentTypeError(f"{text} is not a probability in [0, 1]")
-    return value
-
-
-def seconds(text: str) -> float:
-    value = float(text)
-    if not (value >= 0.0 and value != float("inf")):
-        raise argparse.ArgumentTypeError(f"{text} is not a number of seconds >= 0")
-    return value
-
-
-def tcp_port(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        value = -1
-    if not 0 <= value <= 65535:
-        raise argparse.ArgumentTypeError(f"{text} is not a TCP port (0 to 65535)")
-    return value
+from .args import probability, seconds, seed, tcp_port
 
 
 def add_parser(sub) -> None:
@@ -49,7 +27,7 @@ def add_parser(sub) -> None:
                             "0 picks a free one)")
     parser.add_argument("--host", default="127.0.0.1",
                         help="TCP address to listen on (default 127.0.0.1)")
-    parser.add_argument("--seed", type=int, default=0,
+    parser.add_argument("--seed", type=seed, default=0,
                         help="seeds the simulator's noise and the faults")
     parser.add_argument("--name", default="beliefbot", help="the robot name in the SYNC2 reply")
     parser.add_argument("--duration", type=seconds, metavar="S",
