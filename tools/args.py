@@ -24,67 +24,24 @@ def parse_grid(text: str) -> tuple[int, int, int]:
     return sizes
 
 
-def positive_int(text: str) -> int:
-    """An integer >= 1, as an argparse ``type=``."""
-    try:
-        value = int(text)
-    except ValueError:
-        value = 0
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"'{text}': expected a positive integer")
-    return value
+def checked(convert, accept, expected: str):
+    """An argparse ``type=``: ``convert`` the text, keep it if ``accept(value)``, else a one-line
+    error "'TEXT': expected EXPECTED"."""
+    def parse(text: str):
+        try:
+            value = convert(text)
+        except ValueError:
+            value = None
+        if value is None or not accept(value):
+            raise argparse.ArgumentTypeError(f"'{text}': expected {expected}")
+        return value
+
+    return parse
 
 
-def seed(text: str) -> int:
-    """A random seed: an integer >= 0, as an argparse ``type=``."""
-    try:
-        value = int(text)
-    except ValueError:
-        value = -1
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"'{text}': expected a seed, an integer >= 0")
-    return value
-
-
-def positive_float(text: str) -> float:
-    """A finite number > 0, as an argparse ``type=``."""
-    try:
-        value = float(text)
-    except ValueError:
-        value = math.nan
-    if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"'{text}': expected a positive number")
-    return value
-
-
-def probability(text: str) -> float:
-    """A number in [0, 1], as an argparse ``type=``."""
-    try:
-        value = float(text)
-    except ValueError:
-        value = math.nan
-    if not 0.0 <= value <= 1.0:
-        raise argparse.ArgumentTypeError(f"'{text}': expected a probability in [0, 1]")
-    return value
-
-
-def seconds(text: str) -> float:
-    """A finite number of seconds >= 0, as an argparse ``type=``."""
-    try:
-        value = float(text)
-    except ValueError:
-        value = math.nan
-    if not (math.isfinite(value) and value >= 0.0):
-        raise argparse.ArgumentTypeError(f"'{text}': expected a number of seconds >= 0")
-    return value
-
-
-def tcp_port(text: str) -> int:
-    """A TCP port, 0 (any free one) to 65535, as an argparse ``type=``."""
-    try:
-        value = int(text)
-    except ValueError:
-        value = -1
-    if not 0 <= value <= 65535:
-        raise argparse.ArgumentTypeError(f"'{text}': expected a TCP port, 0 to 65535")
-    return value
+positive_int = checked(int, lambda v: v >= 1, "a positive integer")
+seed = checked(int, lambda v: v >= 0, "a seed, an integer >= 0")
+positive_float = checked(float, lambda v: math.isfinite(v) and v > 0, "a positive number")
+probability = checked(float, lambda v: 0.0 <= v <= 1.0, "a probability in [0, 1]")
+seconds = checked(float, lambda v: math.isfinite(v) and v >= 0.0, "a number of seconds >= 0")
+tcp_port = checked(int, lambda v: 0 <= v <= 65535, "a TCP port, 0 to 65535")

@@ -10,14 +10,7 @@ from beliefbot.localization.video import VideoWriter
 
 from beliefbot.maps.files import write_png
 
-from .args import seed
-
-
-def _cell_px(text: str) -> int:
-    value = int(text)
-    if value < 16:
-        raise argparse.ArgumentTypeError(f"{value} is too small; expected at least 16 pixels")
-    return value
+from .args import checked, seed
 
 
 def add_parser(sub) -> None:
@@ -39,7 +32,7 @@ def add_parser(sub) -> None:
     parser.add_argument("--video", metavar="FILE.mp4",
                         help="write a video: the start, then each move after the transition and after the observation")
     parser.add_argument("--fps", type=float, default=2.0, help="video frames per second (default 2)")
-    parser.add_argument("--cell", type=_cell_px, default=64, help="square size in pixels (default 64)")
+    parser.add_argument("--cell", type=checked(int, lambda v: v >= 16, "at least 16 pixels"), default=64, help="square size in pixels (default 64)")
     parser.add_argument("--quiet", action="store_true", help="print only the final line")
     parser.set_defaults(func=_run)
 

@@ -9,6 +9,8 @@ from beliefbot.maps.render import render_map
 
 from beliefbot.maps.files import write_png
 
+from .args import checked
+
 
 def add_parser(sub) -> None:
     parser = sub.add_parser("maps", help="list the built-in worlds, or draw a map")
@@ -18,18 +20,9 @@ def add_parser(sub) -> None:
     show = maps_sub.add_parser("show", help="describe a map and draw it to a PNG")
     show.add_argument("map", metavar="NAME|PATH", help="a built-in world or a .toml/.yaml/.map file")
     show.add_argument("--png", metavar="FILE", help="write a picture: walls, grown obstacles shaded, start")
-    show.add_argument("--width", type=picture_width, default=600, help="picture width in pixels (default 600)")
+    show.add_argument("--width", type=checked(int, lambda v: v >= 100, "a width of at least 100 pixels"),
+                      default=600, help="picture width in pixels (default 600)")
     show.set_defaults(func=_show)
-
-
-def picture_width(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        value = 0
-    if value < 100:
-        raise argparse.ArgumentTypeError(f"'{text}': expected a width of at least 100 pixels")
-    return value
 
 
 def _describe(world) -> str:
