@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from beliefbot.localization import GridFilter, MotionModel, PoseGrid, SensorModel, expected_ranges, render_frame
-from beliefbot.localization.filter import LAB_SENSOR
+from beliefbot.localization.sensor import LAB_SENSOR
 from beliefbot.localization.sensor import sensor_model_from_dict
 from beliefbot.maps import PIONEER_3DX, BeliefbotError, Map, builtin_worlds, load_map
 from beliefbot.robot import (LogError, RecordingRobot, ReplayError, ReplayRobot, RunLog, open_robot, read_log,

@@ -35,7 +35,7 @@ from beliefbot.maps import Pose, wrap_angles
 from .errors import LocalizationError
 from .grid import PoseGrid
 from .motion import MotionKernels, MotionModel
-from .sensor import GaussianSensor, SensorModel, quantize_ranges, reading_factors
+from .sensor import LAB_SENSOR, SensorModel, quantize_ranges, reading_factors
 
 # GNU OpenMP (numba's threading layer here) spins at the end of a parallel region. When the
 # scheduler puts its worker on the same core as the caller, the spin holds the worker off for
@@ -64,7 +64,6 @@ _ROW_PAD = 8
 BACKENDS = ("numba", "numpy")
 #: the default models: the lab's Gaussian sonars (sigma 0.5 m) and MotionModel's defaults
 LAB_MOTION = MotionModel()
-LAB_SENSOR = GaussianSensor(sigma_m=0.5)
 
 
 @dataclass(frozen=True)

@@ -192,6 +192,9 @@ class BeamSensor(SensorModel):
 
 _MODELS: dict[str, type[SensorModel]] = {"gauss": GaussianSensor, "beam": BeamSensor}
 
+#: the lab's sonar model: independent Gaussians, sigma 0.5 m
+LAB_SENSOR = GaussianSensor(sigma_m=0.5)
+
 
 def _jsonable(value):
     return list(value) if isinstance(value, tuple) else value
@@ -250,7 +253,7 @@ def sensor_model_from_spec(spec: str, *, sigma_m: float | None = None,
     (Probabilistic Robotics' defaults), or the path of a model file (checked against
     ``n_sonars`` when given, the file named on error)."""
     if spec == "gauss":
-        return GaussianSensor(sigma_m=0.5 if sigma_m is None else sigma_m)
+        return LAB_SENSOR if sigma_m is None else GaussianSensor(sigma_m=sigma_m)
     if sigma_m is not None:
         raise SensorModelError(f"--sigma goes with --sensor-model gauss, not {spec}")
     if spec == "beam":
