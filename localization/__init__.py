@@ -5,6 +5,7 @@ Runs on recorded data alone: nothing here imports a robot driver or the simulato
 
 from .errors import LocalizationError
 from .estimator import EstimatorError, ImpossibleObservation, ModelError, StateEstimator, UnknownValueError
+from .estimate import PoseEstimate
 from .filter import Correction, GridFilter, PoseSpread
 from .grid import PoseGrid
 from .gridworld import GridWorldError, World, named_world
@@ -17,7 +18,8 @@ from .sensor import (BeamSensor, GaussianSensor, SensorModel, SensorModelError, 
 
 __all__ = ["LocalizationError", "PoseGrid", "StateEstimator", "EstimatorError", "ModelError",
            "UnknownValueError", "ImpossibleObservation", "World", "GridWorldError", "named_world",
-           "expected_ranges", "GridFilter", "Correction", "PoseSpread", "MotionModel", "SensorModel",
+           "expected_ranges", "GridFilter", "Correction", "PoseSpread", "PoseEstimate", "MotionModel",
+           "SensorModel",
            "GaussianSensor", "BeamSensor", "SensorModelError", "load_sensor_model", "save_sensor_model",
            "sensor_model_from_spec",
            "Quality", "quality", "render_frame"]

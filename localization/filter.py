@@ -33,6 +33,7 @@ import numpy as np
 from beliefbot.maps import Pose, wrap_angles
 
 from .errors import LocalizationError
+from .estimate import PoseEstimate, estimate
 from .grid import PoseGrid
 from .motion import MotionKernels, MotionModel
 from .sensor import LAB_SENSOR, SensorModel, quantize_ranges, reading_factors
@@ -232,6 +233,10 @@ class GridFilter:
     def best_pose(self) -> Pose:
         """The centre of the most likely cell."""
         return self.grid.indices_to_pose(*self.best_indices())
+
+    def estimate(self) -> PoseEstimate:
+        """The belief's mean and covariance over the neighbourhood of its mode (sub-cell)."""
+        return estimate(self.belief, self.grid, self.best_indices())
 
     def __repr__(self) -> str:
         return f"GridFilter({self.grid!r}, sensor={self.sensor.model}, backend={self.backend!r})"
