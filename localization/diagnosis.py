@@ -41,12 +41,36 @@ def copier() -> StateEstimator:
 
 PATIENT_STATES = ("free", "colonized", "pneumonia")  # pneumonia includes being colonized
 
-#: Pr(state) before any reading, for a patient who has been on a ventilator for some days
-PATIENT_PRIOR = {
-    "free": 0.60,       # most ventilated patients carry no bacteria in the airway on a given day
-    "colonized": 0.30,  # colonization of the airway is common after a few days of ventilation
-    "pneumonia": 0.10,  # ventilator-associated pneumonia: roughly one patient in ten
+#: Pr(state a day later | state today): one step is one day on the ventilator, between two
+#: sets of readings. Each row says, for a patient in that state today, where they are tomorrow.
+PATIENT_TRANSITION = {
+    "free": {
+        "free": 0.80,       # most days the airway stays clean...
+        "colonized": 0.17,  # ...but the tube lets bacteria in: colonization is common within days
+        "pneumonia": 0.03,  # rarely a large aspiration goes straight to pneumonia within the day
+    },
+    "colonized": {
+        "free": 0.05,       # with the tube still in, the airway seldom clears itself
+        "colonized": 0.85,  # colonization usually persists
+        "pneumonia": 0.10,  # colonizing bacteria invade the lung: the usual road to pneumonia
+    },
+    "pneumonia": {
+        "free": 0.00,       # nobody is cured outright overnight: the bacteria stay in the airway
+        "colonized": 0.10,  # some recover (antibiotics, their own defences) but stay colonized
+        "pneumonia": 0.90,  # pneumonia lasts days
+    },
 }
+
+PATIENT_TRANSITION_ASSUMPTIONS = """- One step is one day on the ventilator; the readings are taken once a day, after the step.
+- The breathing tube lets bacteria into the airway: a free patient becomes colonized with
+  0.17 a day (colonization is common within the first week), and rarely (0.03) goes straight
+  to pneumonia (a large aspiration).
+- Colonization is the usual road to pneumonia (0.10 a day); while the tube stays in, the
+  airway seldom clears itself (0.05 a day back to free).
+- Patients do recover on the ventilator, but from pneumonia only to colonized (0.10 a day):
+  the bacteria stay in the airway, so nobody goes from pneumonia to free in one day.
+- Tomorrow depends only on today (the Markov assumption): not on how long the patient has
+  been colonized or ill."""
 
 #: Pr(symptom is abnormal | state), for each of the three yes/no readings
 SYMPTOMS = {
@@ -67,11 +91,9 @@ SYMPTOMS = {
     },
 }
 
-PATIENT_ASSUMPTIONS = """\
-- The patient's state does not change over the readings (taken hours apart on one day); the
-  model has no actions.
-- Given the state, the three readings are independent of each other, and each set of readings
-  is independent of the earlier ones.
+PATIENT_SENSOR_ASSUMPTIONS = """\
+- Given the state, the three readings are independent of each other, and each day's readings
+  are independent of the earlier days' readings.
 - The numbers are illustrative, not clinical: they encode only which way each reading points."""
 
 
@@ -91,6 +113,11 @@ class Symptoms(NamedTuple):
 #: the eight combinations of the three readings
 PATIENT_OBSERVATIONS = tuple(Symptoms(*c) for c in itertools.product((False, True), repeat=3))
 
+PATIENT_OBSERVATIONS_WHY = (
+    f"{len(PATIENT_OBSERVATIONS)} possible observations: each of the 3 readings is normal or abnormal,\n"
+    f"2 x 2 x 2 = {2 ** 3}; one day's three readings together are one observation, so the model\n"
+    f"gives each of the {len(PATIENT_OBSERVATIONS)} combinations a probability in each state.")
+
 
 def symptoms_probability(state: str, symptoms: Symptoms) -> float:
     """Pr(symptoms | state): the product of the three readings' probabilities."""
@@ -101,11 +128,13 @@ def symptoms_probability(state: str, symptoms: Symptoms) -> float:
     return p
 
 
-def patient() -> StateEstimator:
-    """The ventilated patient: free, colonized or pneumonia, with PATIENT_PRIOR set."""
-    est = StateEstimator(PATIENT_STATES, (), PATIENT_OBSERVATIONS, lambda s, a, s_next: 0.0,
-                         symptoms_probability)
-    est.set_prior(PATIENT_PRIOR)
+def patient(start: str = "free") -> StateEstimator:
+    """The ventilated patient: free, colonized or pneumonia, certain of ``start`` (the lab starts
+    certain that the patient is free of bacteria). It has no actions: ``update_action()`` lets a
+    day pass through PATIENT_TRANSITION."""
+    est = StateEstimator(PATIENT_STATES, (), PATIENT_OBSERVATIONS,
+                         lambda s, _, s_next: PATIENT_TRANSITION[s][s_next], symptoms_probability)
+    est.set_certain(start)
     return est
 
 
@@ -113,7 +142,10 @@ def patient() -> StateEstimator:
 
 @dataclass(frozen=True)
 class Event:
-    """One update: ``kind`` is "act" or "observe"; ``text`` says in words what happened."""
+    """One update: ``kind`` is "act" or "observe"; ``text`` says in words what happened.
+
+    ``value`` is the action or observation; for a model without actions, an "act" event's value
+    is None (time passes)."""
 
     kind: str
     value: Hashable
@@ -124,7 +156,7 @@ class Event:
 class Scenario:
     title: str
     model: str  # the model in words, with its numbers
-    build: Callable[[], StateEstimator]
+    build: Callable[[], StateEstimator]  # a fresh estimator with the scenario's prior set
     events: tuple[Event, ...]
 
 
@@ -149,34 +181,49 @@ COPIER = Scenario(
     (_copy("perfect"), _NEXT_COPY, _copy("smudged"), _NEXT_COPY, _copy("perfect"), _NEXT_COPY))
 
 
+def _table(title: str, rows: dict[str, dict[str, float]]) -> list[str]:
+    lines = [f"{title:<22}" + "".join(f"{s:>11}" for s in PATIENT_STATES)]
+    lines += [f"{name.replace('_', ' '):<22}" + "".join(f"{probs[s]:>11.2f}" for s in PATIENT_STATES)
+              for name, probs in rows.items()]
+    return lines
+
+
 def _patient_model() -> str:
-    rows = [f"{'Pr(abnormal | state)':<22}" + "".join(f"{s:>11}" for s in PATIENT_STATES)]
-    for name, probs in SYMPTOMS.items():
-        rows.append(f"{name.replace('_', ' '):<22}" + "".join(f"{probs[s]:>11.2f}" for s in PATIENT_STATES))
-    prior = ", ".join(f"Pr({s}) = {p}" for s, p in PATIENT_PRIOR.items())
-    return f"Before any reading: {prior}.\n" + "\n".join(rows) + "\nAssumptions:\n" + PATIENT_ASSUMPTIONS
+    return "\n".join([
+        "How the state changes from one day to the next (a row: today; a column: tomorrow):",
+        *_table("Pr(tomorrow | today)", PATIENT_TRANSITION),
+        "Assumptions:", PATIENT_TRANSITION_ASSUMPTIONS, "",
+        "What each day's readings say:",
+        *_table("Pr(abnormal | state)", SYMPTOMS),
+        "Assumptions:", PATIENT_SENSOR_ASSUMPTIONS, "",
+        PATIENT_OBSERVATIONS_WHY])
 
 
-def _reading(temperature: bool, blood_gas: bool, sputum: bool) -> Event:
+_A_DAY_PASSES = Event("act", None, "a day passes on the ventilator")
+
+
+def _day(temperature: bool, blood_gas: bool, sputum: bool) -> tuple[Event, Event]:
     s = Symptoms(temperature, blood_gas, sputum)
-    return Event("observe", s, f"readings: {s}")
+    return _A_DAY_PASSES, Event("observe", s, f"readings: {s}")
 
 
 PATIENT_SCENARIOS = {
     # bacteria with poor gas exchange, then a fever joins them and stays: an infection taking hold
     "infection": Scenario(
         "Ventilated patient, readings that look like an infection", _patient_model(), patient,
-        (_reading(False, True, True), _reading(True, True, True), _reading(True, True, True))),
-    # abnormal gases (the ventilator) and one fever, but the sputum stays clean
+        (*_day(False, True, True), *_day(True, True, True), *_day(True, True, True))),
+    # abnormal gases (the ventilator does that) and one fever, but the sputum stays clean
     "spurious": Scenario(
         "Ventilated patient, abnormal readings that are probably not an infection", _patient_model(), patient,
-        (_reading(False, True, False), _reading(True, True, False), _reading(False, True, False))),
+        (*_day(False, True, False), *_day(True, True, False), *_day(False, True, False))),
 }
 
 
-def run_scenario(scenario: Scenario, *, verbose: bool = True, stream: TextIO | None = None) -> list[dict]:
+def run_scenario(scenario: Scenario, *, verbose: bool = True, stream: TextIO | None = None,
+                 show_model: bool = True) -> list[dict]:
     """Feed ``scenario``'s events to a fresh estimator; return the belief (state -> probability)
-    before the first event and after each one, printing each to ``stream`` (default sys.stdout)."""
+    before the first event and after each one, printing each to ``stream`` (default sys.stdout),
+    after the model in words unless ``show_model`` is False."""
     out = sys.stdout if stream is None else stream
 
     def say(text: str) -> None:
@@ -184,12 +231,13 @@ def run_scenario(scenario: Scenario, *, verbose: bool = True, stream: TextIO | N
             out.write(text + "\n")
 
     est = scenario.build()
-    say(f"{scenario.title}\n\n{scenario.model}\n\nBelief before anything happens:\n{est}")
+    say(f"{scenario.title}\n\n" + (f"{scenario.model}\n\n" if show_model else "")
+        + f"Belief before anything happens:\n{est}")
     beliefs = [est.belief]
     for k, event in enumerate(scenario.events, 1):
         before = est.log_evidence
         if event.kind == "act":
-            est.update_action(event.value)
+            est.update_action(event.value)  # None: a model without actions, time passes
             how = "Belief after the transition:"
         else:
             est.update_observation(event.value)

@@ -3,8 +3,10 @@
 The lab's generic estimator: a transition model ``T(s_j, a, s_i) = Pr(S_{t+1} = s_i | S_t = s_j,
 A_t = a)`` and an observation model ``O(s, o) = Pr(O = o | S = s)``, evaluated once into arrays,
 then updated with vectorised numpy. States, actions and observations are any hashable values
-(ints, strings, tuples). The dense transition array suits up to a few thousand states; the pose
-grid of the robot has its own filter.
+(ints, strings, tuples). A model with no actions (a patient watched over time, say) still has
+one transition, ``T(s_j, None, s_i)``: the change of state while time passes between two
+observations, applied by ``update_action()`` with no action. The dense transition array suits
+up to a few thousand states; the pose grid of the robot has its own filter.
 """
 
 from __future__ import annotations
@@ -100,8 +102,9 @@ class StateEstimator:
     observation: ``O(s, o)`` -> Pr(observation o | state s).
     Both are called once per combination at construction and kept as arrays: ``T`` of shape
     (n_actions, n_states, n_states), ``T[a, j, i]``, and ``O`` of shape (n_states, n_obs),
-    float64. ``actions`` may be empty for a model with none. ``from_arrays`` takes the
-    arrays directly.
+    float64. ``actions`` may be empty for a model with none: its one transition, the passive
+    step of time passing, is ``T(s_j, None, s_i)``, kept as ``T`` of shape (1, n_states,
+    n_states) and applied by ``update_action()``. ``from_arrays`` takes the arrays directly.
 
     on_impossible: what ``update_observation`` does with an observation that has probability
     zero under every state the belief allows. ``"raise"`` (the default) raises
@@ -116,10 +119,11 @@ class StateEstimator:
         states = _labels(states, "states")
         actions = _labels(actions, "actions", allow_empty=True)
         observations = _labels(observations, "observations")
-        T = _evaluate(transition, [(sj, a, si) for a in actions for sj in states for si in states], "T")
+        steps = actions or (None,)
+        T = _evaluate(transition, [(sj, a, si) for a in steps for sj in states for si in states], "T")
         O = _evaluate(observation, [(s, o) for s in states for o in observations], "O")
         self._setup(states, actions, observations,
-                    T.reshape(len(actions), len(states), len(states)),
+                    T.reshape(len(steps), len(states), len(states)),
                     O.reshape(len(states), len(observations)), on_impossible)
 
     @classmethod
@@ -127,7 +131,8 @@ class StateEstimator:
                     observations: Sequence[Hashable], T: np.ndarray, O: np.ndarray, *,
                     on_impossible: str = "raise") -> StateEstimator:
         """An estimator from ``T`` (n_actions, n_states, n_states), ``T[a, j, i]`` = Pr(s_i | s_j, a),
-        and ``O`` (n_states, n_obs) = Pr(o | s); both are copied."""
+        (1, n_states, n_states) for a model with no actions, and ``O`` (n_states, n_obs) = Pr(o | s);
+        both are copied."""
         self = cls.__new__(cls)
         states = _labels(states, "states")
         actions = _labels(actions, "actions", allow_empty=True)
@@ -137,7 +142,7 @@ class StateEstimator:
             O = np.array(O, dtype=np.float64)
         except (TypeError, ValueError) as exc:
             raise ModelError(f"T and O must be arrays of probabilities ({exc})") from None
-        for name, arr, shape in (("T", T, (len(actions), len(states), len(states))),
+        for name, arr, shape in (("T", T, (max(len(actions), 1), len(states), len(states))),
                                  ("O", O, (len(states), len(observations)))):
             if arr.shape != shape:
                 raise ModelError(f"{name} has shape {arr.shape}, expected {shape} for "
@@ -148,7 +153,8 @@ class StateEstimator:
     def _setup(self, states, actions, observations, T, O, on_impossible) -> None:
         if on_impossible not in ON_IMPOSSIBLE:
             raise EstimatorError(f"on_impossible={on_impossible!r}: expected one of {ON_IMPOSSIBLE}")
-        s, a, o = (lambda i: _show(states[i])), (lambda i: _show(actions[i])), (lambda i: _show(observations[i]))
+        s, o = (lambda i: _show(states[i])), (lambda i: _show(observations[i]))
+        a = (lambda i: _show(actions[i])) if actions else (lambda i: "no action")
         check_probability_rows(
             T, lambda i: f"transition model: T({s(i[1])}, {a(i[0])}, {s(i[2])})",
             lambda i: f"transition model: Pr(next state | {s(i[1])}, {a(i[0])})")
@@ -198,9 +204,15 @@ class StateEstimator:
 
     # -- updates ---------------------------------------------------------------------------
 
-    def update_action(self, action: Hashable) -> None:
-        """Predict: b'(s_i) = sum_j T(s_j, a, s_i) b(s_j)."""
-        k = self._index(self._action_index, action, "action", self.actions)
+    def update_action(self, action: Hashable = None) -> None:
+        """Predict: b'(s_i) = sum_j T(s_j, a, s_i) b(s_j).
+
+        A model with no actions takes no ``action``: its one transition (time passing) applies.
+        """
+        if action is None and not self.actions:
+            k = 0
+        else:
+            k = self._index(self._action_index, action, "action", self.actions)
         b = self._belief @ self.T[k]
         self._belief = b / b.sum()
 

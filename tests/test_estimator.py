@@ -19,6 +19,11 @@ O_COPIER = {"good": {"perfect": 0.8, "smudged": 0.1, "black": 0.1},
 OBS = ("perfect", "smudged", "black")
 
 
+def still(sj, a, si):
+    """The transition of a model without actions in which nothing changes."""
+    return float(sj == si)
+
+
 def copier(transition=None, observation=None, **options):
     transition = transition or (lambda sj, a, si: T_COPIER[sj, si])
     observation = observation or (lambda s, o: O_COPIER[s][o])
@@ -65,8 +70,7 @@ def test_arrays_are_the_models_evaluated_once():
 
 
 def test_priors_and_readouts():
-    est = StateEstimator(((0, 0), (0, 1), (1, 0)), (), ("a", "b"), lambda *_: 0.0,
-                         lambda s, o: 0.5)
+    est = StateEstimator(((0, 0), (0, 1), (1, 0)), (), ("a", "b"), still, lambda s, o: 0.5)
     assert est.belief == pytest.approx({(0, 0): 1 / 3, (0, 1): 1 / 3, (1, 0): 1 / 3})
     assert est.most_likely() == (0, 0)  # first on a tie
     est.set_certain((0, 1))
@@ -117,7 +121,7 @@ def test_printout_names_each_state_and_its_probability():
 
 def test_printout_of_many_states_shows_the_most_likely():
     n = 50
-    est = StateEstimator(tuple(range(n)), (), ("o",), lambda *_: 0.0, lambda s, o: 1.0)
+    est = StateEstimator(tuple(range(n)), (), ("o",), still, lambda s, o: 1.0)
     est.set_prior({7: 0.5, 30: 0.3} | {s: 0.2 / 48 for s in range(n) if s not in (7, 30)})
     lines = est.format_belief(max_states=3).splitlines()
     assert [line.split()[0] for line in lines[:3]] == ["0", "7", "30"]
@@ -151,24 +155,24 @@ def models(draw):
         w = draw(st.lists(st.integers(0, 4), min_size=k, max_size=k).filter(any))
         return [x / sum(w) for x in w]
 
-    T = [[distribution(n) for _ in range(n)] for _ in range(n_actions)]
+    # a model without actions still has one transition: time passing
+    T = [[distribution(n) for _ in range(n)] for _ in range(max(n_actions, 1))]
     O = [distribution(n_obs) for _ in range(n)]
     prior = distribution(n)
-    event = st.tuples(st.just("observe"), st.integers(0, n_obs - 1))
-    if n_actions:
-        event = event | st.tuples(st.just("act"), st.integers(0, n_actions - 1))
-    return prior, T, O, draw(st.lists(event, max_size=5))
+    event = st.tuples(st.just("observe"), st.integers(0, n_obs - 1)) | st.tuples(st.just("act"),
+                                                                                st.integers(0, len(T) - 1))
+    return prior, T, O, n_actions, draw(st.lists(event, max_size=5))
 
 
 @settings(max_examples=80, deadline=None)
 @given(models())
 def test_random_models_agree_with_brute_force(model):
-    prior, T, O, events = model
+    prior, T, O, n_actions, events = model
     states = tuple(f"s{i}" for i in range(len(prior)))
-    actions = tuple(range(len(T)))
+    actions = tuple(range(n_actions))
     observations = tuple((k, "obs") for k in range(len(O[0])))
     est = StateEstimator(states, actions, observations,
-                         lambda sj, a, si: T[a][states.index(sj)][states.index(si)],
+                         lambda sj, a, si: T[0 if a is None else a][states.index(sj)][states.index(si)],
                          lambda s, o: O[states.index(s)][o[0]])
     est.set_prior(dict(zip(states, prior)))
     for k in range(len(events)):
@@ -180,7 +184,7 @@ def test_random_models_agree_with_brute_force(model):
                 est.update_observation(observations[value])
             return
         if kind == "act":
-            est.update_action(actions[value])
+            est.update_action(actions[value] if actions else None)
         else:
             est.update_observation(observations[value])
         assert est.probabilities.sum() == pytest.approx(1.0, abs=1e-12)
@@ -240,9 +244,32 @@ def test_unknown_values_are_named():
         est.set_certain(["good"])
     with pytest.raises(UnknownValueError, match="unknown state 'worn'"):
         est.set_prior({"good": 0.5, "worn": 0.5})
-    no_actions = StateEstimator(("a",), (), ("o",), lambda *_: 0.0, lambda *_: 1.0)
+    no_actions = StateEstimator(("a",), (), ("o",), still, lambda *_: 1.0)
     with pytest.raises(UnknownValueError, match="unknown action 'wait'; expected one of: none"):
         no_actions.update_action("wait")
+    with pytest.raises(UnknownValueError, match="unknown action None; expected one of: 'step'"):
+        est.update_action()  # a model with actions takes no passive step
+
+
+def test_a_model_without_actions_lets_time_pass():
+    calls = []
+
+    def transition(sj, a, si):
+        calls.append(a)
+        return {"up": {"up": 0.75, "down": 0.25}, "down": {"up": 0.5, "down": 0.5}}[sj][si]
+
+    est = StateEstimator(("up", "down"), (), ("o",), transition, lambda *_: 1.0)
+    assert set(calls) == {None} and len(calls) == 4  # one transition, asked once per pair
+    assert est.T.shape == (1, 2, 2)
+    est.set_certain("up")
+    est.update_action()
+    assert est.belief == pytest.approx({"up": 0.75, "down": 0.25})
+    est.update_action()  # 0.75 * 0.75 + 0.25 * 0.5, 0.75 * 0.25 + 0.25 * 0.5
+    assert est.belief == pytest.approx({"up": 0.6875, "down": 0.3125})
+    with pytest.raises(ModelError, match=r"Pr\(next state \| 'up', no action\) sums to 0.9"):
+        StateEstimator(("up", "down"), (), ("o",), lambda sj, a, si: 0.45, lambda *_: 1.0)
+    with pytest.raises(ModelError, match=r"T has shape \(0, 2, 2\), expected \(1, 2, 2\)"):
+        StateEstimator.from_arrays(("up", "down"), (), ("o",), np.zeros((0, 2, 2)), np.ones((2, 1)))
 
 
 @pytest.mark.parametrize("prior, message", [
