@@ -7,11 +7,19 @@ STAMP := $(VENV)/.installed
 
 .PHONY: demo test install clean
 
+# setuptools installs our top-level folders as beliefbot.<folder> through an import finder and,
+# for every such editable install, warns that a folder named like the package in the working
+# directory may shadow it. There is no beliefbot/ folder to shadow anything, and the layout is
+# the architecture (DESIGN.md), so that one warning, matched by its text, is silenced; any
+# other warning still shows.
+QUIET_EDITABLE := PYTHONWARNINGS="ignore:Editable installation"
+
 $(STAMP): pyproject.toml
-	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[test]'
-	touch $(STAMP)
+	@echo "installing beliefbot and its dependencies into $(VENV) (pip, quiet)"
+	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	@$(BIN)/python -m pip install --quiet --upgrade pip
+	@$(QUIET_EDITABLE) $(BIN)/python -m pip install --quiet -e '.[test]'
+	@touch $(STAMP)
 
 install: $(STAMP)
 
