@@ -61,7 +61,8 @@ PATIENT_TRANSITION = {
     },
 }
 
-PATIENT_TRANSITION_ASSUMPTIONS = """- One step is one day on the ventilator; the readings are taken once a day, after the step.
+PATIENT_TRANSITION_ASSUMPTIONS = """\
+- One step is one day on the ventilator; the readings are taken once a day, after the step.
 - The breathing tube lets bacteria into the airway: a free patient becomes colonized with
   0.17 a day (colonization is common within the first week), and rarely (0.03) goes straight
   to pneumonia (a large aspiration).
