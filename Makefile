@@ -1,11 +1,12 @@
 # The two commands of the README: `make demo` (a headless simulated run and its video) and
-# `make test` (the whole test suite). Both build .venv first from pyproject.toml.
+# `make test` (the whole test suite); `make docs` regenerates the lab workbook, docs/lab.md
+# (a minute or two: it reruns the experiments). All build .venv first from pyproject.toml.
 PYTHON ?= python3.11
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test install clean
+.PHONY: demo test docs install clean
 
 # setuptools installs our top-level folders as beliefbot.<folder> through an import finder and,
 # for every such editable install, warns that a folder named like the package in the working
@@ -28,6 +29,9 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
+
+docs: $(STAMP)
+	$(BIN)/beliefbot workbook
 
 clean:
 	rm -rf $(VENV) build *.egg-info
