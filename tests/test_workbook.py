@@ -1,5 +1,4 @@
 import re
-import shutil
 from pathlib import Path
 
 import pytest
@@ -11,14 +10,10 @@ REPO = Path(__file__).resolve().parent.parent
 LAB = REPO / "docs" / "lab.md"
 
 
-def _copy_of_the_workbook(tmp_path: Path) -> Path:
-    """docs/lab.md in a project folder of its own, so rerunning it writes no picture into the repo."""
-    (tmp_path / "docs" / "lab").mkdir(parents=True)
-    return Path(shutil.copy(LAB, tmp_path / "docs" / "lab.md"))
-
-
-def test_the_committed_workbook_matches_what_the_code_prints_now(tmp_path):
-    stale = workbook.stale_blocks(_copy_of_the_workbook(tmp_path))
+def test_the_committed_workbook_matches_what_the_code_prints_now():
+    pictures = {p: p.stat().st_mtime_ns for p in (LAB.parent / "lab").iterdir()}
+    stale = workbook.stale_blocks(LAB)
+    assert {p: p.stat().st_mtime_ns for p in (LAB.parent / "lab").iterdir()} == pictures  # wrote nothing
     assert not stale, "docs/lab.md is stale (run `beliefbot workbook --fast`); first stale block at line " \
                       f"{stale[0][0].start + 1}, which now prints:\n{stale[0][1][:2000]}"
 

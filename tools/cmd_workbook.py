@@ -23,8 +23,8 @@ def add_parser(sub) -> None:
     mode = p.add_mutually_exclusive_group()
     mode.add_argument("--fast", action="store_true", help="rerun only the fast tier (seconds)")
     mode.add_argument("--check", action="store_true",
-                      help="write nothing: rerun the fast tier and check the slow tier's form; exit 1 "
-                           "if anything is stale")
+                      help="write nothing: rerun the fast tier in a scratch copy and check the slow "
+                           "tier's form; exit 1 if anything is stale")
     p.set_defaults(func=_run)
 
 

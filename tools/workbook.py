@@ -10,8 +10,8 @@ paths they write (``docs/lab/x.png``) are the ones the Markdown shows.
 
 Two tiers, because the robot's experiments take minutes and the rest takes seconds:
 
-- fast blocks (grid world, estimator, copier, patient, maps) are re-run by ``check`` and must
-  match the committed text exactly;
+- fast blocks (grid world, estimator, copier, patient, maps) are re-run by ``stale_blocks``
+  (in a scratch copy) and must match the committed text exactly;
 - slow blocks (simulated runs, experiments, stills from belief videos) are re-run only by a full
   regeneration; their output ends with a stamp line saying when, how long, and with which
   command it was made, and ``check_format`` verifies that each has one.
@@ -25,6 +25,7 @@ import os
 import re
 import shlex
 import shutil
+import tempfile
 import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
@@ -218,17 +219,24 @@ def _rewrite(lines: list[str], blocks: list[Block], outputs: dict[int, str]) -> 
 
 
 def stale_blocks(path: str | Path, *, cli: Callable[[list[str]], int] = _cli) -> list[tuple[Block, str]]:
-    """Re-run the fast blocks of the workbook at ``path`` in its project folder without writing the
-    workbook; return each block whose output differs, with what it prints now."""
+    """Re-run the fast blocks of the workbook at ``path``; return each block whose output differs,
+    with what it prints now.
+
+    They run in a scratch copy of the workbook's folder (docs/ and its pictures), so checking
+    writes nothing into the project; a fast block may read only that folder and built-in data.
+    """
     path = Path(path)
     _, blocks = parse(path.read_text(encoding="utf-8"), str(path))
     stale = []
-    with _in_folder(project_folder(path)):
-        for block in blocks:
-            if block.tier == "fast":
-                now = run_block(block, cli)
-                if block.text != now:
-                    stale.append((block, now))
+    with tempfile.TemporaryDirectory(prefix="beliefbot-workbook-") as scratch:
+        folder = Path(scratch) / path.resolve().parent.name
+        shutil.copytree(path.resolve().parent, folder)
+        with _in_folder(Path(scratch)):
+            for block in blocks:
+                if block.tier == "fast":
+                    now = run_block(block, cli)
+                    if block.text != now:
+                        stale.append((block, now))
     return stale
 
 
