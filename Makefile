@@ -1,17 +1,26 @@
 # The two commands of the README: `make demo` (a headless simulated run and its video) and
-# `make test` (the whole test suite). Both build .venv first from pyproject.toml.
+# `make test` (the whole test suite); `make docs` regenerates the lab workbook, docs/lab.md
+# (a minute or two: it reruns the experiments). All build .venv first from pyproject.toml.
 PYTHON ?= python3.11
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test install clean
+.PHONY: demo test docs install clean
+
+# setuptools installs our top-level folders as beliefbot.<folder> through an import finder and,
+# for every such editable install, warns that a folder named like the package in the working
+# directory may shadow it. There is no beliefbot/ folder to shadow anything, and the layout is
+# the architecture (DESIGN.md), so that one warning, matched by its text, is silenced; any
+# other warning still shows.
+QUIET_EDITABLE := PYTHONWARNINGS="ignore:Editable installation"
 
 $(STAMP): pyproject.toml
-	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[test]'
-	touch $(STAMP)
+	@echo "installing beliefbot and its dependencies into $(VENV) (pip, quiet)"
+	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	@$(BIN)/python -m pip install --quiet --upgrade pip
+	@$(QUIET_EDITABLE) $(BIN)/python -m pip install --quiet -e '.[test]'
+	@touch $(STAMP)
 
 install: $(STAMP)
 
@@ -20,6 +29,9 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
+
+docs: $(STAMP)
+	$(BIN)/beliefbot workbook
 
 clean:
 	rm -rf $(VENV) build *.egg-info
