@@ -11,11 +11,12 @@ import numpy as np
 
 from .errors import MapError
 from .geometry import PIONEER_3DX
-from .map import Map
+from .map import DEFAULT_SURFACE, SURFACES, Map, check_surface
 from .pose import Pose
 from .raster import boundary_edges, merge_cells_into_boxes
 
-_TOML_FIELDS = ("name", "size", "start", "boxes", "segments")
+_TOML_FIELDS = ("name", "size", "start", "boxes", "segments", "surface")
+_INLINE_FIELDS = ("at", "surface")
 
 
 def builtin_worlds() -> list[str]:
@@ -24,24 +25,31 @@ def builtin_worlds() -> list[str]:
     return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".toml"))
 
 
-def load_map(name_or_path: str | Path) -> Map:
-    """A built-in world by name, or a map file by path (.toml, .yaml/.yml, .map)."""
+def load_map(name_or_path: str | Path, *, surface: str | None = None) -> Map:
+    """A built-in world by name, or a map file by path (.toml, .yaml/.yml, .map).
+
+    ``surface``: what the walls are made of where the file gives no surface of its own: every
+    wall of a ROS or ARIA map, and a world's default (its top-level ``surface``; boxes and
+    segments that name their own keep it). None: the file's own default, else smooth.
+    """
     text = str(name_or_path)
+    if surface is not None:
+        check_surface(surface, "surface")
     if text in builtin_worlds() and not Path(text).exists():
         folder = resources.files("beliefbot.maps") / "worlds"
         with resources.as_file(folder / f"{text}.toml") as path:
-            return load_toml_world(path)
+            return load_toml_world(path, surface=surface)
     path = Path(text)
     if not path.exists():
         raise MapError(f"unknown world '{text}': not a built-in world "
                        f"({', '.join(builtin_worlds())}) and no such file")
     suffix = path.suffix.lower()
     if suffix == ".toml":
-        return load_toml_world(path)
+        return load_toml_world(path, surface=surface)
     if suffix in (".yaml", ".yml"):
-        return load_map_server(path)
+        return load_map_server(path, surface=surface or DEFAULT_SURFACE)
     if suffix == ".map":
-        return load_aria_map(path)
+        return load_aria_map(path, surface=surface or DEFAULT_SURFACE)
     raise MapError(f"{path}: unknown map format '{suffix}'; expected .toml (a world), "
                    ".yaml (ROS map_server) or .map (ARIA)")
 
@@ -65,8 +73,13 @@ def _number(value, where: str) -> float:
     return float(value)
 
 
-def load_toml_world(path: str | Path) -> Map:
-    """A world file in the schema of DESIGN.md; every field is checked and named on error."""
+def load_toml_world(path: str | Path, *, surface: str | None = None) -> Map:
+    """A world file in the schema of DESIGN.md; every field is checked and named on error.
+
+    A box or segment is a list [x0, y0, x1, y1] or an inline table ``{ at = [x0, y0, x1, y1],
+    surface = "diffuse" }``. ``surface`` replaces the file's top-level ``surface`` (the default
+    of every wall, the outer walls included); None keeps it (smooth if the file has none).
+    """
     path = Path(path)
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
@@ -87,14 +100,25 @@ def load_toml_world(path: str | Path) -> Map:
     if width <= 0 or height <= 0:
         raise MapError(f"{path}: field 'size': expected positive width and height, got {data['size']!r}")
     start = Pose(*_numbers(data["start"], 3, f"{path}: field 'start'"))
+    default = check_surface(data.get("surface", DEFAULT_SURFACE), f"{path}: field 'surface'")
+    if surface is not None:
+        default = check_surface(surface, "surface")
 
-    def rects(key: str) -> np.ndarray:
+    def rects(key: str) -> tuple[np.ndarray, tuple[str, ...]]:
         value = data.get(key, [])
         if not isinstance(value, list):
             raise MapError(f"{path}: field '{key}': expected a list of [x0, y0, x1, y1], got {value!r}")
-        out = []
+        out, surfaces = [], []
         for i, item in enumerate(value):
             where = f"{path}: field '{key}[{i}]'"
+            own = None
+            if isinstance(item, dict):
+                unknown = sorted(set(item) - set(_INLINE_FIELDS))
+                if unknown or "at" not in item:
+                    raise MapError(f"{where}: expected {{ at = [x0, y0, x1, y1], surface = "
+                                   f"\"{'|'.join(SURFACES)}\" }}, got {item!r}")
+                own = check_surface(item.get("surface", default), where)
+                item = item["at"]
             x0, y0, x1, y1 = _numbers(item, 4, where)
             for x, y in ((x0, y0), (x1, y1)):
                 if not (0.0 <= x <= width and 0.0 <= y <= height):
@@ -105,10 +129,14 @@ def load_toml_world(path: str | Path) -> Map:
             if key == "segments" and (x0, y0) == (x1, y1):
                 raise MapError(f"{where}: segment has zero length")
             out.append((x0, y0, x1, y1))
-        return np.array(out, dtype=np.float64).reshape(-1, 4)
+            surfaces.append(own or default)
+        return np.array(out, dtype=np.float64).reshape(-1, 4), tuple(surfaces)
 
-    world = Map(name=name, bounds=(0.0, 0.0, width, height), start=start,
-                boxes=rects("boxes"), segments=rects("segments"), source=str(path))
+    boxes, box_surfaces = rects("boxes")
+    segments, segment_surfaces = rects("segments")
+    world = Map(name=name, bounds=(0.0, 0.0, width, height), start=start, boxes=boxes,
+                segments=segments, source=str(path), surface=default, box_surfaces=box_surfaces,
+                segment_surfaces=segment_surfaces)
     _check_start(world, f"{path}: field 'start'")
     return world
 
@@ -128,8 +156,10 @@ def _check_start(world: Map, where: str) -> None:
 
 
 def map_from_raster(name: str, occupied: np.ndarray, origin: tuple[float, float], resolution: float,
-                    start: Pose | None, source: str | None = None) -> Map:
-    """A Map from an occupancy raster (nx, ny) [ix, iy]: merged boxes, boundary walls.
+                    start: Pose | None, source: str | None = None, *,
+                    surface: str = DEFAULT_SURFACE) -> Map:
+    """A Map from an occupancy raster (nx, ny) [ix, iy]: merged boxes, boundary walls, every one
+    of ``surface``.
 
     Without a start pose, the free cell farthest from any obstacle is used, facing east.
     """
@@ -143,7 +173,7 @@ def map_from_raster(name: str, occupied: np.ndarray, origin: tuple[float, float]
     if start is None:
         start = _roomiest_cell(occupied, origin, resolution)
     return Map(name=name, bounds=(ox, oy, xmax, ymax), start=start, boxes=boxes,
-               walls=np.concatenate([outline, inner]), source=source)
+               walls=np.concatenate([outline, inner]), source=source, surface=surface)
 
 
 def _roomiest_cell(occupied: np.ndarray, origin, resolution: float) -> Pose:
@@ -157,16 +187,18 @@ def _roomiest_cell(occupied: np.ndarray, origin, resolution: float) -> Pose:
     return Pose(origin[0] + (i - 0.5) * resolution, origin[1] + (j - 0.5) * resolution, 0.0)
 
 
-def load_map_server(path: str | Path) -> Map:
+def load_map_server(path: str | Path, *, surface: str = DEFAULT_SURFACE) -> Map:
     """A ROS map_server map: the YAML (image, resolution, origin, thresholds, negate, mode).
 
     Occupied and unknown cells are both solid (the robot may not be placed where nothing is
     known). An optional ``start: [x, y, theta]`` key, ignored by ROS, sets the start pose.
+    An occupancy image says nothing of what the walls are made of: all are ``surface``.
     """
     import cv2
     import yaml
 
     path = Path(path)
+    check_surface(surface, f"{path}: surface")
     try:
         meta = yaml.safe_load(path.read_text(encoding="utf-8"))
     except OSError as exc:
@@ -212,7 +244,7 @@ def load_map_server(path: str | Path) -> Map:
     if "start" in meta:
         start = Pose(*_numbers(meta["start"], 3, f"{path}: field 'start'"))
     world = map_from_raster(str(meta.get("name", path.stem)), occupied, (ox, oy), float(resolution),
-                            start, source=str(path))
+                            start, source=str(path), surface=surface)
     if start is not None:
         _check_start(world, f"{path}: field 'start'")
     return world
@@ -221,13 +253,16 @@ def load_map_server(path: str | Path) -> Map:
 # -- ARIA .map -----------------------------------------------------------------------------
 
 
-def load_aria_map(path: str | Path, *, resolution_m: float | None = None) -> Map:
+def load_aria_map(path: str | Path, *, resolution_m: float | None = None,
+                  surface: str = DEFAULT_SURFACE) -> Map:
     """An ARIA .map: LINES become walls, DATA points occupied cells, RobotHome the start.
 
     DATA points are rasterised at the header's Resolution (millimetres; 100 mm if absent)
-    unless ``resolution_m`` is given. Coordinates are millimetres and headings degrees.
+    unless ``resolution_m`` is given. Coordinates are millimetres and headings degrees. A map
+    says nothing of what its walls are made of: all are ``surface``.
     """
     path = Path(path)
+    check_surface(surface, f"{path}: surface")
     try:
         text = path.read_text(encoding="utf-8", errors="replace")
     except OSError as exc:
@@ -314,11 +349,12 @@ def load_aria_map(path: str | Path, *, resolution_m: float | None = None) -> Map
         raster = map_from_raster(path.stem, occupied, (xmin, ymin), resolution_m, home or Pose(
             (xmin + xmax) / 2, (ymin + ymax) / 2, 0.0))
         world = Map(name=path.stem, bounds=raster.bounds, start=raster.start, boxes=raster.boxes,
-                    segments=segments, walls=np.concatenate([raster.walls, segments]), source=str(path))
+                    segments=segments, walls=np.concatenate([raster.walls, segments]), source=str(path),
+                    surface=surface)
     else:
         world = Map(name=path.stem, bounds=(xmin, ymin, xmax, ymax),
                     start=home or Pose((xmin + xmax) / 2, (ymin + ymax) / 2, 0.0),
-                    segments=segments, source=str(path))
+                    segments=segments, source=str(path), surface=surface)
     if not world.inside_bounds(np.array([[world.start.x, world.start.y]]))[0]:
         raise MapError(f"{path}: RobotHome ({world.start.x}, {world.start.y}) m is outside the map")
     return world

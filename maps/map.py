@@ -43,6 +43,55 @@ class OccupancyGrid:
         return np.ascontiguousarray(self.occupied.T[::-1]).astype(np.uint8) * 255
 
 
+@dataclass(frozen=True)
+class Surface:
+    """What a wall is made of, as a sonar hears it.
+
+    critical_angle_rad: a sound ray meeting the wall within this angle of the wall's normal
+      echoes straight back; past it the wall is a mirror (specular reflection) and the sound
+      travels on. None: the wall scatters sound back at any angle (diffuse).
+    """
+
+    name: str
+    critical_angle_rad: float | None
+
+    @property
+    def specular(self) -> bool:
+        return self.critical_angle_rad is not None
+
+
+#: The surfaces a map may name. ``smooth``: painted walls, doors, glass; at 50 kHz (7 mm
+#: wavelength) their roughness is far below a wavelength, so they reflect mirror-wise; the
+#: 15 degrees of critical angle stand for the little they scatter (with the cone's own half
+#: width of about 12 degrees, a ring sees a painted wall up to some 27 degrees from its normal,
+#: inside the 20-45 degrees reported for Polaroid rings). ``diffuse``: bubble wrap, brick,
+#: shelves full of things, rough at the wavelength's scale: an echo at any angle.
+SURFACES: dict[str, Surface] = {
+    "smooth": Surface("smooth", math.radians(15.0)),
+    "diffuse": Surface("diffuse", None),
+}
+#: what a wall is made of when nothing says otherwise
+DEFAULT_SURFACE = "smooth"
+
+
+def check_surface(name, where: str) -> str:
+    """``name`` if it names a surface, else a MapError naming ``where`` and the allowed names."""
+    if not isinstance(name, str) or name not in SURFACES:
+        raise MapError(f"{where}: unknown surface {name!r}; expected one of {', '.join(SURFACES)}")
+    return name
+
+
+def _surfaces(values, count: int, default: str, what: str) -> tuple[str, ...]:
+    if values is None:
+        return (default,) * count
+    out = tuple(values)
+    if len(out) != count:
+        raise MapError(f"{what}: {len(out)} surfaces for {count} of them")
+    for i, name in enumerate(out):
+        check_surface(name, f"{what}[{i}]")
+    return out
+
+
 def _as_rects(values, what: str) -> np.ndarray:
     arr = np.asarray(values, dtype=np.float64).reshape(-1, 4)
     if not np.all(np.isfinite(arr)):
@@ -70,6 +119,12 @@ class Map:
     walls: ndarray shape (W, 4), float64, every segment a ray can hit: the four bounds edges,
     the boxes' edges and the segments, unless a loader gives a leaner equivalent set (a raster
     map gives only the edges between occupied and free cells).
+    surface: the name of what the walls are made of (a key of SURFACES): the outer walls', and
+      every box's and segment's that is not given its own.
+    box_surfaces, segment_surfaces: one surface name per box / segment (None: all ``surface``).
+    wall_surfaces: one surface name per wall, aligned with ``walls``: derived from the above
+      when the walls are (outline, then the boxes' edges, then the segments); given with
+      explicit walls (None: all ``surface``).
     """
 
     name: str
@@ -79,6 +134,10 @@ class Map:
     segments: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
     walls: np.ndarray | None = None
     source: str | None = None
+    surface: str = DEFAULT_SURFACE
+    box_surfaces: tuple[str, ...] | None = None
+    segment_surfaces: tuple[str, ...] | None = None
+    wall_surfaces: tuple[str, ...] | None = None
 
     def __post_init__(self) -> None:
         xmin, ymin, xmax, ymax = (float(v) for v in self.bounds)
@@ -90,17 +149,30 @@ class Map:
         segments = _as_rects(self.segments, f"{self.name}: segments")
         object.__setattr__(self, "boxes", boxes)
         object.__setattr__(self, "segments", segments)
+        what = self.source or self.name
+        default = check_surface(self.surface, f"{what}: surface")
+        box_surfaces = _surfaces(self.box_surfaces, len(boxes), default, f"{what}: box surfaces")
+        segment_surfaces = _surfaces(self.segment_surfaces, len(segments), default,
+                                     f"{what}: segment surfaces")
         if self.walls is None:
             outline = np.array([
                 [xmin, ymin, xmax, ymin], [xmax, ymin, xmax, ymax],
                 [xmax, ymax, xmin, ymax], [xmin, ymax, xmin, ymin],
             ])
             walls = np.concatenate([outline, _box_edges(boxes), segments])
+            if self.wall_surfaces is not None:
+                raise MapError(f"{what}: wall_surfaces given without walls; they are derived")
+            # _box_edges lists every box's bottom edge, then every right edge, and so on
+            wall_surfaces = (default,) * 4 + box_surfaces * 4 + segment_surfaces
         else:
             walls = _as_rects(self.walls, f"{self.name}: walls")
+            wall_surfaces = _surfaces(self.wall_surfaces, len(walls), default, f"{what}: wall surfaces")
         for arr in (boxes, segments, walls):
             arr.setflags(write=False)
         object.__setattr__(self, "walls", walls)
+        object.__setattr__(self, "box_surfaces", box_surfaces)
+        object.__setattr__(self, "segment_surfaces", segment_surfaces)
+        object.__setattr__(self, "wall_surfaces", wall_surfaces)
 
     @property
     def width(self) -> float:
@@ -112,12 +184,15 @@ class Map:
 
     @cached_property
     def content_hash(self) -> str:
-        """A hex digest of the geometry (bounds, boxes, segments, walls): not the name, and not the
-        start pose, which decides nothing a sonar sees (moving it keeps caches and logs valid)."""
+        """A hex digest of what a sonar hears: the geometry (bounds, boxes, segments, walls) and
+        what each wall is made of; not the name, and not the start pose, which decides nothing a
+        sonar sees (moving it keeps caches and logs valid). Surfaces count: the same room in
+        bubble wrap and in paint gives other readings, so a log from one is not the other's."""
         h = hashlib.sha256()
         for part in (np.array(self.bounds), self.boxes, self.segments, self.walls):
             h.update(np.round(np.asarray(part, dtype=np.float64), 6).tobytes())
             h.update(b"|")
+        h.update(",".join(self.wall_surfaces).encode())
         return h.hexdigest()[:16]
 
     # -- geometry queries ------------------------------------------------------------------

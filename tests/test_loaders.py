@@ -183,3 +183,71 @@ def test_moving_the_start_keeps_the_content_hash(tmp_path):
     a = load_map(write(tmp_path, GOOD, "a.toml"))
     b = load_map(write(tmp_path, GOOD.replace("start = [1.0, 1.0, 0.0]", "start = [1.2, 1.0, 1.0]"), "b.toml"))
     assert a.content_hash == b.content_hash and a.start != b.start
+
+
+SURFACED = '''name = "w"
+size = [4.0, 3.0]
+start = [0.5, 0.5, 0.0]
+surface = "diffuse"
+boxes = [
+  [2.0, 0.0, 3.0, 1.0],
+  { at = [3.2, 2.0, 3.8, 2.5], surface = "smooth" },
+  { at = [1.0, 2.0, 1.5, 2.5] },
+]
+segments = [{ at = [0.5, 1.5, 1.5, 1.5], surface = "smooth" }, [2.0, 2.0, 2.0, 2.8]]
+'''
+
+
+def surfaces_of(world):
+    """A world's surfaces as written: (default, per box, per segment)."""
+    return world.surface, world.box_surfaces, world.segment_surfaces
+
+
+def test_surfaces_round_trip_through_the_toml_loader(tmp_path):
+    m = load_map(write(tmp_path, SURFACED))
+    assert surfaces_of(m) == ("diffuse", ("diffuse", "smooth", "diffuse"), ("smooth", "diffuse"))
+    assert_allclose(m.boxes[1], [3.2, 2.0, 3.8, 2.5])
+    assert_allclose(m.segments, [[0.5, 1.5, 1.5, 1.5], [2.0, 2.0, 2.0, 2.8]])
+    # written back out in the schema and loaded again: the same walls and surfaces
+    def item(rect, surface):
+        return f'{{ at = [{", ".join(map(repr, rect.tolist()))}], surface = "{surface}" }}'
+    again = write(tmp_path, "\n".join([
+        'name = "w"', "size = [4.0, 3.0]", "start = [0.5, 0.5, 0.0]", f'surface = "{m.surface}"',
+        "boxes = [" + ", ".join(item(b, s) for b, s in zip(m.boxes, m.box_surfaces)) + "]",
+        "segments = [" + ", ".join(item(g, s) for g, s in zip(m.segments, m.segment_surfaces)) + "]",
+    ]) + "\n", "again.toml")
+    back = load_map(again)
+    assert surfaces_of(back) == surfaces_of(m) and back.content_hash == m.content_hash
+    # a world without a surface is smooth all over; the loader option replaces the default only
+    assert set(load_map(write(tmp_path, GOOD)).wall_surfaces) == {"smooth"}
+    painted = load_map(write(tmp_path, SURFACED), surface="smooth")
+    assert surfaces_of(painted) == ("smooth", ("smooth", "smooth", "smooth"), ("smooth", "smooth"))
+    assert load_map("tutorial").surface == "diffuse"
+    assert set(load_map("tutorial", surface="smooth").wall_surfaces) == {"smooth"}
+
+
+@pytest.mark.parametrize("text, match", [
+    ('surface = "glass"\n', r"field 'surface': unknown surface 'glass'; expected one of smooth, diffuse"),
+    ('boxes = [[2, 0, 3, 1], { at = [0, 0, 0.2, 0.2], surface = "bubbles" }]\n',
+     r"field 'boxes\[1\]': unknown surface 'bubbles'; expected one of smooth, diffuse"),
+    ('segments = [{ at = [0, 1.5, 1, 1.5], surface = 3 }]\n', r"field 'segments\[0\]': unknown surface 3"),
+    ('segments = [{ at = [0, 1.5, 1, 1.5], colour = "red" }]\n', r"segments\[0\]'?: expected \{ at ="),
+    ('boxes = [{ surface = "smooth" }]\n', r"boxes\[0\]'?: expected \{ at ="),
+])
+def test_bad_surfaces_are_one_line_errors_naming_the_box(tmp_path, text, match):
+    path = write(tmp_path, 'size = [3, 2]\nstart = [1, 1, 0]\n' + text)
+    with pytest.raises(MapError, match=match) as info:
+        load_map(path)
+    assert str(path) in str(info.value) and "\n" not in str(info.value)
+
+
+def test_raster_and_aria_maps_take_a_default_surface(tmp_path):
+    path = write_map_server(tmp_path, "image: room.pgm\nresolution: 0.1\norigin: [0.0, 0.0, 0.0]\n", room_image())
+    assert set(load_map(path).wall_surfaces) == {"smooth"}
+    diffuse = load_map(path, surface="diffuse")
+    assert set(diffuse.wall_surfaces) == {"diffuse"} and len(diffuse.wall_surfaces) == len(diffuse.walls)
+    assert diffuse.content_hash != load_map(path).content_hash
+    aria = load_aria_map(DATA / "triangle.map", surface="diffuse")
+    assert set(aria.wall_surfaces) == {"diffuse"} and load_aria_map(DATA / "triangle.map").surface == "smooth"
+    with pytest.raises(MapError, match=r"surface 'wax'; expected one of smooth, diffuse"):
+        load_map(DATA / "triangle.map", surface="wax")

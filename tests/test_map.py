@@ -81,8 +81,32 @@ def test_bad_resolution_is_a_map_error():
 def test_content_hash_ignores_name_but_not_geometry():
     a, b = load_map("shannon"), load_map("empty")
     assert a.content_hash != b.content_hash
-    renamed = Map(name="other", bounds=a.bounds, start=a.start, boxes=a.boxes)
+    renamed = Map(name="other", bounds=a.bounds, start=a.start, boxes=a.boxes, surface=a.surface)
     assert renamed.content_hash == a.content_hash
+
+
+def test_surfaces_follow_the_walls_and_count_in_the_hash():
+    boxes = [[1.0, 1.0, 2.0, 2.0], [3.0, 1.0, 3.5, 1.5]]
+    segments = [[0.5, 3.0, 2.5, 3.0]]
+    plain = Map(name="r", bounds=(0.0, 0.0, 4.0, 4.0), start=Pose(0.5, 0.5, 0.0), boxes=boxes,
+                segments=segments)
+    assert plain.surface == "smooth" and set(plain.wall_surfaces) == {"smooth"}
+    mixed = Map(name="r", bounds=(0.0, 0.0, 4.0, 4.0), start=Pose(0.5, 0.5, 0.0), boxes=boxes,
+                segments=segments, box_surfaces=("smooth", "diffuse"), segment_surfaces=("diffuse",))
+    assert len(mixed.wall_surfaces) == len(mixed.walls) == 4 + 8 + 1
+    # by hand: a wall is diffuse exactly when it lies on the second box's outline or the segment
+    on_second_box = [(w[0] in (3.0, 3.5) and w[2] in (3.0, 3.5) and {w[1], w[3]} <= {1.0, 1.5})
+                     for w in mixed.walls]
+    on_segment = [tuple(w) == (0.5, 3.0, 2.5, 3.0) for w in mixed.walls]
+    want = ["diffuse" if a or b else "smooth" for a, b in zip(on_second_box, on_segment)]
+    assert list(mixed.wall_surfaces) == want and want.count("diffuse") == 5
+    assert mixed.content_hash != plain.content_hash
+    diffuse = Map(name="r", bounds=(0.0, 0.0, 4.0, 4.0), start=Pose(0.5, 0.5, 0.0), boxes=boxes,
+                  segments=segments, surface="diffuse")
+    assert set(diffuse.wall_surfaces) == {"diffuse"} and diffuse.content_hash != mixed.content_hash
+    with pytest.raises(MapError, match=r"box surfaces\[1\]: unknown surface 'glas'; expected one of smooth, diffuse"):
+        Map(name="r", bounds=(0.0, 0.0, 4.0, 4.0), start=Pose(0.5, 0.5, 0.0), boxes=boxes,
+            box_surfaces=("smooth", "glas"))
 
 
 def test_random_free_pose_keeps_its_distances(rng):
