@@ -22,7 +22,7 @@ from beliefbot.maps import PIONEER_3DX, Map, Pose, RobotGeometry, wrap_angle
 from .errors import SimError
 from .odometry import Odometer, OdometryModel
 from .sonar import SonarModel, SonarRing
-from .world import ROBOT, WORLD, build_world
+from .world import ROBOT, WORLD, Scene, build_world
 
 _BODY_HEIGHT_M = 0.30
 _BODY_Z_M = 0.02 + _BODY_HEIGHT_M / 2  # centre height: floats 2 cm above the floor
@@ -80,27 +80,27 @@ class PioneerSim:
     """
 
     def __init__(self, map: Map, *, geometry: RobotGeometry = PIONEER_3DX,
-                 start: Pose | None = None, sonar: SonarModel = SonarModel(),
+                 start: Pose | None = None, sonar: SonarModel | None = None,
                  odometry: OdometryModel = OdometryModel(), drive: DriveModel = DriveModel(),
                  rng: np.random.Generator, gui: bool = False):
         if not isinstance(rng, np.random.Generator):
             raise SimError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
         self.map = map
         self.geometry = geometry
-        self.sonar_model = sonar
+        self.sonar_model = SonarModel.realistic() if sonar is None else sonar
         self.odometry_model = odometry
         self.drive = drive
         self.rng = rng
         start = map.start if start is None else start
         self._check_pose(start, "start")
-        self._ring = SonarRing(geometry, sonar)
         self._odometer = Odometer(odometry, rng)
         cid = p.connect(p.GUI if gui else p.DIRECT)
         if cid < 0:
             raise SimError("cannot start a PyBullet GUI here (no display?); run without gui")
         self._client = cid
         try:
-            self.bodies, self.body = self._build_scene(start, gui)
+            self.scene, self.body = self._build_scene(start, gui)
+            self._ring = SonarRing(geometry, self.sonar_model, self.scene, cid)
         except BaseException:   # a failed scene (or Ctrl-C while a big map builds) leaks no client
             self.close()
             raise
@@ -113,14 +113,14 @@ class PioneerSim:
         self._steps = 0
         self._stall_time_s = 0.0
 
-    def _build_scene(self, start: Pose, gui: bool) -> tuple[list[int], int]:
-        """The walls, floor and robot body in this client: (static body ids, robot body id)."""
+    def _build_scene(self, start: Pose, gui: bool) -> tuple[Scene, int]:
+        """The walls, floor and robot body in this client: (the static scene, robot body id)."""
         cid, map, geometry, drive = self._client, self.map, self.geometry, self.drive
         p.setGravity(0.0, 0.0, 0.0, physicsClientId=cid)
         p.setPhysicsEngineParameter(fixedTimeStep=drive.physics_dt_s, numSubSteps=0,
                                     physicsClientId=cid)
-        bodies = build_world(map, cid)
-        for wall in bodies[:-1]:
+        scene = build_world(map, cid)
+        for wall in scene.walls:
             p.changeDynamics(wall, -1, lateralFriction=drive.wall_friction, physicsClientId=cid)
         shape = p.createCollisionShape(p.GEOM_CYLINDER, radius=geometry.radius,
                                        height=_BODY_HEIGHT_M, physicsClientId=cid)
@@ -142,7 +142,7 @@ class PioneerSim:
         p.changeDynamics(robot, -1, linearDamping=0.0, angularDamping=0.0, lateralFriction=1.0,
                          physicsClientId=cid)
         p.setCollisionFilterGroupMask(robot, -1, ROBOT, WORLD, physicsClientId=cid)
-        return bodies, robot
+        return scene, robot
 
     # -- commands and time -----------------------------------------------------------------
 
@@ -278,21 +278,35 @@ class PioneerSim:
     # -- sensors ---------------------------------------------------------------------------
 
     def fire_sonar(self, i: int) -> float:
-        """Sonar ``i``'s reading now [m]: noisy, max_range if no echo."""
+        """Sonar ``i``'s reading now, from the pose now [m]: noisy, max_range if no echo."""
         if not (isinstance(i, (int, np.integer)) and 0 <= i < self.geometry.n_sonars):
             raise SimError(f"no sonar {i!r}; expected 0 to {self.geometry.n_sonars - 1}")
         return float(self._fire(np.array([i]))[0])
 
     def fire_sonars(self) -> np.ndarray:
-        """Every sonar's reading now, all at once: shape (n_sonars,), float64 metres."""
+        """Every sonar's reading now, all at once from the pose now: shape (n_sonars,), float64
+        metres. A real ring takes n_sonars x fire_interval_s for that: see ``fire_ring``."""
         return self._fire(np.arange(self.geometry.n_sonars))
+
+    def fire_ring(self) -> np.ndarray:
+        """Fire the ring as a Pioneer does, one sonar at a time in ring order, advancing the clock
+        by ``fire_interval_s`` before each: every reading is taken from the pose at its own
+        firing. Shape (n_sonars,), float64 metres; takes n_sonars x fire_interval_s."""
+        n, interval = self.geometry.n_sonars, self.sonar_model.fire_interval_s
+        if self._ramped == (0.0, 0.0) and self._target == (0.0, 0.0):
+            # standing still throughout: every firing sees the same pose, so cast them together
+            self.advance(n * interval)
+            return self._fire(np.arange(n))
+        out = np.empty(n)
+        for i in range(n):
+            self.advance(interval)
+            out[i] = self._fire(np.array([i]))[0]
+        return out
 
     def _fire(self, which: np.ndarray) -> np.ndarray:
         if self._client is None:
             raise SimError("this PioneerSim is closed")
-        origin, end, direction = self._ring.rays(self._x, self._y, self._theta, which)
-        hits = p.rayTestBatch(origin, end, collisionFilterMask=WORLD, physicsClientId=self._client)
-        return self._ring.readings(hits, direction, self.rng)
+        return self._ring.fire(self._x, self._y, self._theta, which, self.rng)
 
     # -- the experimenter's hand -----------------------------------------------------------
 

@@ -10,13 +10,13 @@ import typing
 
 import numpy as np
 
-from beliefbot.maps import PIONEER_3DX, Map, Pose, RobotGeometry, load_map
+from beliefbot.maps import PIONEER_3DX, SURFACES, Map, Pose, RobotGeometry, load_map
 from beliefbot.robot import Robot, RobotURLError, split_query, split_url
 
 from .errors import SimError
 from .odometry import OdometryModel
 from .pioneer import DriveModel, PioneerSim
-from .sonar import SonarModel
+from .sonar import PRESETS, SonarModel
 
 #: default length of a fixed-time step [s]: at 0.3 m/s, 15 cm, a grid cell's width or less
 DEFAULT_STEP_S = 0.5
@@ -31,6 +31,7 @@ class SimRobot(Robot):
     the true pose by forward x step_duration_s and rotate x step_duration_s (in the robot's
     frame, along the arc) whenever the step is longer than the ramp (speed / acceleration).
 
+    ``sonar``: the SonarModel, None for ``SonarModel.realistic()``.
     Randomness: ``rng``, else ``numpy.random.default_rng(seed)`` (seed 0 when neither is given).
     Same seed, same commands: the same readings, bit for bit. Headless it runs as fast as it
     can; with ``gui`` (a PyBullet window, for someone at a desk) each step keeps to real time.
@@ -38,7 +39,7 @@ class SimRobot(Robot):
 
     def __init__(self, map: Map, *, rng: np.random.Generator | None = None, seed: int | None = None,
                  step_duration_s: float = DEFAULT_STEP_S, geometry: RobotGeometry = PIONEER_3DX,
-                 start: Pose | None = None, sonar: SonarModel = SonarModel(),
+                 start: Pose | None = None, sonar: SonarModel | None = None,
                  odometry: OdometryModel = OdometryModel(), drive: DriveModel = DriveModel(),
                  gui: bool = False):
         if rng is not None and seed is not None:
@@ -77,10 +78,9 @@ class SimRobot(Robot):
         sim.advance(sim.stopping_time_s)
         while sim.moving:
             sim.advance(sim.physics_dt_s)
-        # the ring fires one sonar at a time; a full fresh set takes this long
-        sim.advance(self.geometry.n_sonars * sim.sonar_model.fire_interval_s)
         self._stalled = sim.stall_time_s > stall_before
-        self._sonar = sim.fire_sonars()
+        # the ring fires one sonar at a time; a full fresh set takes n x fire_interval_s
+        self._sonar = sim.fire_ring()
         if self._gui:
             # someone is watching: keep to real time (headless runs go as fast as they can)
             time.sleep(max(0.0, sim.time_s - (time.monotonic() - self._opened_s)))
@@ -128,7 +128,10 @@ def _model_params() -> dict[str, tuple[str, str, type]]:
 
 
 _PARAMS = _model_params()
-_TOP_PARAMS = {"seed": int, "step_duration_s": float, "start": Pose, "gui": bool, "noise": bool}
+_TOP_PARAMS = {"seed": int, "step_duration_s": float, "start": Pose, "gui": bool, "noise": bool,
+               "sonar": str, "surface": str}
+#: the words the text-valued parameters take
+_WORDS = {"sonar": tuple(PRESETS), "surface": tuple(SURFACES)}
 
 
 def valid_params() -> list[str]:
@@ -148,6 +151,10 @@ def _parse(name: str, text: str) -> object:
         if word not in ("on", "off"):
             raise ValueError("expected on or off")
         return word == "on"
+    if name in _WORDS:
+        if word not in _WORDS[name]:
+            raise ValueError(f"expected one of {', '.join(_WORDS[name])}")
+        return word
     if kind is bool:
         if word not in ("1", "true", "yes", "on", "0", "false", "no", "off"):
             raise ValueError("expected 1/0, true/false, yes/no or on/off")
@@ -181,12 +188,16 @@ def open_sim_url(url: str, **kwargs) -> SimRobot:
     """``sim:WORLD`` or ``sim:PATH[?seed=N&step_duration_s=S&sonar_sigma_m=...]`` -> SimRobot.
 
     WORLD is a built-in world's name, PATH a map file (.toml, .yaml, .map). Query parameters
-    (see ``valid_params()``): seed, step_duration_s, start=x,y,theta, gui=1, noise=off (ideal
-    sonars and perfect odometry before any other knob), and any field of SonarModel,
-    OdometryModel or DriveModel prefixed with sonar_, odometry_ or drive_ (specular_rad=none
-    turns specular loss off). Keyword arguments take the same names with Python values, plus
-    ``sonar``, ``odometry``, ``drive`` (whole models to start from), ``rng`` and ``geometry``.
-    A knob given both in the URL and as a keyword is refused.
+    (see ``valid_params()``): seed, step_duration_s, start=x,y,theta, gui=1,
+    sonar=realistic|gentle|ideal (the SonarModel preset to start from; realistic by default),
+    surface=smooth|diffuse (what the walls are made of where the map file does not say: see
+    ``load_map``), noise=off (the sonar model without its random part and perfect odometry,
+    before any other knob), and any field of SonarModel, OdometryModel or DriveModel prefixed
+    with sonar_, odometry_ or drive_ (set on top of the preset; specular_rad=none gives smooth
+    walls their surface's own critical angle). Keyword arguments take the same names with
+    Python values (``sonar`` also a whole SonarModel), plus ``odometry``, ``drive`` (whole
+    models to start from), ``rng`` and ``geometry``. A knob given both in the URL and as a
+    keyword is refused.
     """
     scheme, rest = split_url(url)
     body, query = split_query(rest)
@@ -195,7 +206,7 @@ def open_sim_url(url: str, **kwargs) -> SimRobot:
     if not body:
         raise RobotURLError(f"{url!r} names no world; expected sim:WORLD or sim:PATH")
     valid = valid_params()
-    objects = {"sonar", "odometry", "drive", "rng", "geometry"}
+    objects = {"odometry", "drive", "rng", "geometry"}
     settings: dict[str, object] = {}
     for name, text in query.items():
         if name not in valid:
@@ -213,8 +224,14 @@ def open_sim_url(url: str, **kwargs) -> SimRobot:
                                 f"keyword ({value!r})")
         settings[name] = value
     noise = settings.pop("noise", True)
+    sonar = settings.pop("sonar", "realistic")
+    if isinstance(sonar, str):
+        if sonar not in PRESETS:
+            raise RobotURLError(f"{url!r}: sonar {sonar!r}: expected one of {', '.join(PRESETS)} "
+                                "or a SonarModel")
+        sonar = PRESETS[sonar]()
     models = {
-        "sonar": settings.pop("sonar", SonarModel() if noise else SonarModel.ideal()),
+        "sonar": sonar if noise else sonar.noiseless(),
         "odometry": settings.pop("odometry", OdometryModel() if noise else OdometryModel.perfect()),
         "drive": settings.pop("drive", DriveModel()),
     }
@@ -230,4 +247,4 @@ def open_sim_url(url: str, **kwargs) -> SimRobot:
             settings["start"] = _parse_start(settings["start"])
     except (SimError, ValueError) as exc:
         raise RobotURLError(f"{url!r}: {exc}") from None
-    return SimRobot(load_map(body), **models, **settings)
+    return SimRobot(load_map(body, surface=settings.pop("surface", None)), **models, **settings)

@@ -1,41 +1,117 @@
-"""Simulated sonars: a cone of rays per sonar, the nearest echo, noise, specular loss, dropouts."""
+"""Simulated sonars: the physics of one firing of a Polaroid-type ranging sonar, ray by ray.
+
+The model. A Pioneer's sonar is a Polaroid 600-series electrostatic transducer (a piston of
+19 mm radius) driven at about 50 kHz (a 7 mm wavelength), whose ranging board reports the
+time of the first echo above a threshold; a reading is half the round trip.
+
+- The cone. The ping leaves in a main lobe; ``rays`` rays spread evenly across it stand for
+  it, each carrying the sector around it. Off the axis the lobe is weaker: the far-field
+  amplitude of a circular piston, ``piston_lobe`` (2 J1(x) / x, x = ka sin(angle)), with ka
+  set so that the lobe's first null is at half ``beam_width_rad``. An echo is heard when the
+  two-way amplitude (the lobe where it left times the lobe where it came back; 1 on the
+  axis) reaches ``detection_threshold``; the ranging board's gain grows with time to make up
+  for the spreading of the sound, so the threshold does not depend on range. The nearest
+  heard echo of any ray sets the reading.
+- Surfaces (maps.SURFACES). A diffuse wall scatters sound back at any angle: the ray's
+  distance. A smooth wall echoes straight back only when met within its critical angle of
+  the normal; past it the wall is a mirror: the ray reflects and travels on, up to
+  ``max_bounces`` reflections. When it meets a surface that echoes, the echo returns the way
+  it came and the reading is the whole path (multipath: longer than the nearest wall). When
+  the reflected ray comes back past the transducer itself (two smooth walls meeting in a
+  corner are a retro-reflector), the echo reads half the round trip. A reflected ray passes
+  by the transducer, not through it: it counts when it passes within the transducer's radius
+  (``aperture_m``) plus the half-width of its ray's sector at that distance, so that a corner
+  anywhere in the cone is caught by the ray nearest to it. A ray that never comes back reads
+  nothing, and no echo anywhere in the cone reads max range.
+- Noise and faults: Gaussian range noise (``sigma_m``), a firing that hears nothing at all
+  (``dropout``), and cross-talk (``crosstalk``: the chance that a firing also hears the echo
+  of a neighbour's ping, which reads as that neighbour's range when it is the nearer).
+
+A reading is therefore never shorter than the nearest wall a ray of the beam meets (every
+echo path starts with one of those distances), before noise.
+"""
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
-from beliefbot.maps import RobotGeometry, compose_poses
+from beliefbot.maps import SURFACES, RobotGeometry, compose_poses
 
+from .bullet import p
 from .errors import SimError
+from .world import WORLD, Scene
+
+#: the first zero of Bessel's J1: a piston's first null is where ka sin(angle) reaches it
+_J1_FIRST_ZERO = 3.8317059702075125
+#: nodes of the trapezoid rule over Bessel's integral (periodic: exact to 1e-15 for |x| < 10)
+_J1_NODES = np.linspace(-math.pi, math.pi, 64, endpoint=False)
+#: a reflected ray restarts this far along its new direction, off the wall it left [m]
+_RESTART_M = 1e-7
+
+
+def bessel_j1(x: np.ndarray) -> np.ndarray:
+    """Bessel's J1 of ``x`` (any shape, float64): J1(x) = 1/(2 pi) int cos(t - x sin t) dt."""
+    x = np.asarray(x, dtype=np.float64)
+    return np.cos(_J1_NODES - x[..., None] * np.sin(_J1_NODES)).mean(axis=-1)
+
+
+def piston_lobe(off_axis_rad: np.ndarray, half_width_rad: float) -> np.ndarray:
+    """One-way amplitude of a circular piston's main lobe (1 on the axis), same shape as
+    ``off_axis_rad``: 2 J1(x) / x with x = ka sin(angle), ka putting the first null at
+    ``half_width_rad``; 0 beyond it (the side lobes, 17.6 dB down one way, are left out).
+    A lobe of no width is 1 on the axis only."""
+    angle = np.abs(np.asarray(off_axis_rad, dtype=np.float64))
+    if half_width_rad <= 0.0:
+        return (angle == 0.0).astype(np.float64)
+    x = _J1_FIRST_ZERO * np.sin(np.minimum(angle, half_width_rad)) / math.sin(half_width_rad)
+    safe = np.where(x > 1e-12, x, 1.0)
+    amplitude = np.where(x > 1e-12, 2.0 * bessel_j1(safe) / safe, 1.0)
+    return np.where(angle < half_width_rad, np.maximum(amplitude, 0.0), 0.0)
 
 
 @dataclass(frozen=True)
 class SonarModel:
-    """How one sonar firing turns into a range. Every knob is seeded through the caller's rng.
+    """How one sonar firing turns into a range (the module's docstring has the physics).
 
-    beam_width_rad: full horizontal width of the cone; rays are spread evenly across it and the
-      nearest echo wins (real sonars: 15-30 degrees).
+    Every random draw comes from the caller's rng.
+
+    beam_width_rad: full width of the main lobe, null to null; rays are spread evenly across it
+      and the nearest heard echo wins (a Polaroid 600: about 30 degrees).
     rays: rays per sonar; 1 casts the centre ray only (then the beam width does not matter).
     sigma_m: standard deviation of the Gaussian noise added to a range with an echo [m].
-    specular_rad: a ray meeting a wall further than this from the wall's normal gets no echo
-      (specular reflection; real sonars: roughly 22-45 degrees); None turns this off.
+    specular: smooth walls reflect as the map's surfaces say (mirror-wise past their critical
+      angle); False: every wall echoes at any angle, as a diffuse one does.
+    specular_rad: the critical angle of every smooth wall [rad], in place of the surface's
+      own (maps.SURFACES); None: the surface's. Only with ``specular``.
+    max_bounces: mirror reflections a ray is followed through before it is given up.
+    detection_threshold: the least two-way lobe amplitude (1 on the axis) that is heard;
+      0 hears every ray of the cone alike.
+    aperture_m: radius of the transducer's face [m]: a reflected ray passing this close (plus
+      its sector's half-width) comes back to it.
+    crosstalk: probability that a firing also hears the echo of a neighbour's ping (the
+      sonar next to it in ring order, either side).
     dropout: probability that a firing hears nothing at all and reads max range.
     fire_interval_s: time between two sonars of the ring firing (40 ms on a Pioneer), so a
       fresh set of n takes n times this.
     height_m: height of the sonars above the floor [m].
 
-    The default is a gentle ring: a 15 degree cone of 5 rays and 2 cm noise, without specular
-    loss or dropouts. ``realistic()`` is closer to a real ring, ``ideal()`` reads the exact
-    centre-ray distance.
+    The defaults are the gentle ring (``gentle()``): a 15 degree cone of 5 rays heard alike,
+    2 cm noise, every wall echoing at any angle. ``realistic()`` is a Polaroid ring in the
+    map's surfaces, ``ideal()`` reads the exact centre-ray distance; ``PRESETS`` names them.
     """
 
     beam_width_rad: float = math.radians(15.0)
     rays: int = 5
     sigma_m: float = 0.02
+    specular: bool = False
     specular_rad: float | None = None
+    max_bounces: int = 3
+    detection_threshold: float = 0.0
+    aperture_m: float = 0.019
+    crosstalk: float = 0.0
     dropout: float = 0.0
     fire_interval_s: float = 0.040
     height_m: float = 0.25
@@ -45,8 +121,16 @@ class SonarModel:
             ("beam_width_rad", 0.0 <= self.beam_width_rad < math.pi, "in [0, pi)"),
             ("rays", type(self.rays) is int and self.rays >= 1, "an integer >= 1"),
             ("sigma_m", self.sigma_m >= 0.0, ">= 0"),
+            ("specular", isinstance(self.specular, bool), "True or False"),
             ("specular_rad", self.specular_rad is None or 0.0 < self.specular_rad <= math.pi / 2,
              "in (0, pi/2] or None"),
+            ("specular_rad", self.specular_rad is None or self.specular,
+             "None while specular is off (turn it on: sonar_specular=on)"),
+            ("max_bounces", type(self.max_bounces) is int and self.max_bounces >= 0,
+             "an integer >= 0"),
+            ("detection_threshold", 0.0 <= self.detection_threshold <= 1.0, "in [0, 1]"),
+            ("aperture_m", self.aperture_m >= 0.0, ">= 0"),
+            ("crosstalk", 0.0 <= self.crosstalk <= 1.0, "in [0, 1]"),
             ("dropout", 0.0 <= self.dropout <= 1.0, "in [0, 1]"),
             ("fire_interval_s", self.fire_interval_s >= 0.0, ">= 0"),
             ("height_m", self.height_m > 0.0, "> 0"),
@@ -56,15 +140,27 @@ class SonarModel:
                 raise SimError(f"SonarModel.{name} = {getattr(self, name)!r}: expected {expected}")
 
     @classmethod
+    def gentle(cls) -> SonarModel:
+        """The ring every figure came from before surfaces: 15 degrees, 5 rays heard alike, 2 cm."""
+        return cls()
+
+    @classmethod
     def ideal(cls) -> SonarModel:
-        """The centre ray's exact distance: no cone, no noise, no losses."""
+        """The centre ray's exact distance: no cone, no noise, no losses, walls echo at any angle."""
         return cls(rays=1, sigma_m=0.0)
 
     @classmethod
     def realistic(cls) -> SonarModel:
-        """A harsher ring, like a real Pioneer's: wide cone, specular loss past 40 deg, dropouts."""
-        return cls(beam_width_rad=math.radians(25.0), rays=7, sigma_m=0.03,
-                   specular_rad=math.radians(40.0), dropout=0.02)
+        """A Polaroid ring in the map's surfaces: a 30 degree lobe of 11 rays heard down to
+        -30 dB two-way (about 12.5 degrees off the axis), specular smooth walls with three
+        bounces, 3 cm noise (a Polaroid ranges to about 1%), 2% of firings hearing nothing."""
+        return cls(beam_width_rad=math.radians(30.0), rays=11, sigma_m=0.03, specular=True,
+                   max_bounces=3, detection_threshold=0.03, dropout=0.02)
+
+    def noiseless(self) -> SonarModel:
+        """This model without its random part (noise, dropouts, cross-talk): the same physics,
+        deterministic readings."""
+        return replace(self, sigma_m=0.0, dropout=0.0, crosstalk=0.0)
 
     def ray_offsets(self) -> np.ndarray:
         """Headings of the rays relative to the sonar's axis: shape (rays,), radians."""
@@ -72,17 +168,26 @@ class SonarModel:
             return np.zeros(1)
         return np.linspace(-self.beam_width_rad / 2, self.beam_width_rad / 2, self.rays)
 
+    def sector_half_width_rad(self) -> float:
+        """Half the angle between two neighbouring rays: the sector each ray stands for [rad]."""
+        return 0.0 if self.rays == 1 else self.beam_width_rad / (2 * (self.rays - 1))
+
+
+#: the presets a ``sim:`` URL names with ``sonar=``
+PRESETS = {"realistic": SonarModel.realistic, "gentle": SonarModel.gentle, "ideal": SonarModel.ideal}
+
 
 class SonarRing:
-    """The ray batches of one robot's sonar ring, and what their hits read.
+    """One robot's sonar ring in one physics scene: fires sonars, returns their ranges.
 
-    Built once per robot: the rays of each sonar in the robot frame. ``rays(pose_xyt, which)``
-    gives the batch for rayTestBatch; ``readings(...)`` turns its results into ranges.
+    Built once per robot from its RobotGeometry (any number of sonars, in ring order), the
+    SonarModel and the Scene (whose wall bodies say what each wall is made of).
     """
 
-    def __init__(self, geometry: RobotGeometry, model: SonarModel):
+    def __init__(self, geometry: RobotGeometry, model: SonarModel, scene: Scene, client: int):
         self.geometry = geometry
         self.model = model
+        self.client = client
         mounts = geometry.sonar_array()  # (n, 3)
         offsets = model.ray_offsets()
         n, r = len(mounts), len(offsets)
@@ -91,43 +196,122 @@ class SonarRing:
         self.local[..., 0] = mounts[:, None, 0]
         self.local[..., 1] = mounts[:, None, 1]
         self.local[..., 2] = mounts[:, None, 2] + offsets[None, :]
+        self._offsets = offsets
+        #: one-way lobe amplitude of each ray where it leaves, shape (r,)
+        self._lobe_out = piston_lobe(offsets, model.beam_width_rad / 2)
+        # per wall body: the cosine of its critical angle; -1 echoes at any angle
+        cos_critical = np.full(max(scene.bodies) + 1, -1.0)
+        if model.specular:
+            for body, name in zip(scene.walls, scene.surfaces, strict=True):
+                critical = SURFACES[name].critical_angle_rad
+                if critical is not None:
+                    cos_critical[body] = math.cos(model.specular_rad if model.specular_rad is not None
+                                                  else critical)
+        self._cos_critical = cos_critical
 
-    def rays(self, x: float, y: float, theta: float,
-             which: np.ndarray) -> tuple[list, list, np.ndarray]:
-        """The rays of sonars ``which`` (index array) from robot pose (x, y, theta).
+    def fire(self, x: float, y: float, theta: float, which: np.ndarray,
+             rng: np.random.Generator) -> np.ndarray:
+        """Ranges of sonars ``which`` (index array, shape (k,)) fired from robot pose (x, y,
+        theta) [m, rad]: shape (k,), float64 metres in [min_range, max_range].
 
-        Returns (from, to, directions): lists of [x, y, z] for rayTestBatch, and the unit
-        directions, shape (len(which) * rays, 2).
-        """
-        world_from_ray = compose_poses([[x, y, theta]], self.local[which].reshape(-1, 3))[0]
-        origin = np.empty((len(world_from_ray), 3))
-        origin[:, 0:2] = world_from_ray[:, 0:2]
-        origin[:, 2] = self.model.height_m
-        heading = world_from_ray[:, 2]
-        direction = np.stack([np.cos(heading), np.sin(heading)], axis=1)
-        end = origin.copy()
-        end[:, 0:2] += self.geometry.max_range * direction
-        return origin.tolist(), end.tolist(), direction
-
-    def readings(self, hits: tuple, direction: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """Ranges from rayTestBatch results for len(hits) / rays sonars: shape (k,), float64 m.
-
-        Per sonar: the nearest ray with an echo (specular rays have none); no echo or a dropout
-        reads max_range; an echo gets Gaussian noise and is clipped to [min_range, max_range].
+        Per sonar: the nearest heard echo (cross-talk may add a neighbour's); none, or a
+        dropout, reads max_range; an echo gets Gaussian noise and is clipped to the limits.
+        Draws, in order: cross-talk, dropouts, noise (each only when its knob is not 0).
         """
         geometry, model = self.geometry, self.model
-        fraction = np.array([h[2] if h[0] >= 0 else np.inf for h in hits])
-        dist = fraction * geometry.max_range
-        if model.specular_rad is not None:
-            normal = np.array([h[4][:2] for h in hits])
-            cos_incidence = -(normal * direction).sum(axis=1)
-            dist[cos_incidence < math.cos(model.specular_rad)] = np.inf
-        nearest = dist.reshape(-1, model.rays).min(axis=1)
+        which = np.asarray(which, dtype=np.int64)
+        k = len(which)
+        if model.crosstalk > 0.0:
+            hears = rng.random(k) < model.crosstalk
+            side = np.where(rng.random(k) < 0.5, -1, 1)
+            neighbours = (which + side)[hears] % geometry.n_sonars
+            heard = self.nearest_echoes(x, y, theta, np.concatenate([which, neighbours]))
+            nearest = heard[:k]
+            nearest[hears] = np.minimum(nearest[hears], heard[k:])
+        else:
+            nearest = self.nearest_echoes(x, y, theta, which)
         echo = np.isfinite(nearest) & (nearest < geometry.max_range)
         if model.dropout > 0.0:
-            echo &= rng.random(len(nearest)) >= model.dropout
-        out = np.full(len(nearest), geometry.max_range)
+            echo &= rng.random(k) >= model.dropout
+        out = np.full(k, geometry.max_range)
         if model.sigma_m > 0.0:
-            nearest = nearest + model.sigma_m * rng.standard_normal(len(nearest))
+            nearest = nearest + model.sigma_m * rng.standard_normal(k)
         out[echo] = np.clip(nearest[echo], geometry.min_range, geometry.max_range)
         return out
+
+    def nearest_echoes(self, x: float, y: float, theta: float, which: np.ndarray) -> np.ndarray:
+        """The nearest heard echo of each sonar in ``which``, noiseless: shape (k,), metres, inf
+        when nothing is heard within max_range."""
+        model, max_range = self.model, self.geometry.max_range
+        k, r = len(which), len(self._offsets)
+        world_from_ray = compose_poses([[x, y, theta]], self.local[which].reshape(-1, 3))[0]
+        transducer = world_from_ray[:, 0:2]                               # (k*r, 2)
+        axis = world_from_ray[:, 2] - np.tile(self._offsets, k)           # the sonar's heading
+        heading = world_from_ray[:, 2]
+        direction = np.stack([np.cos(heading), np.sin(heading)], axis=1)  # (k*r, 2) unit
+        lobe_out = np.tile(self._lobe_out, k)
+        sector = math.tan(model.sector_half_width_rad())
+        best = np.full(k * r, np.inf)
+        position = transducer.copy()
+        path = np.zeros(k * r)                                            # travelled so far [m]
+        alive = np.arange(k * r)
+        for bounce in range(model.max_bounces + 1):
+            if len(alive) == 0:
+                break
+            # a direct echo is heard within max_range; a reflected ray may travel out and back
+            reach = np.full(len(alive), max_range) if bounce == 0 else 2 * max_range - path[alive]
+            hit_body, t, hit_point, normal = self._cast(position[alive], direction[alive], reach)
+            d = direction[alive]
+            going = np.ones(len(alive), dtype=bool)
+            if bounce > 0:
+                # back at the transducer before meeting anything: a retro-reflected echo
+                home = transducer[alive] - position[alive]
+                along = (home * d).sum(axis=1)
+                miss = np.abs(home[:, 0] * d[:, 1] - home[:, 1] * d[:, 0])
+                returns = ((along > 0.0) & (along < t)
+                           & (miss <= model.aperture_m + sector * (path[alive] + along)))
+                reading = (path[alive] + np.hypot(home[:, 0], home[:, 1])) / 2
+                cos_in = -(d[:, 0] * np.cos(axis[alive]) + d[:, 1] * np.sin(axis[alive]))
+                amplitude = lobe_out[alive] * piston_lobe(np.arccos(np.clip(cos_in, -1.0, 1.0)),
+                                                          model.beam_width_rad / 2)
+                heard = returns & (amplitude >= model.detection_threshold) & (reading < max_range)
+                best[alive[heard]] = reading[heard]
+                going = ~returns
+            met = going & np.isfinite(t)
+            cos_incidence = np.abs((normal * d).sum(axis=1))
+            echoes = met & (cos_incidence >= self._cos_critical[np.maximum(hit_body, 0)])
+            total = path[alive] + t
+            heard = echoes & (lobe_out[alive] ** 2 >= model.detection_threshold) & (total < max_range)
+            best[alive[heard]] = total[heard]
+            mirror = met & ~echoes
+            if bounce == model.max_bounces or not mirror.any():
+                break
+            on = alive[mirror]
+            n = normal[mirror]
+            reflected = d[mirror] - 2 * (d[mirror] * n).sum(axis=1, keepdims=True) * n
+            direction[on] = reflected
+            position[on] = hit_point[mirror] + _RESTART_M * reflected
+            path[on] += t[mirror] + _RESTART_M
+            alive = on
+        return best.reshape(k, r).min(axis=1)
+
+    def _cast(self, origin: np.ndarray, direction: np.ndarray, length: np.ndarray):
+        """One rayTestBatch over the walls: origins (N, 2), unit directions (N, 2), lengths (N,)
+        [m]. Returns hit body ids (N,) int (-1: none), distances (N,) [m] (inf: none), hit points
+        (N, 2) and unit wall normals (N, 2)."""
+        height = self.model.height_m
+        start = np.empty((len(origin), 3))
+        start[:, 0:2] = origin
+        start[:, 2] = height
+        end = start.copy()
+        end[:, 0:2] += length[:, None] * direction
+        hits = p.rayTestBatch(start.tolist(), end.tolist(), collisionFilterMask=WORLD,
+                              physicsClientId=self.client)
+        body = np.array([h[0] for h in hits], dtype=np.int64)
+        fraction = np.array([h[2] for h in hits])
+        t = np.where(body >= 0, fraction * length, np.inf)
+        point = np.array([h[3][:2] for h in hits]).reshape(-1, 2)
+        normal = np.array([h[4][:2] for h in hits]).reshape(-1, 2)
+        norm = np.hypot(normal[:, 0], normal[:, 1])
+        normal = normal / np.where(norm > 0.0, norm, 1.0)[:, None]
+        return body, t, point, normal

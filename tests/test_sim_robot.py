@@ -1,4 +1,5 @@
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -115,7 +116,7 @@ def test_noise_off_and_keywords(tmp_path):
     world = tmp_path / "room.toml"
     world.write_text('name = "room"\nsize = [3.0, 2.0]\nstart = [1.0, 1.0, 0.0]\n')
     perfect = OdometryModel.perfect()
-    with open_robot(f"sim:{world}?noise=off", sonar_rays=3, odometry=perfect) as robot:
+    with open_robot(f"sim:{world}?sonar=gentle&noise=off", sonar_rays=3, odometry=perfect) as robot:
         assert robot.map.name == "room"
         assert robot.sim.sonar_model == SonarModel(rays=3, sigma_m=0.0)
         # noiseless: the east wall 2 m ahead, less the front sonars' mounting, along 10 degrees
@@ -123,6 +124,39 @@ def test_noise_off_and_keywords(tmp_path):
         assert robot.sonar()[3] == pytest.approx((3.0 - 1.0 - 0.166) / math.cos(math.radians(2.5)))
     with open_sim_url("sim:empty", rng=np.random.default_rng(1)) as robot:
         assert robot.seed is None
+
+
+def test_presets_by_name_with_knobs_on_top():
+    def model(url, **kwargs):
+        with open_robot(url, **kwargs) as robot:
+            return robot.sim.sonar_model
+    assert model("sim:tutorial") == SonarModel.realistic() == model("sim:tutorial?sonar=realistic")
+    assert model("sim:tutorial?sonar=gentle") == SonarModel() == SonarModel.gentle()
+    assert model("sim:tutorial?sonar=ideal") == SonarModel.ideal()
+    assert model("sim:tutorial", sonar="ideal") == SonarModel.ideal()
+    assert model("sim:tutorial?sonar=gentle&sonar_sigma_m=0.07") == SonarModel(sigma_m=0.07)
+    assert model("sim:tutorial?sonar=ideal&sonar_rays=3") == SonarModel(rays=3, sigma_m=0.0)
+    # noise=off keeps the physics and drops only the random part
+    quiet = model("sim:tutorial?noise=off&sonar_crosstalk=0.5")
+    assert quiet == replace(SonarModel.realistic(), sigma_m=0.0, dropout=0.0, crosstalk=0.5)
+    assert model("sim:tutorial?noise=off") == replace(SonarModel.realistic(), sigma_m=0.0, dropout=0.0)
+    assert quiet.specular and quiet.rays == SonarModel.realistic().rays
+
+
+def test_the_surface_key_sets_what_the_walls_are_made_of(tmp_path):
+    with open_robot("sim:tutorial?surface=smooth") as robot:
+        assert set(robot.map.wall_surfaces) == {"smooth"}
+    with open_robot("sim:tutorial") as robot:
+        assert set(robot.map.wall_surfaces) == {"diffuse"}
+
+
+def test_noise_off_is_deterministic_across_seeds_but_keeps_the_physics():
+    quiet = "sim:tutorial?noise=off&surface=smooth&start=1.2,1.0,0.6&seed="
+    first, other = run_commands(quiet + "1"), run_commands(quiet + "2")
+    assert np.array_equal(first[:, :8], other[:, :8])
+    # the same room with every wall echoing at any angle reads otherwise somewhere
+    assert not np.array_equal(first[:, :8], run_commands(quiet.replace("surface=smooth", "surface=diffuse")
+                                                         + "1")[:, :8])
 
 
 @pytest.mark.parametrize("url, kwargs, match", [
@@ -133,6 +167,11 @@ def test_noise_off_and_keywords(tmp_path):
     ("sim:tutorial?sonar_sigma_m=inf", {}, r"expected a finite number"),
     ("sim:tutorial?gui=maybe", {}, r"gui='maybe': expected 1/0"),
     ("sim:tutorial?noise=loud", {}, r"noise='loud': expected on or off"),
+    ("sim:tutorial?sonar=loud", {}, r"sonar='loud': expected one of realistic, gentle, ideal"),
+    ("sim:tutorial", {"sonar": "loud"}, r"sonar 'loud': expected one of realistic, gentle, ideal"),
+    ("sim:tutorial?surface=wax", {}, r"surface='wax': expected one of smooth, diffuse"),
+    ("sim:tutorial?sonar=gentle&sonar_specular_rad=0.5", {},
+     r"SonarModel.specular_rad = 0.5: expected None while specular is off"),
     ("sim:tutorial?start=1,2", {}, r"start='1,2': expected x,y,theta"),
     ("sim:tutorial?start=1,a,2", {}, r"start='1,a,2': expected x,y,theta: three finite numbers"),
     ("sim:tutorial", {"start": (1, 2)}, r"expected x,y,theta"),
@@ -151,8 +190,10 @@ def test_bad_urls_say_what_is_valid(url, kwargs, match):
 # Every knob the docstrings of open_sim_url, SonarModel, OdometryModel and DriveModel
 # document, written out by hand, each with a value other than its default.
 DOCUMENTED_KNOBS = {
-    "sonar": {"beam_width_rad": 0.3, "rays": 3, "sigma_m": 0.01, "specular_rad": 0.6,
-              "dropout": 0.1, "fire_interval_s": 0.05, "height_m": 0.2},
+    "sonar": {"beam_width_rad": 0.3, "rays": 3, "sigma_m": 0.01, "specular": True,
+              "specular_rad": 0.6, "max_bounces": 5, "detection_threshold": 0.2,
+              "aperture_m": 0.01, "crosstalk": 0.1, "dropout": 0.1, "fire_interval_s": 0.05,
+              "height_m": 0.2},
     "odometry": {"distance_scale": 1.02, "rotation_scale": 0.97, "heading_drift_per_m": 0.001,
                  "sigma_distance_per_m": 0.02, "sigma_rotation_per_rad": 0.03,
                  "sigma_rotation_per_m": 0.004, "sigma_distance_per_rad": 0.006},
@@ -166,9 +207,9 @@ def test_the_documented_knobs_are_the_parameters_and_reach_their_models():
     knobs = {f"{model}_{name}": value for model, fields in DOCUMENTED_KNOBS.items()
              for name, value in fields.items()}
     assert sorted(valid_params()) == sorted(["seed", "step_duration_s", "start", "gui", "noise",
-                                             *knobs])
+                                             "sonar", "surface", *knobs])
     query = "&".join(f"{name}={value}" for name, value in knobs.items())
-    with open_robot(f"sim:tutorial?{query}") as robot:
+    with open_robot(f"sim:tutorial?sonar=gentle&{query}") as robot:
         models = {"sonar": robot.sim.sonar_model, "odometry": robot.sim.odometry_model,
                   "drive": robot.sim.drive}
         for model, fields in DOCUMENTED_KNOBS.items():

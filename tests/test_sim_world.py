@@ -41,7 +41,8 @@ def assert_rays_meet_walls(client, world, rng, n=300):
 
 def test_tutorial_rays_meet_the_walls_exactly(client, rng):
     world = load_map("tutorial")
-    assert len(build_world(world, client)) == 1 + 1     # one mesh, the floor
+    scene = build_world(world, client)
+    assert len(scene.walls) == 1 and scene.surfaces == ("diffuse",)   # one mesh, bubble wrap
     assert_rays_meet_walls(client, world, rng)
 
 
@@ -70,8 +71,8 @@ def test_many_walls_are_split_over_meshes(client):
     x = np.linspace(0.1, 9.9, n)
     world = Map(name="comb", bounds=(0.0, 0.0, 10.0, 2.0), start=Pose(5.0, 1.5, 0.0),
                 segments=np.stack([x, np.zeros(n), x, np.full(n, 0.5)], axis=1))
-    ids = build_world(world, client)
-    assert len(ids) == math.ceil(len(world.walls) / QUADS_PER_MESH) + 1 == 3
+    scene = build_world(world, client)
+    assert len(scene.bodies) == math.ceil(len(world.walls) / QUADS_PER_MESH) + 1 == 3
     # the last comb tooth, which lands in the second mesh, is there
     got = ray_distances(client, np.array([[9.95, 0.25]]), np.array([math.pi]))
     assert_allclose(got, [9.95 - x[-1]], atol=1e-12)
@@ -87,3 +88,18 @@ def test_walls_reach_the_given_height_and_the_floor_is_masked(client):
     masked = p.rayTestBatch([[1.0, 1.0, 0.25]], [[1.0, 1.0, -1.0]], collisionFilterMask=WORLD,
                             physicsClientId=client)[0]
     assert masked[0] == -1
+
+
+def test_walls_of_each_surface_get_their_own_bodies(client, rng):
+    world = Map(name="mixed", bounds=(0.0, 0.0, 4.0, 3.0), start=Pose(0.5, 0.5, 0.0),
+                boxes=[[3.0, 0.0, 4.0, 1.0]], segments=[[1.0, 1.0, 2.5, 2.5]],
+                box_surfaces=("diffuse",))
+    scene = build_world(world, client)
+    assert sorted(scene.surfaces) == ["diffuse", "smooth"]
+    assert_rays_meet_walls(client, world, rng)
+    # a ray into the box meets a diffuse body, one along the floor to the outline a smooth one
+    start = [[2.0, 0.5, 0.25], [0.5, 2.0, 0.25]]
+    end = [[5.0, 0.5, 0.25], [-1.0, 2.0, 0.25]]
+    hits = p.rayTestBatch(start, end, collisionFilterMask=WORLD, physicsClientId=client)
+    surface = dict(zip(scene.walls, scene.surfaces))
+    assert [surface[h[0]] for h in hits] == ["diffuse", "smooth"]
