@@ -100,7 +100,7 @@ class PioneerSim:
         self._client = cid
         try:
             self.scene, self.body = self._build_scene(start, gui)
-            self._ring = SonarRing(geometry, self.sonar_model, self.scene, cid)
+            self._ring = SonarRing(geometry, self.sonar_model, map, self.scene, cid)
         except BaseException:   # a failed scene (or Ctrl-C while a big map builds) leaks no client
             self.close()
             raise

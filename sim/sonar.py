@@ -38,7 +38,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from beliefbot.maps import SURFACES, RobotGeometry, compose_poses
+from beliefbot.maps import SURFACES, Map, RobotGeometry, compose_poses
 
 from .bullet import p
 from .errors import SimError
@@ -50,6 +50,10 @@ _J1_FIRST_ZERO = 3.8317059702075125
 _J1_NODES = np.linspace(-math.pi, math.pi, 64, endpoint=False)
 #: a reflected ray restarts this far along its new direction, off the wall it left [m]
 _RESTART_M = 1e-7
+#: maps with at most this many walls are traced by numpy against every wall at once; larger
+#: ones by Bullet's rayTestBatch over its bounding-volume tree (about 1.5 us a ray here,
+#: where numpy's cost grows with rays x walls: the two meet near 64 walls for a ring's rays)
+NUMPY_MAX_WALLS = 64
 
 
 def bessel_j1(x: np.ndarray) -> np.ndarray:
@@ -181,10 +185,14 @@ class SonarRing:
     """One robot's sonar ring in one physics scene: fires sonars, returns their ranges.
 
     Built once per robot from its RobotGeometry (any number of sonars, in ring order), the
-    SonarModel and the Scene (whose wall bodies say what each wall is made of).
+    SonarModel, the Map (its walls and what each is made of, ``Map.wall_surfaces``) and the
+    Scene built from that map in physics client ``client``. Rays are traced exactly in 2D: by
+    numpy against the map's walls when they are few (NUMPY_MAX_WALLS), else by rayTestBatch
+    against the scene's wall bodies, which are grouped by surface.
     """
 
-    def __init__(self, geometry: RobotGeometry, model: SonarModel, scene: Scene, client: int):
+    def __init__(self, geometry: RobotGeometry, model: SonarModel, map: Map, scene: Scene,
+                 client: int):
         self.geometry = geometry
         self.model = model
         self.client = client
@@ -199,15 +207,27 @@ class SonarRing:
         self._offsets = offsets
         #: one-way lobe amplitude of each ray where it leaves, shape (r,)
         self._lobe_out = piston_lobe(offsets, model.beam_width_rad / 2)
-        # per wall body: the cosine of its critical angle; -1 echoes at any angle
-        cos_critical = np.full(max(scene.bodies) + 1, -1.0)
-        if model.specular:
+        def cos_critical(name: str) -> float:
+            """The cosine of a surface's critical angle in this model; -1 echoes at any angle."""
+            critical = SURFACES[name].critical_angle_rad
+            if not model.specular or critical is None:
+                return -1.0
+            return math.cos(model.specular_rad if model.specular_rad is not None else critical)
+
+        walls = np.asarray(map.walls, dtype=np.float64).reshape(-1, 4)
+        keep = np.hypot(walls[:, 2] - walls[:, 0], walls[:, 3] - walls[:, 1]) > 0.0
+        self._numpy = int(keep.sum()) <= NUMPY_MAX_WALLS
+        if self._numpy:
+            self._wall_start = walls[keep, 0:2]                          # (W, 2)
+            self._wall_span = walls[keep, 2:4] - walls[keep, 0:2]        # (W, 2)
+            length = np.hypot(self._wall_span[:, 0], self._wall_span[:, 1])
+            self._wall_normal = np.stack([-self._wall_span[:, 1], self._wall_span[:, 0]], axis=1) / length[:, None]
+            self._cos_critical = np.array([cos_critical(n) for n, k in zip(map.wall_surfaces, keep) if k])
+        else:
+            # indexed by body id
+            self._cos_critical = np.full(max(scene.bodies) + 1, -1.0)
             for body, name in zip(scene.walls, scene.surfaces, strict=True):
-                critical = SURFACES[name].critical_angle_rad
-                if critical is not None:
-                    cos_critical[body] = math.cos(model.specular_rad if model.specular_rad is not None
-                                                  else critical)
-        self._cos_critical = cos_critical
+                self._cos_critical[body] = cos_critical(name)
 
     def fire(self, x: float, y: float, theta: float, which: np.ndarray,
              rng: np.random.Generator) -> np.ndarray:
@@ -246,40 +266,23 @@ class SonarRing:
         k, r = len(which), len(self._offsets)
         world_from_ray = compose_poses([[x, y, theta]], self.local[which].reshape(-1, 3))[0]
         transducer = world_from_ray[:, 0:2]                               # (k*r, 2)
-        axis = world_from_ray[:, 2] - np.tile(self._offsets, k)           # the sonar's heading
         heading = world_from_ray[:, 2]
         direction = np.stack([np.cos(heading), np.sin(heading)], axis=1)  # (k*r, 2) unit
         lobe_out = np.tile(self._lobe_out, k)
-        sector = math.tan(model.sector_half_width_rad())
         best = np.full(k * r, np.inf)
         position = transducer.copy()
         path = np.zeros(k * r)                                            # travelled so far [m]
         alive = np.arange(k * r)
         for bounce in range(model.max_bounces + 1):
-            if len(alive) == 0:
-                break
             # a direct echo is heard within max_range; a reflected ray may travel out and back
             reach = np.full(len(alive), max_range) if bounce == 0 else 2 * max_range - path[alive]
-            hit_body, t, hit_point, normal = self._cast(position[alive], direction[alive], reach)
+            cos_critical, t, hit_point, normal = self._cast(position[alive], direction[alive], reach)
             d = direction[alive]
-            going = np.ones(len(alive), dtype=bool)
             if bounce > 0:
-                # back at the transducer before meeting anything: a retro-reflected echo
-                home = transducer[alive] - position[alive]
-                along = (home * d).sum(axis=1)
-                miss = np.abs(home[:, 0] * d[:, 1] - home[:, 1] * d[:, 0])
-                returns = ((along > 0.0) & (along < t)
-                           & (miss <= model.aperture_m + sector * (path[alive] + along)))
-                reading = (path[alive] + np.hypot(home[:, 0], home[:, 1])) / 2
-                cos_in = -(d[:, 0] * np.cos(axis[alive]) + d[:, 1] * np.sin(axis[alive]))
-                amplitude = lobe_out[alive] * piston_lobe(np.arccos(np.clip(cos_in, -1.0, 1.0)),
-                                                          model.beam_width_rad / 2)
-                heard = returns & (amplitude >= model.detection_threshold) & (reading < max_range)
-                best[alive[heard]] = reading[heard]
-                going = ~returns
-            met = going & np.isfinite(t)
-            cos_incidence = np.abs((normal * d).sum(axis=1))
-            echoes = met & (cos_incidence >= self._cos_critical[np.maximum(hit_body, 0)])
+                t = self._home(alive, t, d, transducer, position, path, world_from_ray, lobe_out, best)
+            met = np.isfinite(t)
+            cos_incidence = np.abs(normal[:, 0] * d[:, 0] + normal[:, 1] * d[:, 1])
+            echoes = met & (cos_incidence >= cos_critical)
             total = path[alive] + t
             heard = echoes & (lobe_out[alive] ** 2 >= model.detection_threshold) & (total < max_range)
             best[alive[heard]] = total[heard]
@@ -287,18 +290,62 @@ class SonarRing:
             if bounce == model.max_bounces or not mirror.any():
                 break
             on = alive[mirror]
-            n = normal[mirror]
-            reflected = d[mirror] - 2 * (d[mirror] * n).sum(axis=1, keepdims=True) * n
+            n, dm = normal[mirror], d[mirror]
+            reflected = dm - 2 * (dm * n).sum(axis=1, keepdims=True) * n
             direction[on] = reflected
             position[on] = hit_point[mirror] + _RESTART_M * reflected
             path[on] += t[mirror] + _RESTART_M
             alive = on
         return best.reshape(k, r).min(axis=1)
 
+    def _home(self, alive, t, d, transducer, position, path, world_from_ray, lobe_out, best):
+        """Reflected rays that pass by their own transducer before meeting a wall (retro-
+        reflection): each one's echo, when heard, goes into ``best`` [m] (half the round trip:
+        the path so far and the straight way home). Returns ``t`` with those rays' distances set
+        to inf: the sound came home and goes no further."""
+        model = self.model
+        home = transducer[alive] - position[alive]
+        along = home[:, 0] * d[:, 0] + home[:, 1] * d[:, 1]
+        miss = np.abs(home[:, 0] * d[:, 1] - home[:, 1] * d[:, 0])
+        reach = model.aperture_m + math.tan(model.sector_half_width_rad()) * (path[alive] + along)
+        returns = (along > 0.0) & (along < t) & (miss <= reach)
+        if not returns.any():
+            return t
+        back = alive[returns]
+        reading = (path[back] + np.hypot(home[returns, 0], home[returns, 1])) / 2
+        axis = world_from_ray[back, 2] - self._offsets[back % len(self._offsets)]
+        cos_in = -(d[returns, 0] * np.cos(axis) + d[returns, 1] * np.sin(axis))
+        amplitude = lobe_out[back] * piston_lobe(np.arccos(np.clip(cos_in, -1.0, 1.0)),
+                                                 model.beam_width_rad / 2)
+        heard = (amplitude >= model.detection_threshold) & (reading < self.geometry.max_range)
+        best[back[heard]] = reading[heard]
+        return np.where(returns, np.inf, t)
+
     def _cast(self, origin: np.ndarray, direction: np.ndarray, length: np.ndarray):
-        """One rayTestBatch over the walls: origins (N, 2), unit directions (N, 2), lengths (N,)
-        [m]. Returns hit body ids (N,) int (-1: none), distances (N,) [m] (inf: none), hit points
-        (N, 2) and unit wall normals (N, 2)."""
+        """The nearest wall along each ray: origins (N, 2), unit directions (N, 2), lengths (N,)
+        [m]. Returns the cosines of the critical angles of the walls met (N,), distances (N,)
+        [m] (inf: none within the length), hit points (N, 2) and unit wall normals (N, 2)."""
+        if self._numpy:
+            return self._cast_numpy(origin, direction, length)
+        return self._cast_bullet(origin, direction, length)
+
+    def _cast_numpy(self, origin, direction, length):
+        # origin + t d = a + u (b - a), solved for every ray and wall (raycast_reference's rule)
+        e = self._wall_span[None]                                        # (1, W, 2)
+        rel = self._wall_start[None] - origin[:, None]                   # (N, W, 2)
+        dx, dy = direction[:, 0:1], direction[:, 1:2]
+        den = dx * e[..., 1] - dy * e[..., 0]
+        ok = np.abs(den) > 1e-12
+        den = np.where(ok, den, 1.0)
+        t = (rel[..., 0] * e[..., 1] - rel[..., 1] * e[..., 0]) / den
+        u = (rel[..., 0] * dy - rel[..., 1] * dx) / den
+        t = np.where(ok & (t >= 0.0) & (u >= -1e-12) & (u <= 1 + 1e-12) & (t <= length[:, None]), t, np.inf)
+        wall = np.argmin(t, axis=1)
+        t = t[np.arange(len(t)), wall]
+        return self._cos_critical[wall], t, origin + np.where(np.isfinite(t), t, 0.0)[:, None] * direction, \
+            self._wall_normal[wall]
+
+    def _cast_bullet(self, origin, direction, length):
         height = self.model.height_m
         start = np.empty((len(origin), 3))
         start[:, 0:2] = origin
@@ -307,11 +354,8 @@ class SonarRing:
         end[:, 0:2] += length[:, None] * direction
         hits = p.rayTestBatch(start.tolist(), end.tolist(), collisionFilterMask=WORLD,
                               physicsClientId=self.client)
-        body = np.array([h[0] for h in hits], dtype=np.int64)
-        fraction = np.array([h[2] for h in hits])
-        t = np.where(body >= 0, fraction * length, np.inf)
-        point = np.array([h[3][:2] for h in hits]).reshape(-1, 2)
-        normal = np.array([h[4][:2] for h in hits]).reshape(-1, 2)
-        norm = np.hypot(normal[:, 0], normal[:, 1])
-        normal = normal / np.where(norm > 0.0, norm, 1.0)[:, None]
-        return body, t, point, normal
+        body, _, fraction, point, normal = zip(*hits)
+        body = np.array(body, dtype=np.int64)
+        t = np.where(body >= 0, np.array(fraction) * length, np.inf)
+        # a wall is vertical: its normal is horizontal and of unit length, as Bullet gives it
+        return self._cos_critical[np.maximum(body, 0)], t, np.array(point)[:, 0:2], np.array(normal)[:, 0:2]
