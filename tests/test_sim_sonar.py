@@ -235,3 +235,22 @@ def test_presets():
 def test_bad_knobs_are_named(field, value, match):
     with pytest.raises(SimError, match=match):
         SonarModel(**{"specular": True, field: value})
+
+
+def test_the_numpy_and_bullet_tracers_agree(rng, monkeypatch):
+    from beliefbot.sim import sonar as sim_sonar
+    world = load_map("tutorial", surface="smooth")
+    poses = [world.random_free_pose(rng, PIONEER_3DX.radius + 0.05) for _ in range(30)]
+
+    def ring(limit):
+        monkeypatch.setattr(sim_sonar, "NUMPY_MAX_WALLS", limit)
+        with PioneerSim(world, sonar=REAL, rng=np.random.default_rng(0)) as sim:
+            assert sim._ring._numpy == (limit > 0)
+            out = []
+            for pose in poses:
+                sim.kidnap(pose)
+                out.append(sim.fire_sonars())
+            return np.array(out)
+    by_numpy, by_bullet = ring(1000), ring(0)
+    assert_allclose(by_numpy, by_bullet, atol=1e-9)
+    assert np.sum(by_numpy < MAX) > 100
