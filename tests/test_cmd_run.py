@@ -10,7 +10,8 @@ from beliefbot.tools.cli import main
 @pytest.fixture(scope="module")
 def short_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("run") / "r"
-    code = main(["run", "--steps", "120", "--seed", "3", "--kidnap-at", "60", "--out", str(out)])
+    code = main(["run", "--robot", "sim:tutorial?sonar=gentle", "--steps", "120", "--seed", "3",
+                 "--kidnap-at", "60", "--out", str(out)])
     assert code == 0
     return out
 
