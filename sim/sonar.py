@@ -156,7 +156,7 @@ class SonarModel:
     @classmethod
     def realistic(cls) -> SonarModel:
         """A Polaroid ring in the map's surfaces: a 30 degree lobe of 11 rays heard down to
-        -30 dB two-way (about 12.5 degrees off the axis), specular smooth walls with three
+        -30 dB two-way (out to 12.4 degrees off the axis), specular smooth walls with three
         bounces, 3 cm noise (a Polaroid ranges to about 1%), 2% of firings hearing nothing."""
         return cls(beam_width_rad=math.radians(30.0), rays=11, sigma_m=0.03, specular=True,
                    max_bounces=3, detection_threshold=0.03, dropout=0.02)

@@ -5,7 +5,9 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from beliefbot.maps import PIONEER_3DX, Map, Pose
+from raycast_reference import cast
+
+from beliefbot.maps import PIONEER_3DX, Map, Pose, RobotGeometry
 from beliefbot.robot import NotSupported, RobotURLError, open_robot
 from beliefbot.sim import DriveModel, OdometryModel, PioneerSim, SimError, SimRobot, SonarModel
 from beliefbot.sim.robot import DEFAULT_STEP_S, open_sim_url, valid_params
@@ -95,7 +97,7 @@ def run_commands(url):
 
 
 def test_same_seed_same_commands_same_readings_bit_for_bit():
-    url = "sim:tutorial?seed=3&sonar_specular_rad=0.7&sonar_dropout=0.05"
+    url = "sim:tutorial?seed=3&surface=smooth&sonar_specular_rad=0.7&sonar_dropout=0.05&sonar_crosstalk=0.1"
     first, again = run_commands(url), run_commands(url)
     assert np.array_equal(first, again)
     assert not np.array_equal(first[:, :8], run_commands(url.replace("seed=3", "seed=4"))[:, :8])
@@ -252,3 +254,22 @@ def test_a_step_shorter_than_the_ramp_falls_short_as_the_triangle_says():
     with SimRobot(HALL, drive=DriveModel(accel_mps2=1.0)) as robot:
         robot.step(1.0, 0.0)                      # 0.5 s up to 0.5 m/s, 0.5 s back down
         assert robot.true_pose().x - 6.0 == pytest.approx(0.5 * 1.0 * 0.5, abs=1e-9)
+
+
+def test_a_ring_of_any_size_fires_in_turn_and_reads_its_walls():
+    # sixteen sonars: the front ring of eight and the same turned round (a p3dx's rear ring)
+    rear = tuple(Pose(-m.x, -m.y, m.theta + math.pi) for m in PIONEER_3DX.sonars)
+    ring16 = RobotGeometry(name="ring16", sonars=PIONEER_3DX.sonars + rear, radius=PIONEER_3DX.radius,
+                           min_range=PIONEER_3DX.min_range, max_range=PIONEER_3DX.max_range)
+    world = Map(name="box", bounds=(0.0, 0.0, 4.0, 3.0), start=Pose(1.5, 1.2, 0.4), surface="diffuse")
+    with SimRobot(world, geometry=ring16, sonar=SonarModel.ideal(), step_duration_s=0.3) as robot:
+        before = robot.time_s
+        robot.step(0.0, 0.0)
+        assert robot.time_s - before == pytest.approx(0.3 + 16 * SonarModel().fire_interval_s)
+        pose = robot.true_pose()
+        got = robot.sonar()
+    mounts = [pose @ m for m in ring16.sonars]
+    want = cast(world.walls, np.array([[m.x, m.y] for m in mounts]), np.array([m.theta for m in mounts]),
+                ring16.max_range)
+    assert got.shape == (16,)
+    assert_allclose(got, np.minimum(want, ring16.max_range), atol=1e-9)
