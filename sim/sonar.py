@@ -150,7 +150,7 @@ class SonarModel:
 
     @classmethod
     def ideal(cls) -> SonarModel:
-        """The centre ray's exact distance: no cone, no noise, no losses, walls echo at any angle."""
+        """The centre ray's exact distance: no cone, no noise, no losses, any wall echoes."""
         return cls(rays=1, sigma_m=0.0)
 
     @classmethod
@@ -178,7 +178,16 @@ class SonarModel:
 
 
 #: the presets a ``sim:`` URL names with ``sonar=``
-PRESETS = {"realistic": SonarModel.realistic, "gentle": SonarModel.gentle, "ideal": SonarModel.ideal}
+PRESETS = {"realistic": SonarModel.realistic, "gentle": SonarModel.gentle,
+           "ideal": SonarModel.ideal}
+
+
+def _cos_critical(model: SonarModel, surface: str) -> float:
+    """The cosine of a surface's critical angle under ``model``; -1 echoes at any angle."""
+    critical = SURFACES[surface].critical_angle_rad
+    if not model.specular or critical is None:
+        return -1.0
+    return math.cos(model.specular_rad if model.specular_rad is not None else critical)
 
 
 class SonarRing:
@@ -207,27 +216,23 @@ class SonarRing:
         self._offsets = offsets
         #: one-way lobe amplitude of each ray where it leaves, shape (r,)
         self._lobe_out = piston_lobe(offsets, model.beam_width_rad / 2)
-        def cos_critical(name: str) -> float:
-            """The cosine of a surface's critical angle in this model; -1 echoes at any angle."""
-            critical = SURFACES[name].critical_angle_rad
-            if not model.specular or critical is None:
-                return -1.0
-            return math.cos(model.specular_rad if model.specular_rad is not None else critical)
-
         walls = np.asarray(map.walls, dtype=np.float64).reshape(-1, 4)
         keep = np.hypot(walls[:, 2] - walls[:, 0], walls[:, 3] - walls[:, 1]) > 0.0
         self._numpy = int(keep.sum()) <= NUMPY_MAX_WALLS
         if self._numpy:
-            self._wall_start = walls[keep, 0:2]                          # (W, 2)
-            self._wall_span = walls[keep, 2:4] - walls[keep, 0:2]        # (W, 2)
+            self._wall_start = walls[keep, 0:2]                          # (W, 2) metres
+            self._wall_span = walls[keep, 2:4] - walls[keep, 0:2]        # (W, 2) metres
             length = np.hypot(self._wall_span[:, 0], self._wall_span[:, 1])
-            self._wall_normal = np.stack([-self._wall_span[:, 1], self._wall_span[:, 0]], axis=1) / length[:, None]
-            self._cos_critical = np.array([cos_critical(n) for n, k in zip(map.wall_surfaces, keep) if k])
+            self._wall_normal = np.stack([-self._wall_span[:, 1], self._wall_span[:, 0]],
+                                         axis=1) / length[:, None]      # (W, 2) unit
+            #: per wall, the cosine of its critical angle
+            self._cos_critical = np.array([_cos_critical(model, name)
+                                           for name, k in zip(map.wall_surfaces, keep) if k])
         else:
-            # indexed by body id
+            #: per body id, the cosine of its walls' critical angle
             self._cos_critical = np.full(max(scene.bodies) + 1, -1.0)
             for body, name in zip(scene.walls, scene.surfaces, strict=True):
-                self._cos_critical[body] = cos_critical(name)
+                self._cos_critical[body] = _cos_critical(model, name)
 
     def fire(self, x: float, y: float, theta: float, which: np.ndarray,
              rng: np.random.Generator) -> np.ndarray:
@@ -276,15 +281,18 @@ class SonarRing:
         for bounce in range(model.max_bounces + 1):
             # a direct echo is heard within max_range; a reflected ray may travel out and back
             reach = np.full(len(alive), max_range) if bounce == 0 else 2 * max_range - path[alive]
-            cos_critical, t, hit_point, normal = self._cast(position[alive], direction[alive], reach)
+            cos_critical, t, hit_point, normal = self._cast(position[alive], direction[alive],
+                                                            reach)
             d = direction[alive]
             if bounce > 0:
-                t = self._home(alive, t, d, transducer, position, path, world_from_ray, lobe_out, best)
+                t = self._home(alive, t, d, transducer, position, path, world_from_ray, lobe_out,
+                               best)
             met = np.isfinite(t)
             cos_incidence = np.abs(normal[:, 0] * d[:, 0] + normal[:, 1] * d[:, 1])
             echoes = met & (cos_incidence >= cos_critical)
             total = path[alive] + t
-            heard = echoes & (lobe_out[alive] ** 2 >= model.detection_threshold) & (total < max_range)
+            loud = lobe_out[alive] ** 2 >= model.detection_threshold
+            heard = echoes & loud & (total < max_range)
             best[alive[heard]] = total[heard]
             mirror = met & ~echoes
             if bounce == model.max_bounces or not mirror.any():
@@ -339,11 +347,12 @@ class SonarRing:
         den = np.where(ok, den, 1.0)
         t = (rel[..., 0] * e[..., 1] - rel[..., 1] * e[..., 0]) / den
         u = (rel[..., 0] * dy - rel[..., 1] * dx) / den
-        t = np.where(ok & (t >= 0.0) & (u >= -1e-12) & (u <= 1 + 1e-12) & (t <= length[:, None]), t, np.inf)
+        on_wall = (u >= -1e-12) & (u <= 1 + 1e-12)
+        t = np.where(ok & on_wall & (t >= 0.0) & (t <= length[:, None]), t, np.inf)
         wall = np.argmin(t, axis=1)
         t = t[np.arange(len(t)), wall]
-        return self._cos_critical[wall], t, origin + np.where(np.isfinite(t), t, 0.0)[:, None] * direction, \
-            self._wall_normal[wall]
+        point = origin + np.where(np.isfinite(t), t, 0.0)[:, None] * direction
+        return self._cos_critical[wall], t, point, self._wall_normal[wall]
 
     def _cast_bullet(self, origin, direction, length):
         height = self.model.height_m
@@ -358,4 +367,5 @@ class SonarRing:
         body = np.array(body, dtype=np.int64)
         t = np.where(body >= 0, np.array(fraction) * length, np.inf)
         # a wall is vertical: its normal is horizontal and of unit length, as Bullet gives it
-        return self._cos_critical[np.maximum(body, 0)], t, np.array(point)[:, 0:2], np.array(normal)[:, 0:2]
+        point, normal = np.array(point)[:, 0:2], np.array(normal)[:, 0:2]
+        return self._cos_critical[np.maximum(body, 0)], t, point, normal
