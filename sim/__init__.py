@@ -5,9 +5,9 @@ from .errors import SimError
 from .odometry import OdometryModel
 from .pioneer import DriveModel, PioneerSim
 from .robot import SimRobot, open_sim_url
-from .sonar import SonarModel
-from .world import build_world
+from .sonar import PRESETS, SonarModel
+from .world import Scene, build_world
 
 __all__ = ["DriveModel", "OdometryModel", "PioneerSim", "SimError", "SimRobot", "SonarModel",
-           "build_world", "open_sim_url",
+           "PRESETS", "Scene", "build_world", "open_sim_url",
            "Emulator", "EmulatorError", "Faults", "P2OSServer", "PtyLink", "TcpLink"]

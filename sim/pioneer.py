@@ -74,6 +74,8 @@ class PioneerSim:
     """A simulated Pioneer in ``map``: set a velocity, advance time, read sensors.
 
     Its own PyBullet client (DIRECT unless ``gui``), so several can live in one process.
+    ``sonar``: the SonarModel of the ring (None: ``SonarModel.realistic()``), fired over the
+    map's walls and their surfaces for any number of sonars the ``geometry`` lists.
     All randomness comes from ``rng``: sonar noise, then odometry noise, in call order.
     Times are simulated seconds; ``advance`` runs whole physics steps, so the physics lags the
     clock by less than one step.
