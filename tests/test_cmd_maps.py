@@ -38,3 +38,13 @@ def test_bad_map_exits_2_with_one_line(tmp_path, capsys):
 def test_png_into_a_missing_folder_is_a_clear_error(tmp_path, capsys):
     assert main(["maps", "show", "empty", "--png", str(tmp_path / "no" / "x.png")]) == 2
     assert "does not exist" in capsys.readouterr().err
+
+
+def test_maps_show_counts_walls_by_surface(tmp_path, capsys):
+    world = tmp_path / "mixed.toml"
+    world.write_text('name = "mixed"\nsize = [4.0, 3.0]\nstart = [1.0, 1.0, 0.0]\nsurface = "smooth"\n'
+                     'boxes = [{ at = [2.0, 2.0, 3.0, 2.5], surface = "diffuse" }]\n'
+                     'segments = [[0.5, 2.0, 1.5, 2.0]]\n')
+    assert main(["maps", "show", str(world)]) == 0
+    # by hand: 4 outer walls + 1 segment smooth, the box's 4 edges diffuse
+    assert "9 walls of diffuse (4 walls), smooth (5 walls)" in capsys.readouterr().out

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from collections import Counter
 
 from beliefbot.maps import builtin_worlds, load_map
 from beliefbot.maps.render import render_map
@@ -25,10 +26,19 @@ def add_parser(sub) -> None:
     show.set_defaults(func=_show)
 
 
+def _surfaces(world) -> str:
+    """'diffuse' for a room of one surface, else 'smooth (12 walls), diffuse (4 walls)'."""
+    counts = Counter(world.wall_surfaces)
+    if len(counts) == 1:
+        return next(iter(counts))
+    return ", ".join(f"{name} ({n} walls)" for name, n in sorted(counts.items()))
+
+
 def _describe(world) -> str:
     s = world.start
     return (f"{world.name}: {world.width:g} x {world.height:g} m, {len(world.boxes)} boxes, "
-            f"{len(world.segments)} segments, {len(world.walls)} walls, start {s}, hash {world.content_hash}")
+            f"{len(world.segments)} segments, {len(world.walls)} walls of {_surfaces(world)}, "
+            f"start {s}, hash {world.content_hash}")
 
 
 def _list(args: argparse.Namespace) -> int:
