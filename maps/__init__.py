@@ -1,13 +1,14 @@
-"""Space itself: poses, the robot's geometry, maps of rooms and their rasters."""
+"""Space itself: poses, the robot's geometry, robot types, maps of rooms and their rasters."""
 
 from .errors import BeliefbotError, MapError
 from .geometry import PIONEER_3DX, RobotGeometry
 from .loaders import builtin_worlds, load_aria_map, load_map, load_map_server, load_toml_world, map_from_raster
 from .map import Map, OccupancyGrid
 from .pose import Pose, compose_poses, wrap_angle, wrap_angles
+from .robots import LAB_TYPE, RobotType, robot_type, robot_types
 
 __all__ = [
     "BeliefbotError", "MapError", "PIONEER_3DX", "RobotGeometry", "Map", "OccupancyGrid", "Pose",
     "wrap_angle", "wrap_angles", "compose_poses", "builtin_worlds", "load_map", "load_toml_world", "load_map_server",
-    "load_aria_map", "map_from_raster",
+    "load_aria_map", "map_from_raster", "RobotType", "robot_type", "robot_types", "LAB_TYPE",
 ]

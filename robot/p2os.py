@@ -20,7 +20,7 @@ import struct
 from dataclasses import dataclass
 from enum import IntEnum
 
-from beliefbot.maps import Pose, wrap_angle
+from beliefbot.maps import LAB_TYPE, Pose, RobotType, robot_type, robot_types, wrap_angle
 
 from .errors import RobotError
 
@@ -279,7 +279,7 @@ def decode_command(payload: bytes) -> CommandPacket:
 
 @dataclass(frozen=True)
 class ConversionFactors:
-    """Protocol units to SI for one robot subclass (ARIA params/*.p).
+    """Protocol units to SI for one robot type (ARIA params/*.p, read by maps.robot_type).
 
     dist_mm: DistConvFactor, mm per position unit. angle_rad: AngleConvFactor, rad per
     heading unit. vel: VelConvFactor, mm/s per wheel-speed unit. range_mm: RangeConvFactor, mm
@@ -292,24 +292,30 @@ class ConversionFactors:
     range_mm: float
     diff: float
 
+    @classmethod
+    def of(cls, robot: RobotType) -> ConversionFactors:
+        return cls(dist_mm=robot.dist_conv_mm, angle_rad=robot.angle_conv_rad, vel=robot.vel_conv,
+                   range_mm=robot.range_conv_mm, diff=robot.diff_conv)
 
-SUBCLASS_FACTORS = {
-    "p2dx": ConversionFactors(dist_mm=0.84, angle_rad=0.001534, vel=1.0, range_mm=0.268,
-                              diff=0.0056),
-    "p3dx": ConversionFactors(dist_mm=0.485, angle_rad=0.001534, vel=1.0, range_mm=1.0,
-                              diff=0.0056),
-    "amigo": ConversionFactors(dist_mm=0.5083, angle_rad=0.001534, vel=0.6154, range_mm=1.0,
-                               diff=0.011),
-}
+
+def type_for(subclass: str) -> RobotType:
+    """The built-in robot type of a subclass named in the SYNC2 reply ("p3dx": all 16 sonars)."""
+    name = subclass.strip().lower()
+    if name not in robot_types() or name == LAB_TYPE:
+        raise P2OSError(f"robot subclass {subclass!r} has no known conversion factors; known: "
+                        f"{', '.join(sorted(SUBCLASS_FACTORS))} (name the robot type: "
+                        "?robot=NAME or ?robot=FILE.p)")
+    return robot_type(name)
+
+
+#: the conversion factors of every built-in subclass
+SUBCLASS_FACTORS = {t.subclass: ConversionFactors.of(t)
+                    for t in map(robot_type, robot_types()) if t.name != LAB_TYPE}
 
 
 def factors_for(subclass: str) -> ConversionFactors:
     """The conversion factors of a subclass named in the SYNC2 reply ("p3dx", ...)."""
-    try:
-        return SUBCLASS_FACTORS[subclass.strip().lower()]
-    except KeyError:
-        raise P2OSError(f"robot subclass {subclass!r} has no known conversion factors; known: "
-                        f"{', '.join(SUBCLASS_FACTORS)} (pass factors= to override)") from None
+    return ConversionFactors.of(type_for(subclass))
 
 
 @dataclass(frozen=True)

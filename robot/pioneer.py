@@ -3,7 +3,9 @@
 ``open_serial_url`` is the ``serial://`` and ``tcp://`` robot URL scheme: it opens the port
 with ``serial.serial_for_url`` and connects. The driver sits on robot/p2os.py's layers: the
 port's bytes go through a PacketReader, SIPs are decoded with the conversion factors of the
-subclass the robot names in its SYNC2 reply, and positions are tracked across the 15-bit wrap.
+robot type (maps.robot_type: geometry and conversion factors) given by the caller or named by
+the robot's SYNC2 subclass, and positions are tracked across the 15-bit wrap. The driver reads
+every sonar of its type's ring that the robot reports.
 """
 
 from __future__ import annotations
@@ -20,14 +22,14 @@ from typing import Protocol
 import numpy as np
 import serial
 
-from beliefbot.maps import PIONEER_3DX, Pose, RobotGeometry
+from beliefbot.maps import BeliefbotError, Pose, RobotGeometry, RobotType, robot_type
 
 from .base import Robot
 from .errors import ConnectionLost, RobotURLError
 from .p2os import (
     CONFIG_PAC, SIP_TYPES, SYNC0, SYNC2, Cmd, ConfigPacket, ConversionFactors,
     OdometryTracker, P2OSError, PacketReader, ReaderStats, RobotIdentity, Sip, decode_config,
-    decode_sip, decode_sync2, encode_command, factors_for,
+    decode_sip, decode_sync2, encode_command, type_for,
 )
 from .urls import split_query, split_url
 
@@ -101,12 +103,20 @@ class PioneerRobot(Robot):
     ``pulse_interval_s``. ``close()``, or leaving the ``with`` block by any path, sends STOP,
     ENABLE 0 and CLOSE, stops the thread and closes the port.
 
+    ``robot_type`` (a maps.RobotType) sets the geometry and the conversion factors; without it
+    they are those of the subclass the robot names in its SYNC2 reply (a p3dx: all 16 sonars).
+    ``geometry`` and ``factors`` override the type's.
+
     Every call raises ConnectionLost once no SIP has arrived for ``sip_timeout_s``, rather
-    than act on stale readings. All waits read ``clock`` (default: wall time).
+    than act on stale readings. A step that fails in any way (the link, a timeout, Ctrl-C)
+    first sends STOP and stops the keep-alive, so that the robot's own watchdog stops it even
+    if the STOP is lost; the robot is given up from then on (every call raises ConnectionLost)
+    until ``close()``. All waits read ``clock`` (default: wall time).
     """
 
     def __init__(self, port, *, name: str = "pioneer", step_duration_s: float = 0.5,
-                 geometry: RobotGeometry = PIONEER_3DX, factors: ConversionFactors | None = None,
+                 robot_type: RobotType | None = None, geometry: RobotGeometry | None = None,
+                 factors: ConversionFactors | None = None,
                  limits: MotionLimits = MotionLimits(), sip_timeout_s: float = 1.0,
                  pulse_interval_s: float = 0.5, connect_timeout_s: float = 5.0,
                  reply_timeout_s: float = 0.5, settle_timeout_s: float = 10.0,
@@ -117,7 +127,9 @@ class PioneerRobot(Robot):
                 raise P2OSError(f"{label} must be a positive number of seconds, not {value!r}")
         self.name = name
         self.step_duration_s = float(step_duration_s)
-        self.geometry = geometry
+        self.robot_type = robot_type
+        #: the sonar mountings; None until connect() when neither robot_type nor geometry is given
+        self.geometry = geometry or (robot_type.geometry if robot_type else None)
         self.limits = limits
         self.sip_timeout_s = sip_timeout_s
         self.pulse_interval_s = pulse_interval_s
@@ -129,7 +141,7 @@ class PioneerRobot(Robot):
         self.identity: RobotIdentity | None = None
         self._port = port
         self._clock: Clock = clock or WallClock()
-        self._factors = factors
+        self._factors = factors or (ConversionFactors.of(robot_type) if robot_type else None)
         self._packets = PacketReader()
         self._write_lock = threading.Lock()
         self._cond = threading.Condition()
@@ -138,16 +150,14 @@ class PioneerRobot(Robot):
         self._opened = False       # OPEN was sent: close() must send STOP, ENABLE 0, CLOSE
         self._closed = False
         self._failure: Exception | None = None
+        self._given_up: BaseException | None = None   # a step failed: no more PULSE
         self._last_sent_at = self._last_sip_at = self._opened_at = 0.0
         self._sip: Sip | None = None
         self._sip_seq = 0
         self._config: ConfigPacket | None = None
         self._tracker: OdometryTracker | None = None
         self._pose = Pose(0.0, 0.0, 0.0)
-        n = geometry.n_sonars
-        self._ranges = np.full(n, geometry.max_range, dtype=np.float64)
-        self._range_seq = np.zeros(n, dtype=np.int64)   # the SIP each reading came in
-        self._range_at = np.full(n, -np.inf)              # and when, on the clock
+        self._ranges = self._range_seq = self._range_at = np.empty(0)   # sized at connect
         self._stall_seen = False
         self._stalled = False
 
@@ -167,14 +177,18 @@ class PioneerRobot(Robot):
         with self._cond:
             self._check_link()
             self._stall_seen = False
-        self._write(vel_frame + rvel_frame)
-        with self._cond:
-            self._drive_for(self.step_duration_s)
-            stop_seq = self._sip_seq
-        self._send(Cmd.STOP)
-        still_seq = self._wait(lambda: self._sip_seq > stop_seq and self._sip.stopped,
-                               self.settle_timeout_s, "a SIP saying the robot had stopped")
-        self._wait_for_sonars(after_seq=still_seq)
+        try:
+            self._write(vel_frame + rvel_frame)
+            with self._cond:
+                self._drive_for(self.step_duration_s)
+                stop_seq = self._sip_seq
+            self._send(Cmd.STOP)
+            still_seq = self._wait(lambda: self._sip_seq > stop_seq and self._sip.stopped,
+                                   self.settle_timeout_s, "a SIP saying the robot had stopped")
+            self._wait_for_sonars(after_seq=still_seq)
+        except BaseException as exc:
+            self._give_up(exc)
+            raise
         with self._cond:
             self._stalled = self._stall_seen
 
@@ -236,8 +250,7 @@ class PioneerRobot(Robot):
             self._port.timeout = READ_TIMEOUT_S
             self._flush_input()
             self.identity = self._sync()
-            if self._factors is None:
-                self._factors = factors_for(self.identity.subclass)
+            self._take_type(self.identity)
             self._opened = True
             commands = [(Cmd.OPEN, None), (Cmd.CONFIG, None), (Cmd.SETO, None),
                         *self.limits.commands(), (Cmd.ENABLE, 1), (Cmd.SONAR, 1)]
@@ -259,6 +272,34 @@ class PioneerRobot(Robot):
         log.info("%s: connected to %s (%s %s)", self.name, self.identity.name,
                  self.identity.robot_class, self.identity.subclass)
         return self
+
+    def _take_type(self, identity: RobotIdentity) -> None:
+        """Geometry and factors from the robot type, the one the robot names if none was given."""
+        if self.robot_type is None and (self.geometry is None or self._factors is None):
+            self.robot_type = type_for(identity.subclass)
+        elif self.robot_type is not None and self.robot_type.subclass != identity.subclass:
+            log.warning("%s: the robot says it is a %s; using the %s type as told", self.name,
+                        identity.subclass, self.robot_type.name)
+        if self.geometry is None:
+            self.geometry = self.robot_type.geometry
+        if self._factors is None:
+            self._factors = ConversionFactors.of(self.robot_type)
+        n = self.geometry.n_sonars
+        with self._cond:
+            self._ranges = np.full(n, self.geometry.max_range, dtype=np.float64)
+            self._range_seq = np.zeros(n, dtype=np.int64)   # the SIP each reading came in
+            self._range_at = np.full(n, -np.inf)              # and when, on the clock
+
+    def _give_up(self, exc: BaseException) -> None:
+        """After a failed step: no more PULSE (so the robot's watchdog trips), then STOP."""
+        with self._cond:
+            self._given_up = exc
+        try:
+            self._send(Cmd.STOP)
+        except ConnectionLost as lost:
+            log.warning("%s: could not send STOP after a failed step: %s", self.name, lost)
+        log.warning("%s: a step failed (%s); stopped the robot and its keep-alive", self.name,
+                    exc.__class__.__name__)
 
     def close(self) -> None:
         """STOP, ENABLE 0, CLOSE (as far as the link allows), stop the reader, close the port."""
@@ -361,7 +402,8 @@ class PioneerRobot(Robot):
                     payloads = self._packets.feed(data)
                 for payload in payloads:
                     self._handle(payload)
-                if self._clock.now() - self._last_sent_at >= self.pulse_interval_s:
+                if (self._given_up is None
+                        and self._clock.now() - self._last_sent_at >= self.pulse_interval_s):
                     self._send(Cmd.PULSE)
         except ConnectionLost as exc:
             with self._cond:
@@ -408,6 +450,9 @@ class PioneerRobot(Robot):
             raise P2OSError(f"{self.name} is not connected; call connect() first")
         if self._failure is not None:
             raise ConnectionLost(str(self._failure))
+        if self._given_up is not None:
+            raise ConnectionLost(f"{self.name}: gave up on the robot after a failed step "
+                                 f"({self._given_up!r}); the robot was told to STOP")
         silent = self._clock.now() - self._last_sip_at
         if silent > self.sip_timeout_s:
             raise ConnectionLost(f"{self.name}: no SIP from the robot for {silent:.1f} s "
@@ -448,7 +493,10 @@ class PioneerRobot(Robot):
 def open_serial_url(url: str, **kwargs) -> PioneerRobot:
     """``serial:///dev/ttyUSB0[?baud=9600]`` or ``tcp://HOST[:PORT]`` -> a connected PioneerRobot.
 
-    Both take ``?step_duration_s=S`` too (the fixed step's length).
+    Both take ``?step_duration_s=S`` (the fixed step's length) and ``?robot=TYPE`` (a robot
+    type's name or an ARIA .p file: its geometry and conversion factors; by default those of
+    the subclass the robot names). The keyword ``robot`` (a name, a path or a RobotType) does
+    the same.
 
     The serial body is anything ``serial.serial_for_url`` opens (a device path, or a pyserial
     URL such as ``loop://`` or ``spy:///dev/ttyUSB0``); ``tcp://`` maps to pyserial's
@@ -459,9 +507,18 @@ def open_serial_url(url: str, **kwargs) -> PioneerRobot:
     body = body[2:] if body.startswith("//") else body
     baud_text = query.pop("baud", "9600")
     step_text = query.pop("step_duration_s", None)
+    type_text = query.pop("robot", None)
     if query:
         raise RobotURLError(f"unknown option(s) {', '.join(sorted(query))} in {url!r}; "
-                            "a Pioneer URL takes ?baud=N&step_duration_s=S")
+                            "a Pioneer URL takes ?baud=N&step_duration_s=S&robot=TYPE")
+    if type_text is not None or "robot" in kwargs:
+        if type_text is not None and "robot" in kwargs:
+            raise RobotURLError(f"{url!r}: robot given both in the URL and as a keyword")
+        chosen = kwargs.pop("robot", type_text)
+        try:
+            kwargs["robot_type"] = chosen if isinstance(chosen, RobotType) else robot_type(chosen)
+        except BeliefbotError as exc:
+            raise RobotURLError(f"{url!r}: {exc}") from None
     try:
         baud = int(baud_text)
     except ValueError:

@@ -3,20 +3,27 @@
 Three parts, layered like robot/p2os.py:
 
 - ``P2OSServer``: the robot's side of the protocol over a PioneerSim-like body, without any
-  I/O: client bytes and the time go in, robot bytes come out. It answers the sync, OPEN,
-  CLOSE, PULSE, ENABLE, VEL, RVEL, VEL2, SETO, STOP, E_STOP, SONAR, SETV/SETRV/SETA/SETRA and
-  CONFIG (with a CONFIGpac laid out like AMRISim's), ignores other commands, streams a SIP
-  every 100 ms with the sonars fired since the last one (one every 40 ms, in ring order), and
-  stops the robot when its 2 s watchdog hears nothing.
+  I/O: client bytes and the time go in, robot bytes come out. It is a robot of one type
+  (maps.robot_type, a p3dx by default): its SYNC2 names, CONFIGpac, conversion factors and
+  sonar ring. It answers the sync, OPEN, CLOSE, PULSE, ENABLE, VEL, RVEL, VEL2, SETO, STOP,
+  E_STOP, SONAR, SETV/SETRV/SETA/SETRA and CONFIG (with a CONFIGpac laid out like AMRISim's),
+  ignores other commands, streams a SIP every 100 ms with the sonars fired since the last one
+  (every 40 ms one sonar of each ring of eight, in ring order, the rings side by side as the
+  firmware fires its sonar arrays), and stops the robot when its 2 s watchdog hears nothing.
 - ``PtyLink`` and ``TcpLink``: a pseudo-terminal whose path a client opens as a serial port,
   or a TCP port (8101, as Pioneer simulators use).
 - ``Emulator``: runs a server on a link in real time, in one background thread.
 - ``serve``: the usual assembly of the three: a PioneerSim in a map, seeded, on a link.
 
-Like a robot on a serial cable, the emulated robot does not notice a client going away: it
-stays open and streaming (its watchdog stops it moving), and the next client's sync finds it
-open, which the driver's recovery path handles. Faults are named, seeded and off by default
-(``Faults``).
+The two links differ as a serial cable and the manufacturer's simulator do. On the pty the
+robot does not notice a client going away: it stays open and streaming (its watchdog stops
+it moving), and the next client's sync finds it open, which the driver's recovery path
+handles. On TCP each connection is a session of its own, as AMRISim's: a new connection
+finds a fresh robot (not synced, motors off, SIP odometry from (0, 0, 0); the body stays where
+it is in the world), a dropped one, with or without CLOSE, stops the robot at once and
+disables its motors, after everything the client sent has been obeyed; one client at a time
+(a second is refused), and a client silent for the watchdog time is taken for gone. Faults
+are named, seeded and off by default (``Faults``).
 
 The body is any object with PioneerSim's methods: ``set_velocity``, ``advance``,
 ``odometry``, ``reset_odometry``, ``velocity``, ``wheel_velocities``, ``stalled_wheels``,
@@ -42,21 +49,25 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from beliefbot.maps import Map, Pose
+from beliefbot.maps import Map, Pose, RobotType, robot_type
+from beliefbot.maps.robots import SONARS_PER_RING
 from beliefbot.robot.p2os import (
-    STOPPED_ROT_VEL_RADPS, STOPPED_VEL_MPS, SYNC0, SYNC1, SYNC2, Cmd, ConfigPacket, P2OSError,
-    PacketReader, RobotIdentity, Sip, SipIO, SonarReading, decode_command, encode_config,
-    encode_sip, encode_sync2, factors_for, frame, position_units, split_vel2,
+    STOPPED_ROT_VEL_RADPS, STOPPED_VEL_MPS, SYNC0, SYNC1, SYNC2, Cmd, ConfigPacket,
+    ConversionFactors, P2OSError, PacketReader, RobotIdentity, Sip, SipIO, SonarReading,
+    decode_command, encode_config, encode_sip, encode_sync2, frame, position_units, split_vel2,
 )
 from beliefbot.robot.pioneer import DEFAULT_TCP_PORT, Clock, WallClock
 
 from .errors import SimError
-from .pioneer import PioneerSim
+from .pioneer import DriveModel, PioneerSim
 from .sonar import SonarModel
 
 log = logging.getLogger(__name__)
 
-DEFAULT_IDENTITY = RobotIdentity("beliefbot", "Pioneer", "p3dx")
+#: the type an emulator is unless told otherwise: a p3dx with both rings, as AMRISim serves it
+DEFAULT_TYPE = "p3dx"
+DEFAULT_NAME = "beliefbot"
+DEFAULT_IDENTITY = RobotIdentity(DEFAULT_NAME, "Pioneer", "p3dx")
 #: ARIA's Vel2Divisor: VEL2 wheel speeds come in units of 20 mm/s
 VEL2_DIVISOR_MM_S = 20
 #: longest body step between two events [s]
@@ -97,21 +108,32 @@ class Faults:
                 raise EmulatorError(f"fault {name}={value!r}: expected seconds >= 0")
 
 
-def default_config(identity: RobotIdentity = DEFAULT_IDENTITY) -> ConfigPacket:
-    """A CONFIGpac laid out as AMRISim's in the reference capture, with its fields and most
-    of its values; this robot's names, one sonar ring, the P3-DX's top speeds (2.2 m/s,
-    500 deg/s) and a 1.5 m/s speed limit are ours."""
+#: the CONFIGpac fields whose values are this emulator's own, not AMRISim's: the robot's name,
+#: its firmware string, the type's top speeds (AMRISim sends 9999) and a 1.5 m/s speed limit
+#: (AMRISim's is 3 m/s)
+OWN_CONFIG_FIELDS = ("name", "firmware_version", "rot_vel_top_deg_s", "trans_vel_top_mm_s",
+                     "trans_vel_max_mm_s")
+
+
+def default_config(robot: RobotType | None = None, name: str = DEFAULT_NAME) -> ConfigPacket:
+    """A CONFIGpac laid out as AMRISim's in the reference capture, with its fields and its
+    values but for OWN_CONFIG_FIELDS; class, subclass, top speeds and sonar rings (front, and
+    rear when the type has a second ring) are the type's (default: a p3dx)."""
+    robot = robot or robot_type(DEFAULT_TYPE)
+    top_mm_s = round(robot.max_velocity_mps * 1000.0)
+    top_deg_s = round(math.degrees(robot.max_rot_velocity_radps))
     names = [f.name for f in dataclasses.fields(ConfigPacket)]
     sent = names[3:names.index("powerbot_charge_threshold") + 1]   # AMRISim stops there
     values = dict.fromkeys(sent, 0)
     values.update(
-        rot_vel_top_deg_s=500, trans_vel_top_mm_s=2200, rot_accel_top_deg_s2=9999,
-        trans_accel_top_mm_s2=9999, pwm_max=400, name=identity.name, sip_cycle_ms=100,
-        front_sonar=1, rear_sonar=0, watchdog_ms=2000, rot_vel_max_deg_s=150,
-        trans_vel_max_mm_s=1500, rot_accel_deg_s2=100, rot_decel_deg_s2=100,
-        trans_accel_mm_s2=300, trans_decel_mm_s2=300, reset_baud=2, firmware_version="beliefbot",
-        lat_vel_top_mm_s=9999, lat_accel_top_mm_s2=9999)
-    return ConfigPacket(identity.robot_class, identity.subclass, "SIM", **values)
+        rot_vel_top_deg_s=top_deg_s, trans_vel_top_mm_s=top_mm_s, rot_accel_top_deg_s2=9999,
+        trans_accel_top_mm_s2=9999, pwm_max=400, name=name, sip_cycle_ms=100,
+        front_sonar=1, rear_sonar=1 if robot.n_rings > 1 else 0, watchdog_ms=2000,
+        rot_vel_max_deg_s=min(150, top_deg_s), trans_vel_max_mm_s=min(1500, top_mm_s),
+        rot_accel_deg_s2=100, rot_decel_deg_s2=100, trans_accel_mm_s2=300, trans_decel_mm_s2=300,
+        reset_baud=2, firmware_version="beliefbot", lat_vel_top_mm_s=9999,
+        lat_accel_top_mm_s2=9999)
+    return ConfigPacket(robot.robot_class, robot.subclass, "SIM", **values)
 
 
 @dataclass(frozen=True)
@@ -154,30 +176,38 @@ class P2OSServer:
     over the bytes the robot sends. ``rng`` (a numpy Generator) drives the faults only: each
     fault draws from its own generator spawned from it, so that a seed fixes which bytes are
     lost and which packets are corrupted, however the output is taken in chunks.
+
+    ``robot`` is the robot type (default: a p3dx, 16 sonars); the body's geometry, if it has
+    one, must have the type's sonars. ``name`` is the robot's name in the SYNC2 reply and the
+    CONFIGpac. A transport with sessions (TCP) calls ``start_session`` and ``end_session``.
     """
 
-    def __init__(self, body, *, rng: np.random.Generator,
-                 identity: RobotIdentity = DEFAULT_IDENTITY,
-                 config: ConfigPacket | None = None, faults: Faults = Faults(),
-                 n_sonars: int = 8, sip_period_s: float = 0.1, sonar_period_s: float = 0.04,
-                 watchdog_s: float = 2.0):
-        for name, value in (("sip_period_s", sip_period_s), ("sonar_period_s", sonar_period_s),
-                            ("watchdog_s", watchdog_s)):
+    def __init__(self, body, *, rng: np.random.Generator, robot: RobotType | None = None,
+                 name: str = DEFAULT_NAME, config: ConfigPacket | None = None,
+                 faults: Faults = Faults(), sip_period_s: float = 0.1,
+                 sonar_period_s: float = 0.04, watchdog_s: float = 2.0):
+        for label, value in (("sip_period_s", sip_period_s), ("sonar_period_s", sonar_period_s),
+                             ("watchdog_s", watchdog_s)):
             if not (math.isfinite(value) and value > 0):
-                raise EmulatorError(f"{name} must be a positive number of seconds, not {value!r}")
+                raise EmulatorError(f"{label} must be a positive number of seconds, not {value!r}")
         self.body = body
-        self.identity = identity
-        self.factors = factors_for(identity.subclass)
+        self.robot = robot or robot_type(DEFAULT_TYPE)
+        body_geometry = getattr(body, "geometry", None)
+        if body_geometry is not None and body_geometry.n_sonars != self.robot.n_sonars:
+            raise EmulatorError(f"a {self.robot.name} has {self.robot.n_sonars} sonars; the body "
+                                f"has {body_geometry.n_sonars}")
+        self.identity = RobotIdentity(name, self.robot.robot_class, self.robot.subclass)
+        self.factors = ConversionFactors.of(self.robot)
         self.faults = faults
         self._drop_rng, self._corrupt_rng = rng.spawn(2)
-        self._config = config or default_config(identity)
+        self._config = config or default_config(self.robot, name)
         c = self._config
         self._max_v = c.trans_vel_max_mm_s / 1000.0
         self._max_w = math.radians(c.rot_vel_max_deg_s)
         self._accel, self._decel = c.trans_accel_mm_s2 / 1000.0, c.trans_decel_mm_s2 / 1000.0
         self._rot_accel = math.radians(c.rot_accel_deg_s2)
         self._rot_decel = math.radians(c.rot_decel_deg_s2)
-        self.n_sonars = n_sonars
+        self.n_sonars = self.robot.n_sonars
         self.sip_period_s = sip_period_s
         self.sonar_period_s = sonar_period_s
         self.watchdog_s = watchdog_s
@@ -250,6 +280,21 @@ class P2OSServer:
             keep = self._drop_rng.random(len(out)) >= p
             out = bytearray(np.frombuffer(bytes(out), dtype=np.uint8)[keep].tobytes())
         return bytes(out)
+
+    def start_session(self) -> None:
+        """A new client on a link with sessions: a fresh robot for it, not synced, motors off,
+        SIP odometry from (0, 0, 0); the body stays where it is in the world."""
+        self.end_session("a new client")
+        self.body.reset_odometry()
+
+    def end_session(self, why: str) -> None:
+        """The client is gone (call it after obeying all it sent): the robot stops at once,
+        its motors go off, and it waits for a new sync. Nothing left to send is kept."""
+        if self._state == "open" or self._v or self._w:
+            log.info("emulator: session ended (%s): robot stopped, motors off", why)
+        self._close()
+        self._replies.clear()
+        self._reader.reset()
 
     def pause_sips(self) -> None:
         """Stop the SIP stream (the robot goes on running and firing its sonars)."""
@@ -353,11 +398,14 @@ class P2OSServer:
         self._next_sonar_at = self._t + self.sonar_period_s
 
     def _close(self) -> None:
-        log.info("emulator: closed")
+        if self._state == "open":
+            log.info("emulator: closed")
         self._state = "sync0"
         self._motors = False
         self._sonars_on = False
+        self._paused = False
         self._halt()
+        self._fired.clear()
         self._sips.clear()
 
     def _halt(self) -> None:
@@ -419,10 +467,12 @@ class P2OSServer:
             dt -= h
 
     def _fire_next_sonar(self) -> None:
-        i = self._ring_index
-        self._fired[i] = float(self.body.fire_sonar(i))
-        self._fired.move_to_end(i)
-        self._ring_index = (i + 1) % self.n_sonars
+        """Sonar k of every ring of eight at once (k, k + 8, ...), then k + 1 next time."""
+        k = self._ring_index
+        for i in range(k, self.n_sonars, SONARS_PER_RING):
+            self._fired[i] = float(self.body.fire_sonar(i))
+            self._fired.move_to_end(i)
+        self._ring_index = (k + 1) % min(self.n_sonars, SONARS_PER_RING)
 
     def _paused_now(self) -> bool:
         after, opened_at = self.faults.pause_sips_after_s, self.opened_at
@@ -480,17 +530,21 @@ class PtyLink:
     def fds(self) -> list[int]:
         return [self._master]
 
-    def read(self, readable: set[int], now: float) -> bytes:
+    #: a serial line has no sessions: the robot's state carries over from client to client
+    sessions = False
+
+    def poll(self, readable: set[int], now: float) -> list[tuple[str, object]]:
+        """What happened on the line: [("data", bytes)] or nothing (see TcpLink.poll)."""
         if self._master not in readable:
-            return b""
+            return []
         try:
             data = os.read(self._master, 4096)
         except (BlockingIOError, InterruptedError):
-            return b""
+            return []
         except OSError as exc:   # EIO while no slave is open: nothing to read
             log.debug("emulator: pty read: %s", exc)
-            return b""
-        return b"" if self._dead(now) else data
+            return []
+        return [] if self._dead(now) or not data else [("data", data)]
 
     def write(self, data: bytes, now: float) -> None:
         if self._dead(now):
@@ -519,9 +573,22 @@ class PtyLink:
 
 
 class TcpLink:
-    """A TCP port serving one client at a time; a new connection replaces the old one."""
+    """A TCP port with one client at a time, each connection a session (as AMRISim's).
 
-    def __init__(self, host: str = "127.0.0.1", port: int = DEFAULT_TCP_PORT):
+    ``poll`` reports, in order, what the server must act on: ("data", bytes) from the
+    client, ("end", why) when it has gone (after all it sent), ("start", peer) when a new one
+    takes its place. Everything an old client sent is read before a new connection is taken,
+    so its last commands (a CLOSE) are never lost. A connection that comes while a client is
+    attached waits ``handover_s`` for the old one to go (the two can cross on the wire), then is
+    refused: closed at once, with a log line. A client that has sent nothing for ``idle_s``
+    (the robot's watchdog time; it has vanished without a FIN) is dropped and its session ended.
+    """
+
+    #: each connection is a session of its own
+    sessions = True
+
+    def __init__(self, host: str = "127.0.0.1", port: int = DEFAULT_TCP_PORT, *,
+                 handover_s: float = 0.25, idle_s: float = 2.0):
         try:
             self._listener = socket.create_server((host, port))
         except (OSError, OverflowError) as exc:   # OverflowError: a port outside 0-65535
@@ -529,44 +596,92 @@ class TcpLink:
         self._listener.setblocking(False)
         self.host = host
         self.port = self._listener.getsockname()[1]
+        self.handover_s = handover_s
+        self.idle_s = idle_s
         self._client: socket.socket | None = None
+        self._peer = ""
+        self._last_rx_at = 0.0
+        self._waiting: deque[tuple[socket.socket, str, float]] = deque()
+        self._events: list[tuple[str, object]] = []
+        #: sessions started, and connections refused while a client was attached
         self.connections = 0
+        self.refused = 0
 
     @property
     def url(self) -> str:
         return f"tcp://{self.host}:{self.port}"
 
+    @property
+    def attached(self) -> bool:
+        return self._client is not None
+
     def fds(self) -> list[int]:
         return [self._listener.fileno()] + ([self._client.fileno()] if self._client else [])
 
-    def read(self, readable: set[int], now: float) -> bytes:
+    def poll(self, readable: set[int], now: float) -> list[tuple[str, object]]:
+        self._drain(now)   # first: all the present client sent comes before any new connection
+        if self._client is not None and now - self._last_rx_at > self.idle_s:
+            self._drop(f"client {self._peer} silent for {self.idle_s:g} s (gone without a FIN?)")
         if self._listener.fileno() in readable:
+            self._accept(now)
+        while self._waiting:
+            sock, peer, since = self._waiting[0]
+            if self._client is None:
+                self._waiting.popleft()
+                self._attach(sock, peer, now)
+            elif now - since >= self.handover_s:
+                self._waiting.popleft()
+                sock.close()
+                self.refused += 1
+                log.info("emulator: refused the connection from %s: client %s is attached "
+                         "(one client at a time)", peer, self._peer)
+            else:
+                break
+        events, self._events = self._events, []
+        return events
+
+    def _drain(self, now: float) -> None:
+        """Read all the client has sent, up to its end if it has closed."""
+        while self._client is not None:
             try:
-                client, peer = self._listener.accept()
+                data = self._client.recv(65536)
             except (BlockingIOError, InterruptedError):
-                client = None
-            if client is not None:
-                if self._client is not None:
-                    log.info("emulator: a new client replaces the old one")
-                    self._drop_client()
-                client.setblocking(False)
-                client.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-                self._client = client
-                self.connections += 1
-                log.info("emulator: client %s:%d connected", *peer[:2])
-        if self._client is None or self._client.fileno() not in readable:
-            return b""
-        try:
-            data = self._client.recv(4096)
-        except (BlockingIOError, InterruptedError):
-            return b""
-        except OSError as exc:
-            log.info("emulator: client connection failed: %s", exc)
-            data = b""
-        if not data:
-            log.info("emulator: client went away")
-            self._drop_client()
-        return data
+                return
+            except OSError as exc:
+                self._drop(f"client {self._peer}: {exc}")
+                return
+            if not data:
+                self._drop(f"client {self._peer} went away")
+                return
+            self._last_rx_at = now
+            self._events.append(("data", data))
+
+    def _accept(self, now: float) -> None:
+        while True:
+            try:
+                sock, peer = self._listener.accept()
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError as exc:
+                log.info("emulator: accept failed: %s", exc)
+                return
+            self._waiting.append((sock, "%s:%d" % peer[:2], now))
+
+    def _attach(self, sock: socket.socket, peer: str, now: float) -> None:
+        sock.setblocking(False)
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        self._client, self._peer, self._last_rx_at = sock, peer, now
+        self.connections += 1
+        log.info("emulator: client %s connected: a new session", peer)
+        self._events.append(("start", peer))
+
+    def _drop(self, why: str) -> None:
+        if self._client is None:
+            return
+        log.info("emulator: %s; session ended", why)
+        self._client.close()
+        self._client = None
+        self._events.append(("end", why))
 
     def write(self, data: bytes, now: float) -> None:
         if self._client is None:
@@ -576,24 +691,20 @@ class TcpLink:
         except (BlockingIOError, InterruptedError):
             sent = 0
         except OSError as exc:
-            log.info("emulator: client connection failed: %s", exc)
-            self._drop_client()
+            self._drop(f"client {self._peer}: {exc}")
             return
         if sent < len(data):
             log.debug("emulator: client not reading; %d bytes lost", len(data) - sent)
 
     def hang_up(self, now: float, duration_s: float) -> None:
-        """Close the client's connection; it may connect again at once."""
-        log.info("emulator: dropping the client's connection")
-        self._drop_client()
-
-    def _drop_client(self) -> None:
-        if self._client is not None:
-            self._client.close()
-            self._client = None
+        """Close the client's connection (its session ends); it may connect again at once."""
+        self._drop("dropping the client's connection")
 
     def close(self) -> None:
-        self._drop_client()
+        self._drop("the emulator is stopping")
+        for sock, _, _ in self._waiting:
+            sock.close()
+        self._waiting.clear()
         self._listener.close()
 
 
@@ -623,6 +734,8 @@ class Emulator:
         self._hang_up = False
         self._dropped_open_at: float | None = None
         self._thread: threading.Thread | None = None
+        if link.sessions:
+            link.idle_s = server.watchdog_s   # a client silent that long is gone
 
     @property
     def url(self) -> str:
@@ -687,10 +800,15 @@ class Emulator:
             while not self._stopping.is_set():
                 readable, _, _ = select.select(self.link.fds(), [], [], self.tick_s)
                 now = self._clock.now()
-                data = self.link.read(set(readable), now)
+                events = self.link.poll(set(readable), now)
                 with self._lock:
-                    if data:
-                        self.server.receive(data, now)
+                    for kind, value in events:
+                        if kind == "data":
+                            self.server.receive(value, now)
+                        elif kind == "end":
+                            self.server.end_session(value)
+                        else:
+                            self.server.start_session()
                     self.server.advance(now)
                     out = self.server.take_output(now)
                     hang_up, self._hang_up = self._hang_up or self._drop_due(), False
@@ -714,22 +832,29 @@ class Emulator:
 
 def serve(map: Map, *, link: PtyLink | TcpLink, seed: int, faults: Faults = Faults(),
           sonar: SonarModel = SonarModel(), start: Pose | None = None,
-          identity: RobotIdentity = DEFAULT_IDENTITY, **rates) -> Emulator:
+          robot: RobotType | str = DEFAULT_TYPE, name: str = DEFAULT_NAME, **rates) -> Emulator:
     """A PioneerSim in ``map`` served on ``link``: an Emulator, not yet started.
 
-    ``seed`` seeds the simulator's noise and the faults, through two independent streams.
-    ``start`` is the robot's pose in the map (default: the map's start). ``rates`` go to
-    P2OSServer (sip_period_s, sonar_period_s, watchdog_s). Start it with ``with`` or
+    ``robot`` is the robot type (a RobotType, a built-in name or a .p file; default a p3dx
+    with both rings): the simulated body has its sonars and radius, and its wheels are as far
+    apart as the type's DiffConvFactor says (2 / DiffConvFactor mm), so that the rotation a
+    client derives from the SIP's wheel speeds is the heading's. ``name`` goes in the SYNC2
+    reply. ``seed`` seeds the simulator's noise and the faults, through two independent
+    streams. ``start`` is the robot's pose in the map (default: the map's start). ``rates`` go
+    to P2OSServer (sip_period_s, sonar_period_s, watchdog_s). Start it with ``with`` or
     ``start()``. The emulator owns the simulator and the link, and ``stop()`` closes both;
     ``link`` is the emulator's from this call on, so if the simulator cannot be built the link
     is closed before the error goes up.
     """
     sim = None
     try:
+        kind = robot if isinstance(robot, RobotType) else robot_type(robot)
         sim_seed, fault_seed = np.random.SeedSequence(seed).spawn(2)
-        sim = PioneerSim(map, start=start, sonar=sonar, rng=np.random.default_rng(sim_seed))
+        sim = PioneerSim(map, geometry=kind.geometry, start=start, sonar=sonar,
+                         drive=DriveModel(track_width_m=kind.track_width_m),
+                         rng=np.random.default_rng(sim_seed))
         server = P2OSServer(sim, rng=np.random.default_rng(fault_seed), faults=faults,
-                            identity=identity, **rates)
+                            robot=kind, name=name, **rates)
     except BaseException:
         if sim is not None:
             sim.close()

@@ -12,12 +12,21 @@ from pathlib import Path
 
 import numpy as np
 
-from beliefbot.maps import PIONEER_3DX, Pose
+from beliefbot.maps import Pose, robot_type
 from beliefbot.robot.p2os import PacketReader, frame
 
 CAPTURE = Path(__file__).parent / "data" / "p2os-capture.log"
 _LINE = re.compile(r"(?P<t>[\d.]+) (?P<dir>C->S|S->C) len= *(?P<len>\d+) id=0x(?P<id>[0-9a-f]{2}) "
                    r"chk=(?P<chk>\w+) (?P<hex>[0-9a-f]+)")
+
+
+def eventually(predicate, timeout_s: float = 5.0, what: str = "") -> None:
+    """Wait in real time (polling every millisecond) until predicate() holds; fail after
+    timeout_s, a generous dead line so that a loaded machine does not fail the test."""
+    deadline = time.monotonic() + timeout_s
+    while not predicate():
+        assert time.monotonic() < deadline, f"timed out after {timeout_s:g} s {what}".strip()
+        time.sleep(0.001)
 
 
 @dataclass(frozen=True)
@@ -44,16 +53,18 @@ def read_capture() -> list[Captured]:
 class KinematicBody:
     """A PioneerSim stand-in: a unicycle in a walled rectangle [0, width] x [0, height].
 
+    Its geometry is a p3dx's (16 sonars) unless told otherwise, as the emulator's default type.
+
     Odometry is exact (the pose relative to where it was last reset); sonars are exact ranges
     to the walls along each sonar's axis, capped at max_range. A move that would bring the
     body within its radius of a wall stops at that distance and sets ``stalled``.
     """
 
     def __init__(self, width: float = 4.0, height: float = 3.0, start: Pose = Pose(1.0, 1.5, 0.0),
-                 geometry=PIONEER_3DX, wheel_base_m: float = 0.357):
+                 geometry=None, wheel_base_m: float = 0.357):
         self.width, self.height = width, height
         self.pose = start
-        self.geometry = geometry
+        self.geometry = geometry or robot_type("p3dx").geometry
         self.wheel_base_m = wheel_base_m
         self.time_s = 0.0
         self.stalled = False

@@ -20,9 +20,9 @@ import pytest
 import serial
 from numpy.testing import assert_allclose
 
-from fake_pioneer import KinematicBody, read_capture
+from fake_pioneer import KinematicBody, eventually, read_capture
 
-from beliefbot.maps import PIONEER_3DX, Pose, load_map, wrap_angle
+from beliefbot.maps import PIONEER_3DX, Pose, load_map, robot_type, wrap_angle
 from beliefbot.robot import ConnectionLost, open_robot
 from beliefbot.robot.p2os import (
     SUBCLASS_FACTORS, Cmd, PacketReader, decode_config, decode_sip, decode_sync2, encode_command,
@@ -131,14 +131,16 @@ def test_replaying_arias_requests_gives_amrisims_stream(wire):
 
 
 def test_sonars_fire_one_every_40_ms_in_ring_order(wire):
+    """A p3dx's two rings fire side by side: sonar k of the front ring with k + 8 of the rear."""
     wire.open()
     wire.run(2.0)
     sips = [s for _, s in wire.sips()]
     indices = [r.index for s in sips for r in s.sonars]
-    assert indices == [i % 8 for i in range(len(indices))]
-    # every SIP (each 0.1 s) carries the sonars fired since the last: 2 or 3 at one per 40 ms
-    assert all(len(s.sonars) in (2, 3) for s in sips)
-    assert len(indices) == math.floor(len(sips) * 0.1 / 0.04 + 1e-9)
+    ticks = len(indices) // 2
+    assert indices == [k % 8 + ring for k in range(ticks) for ring in (0, 8)]
+    # every SIP (each 0.1 s) carries the sonars fired since the last: 2 or 3 ticks of 40 ms
+    assert all(len(s.sonars) in (4, 6) for s in sips)
+    assert ticks == math.floor(len(sips) * 0.1 / 0.04 + 1e-9)
     body = wire.server.body
     assert_allclose([r.range_m for r in sips[-1].sonars],
                     [body.fire_sonar(r.index) for r in sips[-1].sonars], atol=0.0005)
@@ -285,11 +287,16 @@ def test_fault_options_are_checked(faults, message):
         Faults(**faults)
 
 
-def test_default_config_is_a_p3dx_with_one_ring():
+def test_default_config_is_a_p3dx_with_both_rings_and_follows_the_type():
     config = default_config()
     assert (config.subclass, config.front_sonar, config.rear_sonar, config.watchdog_ms) == \
-        ("p3dx", 1, 0, 2000)
+        ("p3dx", 1, 1, 2000)
     assert config.trans_vel_top_mm_s == 2200 and config.rot_vel_top_deg_s == 500
+    # robots.md: the amigo's MaxVelocity 1000, MaxRVelocity 300, one ring of 8
+    amigo = default_config(robot_type("amigo"), name="a1")
+    assert (amigo.robot_class, amigo.subclass, amigo.name) == ("Pioneer", "amigo", "a1")
+    assert (amigo.trans_vel_top_mm_s, amigo.rot_vel_top_deg_s, amigo.rear_sonar) == (1000, 300, 0)
+    assert (amigo.trans_vel_max_mm_s, amigo.rot_vel_max_deg_s) == (1000, 150)
 
 
 # --- end to end: the driver, the emulator and the real simulator, over a pty and TCP ----------
@@ -409,7 +416,8 @@ def test_a_scheduled_connection_drop_and_the_next_client(kind):
                 for _ in range(50):
                     robot.step(0.0, 0.0)
             assert robot.time_s > 0.5
-        assert emulator.status().state == "open"     # the lost client's CLOSE never arrived
+        # on the pty the lost client's CLOSE never arrived; on TCP the drop ended the session
+        assert emulator.status().state == ("open" if kind == "pty" else "sync0")
         # TCP takes a new client at once; on the pty the driver repeats its SYNC0 until the
         # line is back, well within the connect timeout
         with connect(emulator, connect_timeout_s=10.0) as robot:
@@ -443,8 +451,11 @@ def test_a_client_killed_without_close_does_not_block_the_next(live):
     finally:
         child.kill()
         child.stdout.close()
-    assert live.status().state == "open"           # nobody said CLOSE: still open, streaming
-    with connect(live) as robot:                   # SIPs answer the SYNC: CLOSE, sync again
+    if live.kind == "pty":
+        assert live.status().state == "open"       # nobody said CLOSE: still open, streaming
+    else:                                          # the kernel's FIN ended the session
+        eventually(lambda: live.status().state == "sync0" and live.link.connections == 1)
+    with connect(live) as robot:                   # pty: SIPs answer the SYNC: CLOSE, sync again
         robot.step(0.1, 0.0)
     assert live.status().state == "sync0"
 
@@ -488,7 +499,7 @@ def test_default_rates_and_noisy_sonars_over_a_pty():
             with emulator.hold() as body:
                 resting = np.mean([body.fire_sonars() for _ in range(20)], axis=0)
             assert_allclose(robot.sonar(), resting, atol=4 * SonarModel().sigma_m)
-    assert 2 <= len(sip.sonars) <= 3
+    assert len(sip.sonars) in (4, 6)          # 2 or 3 ticks of both rings
 
 
 @pytest.mark.parametrize("where", [["--tcp", "0"], ["--pty"]])
@@ -498,7 +509,7 @@ def test_beliefbot_emulate_serves_a_driver(where):
     server = subprocess.Popen(command, stdout=subprocess.PIPE, text=True)
     try:
         line = read_line(server)
-        url = re.fullmatch(r"emulating a Pioneer 3-DX in 'tutorial' on (\S+)", line)[1]
+        url = re.fullmatch(r"emulating a p3dx \(16 sonars\) in 'tutorial' on (\S+)", line)[1]
         assert url.startswith("tcp://127.0.0.1:" if where[0] == "--tcp" else "serial:///dev/")
         with open_robot(url, step_duration_s=0.2, connect_timeout_s=5.0) as robot:
             robot.step(0.2, 0.0)
@@ -562,7 +573,7 @@ def test_pty_is_a_raw_serial_line_both_ways():
             port.write(every_byte)
             got = b""
             while len(got) < 256 and select.select(link.fds(), [], [], 1.0)[0]:
-                got += link.read(set(link.fds()), 0.0)
+                got += b"".join(data for _, data in link.poll(set(link.fds()), 0.0))
             assert got == every_byte
             link.write(every_byte, 0.0)
             assert port.read(256) == every_byte

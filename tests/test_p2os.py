@@ -245,7 +245,7 @@ def test_factors_follow_the_reference_table():
     assert (p2.dist_mm, p2.range_mm) == (0.84, 0.268)
     amigo = SUBCLASS_FACTORS["amigo"]
     assert (amigo.dist_mm, amigo.vel, amigo.diff) == (0.5083, 0.6154, 0.011)
-    assert factors_for(" P3DX ") is P3DX
+    assert factors_for(" P3DX ") == P3DX
     with pytest.raises(P2OSError, match="subclass 'p3at-sh' has no known conversion factors"):
         factors_for("p3at-sh")
 

@@ -18,13 +18,13 @@ import pytest
 import serial
 from numpy.testing import assert_allclose
 
-from fake_pioneer import KinematicBody, ServerPort, VirtualClock, read_capture
+from fake_pioneer import KinematicBody, ServerPort, VirtualClock, eventually, read_capture
 
-from beliefbot.maps import Pose
+from beliefbot.maps import Pose, robot_type
 from beliefbot.robot import ConnectionLost, RobotURLError, open_robot
 from beliefbot.robot.errors import NotSupported
 from beliefbot.robot.p2os import (
-    SUBCLASS_FACTORS, Cmd, P2OSError, PacketReader, RobotIdentity, decode_command, encode_command,
+    Cmd, P2OSError, PacketReader, RobotIdentity, decode_command, encode_command,
     encode_sync2, frame,
 )
 from beliefbot.robot.pioneer import MotionLimits, PioneerRobot
@@ -108,14 +108,6 @@ class Silent:
         return b""
 
 
-def eventually(predicate, timeout_s: float = 5.0) -> None:
-    """Wait in real time for something the reader thread does."""
-    deadline = time.monotonic() + timeout_s
-    while not predicate():
-        assert time.monotonic() < deadline, "timed out"
-        time.sleep(0.001)
-
-
 def rig(far_end, **robot_options):
     clock = VirtualClock()
     port = ServerPort(far_end, clock)
@@ -148,8 +140,10 @@ def test_connects_to_amrisim_as_the_capture_answers():
                              (Cmd.SETO, None), (Cmd.ENABLE, 1), (Cmd.SONAR, 1)] + sent[8:10]
         eventually(lambda: robot.latest_sip is not None and robot.latest_sip.x_raw == 0x198)
         eventually(lambda: robot.link_stats.packets == 3 + 1 + len(CAPTURE_SIPS))
-        # the capture's last SIP (2.907 s), read by hand: sonars 0-7 in mm
-        assert_allclose(robot.sonar(), [2.419, 5.0, 2.225, 0.400, 0.448, 0.810, 0.470, 0.474])
+        # the capture's last SIP (2.907 s), read by hand: all 16 sonars of the p3dx it names, in mm
+        assert robot.geometry == robot_type("p3dx").geometry
+        assert_allclose(robot.sonar(), [2.419, 5.0, 2.225, 0.400, 0.448, 0.810, 0.470, 0.474,
+                                        0.928, 2.406, 4.523, 4.825, 5.0, 3.729, 4.358, 2.311])
         # odometry starts at the first SIP with the motors on (x 0) and ends at x 0x0198
         assert robot.odometry() == Pose(0x198 * 0.485e-3, 0.0, 0.0)
         assert robot.config.name == "AMRISim" and robot.config.trans_vel_max_mm_s == 3000
@@ -189,14 +183,14 @@ def test_motors_that_never_enable_fail_the_connect_clearly():
     assert [n for _, n, _ in r.far.commands[-3:]] == [Cmd.STOP, Cmd.ENABLE, Cmd.CLOSE]
 
 
-def test_unknown_subclass_needs_factors():
+def test_unknown_subclass_needs_a_robot_type():
     other = frame(encode_sync2(RobotIdentity("r1", "Pioneer", "p3at-sh")))
     r = rig(CaptureRobot(sync2=other))
     with pytest.raises(P2OSError, match="subclass 'p3at-sh' has no known conversion factors"):
         r.robot.connect()
-    r = rig(CaptureRobot(sync2=other), factors=SUBCLASS_FACTORS["p3dx"])
+    r = rig(CaptureRobot(sync2=other), robot_type=robot_type("p3dx"))
     with r.robot.connect() as robot:
-        assert robot.identity.subclass == "p3at-sh"
+        assert robot.identity.subclass == "p3at-sh" and robot.geometry.n_sonars == 16
 
 
 def test_no_answer_fails_after_the_connect_timeout():

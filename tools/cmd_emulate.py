@@ -4,8 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from beliefbot.maps import load_map
-from beliefbot.robot.p2os import RobotIdentity
+from beliefbot.maps import load_map, robot_type, robot_types
 from beliefbot.robot.pioneer import DEFAULT_TCP_PORT
 
 from .args import probability, seconds, seed, tcp_port
@@ -13,10 +12,12 @@ from .args import probability, seconds, seed, tcp_port
 
 def add_parser(sub) -> None:
     parser = sub.add_parser(
-        "emulate", help="serve P2OS from a simulated Pioneer 3-DX on a pty or TCP",
+        "emulate", help="serve P2OS from a simulated Pioneer on a pty or TCP",
         description="Serve the Pioneer's P2OS protocol from the PyBullet simulator, so that a "
                     "P2OS client (this project's serial:// or tcp:// robot, or an ARIA program) "
-                    "drives a simulated robot. Prints the URL to connect to; runs until Ctrl-C.")
+                    "drives a simulated robot. Prints the URL to connect to; runs until Ctrl-C. On TCP "
+                    "each connection is a session of its own and one client is served at a time, "
+                    "as by the manufacturer's simulator.")
     parser.add_argument("--world", default="tutorial", metavar="NAME|PATH",
                         help="a built-in world or a .toml/.yaml/.map file (default tutorial)")
     where = parser.add_mutually_exclusive_group()
@@ -29,6 +30,9 @@ def add_parser(sub) -> None:
                         help="TCP address to listen on (default 127.0.0.1)")
     parser.add_argument("--seed", type=seed, default=0,
                         help="seeds the simulator's noise and the faults")
+    parser.add_argument("--robot-type", default="p3dx", metavar="NAME|FILE.p",
+                        help=f"the robot: one of {', '.join(robot_types())} or an ARIA .p parameter "
+                             "file (default p3dx, both sonar rings, as AMRISim)")
     parser.add_argument("--name", default="beliefbot", help="the robot name in the SYNC2 reply")
     parser.add_argument("--duration", type=seconds, metavar="S",
                         help="stop after S seconds (default: until Ctrl-C)")
@@ -55,10 +59,12 @@ def _emulate(args: argparse.Namespace) -> int:
                     sip_delay_s=args.sip_delay, pause_sips_after_s=args.pause_sips_after,
                     drop_connection_after_s=args.drop_connection_after)
     world = load_map(args.world)
+    kind = robot_type(args.robot_type)
     link = TcpLink(args.host, args.tcp) if args.tcp is not None else PtyLink()
-    identity = RobotIdentity(args.name, "Pioneer", "p3dx")
-    with serve(world, link=link, seed=args.seed, faults=faults, identity=identity) as emulator:
-        print(f"emulating a Pioneer 3-DX in '{world.name}' on {emulator.url}", flush=True)
+    with serve(world, link=link, seed=args.seed, faults=faults, robot=kind,
+               name=args.name) as emulator:
+        print(f"emulating a {kind.name} ({kind.n_sonars} sonars) in '{world.name}' on "
+              f"{emulator.url}", flush=True)
         try:
             emulator.wait(args.duration)
         except KeyboardInterrupt:
