@@ -142,6 +142,7 @@ class EmulatorStatus:
 
     state: "sync0", "sync1", "sync2" (waiting for that SYNC), "ready" (synced, waiting for
     OPEN) or "open". velocity and target: (forward m/s, rotate rad/s) now and commanded.
+    sessions_ended: clients gone on a link with sessions (TCP), each acted on.
     """
 
     time_s: float
@@ -155,6 +156,7 @@ class EmulatorStatus:
     unknown_commands: int
     watchdog_stops: int
     sips_paused: bool
+    sessions_ended: int
 
 
 def _ramp(current: float, target: float, accel: float, decel: float, dt: float) -> float:
@@ -228,6 +230,7 @@ class P2OSServer:
         self._replies = bytearray()
         self._sips: deque[tuple[float, bytes]] = deque()
         self._sips_sent = self._commands = self._unknown = self._watchdog_stops = 0
+        self._sessions_ended = 0
 
     # --- what the transport calls ----------------------------------------------------------
 
@@ -281,17 +284,23 @@ class P2OSServer:
             out = bytearray(np.frombuffer(bytes(out), dtype=np.uint8)[keep].tobytes())
         return bytes(out)
 
-    def start_session(self) -> None:
-        """A new client on a link with sessions: a fresh robot for it, not synced, motors off,
-        SIP odometry from (0, 0, 0); the body stays where it is in the world."""
-        self.end_session("a new client")
+    def start_session(self, now: float) -> None:
+        """A new client on a link with sessions, at ``now``: a fresh robot for it, not synced,
+        motors off, SIP odometry from (0, 0, 0); the body stays where it is in the world."""
+        self._end(now)
         self.body.reset_odometry()
 
-    def end_session(self, why: str) -> None:
-        """The client is gone (call it after obeying all it sent): the robot stops at once,
-        its motors go off, and it waits for a new sync. Nothing left to send is kept."""
+    def end_session(self, why: str, now: float) -> None:
+        """The client went away at ``now`` (call it after obeying all it sent): the robot is
+        told to stop at once (the body's drive brakes it as motors do), its motors go off, and
+        it waits for a new sync. Nothing left to send is kept."""
         if self._state == "open" or self._v or self._w:
             log.info("emulator: session ended (%s): robot stopped, motors off", why)
+        self._end(now)
+        self._sessions_ended += 1
+
+    def _end(self, now: float) -> None:
+        self.advance(now)
         self._close()
         self._replies.clear()
         self._reader.reset()
@@ -319,7 +328,8 @@ class P2OSServer:
             sonars_on=self._sonars_on, velocity=(self._v, self._w),
             target=(self._target_v, self._target_w), sips_sent=self._sips_sent,
             commands=self._commands, unknown_commands=self._unknown,
-            watchdog_stops=self._watchdog_stops, sips_paused=self._paused_now())
+            watchdog_stops=self._watchdog_stops, sips_paused=self._paused_now(),
+            sessions_ended=self._sessions_ended)
 
     # --- the protocol -----------------------------------------------------------------------
 
@@ -631,10 +641,10 @@ class TcpLink:
                 self._attach(sock, peer, now)
             elif now - since >= self.handover_s:
                 self._waiting.popleft()
-                sock.close()
                 self.refused += 1
                 log.info("emulator: refused the connection from %s: client %s is attached "
                          "(one client at a time)", peer, self._peer)
+                sock.close()
             else:
                 break
         events, self._events = self._events, []
@@ -806,9 +816,9 @@ class Emulator:
                         if kind == "data":
                             self.server.receive(value, now)
                         elif kind == "end":
-                            self.server.end_session(value)
+                            self.server.end_session(value, now)
                         else:
-                            self.server.start_session()
+                            self.server.start_session(now)
                     self.server.advance(now)
                     out = self.server.take_output(now)
                     hang_up, self._hang_up = self._hang_up or self._drop_due(), False

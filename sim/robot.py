@@ -10,7 +10,8 @@ import typing
 
 import numpy as np
 
-from beliefbot.maps import PIONEER_3DX, Map, Pose, RobotGeometry, load_map
+from beliefbot.maps import (PIONEER_3DX, Map, MapError, Pose, RobotGeometry, RobotType, load_map,
+                            robot_type)
 from beliefbot.robot import Robot, RobotURLError, split_query, split_url
 
 from .errors import SimError
@@ -186,7 +187,9 @@ def open_sim_url(url: str, **kwargs) -> SimRobot:
     OdometryModel or DriveModel prefixed with sonar_, odometry_ or drive_ (specular_rad=none
     turns specular loss off). Keyword arguments take the same names with Python values, plus
     ``sonar``, ``odometry``, ``drive`` (whole models to start from), ``rng`` and ``geometry``.
-    A knob given both in the URL and as a keyword is refused.
+    A knob given both in the URL and as a keyword is refused. ``robot=TYPE`` (a robot type's
+    name, e.g. p3dx for both rings, or an ARIA .p file; a keyword may give a RobotType) sets the
+    geometry: its sonars and radius.
     """
     scheme, rest = split_url(url)
     body, query = split_query(rest)
@@ -194,6 +197,15 @@ def open_sim_url(url: str, **kwargs) -> SimRobot:
         raise RobotURLError(f"{url!r} is not a sim: URL")
     if not body:
         raise RobotURLError(f"{url!r} names no world; expected sim:WORLD or sim:PATH")
+    kind = query.pop("robot", None)
+    if kind is not None or "robot" in kwargs:
+        if (kind is not None and "robot" in kwargs) or "geometry" in kwargs:
+            raise RobotURLError(f"{url!r}: give the robot type once, and not with a geometry")
+        kind = kwargs.pop("robot", kind)
+        try:
+            kwargs["geometry"] = (kind if isinstance(kind, RobotType) else robot_type(kind)).geometry
+        except MapError as exc:
+            raise RobotURLError(f"{url!r}: {exc}") from None
     valid = valid_params()
     objects = {"sonar", "odometry", "drive", "rng", "geometry"}
     settings: dict[str, object] = {}

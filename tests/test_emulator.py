@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import logging
 import math
 import os
 import re
@@ -14,6 +15,8 @@ import socket
 import subprocess
 import sys
 import textwrap
+import threading
+import time
 
 import numpy as np
 import pytest
@@ -392,7 +395,7 @@ def test_a_paused_sip_stream_raises_connection_lost(live):
         with pytest.raises(ConnectionLost,
                            match=r"no SIP from the robot for 0\.\d s \(limit 0\.3 s\)"):
             robot.step(0.2, 0.0)
-    assert not live.status().motors_enabled      # close() still reached the robot
+    eventually(lambda: not live.status().motors_enabled)   # close() still reached the robot
 
 
 def test_a_dropped_connection_raises_connection_lost(live):
@@ -454,7 +457,7 @@ def test_a_client_killed_without_close_does_not_block_the_next(live):
     if live.kind == "pty":
         assert live.status().state == "open"       # nobody said CLOSE: still open, streaming
     else:                                          # the kernel's FIN ended the session
-        eventually(lambda: live.status().state == "sync0" and live.link.connections == 1)
+        eventually(lambda: live.status().sessions_ended == 1)
     with connect(live) as robot:                   # pty: SIPs answer the SYNC: CLOSE, sync again
         robot.step(0.1, 0.0)
     assert live.status().state == "sync0"
@@ -579,3 +582,284 @@ def test_pty_is_a_raw_serial_line_both_ways():
             assert port.read(256) == every_byte
     finally:
         link.close()
+
+
+# --- TCP: one connection, one session (as AMRISim, reference/pioneer.md) ----------------------
+
+
+class RawClient:
+    """A P2OS client on a real TCP socket, speaking packets by hand: what an ARIA program sends."""
+
+    def __init__(self, port: int):
+        self.sock = socket.create_connection(("127.0.0.1", port), timeout=5.0)
+        self.sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        self.reader = PacketReader()
+        self.pending: list[bytes] = []
+
+    def send(self, number: int, arg=None) -> None:
+        self.sock.sendall(encode_command(number, arg))
+
+    def next_packet(self, timeout_s: float = 5.0) -> bytes:
+        deadline = time.monotonic() + timeout_s
+        while not self.pending:
+            left = deadline - time.monotonic()
+            assert left > 0, "no packet from the emulator in time"
+            self.sock.settimeout(left)
+            data = self.sock.recv(4096)
+            assert data, "the emulator closed the connection"
+            self.pending += self.reader.feed(data)
+        return self.pending.pop(0)
+
+    def until(self, predicate, timeout_s: float = 5.0) -> bytes:
+        """The first packet for which predicate(payload) holds; the others are skipped."""
+        deadline = time.monotonic() + timeout_s
+        while not predicate(payload := self.next_packet(max(0.01, deadline - time.monotonic()))):
+            pass
+        return payload
+
+    def sip(self, predicate=lambda s: True, timeout_s: float = 5.0):
+        payload = self.until(lambda p: p[0] in (0x32, 0x33) and predicate(decode_sip(p, P3DX)),
+                             timeout_s)
+        return decode_sip(payload, P3DX)
+
+    def sync_and_open(self) -> None:
+        for n in (0, 1, 2):
+            self.send(n)
+            assert self.next_packet()[0] == n     # each SYNC echoed, nothing before it
+        self.send(Cmd.OPEN)
+
+    def closed_by_peer(self, timeout_s: float = 5.0) -> bool:
+        """True once the emulator has closed this connection (EOF or reset) within timeout_s."""
+        self.sock.settimeout(timeout_s)
+        try:
+            while self.sock.recv(4096):
+                pass
+        except ConnectionResetError:
+            pass
+        except TimeoutError:
+            return False
+        return True
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+@contextlib.contextmanager
+def kinematic_tcp(**server_options):
+    """An emulated p3dx over a kinematic body (exact, no physics engine) on a real TCP port."""
+    body = KinematicBody(width=40.0, height=30.0, start=Pose(20.0, 15.0, 0.0))
+    server = P2OSServer(body, rng=np.random.default_rng(0), **server_options)
+    emulator = Emulator(server, TcpLink("127.0.0.1", 0)).start()
+    try:
+        yield emulator
+    finally:
+        emulator.stop()
+    assert emulator.failure is None
+
+
+def test_close_then_a_new_connection_within_a_millisecond_syncs_at_once():
+    """The race of issue 12: a CLOSE sent just before the socket closes, and the next client
+    connecting at once, many times over. Every CLOSE is obeyed (the server counts four
+    commands per session: CONFIG, ENABLE, VEL, CLOSE) and every new client's SYNC0 is echoed."""
+    rounds = 40
+    with kinematic_tcp() as emulator:
+        client = RawClient(emulator.link.port)
+        for _ in range(rounds):
+            client.sync_and_open()
+            client.send(Cmd.CONFIG)
+            client.until(lambda p: p[0] == 0x20)       # the robot is open
+            client.send(Cmd.ENABLE, 1)
+            client.send(Cmd.VEL, 200)
+            client.send(Cmd.CLOSE)
+            client.close()
+            client = RawClient(emulator.link.port)      # at once, no pause
+        client.sync_and_open()                          # the last round's SYNCs, echoed too
+        client.close()
+        eventually(lambda: emulator.status().sessions_ended == rounds + 1)
+        status = emulator.status()
+        assert status.commands == 4 * rounds and status.state == "sync0"
+        assert emulator.link.refused == 0
+
+
+@pytest.mark.parametrize("with_close", [False, True])
+def test_a_dropped_connection_stops_the_robot_within_one_sip_cycle(with_close):
+    with kinematic_tcp() as emulator:
+        a = RawClient(emulator.link.port)
+        a.sync_and_open()
+        a.send(Cmd.ENABLE, 1)
+        a.send(Cmd.VEL, 300)
+        a.sip(lambda s: s.left_mps >= 0.3)
+        with emulator.hold() as body:      # the emulator waits while the client goes
+            dropped_at = body.pose
+            if with_close:
+                a.send(Cmd.CLOSE)
+            a.close()
+        eventually(lambda: emulator.status().sessions_ended == 1)
+        status = emulator.status()
+        assert status.target == status.velocity == (0.0, 0.0) and not status.motors_enabled
+        with emulator.hold() as body:
+            stopped_at = body.pose
+        # at 0.3 m/s, one SIP cycle (0.1 s) is 30 mm: the drop was acted on within it
+        assert 0.0 <= stopped_at.x - dropped_at.x < 0.3 * 0.1
+        # the next session finds it stopped, its motors off, and it stays put
+        b = RawClient(emulator.link.port)
+        b.sync_and_open()
+        first = b.sip()
+        assert first.stopped and not first.motors_enabled
+        b.send(Cmd.VEL, 300)                             # ignored: the motors are off
+        b.sip()
+        b.sip()
+        with emulator.hold() as body:
+            assert body.pose == stopped_at
+        b.close()
+
+
+def test_a_dropped_connection_coasts_as_amrisim_did():
+    """reference/pioneer.md: AMRISim coasted about 20 mm after a drop at 200 mm/s; the
+    simulator's drive brakes at 1 m/s^2, which is 20 mm from 0.2 m/s."""
+    link = TcpLink("127.0.0.1", 0)
+    with serving(link, start=Pose(1.0, 1.0, 0.0), fast=False) as emulator:
+        a = RawClient(link.port)
+        a.sync_and_open()
+        a.send(Cmd.ENABLE, 1)
+        a.send(Cmd.SETA, 2000)
+        a.send(Cmd.VEL, 200)
+        a.sip(lambda s: s.left_mps >= 0.2)
+        with emulator.hold() as sim:
+            dropped_at = sim.true_pose()
+            a.close()
+        eventually(lambda: emulator.status().sessions_ended == 1)
+        assert emulator.status().velocity == (0.0, 0.0)   # told to stop at once
+
+        def still() -> bool:
+            with emulator.hold() as sim:
+                return not sim.moving
+
+        eventually(still)
+        with emulator.hold() as sim:
+            coasted = sim.true_pose().x - dropped_at.x
+        assert 0.015 < coasted < 0.015 + 0.2 * 0.1   # 20 mm, plus at most a SIP cycle's notice
+
+
+def test_a_second_connection_is_refused_while_the_first_keeps_working(caplog):
+    caplog.set_level(logging.INFO, logger="beliefbot.sim.emulator")
+    with kinematic_tcp() as emulator:
+        a = RawClient(emulator.link.port)
+        a.sync_and_open()
+        a.send(Cmd.ENABLE, 1)
+        a.sip(lambda s: s.motors_enabled)
+        b = RawClient(emulator.link.port)
+        b.send(0)                                       # its SYNC0 is never answered
+        assert b.closed_by_peer(timeout_s=5.0)
+        assert emulator.link.refused == 1 and emulator.link.connections == 1
+        assert any("refused the connection" in r.getMessage() and "one client at a time"
+                   in r.getMessage() for r in caplog.records)
+        a.send(Cmd.VEL, 250)                            # the first client is still served
+        assert a.sip(lambda s: s.left_mps >= 0.25).motors_enabled
+        b.close()
+        a.close()
+
+
+def test_a_vanished_client_is_dropped_by_the_watchdog_and_the_port_freed():
+    """A client that sends nothing more but never closes (a pulled cable: no FIN)."""
+    with kinematic_tcp(watchdog_s=0.5) as emulator:
+        a = RawClient(emulator.link.port)
+        a.sync_and_open()
+        a.send(Cmd.ENABLE, 1)
+        a.send(Cmd.VEL, 200)
+        a.sip(lambda s: s.left_mps > 0.0)
+        assert a.closed_by_peer(timeout_s=5.0)          # ended after 0.5 s of silence
+        eventually(lambda: emulator.status().sessions_ended == 1)
+        status = emulator.status()
+        assert status.state == "sync0" and status.velocity == (0.0, 0.0)
+        b = RawClient(emulator.link.port)
+        b.sync_and_open()                               # the port serves the next client
+        b.close()
+        a.close()
+
+
+def test_a_sessions_odometry_starts_at_zero_while_the_world_pose_carries_on():
+    with kinematic_tcp() as emulator:
+        start = emulator.server.body.pose
+        a = RawClient(emulator.link.port)
+        a.sync_and_open()
+        a.send(Cmd.ENABLE, 1)
+        a.send(Cmd.VEL, 400)
+        a.sip(lambda s: s.x_raw * P3DX.dist_mm > 200.0)   # 0.2 m and more in its odometry
+        a.send(Cmd.STOP)
+        a.sip(lambda s: s.stopped)
+        a.send(Cmd.CLOSE)
+        a.close()
+        eventually(lambda: emulator.status().sessions_ended == 1)
+        with emulator.hold() as body:
+            between = body.pose
+        assert between.x - start.x > 0.2
+        b = RawClient(emulator.link.port)
+        b.sync_and_open()
+        first = b.sip()
+        assert (first.x_raw, first.y_raw, first.theta) == (0, 0, 0.0)
+        b.send(Cmd.ENABLE, 1)
+        b.send(Cmd.VEL, 400)
+        moved = b.sip(lambda s: s.x_raw > 0)
+        with emulator.hold() as body:
+            # odometry counts from the second session's start; the world pose from the first's
+            assert body.pose.x - between.x == pytest.approx(moved.x_raw * P3DX.dist_mm / 1000,
+                                                            abs=0.4 * 0.1 + 0.001)
+            assert body.pose.x > between.x
+        b.close()
+
+
+# --- the pty: a serial line, whose robot outlives its clients ---------------------------------
+
+
+def test_over_the_pty_a_second_opener_finds_the_robot_as_the_first_left_it():
+    body = KinematicBody(width=40.0, height=30.0, start=Pose(20.0, 15.0, 0.0))
+    link = PtyLink()
+    with Emulator(P2OSServer(body, rng=np.random.default_rng(0)), link) as emulator:
+        with serial.serial_for_url(link.path, baudrate=9600, timeout=0.1) as first:
+            for n in (0, 1, 2, Cmd.OPEN):
+                first.write(encode_command(n))
+            first.write(encode_command(Cmd.ENABLE, 1) + encode_command(Cmd.VEL, 200))
+            eventually(lambda: emulator.status().velocity[0] == 0.2)
+        # the first opener let go without CLOSE; the robot is still open, driving, streaming
+        reader = PacketReader()
+        with serial.serial_for_url(link.path, baudrate=9600, timeout=0.1) as second:
+            second.reset_input_buffer()
+            sips = []
+            deadline = time.monotonic() + 5.0
+            while len(sips) < 3 and time.monotonic() < deadline:
+                sips += [decode_sip(p, P3DX) for p in reader.feed(second.read(4096))
+                         if p[0] in (0x32, 0x33)]
+        assert len(sips) == 3, "no SIPs streaming to the second opener"
+        assert all(s.motors_enabled and s.left_mps == 0.2 for s in sips)
+        # its odometry carries on from the first opener's: no new session on a serial line
+        assert sips[0].x_raw > 0 and sips[-1].x_raw > sips[0].x_raw
+        assert emulator.status().state == "open"
+
+
+# --- the driver stops the robot itself --------------------------------------------------------
+
+
+def test_a_step_that_loses_the_sips_stops_the_robot_with_nobody_calling_close():
+    """Issue 12: SIPs stop in the middle of a 2 s step. The driver sends STOP and stops its
+    PULSE before raising, so the robot stops now and its watchdog trips later, though the
+    client never calls close()."""
+    body = KinematicBody(width=40.0, height=30.0, start=Pose(20.0, 15.0, 0.0))
+    server = P2OSServer(body, rng=np.random.default_rng(0), watchdog_s=1.0)
+    link = PtyLink()
+    with Emulator(server, link) as emulator:
+        robot = open_robot(link.url, step_duration_s=2.0, connect_timeout_s=5.0)
+        try:
+            threading.Timer(0.5, emulator.pause_sips).start()
+            with pytest.raises(ConnectionLost, match="no SIP from the robot"):
+                robot.step(0.3, 0.0)
+            eventually(lambda: emulator.status().target == (0.0, 0.0), timeout_s=1.0,
+                       what="for the STOP sent before the raise")
+            commands = emulator.status().commands
+            eventually(lambda: emulator.status().watchdog_stops == 1, timeout_s=5.0,
+                       what="for the robot's watchdog: the driver still sends PULSE")
+            assert emulator.status().commands == commands     # not one PULSE since
+            with pytest.raises(ConnectionLost, match="gave up on the robot"):
+                robot.step(0.1, 0.0)
+        finally:
+            robot.close()
