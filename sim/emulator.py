@@ -59,6 +59,7 @@ from beliefbot.robot.p2os import (
 from beliefbot.robot.pioneer import DEFAULT_TCP_PORT, Clock, WallClock
 
 from .errors import SimError
+from .odometry import OdometryModel
 from .pioneer import DriveModel, PioneerSim
 from .sonar import SonarModel
 
@@ -841,8 +842,8 @@ class Emulator:
 
 
 def serve(map: Map, *, link: PtyLink | TcpLink, seed: int, faults: Faults = Faults(),
-          sonar: SonarModel = SonarModel(), start: Pose | None = None,
-          robot: RobotType | str = DEFAULT_TYPE, name: str = DEFAULT_NAME, **rates) -> Emulator:
+          sonar: SonarModel = SonarModel(), odometry: OdometryModel = OdometryModel(),
+          start: Pose | None = None, robot: RobotType | str = DEFAULT_TYPE, name: str = DEFAULT_NAME, **rates) -> Emulator:
     """A PioneerSim in ``map`` served on ``link``: an Emulator, not yet started.
 
     ``robot`` is the robot type (a RobotType, a built-in name or a .p file; default a p3dx
@@ -860,7 +861,7 @@ def serve(map: Map, *, link: PtyLink | TcpLink, seed: int, faults: Faults = Faul
     try:
         kind = robot if isinstance(robot, RobotType) else robot_type(robot)
         sim_seed, fault_seed = np.random.SeedSequence(seed).spawn(2)
-        sim = PioneerSim(map, geometry=kind.geometry, start=start, sonar=sonar,
+        sim = PioneerSim(map, geometry=kind.geometry, start=start, sonar=sonar, odometry=odometry,
                          drive=DriveModel(track_width_m=kind.track_width_m),
                          rng=np.random.default_rng(sim_seed))
         server = P2OSServer(sim, rng=np.random.default_rng(fault_seed), faults=faults,

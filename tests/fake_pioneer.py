@@ -16,6 +16,8 @@ from beliefbot.maps import Pose, robot_type
 from beliefbot.robot.p2os import PacketReader, frame
 
 CAPTURE = Path(__file__).parent / "data" / "p2os-capture.log"
+#: the second real session: forward at 150 mm/s while turning at 20 deg/s, then stopping
+TURNING_CAPTURE = Path(__file__).parent / "data" / "p2os-capture-turning.log"
 _LINE = re.compile(r"(?P<t>[\d.]+) (?P<dir>C->S|S->C) len= *(?P<len>\d+) id=0x(?P<id>[0-9a-f]{2}) "
                    r"chk=(?P<chk>\w+) (?P<hex>[0-9a-f]+)")
 
@@ -29,6 +31,20 @@ def eventually(predicate, timeout_s: float = 5.0, what: str = "") -> None:
         time.sleep(0.001)
 
 
+_ARIA_POSE = re.compile(r"#\s+(?:t=(?P<t>[\d.]+)|FINAL) pose=\((?P<x>[-\d.]+),(?P<y>[-\d.]+),"
+                        r"(?P<th>[-\d.]+)\) vel=(?P<vel>[-\d.]+)(?: rotvel=(?P<rotvel>[-\d.]+))?")
+
+
+def aria_poses(path: Path = TURNING_CAPTURE) -> list[dict]:
+    """What ARIA printed in a capture's header: x, y [mm], th [deg], vel [mm/s], rotvel
+    [deg/s] (None for the FINAL line), t [s after its connection] (None for FINAL)."""
+    rows = []
+    for line in path.read_text().splitlines():
+        if m := _ARIA_POSE.match(line):
+            rows.append({k: None if v is None else float(v) for k, v in m.groupdict().items()})
+    return rows
+
+
 @dataclass(frozen=True)
 class Captured:
     """One frame of the reference capture: time [s], direction, count byte, packet id, bytes."""
@@ -40,9 +56,12 @@ class Captured:
     raw: bytes
 
 
-def read_capture() -> list[Captured]:
+def read_capture(path: Path = CAPTURE) -> list[Captured]:
+    """Every frame of a capture; its '#' lines are notes."""
     rows = []
-    for line in CAPTURE.read_text().splitlines():
+    for line in path.read_text().splitlines():
+        if line.startswith("#"):
+            continue
         m = _LINE.fullmatch(line.strip())
         assert m and m["chk"] == "ok", line
         rows.append(Captured(float(m["t"]), m["dir"], int(m["len"]), int(m["id"], 16),

@@ -23,19 +23,19 @@ import pytest
 import serial
 from numpy.testing import assert_allclose
 
-from fake_pioneer import KinematicBody, eventually, read_capture
+from fake_pioneer import TURNING_CAPTURE, KinematicBody, eventually, read_capture
 
 from beliefbot.maps import PIONEER_3DX, Pose, load_map, robot_type, wrap_angle
 from beliefbot.robot import ConnectionLost, open_robot
 from beliefbot.robot.p2os import (
-    SUBCLASS_FACTORS, Cmd, PacketReader, decode_config, decode_sip, decode_sync2, encode_command,
-    vel2_arg,
+    SUBCLASS_FACTORS, Cmd, OdometryTracker, PacketReader, RobotIdentity, decode_config, decode_sip,
+    decode_sync2, encode_command, encode_config, frame, vel2_arg,
 )
 from beliefbot.robot.pioneer import MotionLimits
-from beliefbot.sim import SimError, SonarModel
+from beliefbot.sim import OdometryModel, SimError, SonarModel
 from beliefbot.sim.emulator import (
-    DEFAULT_IDENTITY, Emulator, EmulatorError, Faults, P2OSServer, PtyLink, TcpLink, default_config,
-    serve,
+    DEFAULT_IDENTITY, OWN_CONFIG_FIELDS, Emulator, EmulatorError, Faults, P2OSServer, PtyLink,
+    TcpLink, default_config, serve,
 )
 from beliefbot.tools.cli import main
 
@@ -92,6 +92,66 @@ def test_sync_answers_are_laid_out_as_amrisims(wire):
     assert decode_sync2(wire.received[2][1]) == DEFAULT_IDENTITY
     assert DEFAULT_IDENTITY.robot_class == "Pioneer" and DEFAULT_IDENTITY.subclass == "p3dx"
     assert wire.server.status().state == "ready"
+
+
+def test_named_as_amrisim_the_sync_and_config_answers_are_amrisims_bytes(rng):
+    """Every request of both captures gets AMRISim's answer: the SYNC echoes byte for byte,
+    and the CONFIGpac too but for the fields that are this emulator's own (OWN_CONFIG_FIELDS:
+    name, firmware, top speeds, speed limit), which differ only in value."""
+    wire = Wire(P2OSServer(KinematicBody(), rng=rng, name="AMRISim"))
+    for capture in (CAPTURED, read_capture(TURNING_CAPTURE)):
+        sync = [c.raw for c in capture if c.direction == "S->C" and c.kind in (0, 1, 2)]
+        wire.received.clear()
+        for n in (0, 1, 2):
+            wire.send(n)
+        assert [frame(p) for _, p in wire.received] == sync
+        wire.send(Cmd.OPEN)
+        wire.send(Cmd.CONFIG)
+        ours = wire.received[-1][1]
+        amrisim = decode_config(next(c.raw for c in capture if c.kind == 0x20)[3:-2])
+        mine = decode_config(ours)
+        expected = dataclasses.replace(amrisim, **{f: getattr(mine, f) for f in OWN_CONFIG_FIELDS})
+        assert ours == encode_config(expected)
+        assert [f for f in OWN_CONFIG_FIELDS if getattr(mine, f) != getattr(amrisim, f)] == \
+            [f for f in OWN_CONFIG_FIELDS if f != "name"]     # the name is AMRISim's here
+        wire.send(Cmd.CLOSE)
+
+
+@pytest.mark.parametrize("name", ["p3dx", "p3at", "p2dx", "amigo", "p3dx-front"])
+def test_the_emulated_robot_follows_its_type(name, rng):
+    """SYNC2 names, the CONFIGpac's sonar rings, the SIP's sonar count and units: the type's."""
+    kind = robot_type(name)
+    body = KinematicBody(width=40.0, height=30.0, start=Pose(20.0, 15.0, 0.0),
+                         geometry=kind.geometry, wheel_base_m=kind.track_width_m)
+    wire = Wire(P2OSServer(body, rng=rng, robot=kind))
+    for n in (0, 1, 2):
+        wire.send(n)
+    assert decode_sync2(wire.received[2][1]) == RobotIdentity("beliefbot", "Pioneer", kind.subclass)
+    wire.send(Cmd.OPEN)
+    wire.send(Cmd.CONFIG)
+    config = decode_config(wire.received[-1][1])
+    assert (config.subclass, config.front_sonar, config.rear_sonar) == \
+        (kind.subclass, 1, 1 if kind.n_sonars > 8 else 0)
+    wire.send(Cmd.ENABLE, 1)
+    wire.send(Cmd.VEL, 100)
+    wire.run(2.0)
+    factors = SUBCLASS_FACTORS[kind.subclass]
+    raw = [p for _, p in wire.received if p[0] in (0x32, 0x33)]
+    sips = [decode_sip(p, factors) for p in raw]
+    heard = {r.index for s in sips for r in s.sonars}
+    assert heard == set(range(kind.n_sonars))
+    # 100 mm/s, in the type's units: VelConvFactor mm/s per unit (the amigo's 0.6154)
+    wheel_units = int.from_bytes(raw[-1][7:9], "little", signed=True)
+    assert wheel_units == round(100 / kind.vel_conv)
+    # the position, in DistConvFactor units, is the body's odometry
+    x_units = int.from_bytes(raw[-1][1:3], "little")
+    assert x_units * kind.dist_conv_mm == pytest.approx(body.odometry().x * 1000,
+                                                       abs=kind.dist_conv_mm + 100 * 0.1)
+
+
+def test_a_body_without_the_types_sonars_is_refused(rng):
+    with pytest.raises(EmulatorError, match="a p3dx has 16 sonars; the body has 8"):
+        P2OSServer(KinematicBody(geometry=PIONEER_3DX), rng=rng, robot=robot_type("p3dx"))
 
 
 def test_replaying_arias_requests_gives_amrisims_stream(wire):
@@ -370,11 +430,33 @@ def test_driver_steps_and_reads_what_the_simulator_produces(live):
         odo = robot.odometry()
         assert_allclose([odo.x, odo.y], [truth.x, truth.y], atol=0.001)
         assert abs(wrap_angle(odo.theta - truth.theta)) < 0.002
-        # readings taken at rest are the simulator's own (ideal) sonars there, to the millimetre
+        # readings taken at rest are the simulator's own (ideal) sonars there, to the millimetre:
+        # all 16 of the p3dx the emulator is, as an ARIA client reads them from AMRISim
+        assert robot.geometry == robot_type("p3dx").geometry and resting.shape == (16,)
         assert_allclose(robot.sonar(), resting, atol=0.0006)
         assert robot.config.name == "beliefbot" and robot.link_stats.garbage_bytes == 0
     status = live.status()
     assert status.state == "sync0" and not status.motors_enabled
+
+
+@pytest.mark.parametrize("emulated, asked, n_sonars", [("amigo", None, 8), ("p3dx", "p3dx-front", 8),
+                                                      ("p3at", "p3at", 16)])
+def test_the_driver_uses_the_types_factors_and_ring_over_tcp(emulated, asked, n_sonars):
+    """An emulated amigo (VelConvFactor 0.6154, DistConvFactor 0.5083), the lab's front ring
+    of an emulated p3dx (?robot=p3dx-front), a p3at named in the URL."""
+    link = TcpLink("127.0.0.1", 0)
+    emulator = serve(TUTORIAL, link=link, seed=0, sonar=SonarModel.ideal(),
+                     odometry=OdometryModel.perfect(), start=START, robot=emulated,
+                     sip_period_s=0.05, sonar_period_s=0.01)
+    url = link.url + (f"?robot={asked}" if asked else "")
+    with emulator, open_robot(url, step_duration_s=0.4, limits=FAST_LIMITS) as robot:
+        assert robot.geometry.n_sonars == n_sonars == robot.sonar().shape[0]
+        robot.step(0.25, 0.0)
+        with emulator.hold() as sim:
+            truth, resting = sim.odometry(), sim.fire_sonars()
+        assert truth.x > 0.05
+        assert robot.odometry().x == pytest.approx(truth.x, abs=0.001)
+        assert_allclose(robot.sonar(), resting[:n_sonars], atol=0.0006)
 
 
 def test_a_brain_exception_leaves_the_emulated_robot_stopped_and_disabled(live):
@@ -863,3 +945,55 @@ def test_a_step_that_loses_the_sips_stops_the_robot_with_nobody_calling_close():
                 robot.step(0.1, 0.0)
         finally:
             robot.close()
+
+
+# --- heading, y and wheel order: the emulator against AMRISim's turning session ---------------
+
+
+def test_the_turning_capture_replayed_gives_amrisims_wheels_heading_and_path():
+    """reference/p2os-capture-turning.log: the client's frames at their times, into an emulated
+    p3dx on the real simulator (no noise, as AMRISim ran); its SIPs against AMRISim's."""
+    emulator = serve(load_map("empty"), link=PtyLink(), seed=0, sonar=SonarModel.ideal(),
+                     odometry=OdometryModel.perfect(), start=Pose(0.8, 1.0, 0.0))
+    try:
+        wire = Wire(emulator.server)
+        captured = read_capture(TURNING_CAPTURE)
+        t0 = captured[0].t
+        for c in (c for c in captured if c.direction == "C->S"):
+            wire.run(c.t - t0 - wire.t)
+            wire.server.receive(c.raw, wire.t)
+            wire._collect()
+        wire.run(0.5)
+        with emulator.hold() as sim:
+            assert sim.drive.track_width_m == pytest.approx(2 / 0.0056 / 1000)   # 357 mm
+    finally:
+        emulator.stop()
+    ours = [s for _, s in wire.sips()]
+    amrisim = [decode_sip(c.raw[3:-2], P3DX) for c in captured if c.kind == 0x32]
+
+    def cruise(sips):
+        return [(round(s.left_mps * 1000), round(s.right_mps * 1000)) for s in sips
+                if s.left_mps + s.right_mps >= 2 * 0.148]     # at the commanded 150 mm/s
+
+    # both cruise with the right wheel faster, (87, 212) mm/s: a counter-clockwise turn of
+    # (212 - 87) / 2 x DiffConvFactor = 20 deg/s at 149.5 mm/s
+    assert set(cruise(amrisim)) == {(87, 212)}
+    assert len(cruise(ours)) >= 20 and all(abs(l - 87) <= 1 and abs(r - 212) <= 1
+                                           for l, r in cruise(ours))
+    for sips in (ours, amrisim):
+        moving = [s for s in sips if s.right_mps > 0.2]
+        assert all(math.degrees(s.rot_vel_radps) == pytest.approx(20.0, abs=0.15) for s in moving)
+        wheels = [math.degrees((s.right_mps - s.left_mps) * 1000 / 2 * P3DX.diff) for s in moving]
+        assert wheels == pytest.approx([20.0] * len(wheels), abs=0.4)
+
+    def final_pose(sips):
+        tracker = OdometryTracker(P3DX)
+        return [tracker.update(s) for s in sips][-1]
+
+    # where both stopped: ARIA printed (347.7 mm, 198.8 mm, 56.0 deg) for AMRISim's; ours
+    # ramps the same commands through the simulator's drive, so it ends close by
+    theirs, mine = final_pose(amrisim), final_pose(ours)
+    assert (theirs.x * 1000, theirs.y * 1000) == pytest.approx((349.7, 200.8), abs=0.05)
+    assert mine.y > 0 and mine.theta > 0                  # turned left, to +y, counter-clockwise
+    assert mine.x == pytest.approx(theirs.x, abs=0.02) and mine.y == pytest.approx(theirs.y, abs=0.02)
+    assert math.degrees(mine.theta) == pytest.approx(math.degrees(theirs.theta), abs=2.0)

@@ -6,12 +6,13 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from numpy.testing import assert_allclose
 
-from fake_pioneer import read_capture
+from fake_pioneer import TURNING_CAPTURE, aria_poses, read_capture
 
 from beliefbot.robot.errors import RobotError
 from beliefbot.robot.p2os import (
@@ -421,3 +422,51 @@ def test_stopped_means_still_and_not_pushing():
     assert not dataclasses.replace(still, stall_bumpers=0x0100).stopped
     bumped = dataclasses.replace(still, stall_bumpers=0x0002)
     assert bumped.stopped and bumped.stalled and not bumped.wheels_stalled
+
+
+# --- heading, y and wheel order: the turning capture against what ARIA printed ----------------
+
+
+def test_the_turning_capture_decodes_to_the_poses_aria_printed():
+    """reference/p2os-capture-turning.log: forward at 150 mm/s turning counter-clockwise at
+    20 deg/s. Each pose ARIA printed (0.5 s apart, then the final one) is the decoded pose of
+    a SIP, in order, to ARIA's printed rounding: x, y in mm, heading in degrees, vel the mean
+    of the wheels, rotvel the SIP's ROTVEL. No round trip through our own encoder."""
+    turning = read_capture(TURNING_CAPTURE)
+    assert all(c.kind in (0, 1, 2, 0x20, 0x32) for c in turning if c.direction == "S->C")
+    tracker = OdometryTracker(P3DX)
+    decoded = []
+    for c in turning:
+        if c.direction == "S->C" and c.kind == 0x32:
+            sip = decode_sip(payload_of(c.raw), P3DX)
+            decoded.append((c.t, tracker.update(sip), sip))
+
+    def printed_as(pose, sip, row) -> bool:
+        vel = (sip.left_mps + sip.right_mps) / 2 * 1000
+        close = [(pose.x * 1000, row["x"]), (pose.y * 1000, row["y"]),
+                 (math.degrees(pose.theta), row["th"]), (vel, row["vel"])]
+        if row["rotvel"] is not None:
+            close.append((math.degrees(sip.rot_vel_radps), row["rotvel"]))
+        return all(abs(ours - theirs) <= 0.05 + 1e-9 for ours, theirs in close)
+
+    rows = aria_poses()
+    assert len(rows) == 7
+    matched, at = [], 0
+    for row in rows:
+        at = next(i for i in range(at, len(decoded)) if printed_as(*decoded[i][1:], row))
+        matched.append(decoded[at][0])
+    # the timed rows are 0.5 s apart on ARIA's clock: on the capture's, give or take a SIP
+    assert_allclose(np.diff(matched[:6]), 0.5, atol=0.1 + 0.005)
+    # the facts the issue asks: heading counter-clockwise positive, y to the left positive, the
+    # left wheel first in the SIP (the right, outer wheel is the faster one)
+    _, last, _ = decoded[-1]
+    assert last.theta > 0 and last.y > 0
+    cruising = [s for _, _, s in decoded if s.rot_vel_radps and s.right_mps > 0.2]
+    assert cruising and all(s.right_mps > s.left_mps for s in cruising)
+    # ARIA's rotation from the wheels, (right - left) / 2 x DiffConvFactor, is the heading's
+    # rate: over the steady part of the turn, 20 deg/s both ways within 2 %
+    steady = [(t, p) for t, p, s in decoded if (s.left_mps, s.right_mps) == (0.087, 0.212)]
+    (t0, p0), (t1, p1) = steady[0], steady[-1]
+    wheels = (0.212 - 0.087) * 1000 / 2 * P3DX.diff
+    assert (p1.theta - p0.theta) / (t1 - t0) == pytest.approx(wheels, rel=0.02)
+    assert math.degrees(wheels) == pytest.approx(20.0, rel=0.005)
