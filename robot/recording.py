@@ -83,8 +83,9 @@ class ReplayRobot(Robot):
             raise ReplayError(f"{path}: recorded in map '{header.map_name}' (hash {header.map_hash}), "
                               f"not in '{map.name}' (hash {map.content_hash})")
         if geometry is not None and not geometry.same_as(header.geometry):
-            raise ReplayError(f"{path}: recorded with robot geometry '{header.geometry.name}', which "
-                              f"differs from '{geometry.name}'")
+            raise ReplayError(f"{path}: recorded with robot geometry '{header.geometry.name}' "
+                              f"({header.geometry.n_sonars} sonars), which differs from "
+                              f"'{geometry.name}' ({geometry.n_sonars} sonars)")
         self.header = header
         self.geometry = header.geometry
         self.step_duration_s = header.step_duration_s

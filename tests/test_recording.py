@@ -3,7 +3,7 @@ import math
 import numpy as np
 import pytest
 
-from beliefbot.maps import PIONEER_3DX, Pose, load_map
+from beliefbot.maps import PIONEER_3DX, Pose, load_map, robot_type
 from beliefbot.robot import (NotSupported, RecordingRobot, ReplayError, ReplayRobot, Robot, open_robot,
                              read_log)
 
@@ -12,9 +12,9 @@ class UnicycleRobot(Robot):
     """A noiseless kinematic robot in an open room, to exercise the wrappers around any Robot."""
 
     step_duration_s = 0.5
-    geometry = PIONEER_3DX
 
-    def __init__(self, know_truth=True):
+    def __init__(self, know_truth=True, geometry=PIONEER_3DX):
+        self.geometry = geometry
         self.pose = Pose(1.0, 1.0, 0.0)
         self.t = 0.0
         self.know_truth = know_truth
@@ -26,7 +26,7 @@ class UnicycleRobot(Robot):
         self.t += d
 
     def sonar(self):
-        return np.full(8, 2.0) + self.pose.x
+        return np.full(self.geometry.n_sonars, 2.0) + self.pose.x
 
     def odometry(self):
         return self.pose.relative_to(Pose(1.0, 1.0, 0.0))
@@ -51,9 +51,9 @@ class UnicycleRobot(Robot):
 COMMANDS = [(0.2, 0.0), (0.2, 0.5), (0.0, -0.5), (0.1, 0.1)]
 
 
-def record(path, know_truth=True):
+def record(path, know_truth=True, geometry=PIONEER_3DX):
     world = load_map("tutorial")
-    inner = UnicycleRobot(know_truth)
+    inner = UnicycleRobot(know_truth, geometry)
     with RecordingRobot(inner, path, map_name=world.name, map_hash=world.content_hash, url="test:unicycle",
                         seed=3) as robot:
         seen = []
@@ -101,6 +101,22 @@ def test_replay_refuses_another_map_or_geometry(tmp_path):
     other = type(PIONEER_3DX)(name="bigger", sonars=PIONEER_3DX.sonars, radius=0.4, min_range=0.1, max_range=5.0)
     with pytest.raises(ReplayError, match="geometry 'pioneer-3dx'.*'bigger'"):
         ReplayRobot(path, geometry=other)
+
+
+def test_a_log_says_which_ring_and_a_replay_with_another_is_refused(tmp_path):
+    """A p3dx heard through both rings (16 sonars) against the lab's front ring (8)."""
+    path = tmp_path / "log.jsonl"
+    both = robot_type("p3dx").geometry
+    record(path, geometry=both)
+    log = read_log(path)
+    assert log.header.geometry.same_as(both) and log.header.geometry.name == "p3dx"
+    assert all(len(step.sonar) == 16 for step in log.steps)
+    with pytest.raises(ReplayError, match=r"geometry 'p3dx' \(16 sonars\), which differs from "
+                                          r"'pioneer-3dx' \(8 sonars\)"):
+        ReplayRobot(path, geometry=PIONEER_3DX)
+    with ReplayRobot(path, geometry=both) as replay:
+        replay.step(0.0, 0.0)
+        assert replay.sonar().shape == (16,) and replay.geometry.same_as(both)
 
 
 def test_context_manager_closes_on_exception(tmp_path):
