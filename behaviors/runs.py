@@ -18,7 +18,7 @@ import numpy as np
 from beliefbot.localization import GridFilter, MotionModel, PoseGrid, SensorModel, expected_ranges, render_frame
 from beliefbot.localization.sensor import LAB_SENSOR
 from beliefbot.localization.sensor import sensor_model_from_dict
-from beliefbot.maps import PIONEER_3DX, BeliefbotError, Map, builtin_worlds, load_map
+from beliefbot.maps import LAB_TYPE, BeliefbotError, Map, RobotType, builtin_worlds, load_map, robot_type
 from beliefbot.robot import (LogError, RecordingRobot, ReplayError, ReplayRobot, RunLog, open_robot, read_log,
                              split_query, split_url)
 
@@ -61,6 +61,9 @@ class RunConfig:
     video: bool = True
     fps: float = 5.0
     progress: bool | None = None
+    #: the robot type (a name or an ARIA .p file), whose sonars the filter hears; None: the one
+    #: the robot's URL names with robot=, else the lab's (p3dx-front, the front ring of 8)
+    robot_type: str | None = None
 
 
 @dataclass(frozen=True)
@@ -75,6 +78,9 @@ class RunPlan:
     sim_world: str | None
     sim_query: dict
     kidnap_at: int | None
+    #: the robot type, and whether the robot's URL names it already
+    robot_type: RobotType = robot_type(LAB_TYPE)
+    type_in_url: bool = False
 
 
 @dataclass
@@ -114,8 +120,13 @@ def plan(config: RunConfig) -> RunPlan:
         raise RunError(f"start {config.start!r}: expected one of {', '.join(STARTS)}")
     if config.update_every < 1 or config.steps < 1:
         raise RunError("steps and update_every must be positive")
-    config.sensor.check_sonars(PIONEER_3DX.n_sonars, source=f"sensor model {config.sensor.model}")
-    return RunPlan(config, world, world_spec(name), sim_world, sim_query, _kidnap_step(config, sim_world))
+    in_url = split_query(rest)[1].get("robot")
+    if in_url is not None and config.robot_type is not None and in_url != config.robot_type:
+        raise RunError(f"--robot-type {config.robot_type} but the robot URL says robot={in_url}")
+    kind = robot_type(in_url or config.robot_type or LAB_TYPE)
+    config.sensor.check_sonars(kind.n_sonars, source=f"sensor model {config.sensor.model}")
+    return RunPlan(config, world, world_spec(name), sim_world, sim_query, _kidnap_step(config, sim_world),
+                   kind, in_url is not None)
 
 
 def _kidnap_step(config: RunConfig, sim_world: str | None) -> int | None:
@@ -133,21 +144,25 @@ def _kidnap_step(config: RunConfig, sim_world: str | None) -> int | None:
 
 
 def sim_options(p: RunPlan, rng: np.random.Generator) -> dict:
-    """Keyword options for a simulated robot: the run's seed and start, unless its URL sets them."""
+    """Keyword options for the robot: its type, and for a simulated robot the run's seed and
+    start, unless its URL sets them."""
+    options: dict = {} if p.type_in_url else {"robot": p.robot_type}
     if p.sim_world is None:
-        return {}
-    options: dict = {}
+        return options
     if "seed" not in p.sim_query:
         options["seed"] = p.config.seed
     if "start" not in p.sim_query and p.config.start == "random":
-        options["start"] = p.world.random_free_pose(rng, PIONEER_3DX.radius + 0.15)
+        options["start"] = p.world.random_free_pose(rng, p.robot_type.geometry.radius + 0.15)
     return options
 
 
 def make_filter(world: Map, grid_shape: tuple[int, int, int], sensor: SensorModel, motion: MotionModel,
                 geometry) -> GridFilter:
     grid = PoseGrid(world, *grid_shape, geometry=geometry)
-    return GridFilter(grid, expected_ranges(world, grid, geometry), motion=motion, sensor=sensor)
+    # the fused (numba) kernel takes at most 8 sonars: a bigger ring runs on the numpy backend
+    backend = "numba" if geometry.n_sonars <= 8 else "numpy"
+    return GridFilter(grid, expected_ranges(world, grid, geometry), motion=motion, sensor=sensor,
+                      backend=backend)
 
 
 def frame_renderer(brain: Brain, update: Update) -> np.ndarray:

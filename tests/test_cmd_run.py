@@ -169,3 +169,29 @@ def test_malformed_filter_settings_in_a_header_name_the_field(short_run, tmp_pat
     import re
 
     assert re.search(message, err), err
+
+
+def test_run_robot_type_gives_the_filter_the_types_ring(tmp_path, capsys):
+    """--robot-type p3dx: the simulated robot and the filter hear all 16 sonars (the fused
+    kernel takes 8, so the filter runs on its numpy backend), and the log says which ring."""
+    from beliefbot.maps import robot_type
+
+    out = tmp_path / "p3dx"
+    assert main(["run", "--robot-type", "p3dx", "--steps", "6", "--update-every", "3", "--grid", "8",
+                 "--no-video", "--out", str(out)]) == 0
+    log = read_log(out / "log.jsonl")
+    assert log.header.geometry.same_as(robot_type("p3dx").geometry)
+    assert all(len(step.sonar) == 16 for step in log.steps)
+    assert len(json.loads((out / "metrics.json").read_text())["updates"]) == 3
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--robot-type", "p4"], "unknown robot type 'p4'; expected one of amigo, p2dx, p3at, p3dx"),
+    (["--robot-type", "p3dx", "--robot", "sim:tutorial?robot=amigo"],
+     "--robot-type p3dx but the robot URL says robot=amigo"),
+])
+def test_run_refuses_a_bad_robot_type_in_one_line(tmp_path, capsys, argv, message):
+    assert main(["run", *argv, "--steps", "2", "--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err
+    assert message in err and err.count("\n") == 1
+    assert not (tmp_path / "x").exists()

@@ -997,3 +997,10 @@ def test_the_turning_capture_replayed_gives_amrisims_wheels_heading_and_path():
     assert mine.y > 0 and mine.theta > 0                  # turned left, to +y, counter-clockwise
     assert mine.x == pytest.approx(theirs.x, abs=0.02) and mine.y == pytest.approx(theirs.y, abs=0.02)
     assert math.degrees(mine.theta) == pytest.approx(math.degrees(theirs.theta), abs=2.0)
+
+
+def test_beliefbot_emulate_refuses_an_unknown_robot_type_in_one_line(capsys):
+    assert main(["emulate", "--robot-type", "p4", "--duration", "0"]) == 2
+    err = capsys.readouterr().err
+    assert "unknown robot type 'p4'; expected one of amigo, p2dx, p3at, p3dx" in err
+    assert err.count("\n") == 1

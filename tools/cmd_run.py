@@ -10,7 +10,7 @@ from pathlib import Path
 from beliefbot.behaviors.runs import (DEFAULT_GRID, DEFAULT_UPDATE_EVERY, STARTS, ReplaySettings, RunConfig,
                                       choose_out_dir, plan, replay, run)
 from beliefbot.localization import sensor_model_from_spec
-from beliefbot.maps import PIONEER_3DX
+from beliefbot.maps import LAB_TYPE, PIONEER_3DX, robot_types
 
 from .args import parse_grid, positive_float, positive_int, seed
 
@@ -36,6 +36,10 @@ def add_parser(sub) -> None:
                                    "world from an unknown pose, kidnapped halfway, written under runs/.")
     p.add_argument("--robot", default=None, metavar="URL",
                    help="sim:WORLD (default sim:tutorial), serial:///dev/ttyUSB0, tcp://HOST:PORT")
+    p.add_argument("--robot-type", default=None, metavar="NAME|FILE.p",
+                   help=f"the robot's type, whose sonars the filter hears: {', '.join(robot_types())} "
+                        f"or an ARIA .p file (default {LAB_TYPE}, the lab's front ring of 8, unless "
+                        "the URL says robot=)")
     add_filter_options(p, defaults=True)
     p.add_argument("--steps", type=positive_int, default=500, help="steps after the first (default 500)")
     p.add_argument("--seed", type=seed, default=0, help="seed of the simulation, the wanderer, the kidnapping")
@@ -59,10 +63,11 @@ def add_parser(sub) -> None:
     r.set_defaults(func=_replay)
 
 
-def _sensor(args):
+def _sensor(args, n_sonars: int | None):
+    """The sensor model the options name; a model file is checked against n_sonars if given."""
     if args.sensor_model is None and args.sigma is None:
         return None
-    return sensor_model_from_spec(args.sensor_model or "gauss", sigma_m=args.sigma, n_sonars=PIONEER_3DX.n_sonars)
+    return sensor_model_from_spec(args.sensor_model or "gauss", sigma_m=args.sigma, n_sonars=n_sonars)
 
 
 _OUTPUTS = ("log.jsonl", "metrics.json", "belief.mp4", "belief.png")
@@ -92,9 +97,9 @@ def _discard_if_nothing_ran(out: Path, new_folders: list[Path]) -> None:
 def _run(args: argparse.Namespace) -> int:
     robot = args.robot or f"sim:{args.world or 'tutorial'}"
     config = RunConfig(robot=robot, world=args.world, grid=args.grid, update_every=args.update_every,
-                       steps=args.steps, seed=args.seed, sensor=_sensor(args),
+                       steps=args.steps, seed=args.seed, sensor=_sensor(args, None),
                        kidnap_at=None if args.no_kidnap else (args.kidnap_at or "auto"),
-                       video=not args.no_video, fps=args.fps, start=args.start)
+                       video=not args.no_video, fps=args.fps, start=args.start, robot_type=args.robot_type)
     checked = plan(config)  # every option checked before anything is created
     name = Path(checked.sim_world).stem if checked.sim_world else robot.split(":", 1)[0]
     out = choose_out_dir(args.out, f"{Path(args.world).stem if args.world else name}-seed{args.seed}")
@@ -120,7 +125,7 @@ def _run(args: argparse.Namespace) -> int:
 
 def _replay(args: argparse.Namespace) -> int:
     settings = ReplaySettings(world=args.world, grid=args.grid, update_every=args.update_every,
-                              sensor=_sensor(args))
+                              sensor=_sensor(args, PIONEER_3DX.n_sonars))
     video = Path(args.video) if args.video else None
     result = replay(args.log, settings, video_path=video, fps=args.fps)
     for u in result.updates:
