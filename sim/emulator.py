@@ -87,7 +87,8 @@ class Faults:
     packet goes out with a wrong checksum with this probability. sip_delay_s: every SIP leaves
     this much late. pause_sips_after_s: the SIP stream stops this long after OPEN (the robot
     keeps running). drop_connection_after_s: this long after each OPEN the link drops: TCP
-    closes the client's socket; a pty goes dead both ways for drop_connection_for_s.
+    closes the client's socket (its session ends: the robot stops); a pty goes dead both ways
+    for drop_connection_for_s (the robot goes on until its watchdog trips).
     """
 
     drop_byte_prob: float = 0.0

@@ -8,7 +8,6 @@ import gc
 import os
 import socket
 import threading
-import time
 import tty
 from collections import deque
 from types import SimpleNamespace
@@ -270,6 +269,29 @@ def test_paused_sips_raise_connection_lost_and_close_still_stops(emulated):
             robot.odometry()
     status = emulated.server.status()
     assert status.state == "sync0" and not status.motors_enabled and status.velocity == (0.0, 0.0)
+
+
+def test_a_step_cut_off_by_lost_sips_sends_stop_and_no_more_pulse(rng):
+    """Issue 12: the SIPs stop 0.5 s into a 2 s step. Before raising, the driver sends STOP,
+    and from then on nothing (no PULSE), so the robot's watchdog stops it if the STOP is lost;
+    nobody calls close() until the end."""
+    server = P2OSServer(KinematicBody(), rng=rng)
+    r = rig(server, step_duration_s=2.0)
+    robot = r.robot.connect()
+    try:
+        server.faults = Faults(pause_sips_after_s=server.time_s - server.opened_at + 0.5)
+        with pytest.raises(ConnectionLost, match="no SIP from the robot"):
+            robot.step(0.3, 0.0)
+        failed_at = r.clock.now()
+        assert r.port.frames()[-1] == STOP and server.status().target == (0.0, 0.0)
+        sent = len(r.port.written)
+        eventually(lambda: r.clock.now() > failed_at + 3 * robot.pulse_interval_s)
+        assert len(r.port.written) == sent        # not one PULSE since
+        with pytest.raises(ConnectionLost, match="gave up on the robot"):
+            robot.step(0.1, 0.0)
+    finally:
+        robot.close()
+    assert r.port.frames()[-3:] == [STOP, ENABLE_OFF, CLOSE]
 
 
 def test_a_brain_exception_leaves_the_robot_stopped_disabled_and_closed(emulated):
