@@ -986,6 +986,15 @@ def test_the_turning_capture_replayed_gives_amrisims_wheels_heading_and_path():
         wheels = [math.degrees((s.right_mps - s.left_mps) * 1000 / 2 * P3DX.diff) for s in moving]
         assert wheels == pytest.approx([20.0] * len(wheels), abs=0.4)
 
+    # and ours turns as its wheels say: the heading's rate over the steady turn is the rate
+    # ARIA derives from the wheel speeds, (right - left) / 2 x DiffConvFactor (within 1 %)
+    tracker = OdometryTracker(P3DX)
+    steady = [(t, tracker.update(s), s) for t, s in wire.sips()]
+    steady = [(t, p, s) for t, p, s in steady if s.left_mps + s.right_mps >= 2 * 0.148]
+    (t0, p0, _), (t1, p1, _) = steady[2], steady[-1]
+    wheel_rates = [(s.right_mps - s.left_mps) * 1000 / 2 * P3DX.diff for _, _, s in steady[2:]]
+    assert (p1.theta - p0.theta) / (t1 - t0) == pytest.approx(np.mean(wheel_rates), rel=0.01)
+
     def final_pose(sips):
         tracker = OdometryTracker(P3DX)
         return [tracker.update(s) for s in sips][-1]
