@@ -205,12 +205,7 @@ class P2OSServer:
         self.faults = faults
         self._drop_rng, self._corrupt_rng = rng.spawn(2)
         self._config = config or default_config(self.robot, name)
-        c = self._config
-        self._max_v = c.trans_vel_max_mm_s / 1000.0
-        self._max_w = math.radians(c.rot_vel_max_deg_s)
-        self._accel, self._decel = c.trans_accel_mm_s2 / 1000.0, c.trans_decel_mm_s2 / 1000.0
-        self._rot_accel = math.radians(c.rot_accel_deg_s2)
-        self._rot_decel = math.radians(c.rot_decel_deg_s2)
+        self._reset_limits()
         self.n_sonars = self.robot.n_sonars
         self.sip_period_s = sip_period_s
         self.sonar_period_s = sonar_period_s
@@ -288,8 +283,10 @@ class P2OSServer:
 
     def start_session(self, now: float) -> None:
         """A new client on a link with sessions, at ``now``: a fresh robot for it, not synced,
-        motors off, SIP odometry from (0, 0, 0); the body stays where it is in the world."""
+        motors off, SIP odometry from (0, 0, 0), the CONFIGpac's speed and acceleration limits;
+        the body stays where it is in the world."""
         self._end(now)
+        self._reset_limits()
         self.body.reset_odometry()
 
     def end_session(self, why: str, now: float) -> None:
@@ -436,6 +433,14 @@ class P2OSServer:
             self._target_v = float(np.clip((left + right) / 2000.0, -self._max_v, self._max_v))
             turn = (right - left) / 2.0 * self.factors.diff
             self._target_w = float(np.clip(turn, -self._max_w, self._max_w))
+
+    def _reset_limits(self) -> None:
+        c = self._config
+        self._max_v = c.trans_vel_max_mm_s / 1000.0
+        self._max_w = math.radians(c.rot_vel_max_deg_s)
+        self._accel, self._decel = c.trans_accel_mm_s2 / 1000.0, c.trans_decel_mm_s2 / 1000.0
+        self._rot_accel = math.radians(c.rot_accel_deg_s2)
+        self._rot_decel = math.radians(c.rot_decel_deg_s2)
 
     def _set_limit(self, number: int, value: int) -> None:
         c = self._config

@@ -769,6 +769,7 @@ def test_a_dropped_connection_stops_the_robot_within_one_sip_cycle(with_close):
         a = RawClient(emulator.link.port)
         a.sync_and_open()
         a.send(Cmd.ENABLE, 1)
+        a.send(Cmd.SETA, 2000)
         a.send(Cmd.VEL, 300)
         a.sip(lambda s: s.left_mps >= 0.3)
         with emulator.hold() as body:      # the emulator waits while the client goes
@@ -866,6 +867,8 @@ def test_a_sessions_odometry_starts_at_zero_while_the_world_pose_carries_on():
         a = RawClient(emulator.link.port)
         a.sync_and_open()
         a.send(Cmd.ENABLE, 1)
+        for sign in (1, -1):
+            a.send(Cmd.SETA, sign * 2000)
         a.send(Cmd.VEL, 400)
         a.sip(lambda s: s.x_raw * P3DX.dist_mm > 200.0)   # 0.2 m and more in its odometry
         a.send(Cmd.STOP)
@@ -880,6 +883,8 @@ def test_a_sessions_odometry_starts_at_zero_while_the_world_pose_carries_on():
         b.sync_and_open()
         first = b.sip()
         assert (first.x_raw, first.y_raw, first.theta) == (0, 0, 0.0)
+        b.send(Cmd.CONFIG)                               # a fresh robot: the default limits
+        assert decode_config(b.until(lambda p: p[0] == 0x20)).trans_accel_mm_s2 == 300
         b.send(Cmd.ENABLE, 1)
         b.send(Cmd.VEL, 400)
         moved = b.sip(lambda s: s.x_raw > 0)
