@@ -16,9 +16,9 @@ from .errors import RobotURLError
 
 #: what each known scheme's URL looks like, for error messages
 SCHEME_FORMS = {
-    "sim": "sim:WORLD or sim:PATH/world.toml[?seed=N&...]",
-    "serial": "serial:///dev/ttyUSB0[?baud=9600]",
-    "tcp": "tcp://HOST:PORT",
+    "sim": "sim:WORLD or sim:PATH/world.toml[?seed=N&robot=TYPE&...]",
+    "serial": "serial:///dev/ttyUSB0[?baud=9600&robot=TYPE]",
+    "tcp": "tcp://HOST:PORT[?robot=TYPE]",
     "replay": "replay:PATH/log.jsonl",
 }
 

@@ -10,7 +10,7 @@ from pathlib import Path
 from beliefbot.behaviors.runs import (DEFAULT_GRID, DEFAULT_UPDATE_EVERY, STARTS, ReplaySettings, RunConfig,
                                       choose_out_dir, plan, replay, run)
 from beliefbot.localization import sensor_model_from_spec
-from beliefbot.maps import LAB_TYPE, PIONEER_3DX, robot_types
+from beliefbot.maps import LAB_TYPE, robot_types
 
 from .args import parse_grid, positive_float, positive_int, seed
 
@@ -63,11 +63,12 @@ def add_parser(sub) -> None:
     r.set_defaults(func=_replay)
 
 
-def _sensor(args, n_sonars: int | None):
-    """The sensor model the options name; a model file is checked against n_sonars if given."""
+def _sensor(args):
+    """The sensor model the options name; its per-sonar fields are checked against the robot's
+    ring once that is known (the run's plan, the replayed log's filter)."""
     if args.sensor_model is None and args.sigma is None:
         return None
-    return sensor_model_from_spec(args.sensor_model or "gauss", sigma_m=args.sigma, n_sonars=n_sonars)
+    return sensor_model_from_spec(args.sensor_model or "gauss", sigma_m=args.sigma)
 
 
 _OUTPUTS = ("log.jsonl", "metrics.json", "belief.mp4", "belief.png")
@@ -97,7 +98,7 @@ def _discard_if_nothing_ran(out: Path, new_folders: list[Path]) -> None:
 def _run(args: argparse.Namespace) -> int:
     robot = args.robot or f"sim:{args.world or 'tutorial'}"
     config = RunConfig(robot=robot, world=args.world, grid=args.grid, update_every=args.update_every,
-                       steps=args.steps, seed=args.seed, sensor=_sensor(args, None),
+                       steps=args.steps, seed=args.seed, sensor=_sensor(args),
                        kidnap_at=None if args.no_kidnap else (args.kidnap_at or "auto"),
                        video=not args.no_video, fps=args.fps, start=args.start, robot_type=args.robot_type)
     checked = plan(config)  # every option checked before anything is created
@@ -125,7 +126,7 @@ def _run(args: argparse.Namespace) -> int:
 
 def _replay(args: argparse.Namespace) -> int:
     settings = ReplaySettings(world=args.world, grid=args.grid, update_every=args.update_every,
-                              sensor=_sensor(args, PIONEER_3DX.n_sonars))
+                              sensor=_sensor(args))
     video = Path(args.video) if args.video else None
     result = replay(args.log, settings, video_path=video, fps=args.fps)
     for u in result.updates:
