@@ -10,7 +10,8 @@ import typing
 
 import numpy as np
 
-from beliefbot.maps import PIONEER_3DX, SURFACES, Map, Pose, RobotGeometry, load_map
+from beliefbot.maps import (PIONEER_3DX, SURFACES, Map, MapError, Pose, RobotGeometry, RobotType,
+                            load_map, robot_type)
 from beliefbot.robot import Robot, RobotURLError, split_query, split_url
 
 from .errors import SimError
@@ -197,7 +198,9 @@ def open_sim_url(url: str, **kwargs) -> SimRobot:
     walls their surface's own critical angle). Keyword arguments take the same names with
     Python values (``sonar`` also a whole SonarModel), plus ``odometry``, ``drive`` (whole
     models to start from), ``rng`` and ``geometry``. A knob given both in the URL and as a
-    keyword is refused.
+    keyword is refused. ``robot=TYPE`` (a robot type's name, e.g. p3dx for both
+    rings, or an ARIA .p file; a keyword may give a RobotType) sets the geometry: its sonars
+    and radius.
     """
     scheme, rest = split_url(url)
     body, query = split_query(rest)
@@ -205,6 +208,15 @@ def open_sim_url(url: str, **kwargs) -> SimRobot:
         raise RobotURLError(f"{url!r} is not a sim: URL")
     if not body:
         raise RobotURLError(f"{url!r} names no world; expected sim:WORLD or sim:PATH")
+    kind = query.pop("robot", None)
+    if kind is not None or "robot" in kwargs:
+        if (kind is not None and "robot" in kwargs) or "geometry" in kwargs:
+            raise RobotURLError(f"{url!r}: give the robot type once, and not with a geometry")
+        kind = kwargs.pop("robot", kind)
+        try:
+            kwargs["geometry"] = (kind if isinstance(kind, RobotType) else robot_type(kind)).geometry
+        except MapError as exc:
+            raise RobotURLError(f"{url!r}: {exc}") from None
     valid = valid_params()
     objects = {"odometry", "drive", "rng", "geometry"}
     settings: dict[str, object] = {}

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import logging
 import math
 import os
 import re
@@ -14,25 +15,27 @@ import socket
 import subprocess
 import sys
 import textwrap
+import threading
+import time
 
 import numpy as np
 import pytest
 import serial
 from numpy.testing import assert_allclose
 
-from fake_pioneer import KinematicBody, read_capture
+from fake_pioneer import TURNING_CAPTURE, KinematicBody, eventually, read_capture
 
-from beliefbot.maps import PIONEER_3DX, Pose, load_map, wrap_angle
+from beliefbot.maps import PIONEER_3DX, Pose, load_map, robot_type, wrap_angle
 from beliefbot.robot import ConnectionLost, open_robot
 from beliefbot.robot.p2os import (
-    SUBCLASS_FACTORS, Cmd, PacketReader, decode_config, decode_sip, decode_sync2, encode_command,
-    vel2_arg,
+    SUBCLASS_FACTORS, Cmd, OdometryTracker, PacketReader, RobotIdentity, decode_config, decode_sip,
+    decode_sync2, encode_command, encode_config, frame, vel2_arg,
 )
 from beliefbot.robot.pioneer import MotionLimits
-from beliefbot.sim import SimError, SonarModel
+from beliefbot.sim import OdometryModel, SimError, SonarModel
 from beliefbot.sim.emulator import (
-    DEFAULT_IDENTITY, Emulator, EmulatorError, Faults, P2OSServer, PtyLink, TcpLink, default_config,
-    serve,
+    DEFAULT_IDENTITY, OWN_CONFIG_FIELDS, Emulator, EmulatorError, Faults, P2OSServer, PtyLink,
+    TcpLink, default_config, serve,
 )
 from beliefbot.tools.cli import main
 
@@ -91,6 +94,66 @@ def test_sync_answers_are_laid_out_as_amrisims(wire):
     assert wire.server.status().state == "ready"
 
 
+def test_named_as_amrisim_the_sync_and_config_answers_are_amrisims_bytes(rng):
+    """Every request of both captures gets AMRISim's answer: the SYNC echoes byte for byte,
+    and the CONFIGpac too but for the fields that are this emulator's own (OWN_CONFIG_FIELDS:
+    name, firmware, top speeds, speed limit), which differ only in value."""
+    wire = Wire(P2OSServer(KinematicBody(), rng=rng, name="AMRISim"))
+    for capture in (CAPTURED, read_capture(TURNING_CAPTURE)):
+        sync = [c.raw for c in capture if c.direction == "S->C" and c.kind in (0, 1, 2)]
+        wire.received.clear()
+        for n in (0, 1, 2):
+            wire.send(n)
+        assert [frame(p) for _, p in wire.received] == sync
+        wire.send(Cmd.OPEN)
+        wire.send(Cmd.CONFIG)
+        ours = wire.received[-1][1]
+        amrisim = decode_config(next(c.raw for c in capture if c.kind == 0x20)[3:-2])
+        mine = decode_config(ours)
+        expected = dataclasses.replace(amrisim, **{f: getattr(mine, f) for f in OWN_CONFIG_FIELDS})
+        assert ours == encode_config(expected)
+        assert [f for f in OWN_CONFIG_FIELDS if getattr(mine, f) != getattr(amrisim, f)] == \
+            [f for f in OWN_CONFIG_FIELDS if f != "name"]     # the name is AMRISim's here
+        wire.send(Cmd.CLOSE)
+
+
+@pytest.mark.parametrize("name", ["p3dx", "p3at", "p2dx", "amigo", "p3dx-front"])
+def test_the_emulated_robot_follows_its_type(name, rng):
+    """SYNC2 names, the CONFIGpac's sonar rings, the SIP's sonar count and units: the type's."""
+    kind = robot_type(name)
+    body = KinematicBody(width=40.0, height=30.0, start=Pose(20.0, 15.0, 0.0),
+                         geometry=kind.geometry, wheel_base_m=kind.track_width_m)
+    wire = Wire(P2OSServer(body, rng=rng, robot=kind))
+    for n in (0, 1, 2):
+        wire.send(n)
+    assert decode_sync2(wire.received[2][1]) == RobotIdentity("beliefbot", "Pioneer", kind.subclass)
+    wire.send(Cmd.OPEN)
+    wire.send(Cmd.CONFIG)
+    config = decode_config(wire.received[-1][1])
+    assert (config.subclass, config.front_sonar, config.rear_sonar) == \
+        (kind.subclass, 1, 1 if kind.n_sonars > 8 else 0)
+    wire.send(Cmd.ENABLE, 1)
+    wire.send(Cmd.VEL, 100)
+    wire.run(2.0)
+    factors = SUBCLASS_FACTORS[kind.subclass]
+    raw = [p for _, p in wire.received if p[0] in (0x32, 0x33)]
+    sips = [decode_sip(p, factors) for p in raw]
+    heard = {r.index for s in sips for r in s.sonars}
+    assert heard == set(range(kind.n_sonars))
+    # 100 mm/s, in the type's units: VelConvFactor mm/s per unit (the amigo's 0.6154)
+    wheel_units = int.from_bytes(raw[-1][7:9], "little", signed=True)
+    assert wheel_units == round(100 / kind.vel_conv)
+    # the position, in DistConvFactor units, is the body's odometry
+    x_units = int.from_bytes(raw[-1][1:3], "little")
+    assert x_units * kind.dist_conv_mm == pytest.approx(body.odometry().x * 1000,
+                                                       abs=kind.dist_conv_mm + 100 * 0.1)
+
+
+def test_a_body_without_the_types_sonars_is_refused(rng):
+    with pytest.raises(EmulatorError, match="a p3dx has 16 sonars; the body has 8"):
+        P2OSServer(KinematicBody(geometry=PIONEER_3DX), rng=rng, robot=robot_type("p3dx"))
+
+
 def test_replaying_arias_requests_gives_amrisims_stream(wire):
     """The capture's client frames, at their times: the emulator answers as AMRISim did."""
     t0 = CAPTURED[0].t
@@ -131,14 +194,16 @@ def test_replaying_arias_requests_gives_amrisims_stream(wire):
 
 
 def test_sonars_fire_one_every_40_ms_in_ring_order(wire):
+    """A p3dx's two rings fire side by side: sonar k of the front ring with k + 8 of the rear."""
     wire.open()
     wire.run(2.0)
     sips = [s for _, s in wire.sips()]
     indices = [r.index for s in sips for r in s.sonars]
-    assert indices == [i % 8 for i in range(len(indices))]
-    # every SIP (each 0.1 s) carries the sonars fired since the last: 2 or 3 at one per 40 ms
-    assert all(len(s.sonars) in (2, 3) for s in sips)
-    assert len(indices) == math.floor(len(sips) * 0.1 / 0.04 + 1e-9)
+    ticks = len(indices) // 2
+    assert indices == [k % 8 + ring for k in range(ticks) for ring in (0, 8)]
+    # every SIP (each 0.1 s) carries the sonars fired since the last: 2 or 3 ticks of 40 ms
+    assert all(len(s.sonars) in (4, 6) for s in sips)
+    assert ticks == math.floor(len(sips) * 0.1 / 0.04 + 1e-9)
     body = wire.server.body
     assert_allclose([r.range_m for r in sips[-1].sonars],
                     [body.fire_sonar(r.index) for r in sips[-1].sonars], atol=0.0005)
@@ -285,11 +350,16 @@ def test_fault_options_are_checked(faults, message):
         Faults(**faults)
 
 
-def test_default_config_is_a_p3dx_with_one_ring():
+def test_default_config_is_a_p3dx_with_both_rings_and_follows_the_type():
     config = default_config()
     assert (config.subclass, config.front_sonar, config.rear_sonar, config.watchdog_ms) == \
-        ("p3dx", 1, 0, 2000)
+        ("p3dx", 1, 1, 2000)
     assert config.trans_vel_top_mm_s == 2200 and config.rot_vel_top_deg_s == 500
+    # robots.md: the amigo's MaxVelocity 1000, MaxRVelocity 300, one ring of 8
+    amigo = default_config(robot_type("amigo"), name="a1")
+    assert (amigo.robot_class, amigo.subclass, amigo.name) == ("Pioneer", "amigo", "a1")
+    assert (amigo.trans_vel_top_mm_s, amigo.rot_vel_top_deg_s, amigo.rear_sonar) == (1000, 300, 0)
+    assert (amigo.trans_vel_max_mm_s, amigo.rot_vel_max_deg_s) == (1000, 150)
 
 
 # --- end to end: the driver, the emulator and the real simulator, over a pty and TCP ----------
@@ -360,11 +430,33 @@ def test_driver_steps_and_reads_what_the_simulator_produces(live):
         odo = robot.odometry()
         assert_allclose([odo.x, odo.y], [truth.x, truth.y], atol=0.001)
         assert abs(wrap_angle(odo.theta - truth.theta)) < 0.002
-        # readings taken at rest are the simulator's own (ideal) sonars there, to the millimetre
+        # readings taken at rest are the simulator's own (ideal) sonars there, to the millimetre:
+        # all 16 of the p3dx the emulator is, as an ARIA client reads them from AMRISim
+        assert robot.geometry == robot_type("p3dx").geometry and resting.shape == (16,)
         assert_allclose(robot.sonar(), resting, atol=0.0006)
         assert robot.config.name == "beliefbot" and robot.link_stats.garbage_bytes == 0
     status = live.status()
     assert status.state == "sync0" and not status.motors_enabled
+
+
+@pytest.mark.parametrize("emulated, asked, n_sonars", [("amigo", None, 8), ("p3dx", "p3dx-front", 8),
+                                                      ("p3at", "p3at", 16)])
+def test_the_driver_uses_the_types_factors_and_ring_over_tcp(emulated, asked, n_sonars):
+    """An emulated amigo (VelConvFactor 0.6154, DistConvFactor 0.5083), the lab's front ring
+    of an emulated p3dx (?robot=p3dx-front), a p3at named in the URL."""
+    link = TcpLink("127.0.0.1", 0)
+    emulator = serve(TUTORIAL, link=link, seed=0, sonar=SonarModel.ideal(),
+                     odometry=OdometryModel.perfect(), start=START, robot=emulated,
+                     sip_period_s=0.05, sonar_period_s=0.01)
+    url = link.url + (f"?robot={asked}" if asked else "")
+    with emulator, open_robot(url, step_duration_s=0.4, limits=FAST_LIMITS) as robot:
+        assert robot.geometry.n_sonars == n_sonars == robot.sonar().shape[0]
+        robot.step(0.25, 0.0)
+        with emulator.hold() as sim:
+            truth, resting = sim.odometry(), sim.fire_sonars()
+        assert truth.x > 0.05
+        assert robot.odometry().x == pytest.approx(truth.x, abs=0.001)
+        assert_allclose(robot.sonar(), resting[:n_sonars], atol=0.0006)
 
 
 def test_a_brain_exception_leaves_the_emulated_robot_stopped_and_disabled(live):
@@ -385,7 +477,7 @@ def test_a_paused_sip_stream_raises_connection_lost(live):
         with pytest.raises(ConnectionLost,
                            match=r"no SIP from the robot for 0\.\d s \(limit 0\.3 s\)"):
             robot.step(0.2, 0.0)
-    assert not live.status().motors_enabled      # close() still reached the robot
+    eventually(lambda: not live.status().motors_enabled)   # close() still reached the robot
 
 
 def test_a_dropped_connection_raises_connection_lost(live):
@@ -409,7 +501,8 @@ def test_a_scheduled_connection_drop_and_the_next_client(kind):
                 for _ in range(50):
                     robot.step(0.0, 0.0)
             assert robot.time_s > 0.5
-        assert emulator.status().state == "open"     # the lost client's CLOSE never arrived
+        # on the pty the lost client's CLOSE never arrived; on TCP the drop ended the session
+        assert emulator.status().state == ("open" if kind == "pty" else "sync0")
         # TCP takes a new client at once; on the pty the driver repeats its SYNC0 until the
         # line is back, well within the connect timeout
         with connect(emulator, connect_timeout_s=10.0) as robot:
@@ -443,8 +536,11 @@ def test_a_client_killed_without_close_does_not_block_the_next(live):
     finally:
         child.kill()
         child.stdout.close()
-    assert live.status().state == "open"           # nobody said CLOSE: still open, streaming
-    with connect(live) as robot:                   # SIPs answer the SYNC: CLOSE, sync again
+    if live.kind == "pty":
+        assert live.status().state == "open"       # nobody said CLOSE: still open, streaming
+    else:                                          # the kernel's FIN ended the session
+        eventually(lambda: live.status().sessions_ended == 1)
+    with connect(live) as robot:                   # pty: SIPs answer the SYNC: CLOSE, sync again
         robot.step(0.1, 0.0)
     assert live.status().state == "sync0"
 
@@ -488,7 +584,7 @@ def test_default_rates_and_noisy_sonars_over_a_pty():
             with emulator.hold() as body:
                 resting = np.mean([body.fire_sonars() for _ in range(20)], axis=0)
             assert_allclose(robot.sonar(), resting, atol=4 * SonarModel().sigma_m)
-    assert 2 <= len(sip.sonars) <= 3
+    assert len(sip.sonars) in (4, 6)          # 2 or 3 ticks of both rings
 
 
 @pytest.mark.parametrize("where", [["--tcp", "0"], ["--pty"]])
@@ -498,7 +594,7 @@ def test_beliefbot_emulate_serves_a_driver(where):
     server = subprocess.Popen(command, stdout=subprocess.PIPE, text=True)
     try:
         line = read_line(server)
-        url = re.fullmatch(r"emulating a Pioneer 3-DX in 'tutorial' on (\S+)", line)[1]
+        url = re.fullmatch(r"emulating a p3dx \(16 sonars\) in 'tutorial' on (\S+)", line)[1]
         assert url.startswith("tcp://127.0.0.1:" if where[0] == "--tcp" else "serial:///dev/")
         with open_robot(url, step_duration_s=0.2, connect_timeout_s=5.0) as robot:
             robot.step(0.2, 0.0)
@@ -562,9 +658,363 @@ def test_pty_is_a_raw_serial_line_both_ways():
             port.write(every_byte)
             got = b""
             while len(got) < 256 and select.select(link.fds(), [], [], 1.0)[0]:
-                got += link.read(set(link.fds()), 0.0)
+                got += b"".join(data for _, data in link.poll(set(link.fds()), 0.0))
             assert got == every_byte
             link.write(every_byte, 0.0)
             assert port.read(256) == every_byte
     finally:
         link.close()
+
+
+# --- TCP: one connection, one session (as AMRISim, reference/pioneer.md) ----------------------
+
+
+class RawClient:
+    """A P2OS client on a real TCP socket, speaking packets by hand: what an ARIA program sends."""
+
+    def __init__(self, port: int):
+        self.sock = socket.create_connection(("127.0.0.1", port), timeout=5.0)
+        self.sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        self.reader = PacketReader()
+        self.pending: list[bytes] = []
+
+    def send(self, number: int, arg=None) -> None:
+        self.sock.sendall(encode_command(number, arg))
+
+    def next_packet(self, timeout_s: float = 5.0) -> bytes:
+        deadline = time.monotonic() + timeout_s
+        while not self.pending:
+            left = deadline - time.monotonic()
+            assert left > 0, "no packet from the emulator in time"
+            self.sock.settimeout(left)
+            data = self.sock.recv(4096)
+            assert data, "the emulator closed the connection"
+            self.pending += self.reader.feed(data)
+        return self.pending.pop(0)
+
+    def until(self, predicate, timeout_s: float = 5.0) -> bytes:
+        """The first packet for which predicate(payload) holds; the others are skipped."""
+        deadline = time.monotonic() + timeout_s
+        while not predicate(payload := self.next_packet(max(0.01, deadline - time.monotonic()))):
+            pass
+        return payload
+
+    def sip(self, predicate=lambda s: True, timeout_s: float = 5.0):
+        payload = self.until(lambda p: p[0] in (0x32, 0x33) and predicate(decode_sip(p, P3DX)),
+                             timeout_s)
+        return decode_sip(payload, P3DX)
+
+    def sync_and_open(self) -> None:
+        for n in (0, 1, 2):
+            self.send(n)
+            assert self.next_packet()[0] == n     # each SYNC echoed, nothing before it
+        self.send(Cmd.OPEN)
+
+    def closed_by_peer(self, timeout_s: float = 5.0) -> bool:
+        """True once the emulator has closed this connection (EOF or reset) within timeout_s."""
+        self.sock.settimeout(timeout_s)
+        try:
+            while self.sock.recv(4096):
+                pass
+        except ConnectionResetError:
+            pass
+        except TimeoutError:
+            return False
+        return True
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+@contextlib.contextmanager
+def kinematic_tcp(**server_options):
+    """An emulated p3dx over a kinematic body (exact, no physics engine) on a real TCP port."""
+    body = KinematicBody(width=40.0, height=30.0, start=Pose(20.0, 15.0, 0.0))
+    server = P2OSServer(body, rng=np.random.default_rng(0), **server_options)
+    emulator = Emulator(server, TcpLink("127.0.0.1", 0)).start()
+    try:
+        yield emulator
+    finally:
+        emulator.stop()
+    assert emulator.failure is None
+
+
+def test_close_then_a_new_connection_within_a_millisecond_syncs_at_once():
+    """The race of issue 12: a CLOSE sent just before the socket closes, and the next client
+    connecting at once, many times over. Every CLOSE is obeyed (the server counts four
+    commands per session: CONFIG, ENABLE, VEL, CLOSE) and every new client's SYNC0 is echoed."""
+    rounds = 40
+    with kinematic_tcp() as emulator:
+        client = RawClient(emulator.link.port)
+        for _ in range(rounds):
+            client.sync_and_open()
+            client.send(Cmd.CONFIG)
+            client.until(lambda p: p[0] == 0x20)       # the robot is open
+            client.send(Cmd.ENABLE, 1)
+            client.send(Cmd.VEL, 200)
+            client.send(Cmd.CLOSE)
+            client.close()
+            client = RawClient(emulator.link.port)      # at once, no pause
+        client.sync_and_open()                          # the last round's SYNCs, echoed too
+        client.close()
+        eventually(lambda: emulator.status().sessions_ended == rounds + 1)
+        status = emulator.status()
+        assert status.commands == 4 * rounds and status.state == "sync0"
+        assert emulator.link.refused == 0
+
+
+@pytest.mark.parametrize("with_close", [False, True])
+def test_a_dropped_connection_stops_the_robot_within_one_sip_cycle(with_close):
+    with kinematic_tcp() as emulator:
+        a = RawClient(emulator.link.port)
+        a.sync_and_open()
+        a.send(Cmd.ENABLE, 1)
+        a.send(Cmd.SETA, 2000)
+        a.send(Cmd.VEL, 300)
+        a.sip(lambda s: s.left_mps >= 0.3)
+        with emulator.hold() as body:      # the emulator waits while the client goes
+            dropped_at = body.pose
+            if with_close:
+                a.send(Cmd.CLOSE)
+            a.close()
+        eventually(lambda: emulator.status().sessions_ended == 1)
+        status = emulator.status()
+        assert status.target == status.velocity == (0.0, 0.0) and not status.motors_enabled
+        with emulator.hold() as body:
+            stopped_at = body.pose
+        # at 0.3 m/s, one SIP cycle (0.1 s) is 30 mm: the drop was acted on within it
+        assert 0.0 <= stopped_at.x - dropped_at.x < 0.3 * 0.1
+        # the next session finds it stopped, its motors off, and it stays put
+        b = RawClient(emulator.link.port)
+        b.sync_and_open()
+        first = b.sip()
+        assert first.stopped and not first.motors_enabled
+        b.send(Cmd.VEL, 300)                             # ignored: the motors are off
+        b.sip()
+        b.sip()
+        with emulator.hold() as body:
+            assert body.pose == stopped_at
+        b.close()
+
+
+def test_a_dropped_connection_coasts_as_amrisim_did():
+    """reference/pioneer.md: AMRISim coasted about 20 mm after a drop at 200 mm/s; the
+    simulator's drive brakes at 1 m/s^2, which is 20 mm from 0.2 m/s."""
+    link = TcpLink("127.0.0.1", 0)
+    with serving(link, start=Pose(1.0, 1.0, 0.0), fast=False) as emulator:
+        a = RawClient(link.port)
+        a.sync_and_open()
+        a.send(Cmd.ENABLE, 1)
+        a.send(Cmd.SETA, 2000)
+        a.send(Cmd.VEL, 200)
+        a.sip(lambda s: s.left_mps >= 0.2)
+        with emulator.hold() as sim:
+            dropped_at = sim.true_pose()
+            a.close()
+        eventually(lambda: emulator.status().sessions_ended == 1)
+        assert emulator.status().velocity == (0.0, 0.0)   # told to stop at once
+
+        def still() -> bool:
+            with emulator.hold() as sim:
+                return not sim.moving
+
+        eventually(still)
+        with emulator.hold() as sim:
+            coasted = sim.true_pose().x - dropped_at.x
+        assert 0.015 < coasted < 0.015 + 0.2 * 0.1   # 20 mm, plus at most a SIP cycle's notice
+
+
+def test_a_second_connection_is_refused_while_the_first_keeps_working(caplog):
+    caplog.set_level(logging.INFO, logger="beliefbot.sim.emulator")
+    with kinematic_tcp() as emulator:
+        a = RawClient(emulator.link.port)
+        a.sync_and_open()
+        a.send(Cmd.ENABLE, 1)
+        a.sip(lambda s: s.motors_enabled)
+        b = RawClient(emulator.link.port)
+        b.send(0)                                       # its SYNC0 is never answered
+        assert b.closed_by_peer(timeout_s=5.0)
+        assert emulator.link.refused == 1 and emulator.link.connections == 1
+        assert any("refused the connection" in r.getMessage() and "one client at a time"
+                   in r.getMessage() for r in caplog.records)
+        a.send(Cmd.VEL, 250)                            # the first client is still served
+        assert a.sip(lambda s: s.left_mps >= 0.25).motors_enabled
+        b.close()
+        a.close()
+
+
+def test_a_vanished_client_is_dropped_by_the_watchdog_and_the_port_freed():
+    """A client that sends nothing more but never closes (a pulled cable: no FIN)."""
+    with kinematic_tcp(watchdog_s=0.5) as emulator:
+        a = RawClient(emulator.link.port)
+        a.sync_and_open()
+        a.send(Cmd.ENABLE, 1)
+        a.send(Cmd.VEL, 200)
+        a.sip(lambda s: s.left_mps > 0.0)
+        assert a.closed_by_peer(timeout_s=5.0)          # ended after 0.5 s of silence
+        eventually(lambda: emulator.status().sessions_ended == 1)
+        status = emulator.status()
+        assert status.state == "sync0" and status.velocity == (0.0, 0.0)
+        b = RawClient(emulator.link.port)
+        b.sync_and_open()                               # the port serves the next client
+        b.close()
+        a.close()
+
+
+def test_a_sessions_odometry_starts_at_zero_while_the_world_pose_carries_on():
+    with kinematic_tcp() as emulator:
+        start = emulator.server.body.pose
+        a = RawClient(emulator.link.port)
+        a.sync_and_open()
+        a.send(Cmd.ENABLE, 1)
+        for sign in (1, -1):
+            a.send(Cmd.SETA, sign * 2000)
+        a.send(Cmd.VEL, 400)
+        a.sip(lambda s: s.x_raw * P3DX.dist_mm > 200.0)   # 0.2 m and more in its odometry
+        a.send(Cmd.STOP)
+        a.sip(lambda s: s.stopped)
+        a.send(Cmd.CLOSE)
+        a.close()
+        eventually(lambda: emulator.status().sessions_ended == 1)
+        with emulator.hold() as body:
+            between = body.pose
+        assert between.x - start.x > 0.2
+        b = RawClient(emulator.link.port)
+        b.sync_and_open()
+        first = b.sip()
+        assert (first.x_raw, first.y_raw, first.theta) == (0, 0, 0.0)
+        b.send(Cmd.CONFIG)                               # a fresh robot: the default limits
+        assert decode_config(b.until(lambda p: p[0] == 0x20)).trans_accel_mm_s2 == 300
+        b.send(Cmd.ENABLE, 1)
+        b.send(Cmd.VEL, 400)
+        moved = b.sip(lambda s: s.x_raw > 0)
+        with emulator.hold() as body:
+            # odometry counts from the second session's start; the world pose from the first's
+            assert body.pose.x - between.x == pytest.approx(moved.x_raw * P3DX.dist_mm / 1000,
+                                                            abs=0.4 * 0.1 + 0.001)
+            assert body.pose.x > between.x
+        b.close()
+
+
+# --- the pty: a serial line, whose robot outlives its clients ---------------------------------
+
+
+def test_over_the_pty_a_second_opener_finds_the_robot_as_the_first_left_it():
+    body = KinematicBody(width=40.0, height=30.0, start=Pose(20.0, 15.0, 0.0))
+    link = PtyLink()
+    with Emulator(P2OSServer(body, rng=np.random.default_rng(0)), link) as emulator:
+        with serial.serial_for_url(link.path, baudrate=9600, timeout=0.1) as first:
+            for n in (0, 1, 2, Cmd.OPEN):
+                first.write(encode_command(n))
+            first.write(encode_command(Cmd.ENABLE, 1) + encode_command(Cmd.VEL, 200))
+            eventually(lambda: emulator.status().velocity[0] == 0.2)
+        # the first opener let go without CLOSE; the robot is still open, driving, streaming
+        reader = PacketReader()
+        with serial.serial_for_url(link.path, baudrate=9600, timeout=0.1) as second:
+            second.reset_input_buffer()
+            sips = []
+            deadline = time.monotonic() + 5.0
+            while len(sips) < 3 and time.monotonic() < deadline:
+                sips += [decode_sip(p, P3DX) for p in reader.feed(second.read(4096))
+                         if p[0] in (0x32, 0x33)]
+        assert len(sips) == 3, "no SIPs streaming to the second opener"
+        assert all(s.motors_enabled and s.left_mps == 0.2 for s in sips)
+        # its odometry carries on from the first opener's: no new session on a serial line
+        assert sips[0].x_raw > 0 and sips[-1].x_raw > sips[0].x_raw
+        assert emulator.status().state == "open"
+
+
+# --- the driver stops the robot itself --------------------------------------------------------
+
+
+def test_a_step_that_loses_the_sips_stops_the_robot_with_nobody_calling_close():
+    """Issue 12: SIPs stop in the middle of a 2 s step. The driver sends STOP and stops its
+    PULSE before raising, so the robot stops now and its watchdog trips later, though the
+    client never calls close()."""
+    body = KinematicBody(width=40.0, height=30.0, start=Pose(20.0, 15.0, 0.0))
+    server = P2OSServer(body, rng=np.random.default_rng(0), watchdog_s=1.0)
+    link = PtyLink()
+    with Emulator(server, link) as emulator:
+        robot = open_robot(link.url, step_duration_s=2.0, connect_timeout_s=5.0)
+        try:
+            threading.Timer(0.5, emulator.pause_sips).start()
+            with pytest.raises(ConnectionLost, match="no SIP from the robot"):
+                robot.step(0.3, 0.0)
+            eventually(lambda: emulator.status().target == (0.0, 0.0), timeout_s=1.0,
+                       what="for the STOP sent before the raise")
+            commands = emulator.status().commands
+            eventually(lambda: emulator.status().watchdog_stops == 1, timeout_s=5.0,
+                       what="for the robot's watchdog: the driver still sends PULSE")
+            assert emulator.status().commands == commands     # not one PULSE since
+            with pytest.raises(ConnectionLost, match="gave up on the robot"):
+                robot.step(0.1, 0.0)
+        finally:
+            robot.close()
+
+
+# --- heading, y and wheel order: the emulator against AMRISim's turning session ---------------
+
+
+def test_the_turning_capture_replayed_gives_amrisims_wheels_heading_and_path():
+    """reference/p2os-capture-turning.log: the client's frames at their times, into an emulated
+    p3dx on the real simulator (no noise, as AMRISim ran); its SIPs against AMRISim's."""
+    emulator = serve(load_map("empty"), link=PtyLink(), seed=0, sonar=SonarModel.ideal(),
+                     odometry=OdometryModel.perfect(), start=Pose(0.8, 1.0, 0.0))
+    try:
+        wire = Wire(emulator.server)
+        captured = read_capture(TURNING_CAPTURE)
+        t0 = captured[0].t
+        for c in (c for c in captured if c.direction == "C->S"):
+            wire.run(c.t - t0 - wire.t)
+            wire.server.receive(c.raw, wire.t)
+            wire._collect()
+        wire.run(0.5)
+        with emulator.hold() as sim:
+            assert sim.drive.track_width_m == pytest.approx(2 / 0.0056 / 1000)   # 357 mm
+    finally:
+        emulator.stop()
+    ours = [s for _, s in wire.sips()]
+    amrisim = [decode_sip(c.raw[3:-2], P3DX) for c in captured if c.kind == 0x32]
+
+    def cruise(sips):
+        return [(round(s.left_mps * 1000), round(s.right_mps * 1000)) for s in sips
+                if s.left_mps + s.right_mps >= 2 * 0.148]     # at the commanded 150 mm/s
+
+    # both cruise with the right wheel faster, (87, 212) mm/s: a counter-clockwise turn of
+    # (212 - 87) / 2 x DiffConvFactor = 20 deg/s at 149.5 mm/s
+    assert set(cruise(amrisim)) == {(87, 212)}
+    assert len(cruise(ours)) >= 20 and all(abs(l - 87) <= 1 and abs(r - 212) <= 1
+                                           for l, r in cruise(ours))
+    for sips in (ours, amrisim):
+        moving = [s for s in sips if s.right_mps > 0.2]
+        assert all(math.degrees(s.rot_vel_radps) == pytest.approx(20.0, abs=0.15) for s in moving)
+        wheels = [math.degrees((s.right_mps - s.left_mps) * 1000 / 2 * P3DX.diff) for s in moving]
+        assert wheels == pytest.approx([20.0] * len(wheels), abs=0.4)
+
+    # and ours turns as its wheels say: the heading's rate over the steady turn is the rate
+    # ARIA derives from the wheel speeds, (right - left) / 2 x DiffConvFactor (within 1 %)
+    tracker = OdometryTracker(P3DX)
+    steady = [(t, tracker.update(s), s) for t, s in wire.sips()]
+    steady = [(t, p, s) for t, p, s in steady if s.left_mps + s.right_mps >= 2 * 0.148]
+    (t0, p0, _), (t1, p1, _) = steady[2], steady[-1]
+    wheel_rates = [(s.right_mps - s.left_mps) * 1000 / 2 * P3DX.diff for _, _, s in steady[2:]]
+    assert (p1.theta - p0.theta) / (t1 - t0) == pytest.approx(np.mean(wheel_rates), rel=0.01)
+
+    def final_pose(sips):
+        tracker = OdometryTracker(P3DX)
+        return [tracker.update(s) for s in sips][-1]
+
+    # where both stopped: ARIA printed (347.7 mm, 198.8 mm, 56.0 deg) for AMRISim's; ours
+    # ramps the same commands through the simulator's drive, so it ends close by
+    theirs, mine = final_pose(amrisim), final_pose(ours)
+    assert (theirs.x * 1000, theirs.y * 1000) == pytest.approx((349.7, 200.8), abs=0.05)
+    assert mine.y > 0 and mine.theta > 0                  # turned left, to +y, counter-clockwise
+    assert mine.x == pytest.approx(theirs.x, abs=0.02) and mine.y == pytest.approx(theirs.y, abs=0.02)
+    assert math.degrees(mine.theta) == pytest.approx(math.degrees(theirs.theta), abs=2.0)
+
+
+def test_beliefbot_emulate_refuses_an_unknown_robot_type_in_one_line(capsys):
+    assert main(["emulate", "--robot-type", "p4", "--duration", "0"]) == 2
+    err = capsys.readouterr().err
+    assert "unknown robot type 'p4'; expected one of amigo, p2dx, p3at, p3dx" in err
+    assert err.count("\n") == 1
