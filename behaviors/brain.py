@@ -14,6 +14,7 @@ from typing import Protocol
 
 import numpy as np
 
+from beliefbot.localization.estimate import PoseEstimate
 from beliefbot.localization.metrics import Quality, quality
 from beliefbot.maps import Pose
 from beliefbot.maps.pose import IDENTITY
@@ -30,7 +31,9 @@ class Update:
     """One filter update, as hooks see it.
 
     index counts updates from 0; step is the number of steps taken when it happened; delta is
-    the odometry since the previous update in the robot frame; sonar (8,) metres.
+    the odometry since the previous update in the robot frame; sonar (8,) metres; estimate:
+    the filter's sub-cell pose estimate with its covariance; log_evidence: log Pr(reading |
+    belief before it), natural log, over the quantised range bins (Correction.log_evidence).
     """
 
     index: int
@@ -42,6 +45,8 @@ class Update:
     true_pose: Pose | None
     quality: Quality | None
     degenerate: bool
+    estimate: PoseEstimate | None = None
+    log_evidence: float | None = None
 
 
 class Hook:
@@ -91,13 +96,16 @@ class Brain:
         if self.updates:
             self.filter.predict(delta)
         sonar = np.asarray(self.robot.sonar(), dtype=np.float64)
-        self.filter.correct(sonar)
+        correction = self.filter.correct(sonar)
         truth = self._truth()
+        estimate = self.filter.estimate()
         update = Update(
             index=len(self.updates), step=self.steps_taken, delta=delta, sonar=sonar,
             best_pose=self.filter.best_pose(), previous_best=previous, true_pose=truth,
-            quality=None if truth is None else quality(self.filter.grid, self.filter.belief, truth),
-            degenerate=bool(self.filter.degenerate))
+            quality=None if truth is None else quality(self.filter.grid, self.filter.belief, truth,
+                                                       estimate=estimate),
+            degenerate=bool(self.filter.degenerate), estimate=estimate,
+            log_evidence=correction.log_evidence)
         self.updates.append(update)
         for hook in self.hooks:
             hook.on_update(self, update)

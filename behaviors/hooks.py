@@ -62,19 +62,27 @@ class ProgressHook(Hook):
 
 
 def update_record(update: Update) -> dict:
-    """One entry of metrics.json's "updates"."""
-    record = {"update": update.index, "step": update.step, "best_pose": update.best_pose.to_list(),
-              "true_pose": None if update.true_pose is None else update.true_pose.to_list(),
-              "degenerate": update.degenerate}
+    """One entry of metrics.json's "updates": the best cell's pose, the estimate with its
+    covariance and mass (PoseEstimate.to_dict), the truth and the quality figures."""
+    record = {"update": update.index, "step": update.step, "best_pose": update.best_pose.to_list()}
+    if update.estimate is not None:
+        record.update(update.estimate.to_dict())
+    record.update({"true_pose": None if update.true_pose is None else update.true_pose.to_list(),
+                   "degenerate": update.degenerate, "log_evidence": update.log_evidence})
     if update.quality is not None:
         record.update(update.quality.to_dict())
     return record
 
 
-def run_summary(brain: Brain, kidnap_update: int | None = None) -> RunSummary:
-    errors = [None if u.quality is None else (u.quality.error_m, u.quality.error_rad) for u in brain.updates]
+def run_summary(brain: Brain, kidnap_update: int | None = None, *,
+                ended_before_kidnap_step: int | None = None) -> RunSummary:
+    """The run's summary, scoring the sub-cell estimate's errors."""
+    errors = [None if u.quality is None else (u.quality.estimate_error_m, u.quality.estimate_error_rad)
+              for u in brain.updates]
+    evidence = [u.log_evidence for u in brain.updates if u.log_evidence is not None]
     return summarize(errors, kidnap_update=kidnap_update,
-                     degenerate_updates=sum(u.degenerate for u in brain.updates))
+                     degenerate_updates=sum(u.degenerate for u in brain.updates), log_evidence=evidence,
+                     ended_before_kidnap_step=ended_before_kidnap_step)
 
 
 class MetricsHook(Hook):

@@ -300,5 +300,11 @@ def replay(log: str | Path | RunLog, settings: ReplaySettings = ReplaySettings()
     brain = Brain(robot, filt, behavior=None, update_every=chosen.update_every, hooks=all_hooks)
     brain.run(robot.steps_left - 1)
     at_step = log.header.extra.get("kidnap_at")
-    kidnap_update = None if not isinstance(at_step, int) else sum(1 for u in brain.updates if u.step <= at_step)
-    return RunResult(brain.updates, run_summary(brain, kidnap_update), None)
+    kidnap_update = unreached = None
+    if isinstance(at_step, int):
+        # the kidnapping came before step at_step: the log's later steps were taken after it
+        if len(log.steps) > at_step:
+            kidnap_update = sum(1 for u in brain.updates if u.step <= at_step)
+        else:
+            unreached = at_step
+    return RunResult(brain.updates, run_summary(brain, kidnap_update, ended_before_kidnap_step=unreached), None)

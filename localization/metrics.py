@@ -4,7 +4,9 @@ The figures are meant to compare across grid resolutions, so the belief is read 
 histogram filter's belief is, a density that is uniform inside each cell: the expected
 distance and the mass near the truth integrate over the cells' areas (and heading bins)
 instead of treating each cell as its centre point. The best pose is the centre of the most
-likely cell, as the filter reports it.
+likely cell, as the filter reports it; the estimate is the belief's mean near that cell
+(localization.estimate), which is not quantised to the cells, and the figures that say how well
+a run localized (convergence, tracking error, recovery) score the estimate.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ import numpy as np
 from beliefbot.maps import Pose, wrap_angles
 
 from .errors import LocalizationError
+from .estimate import PoseEstimate, estimate as belief_estimate
 from .grid import PoseGrid
 
 NEAR_M = 0.25
@@ -35,6 +38,8 @@ class Quality:
     expected_distance_m: E[distance to the true position] under the belief.
     mass_near_truth: probability within NEAR_M (0.25 m) and NEAR_RAD (15 deg) of the truth.
     normalized_entropy: entropy / log(number of occupiable cells): 1 uniform, 0 one cell.
+    estimate_error_m, estimate_error_rad: the same as error_m and error_rad for the sub-cell
+        estimate (the belief's mean near its best cell).
     """
 
     error_m: float
@@ -42,18 +47,25 @@ class Quality:
     expected_distance_m: float
     mass_near_truth: float
     normalized_entropy: float
+    estimate_error_m: float
+    estimate_error_rad: float
 
     def to_dict(self) -> dict:
         return asdict(self)
 
 
 def quality(grid: PoseGrid, belief: np.ndarray, true_pose: Pose, *, near_m: float = NEAR_M,
-            near_rad: float = NEAR_RAD) -> Quality:
-    """The quality figures of ``belief``, ndarray (nx, ny, ntheta) summing to 1, on ``grid``."""
+            near_rad: float = NEAR_RAD, estimate: PoseEstimate | None = None) -> Quality:
+    """The quality figures of ``belief``, ndarray (nx, ny, ntheta) summing to 1, on ``grid``.
+
+    ``estimate``: the filter's own (GridFilter.estimate()); by default the belief's, around
+    its most likely cell."""
     b = np.asarray(belief, dtype=np.float64)
     if b.shape != grid.shape:
         raise LocalizationError(f"belief of shape {b.shape}; the grid {grid!r} needs {grid.shape}")
-    best = grid.indices_to_pose(*np.unravel_index(int(np.argmax(b)), b.shape))
+    cell = np.unravel_index(int(np.argmax(b)), b.shape)
+    best = grid.indices_to_pose(*cell)
+    est = estimate if estimate is not None else belief_estimate(b, grid, tuple(int(i) for i in cell))
     xy = b.sum(axis=2)
     dist = _mean_cell_distance(grid, true_pose.x, true_pose.y)
     (i0, i1, j0, j1), near_xy = _disc_fraction(grid, true_pose.x, true_pose.y, near_m)
@@ -64,6 +76,8 @@ def quality(grid: PoseGrid, belief: np.ndarray, true_pose: Pose, *, near_m: floa
         expected_distance_m=float((xy * dist).sum()),
         mass_near_truth=float(np.einsum("ij,ijk,k->", near_xy, b[i0:i1, j0:j1], near_th)),
         normalized_entropy=normalized_entropy(b, int(grid.free.sum()) * grid.ntheta),
+        estimate_error_m=est.pose.distance_to(true_pose),
+        estimate_error_rad=est.pose.angle_to(true_pose),
     )
 
 

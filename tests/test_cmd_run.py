@@ -51,6 +51,37 @@ def test_replay_reproduces_the_live_estimates(short_run, capsys):
     assert result.summary.kidnap_update == 12
 
 
+def test_metrics_and_replays_carry_the_sub_cell_estimate(short_run, capsys):
+    updates = json.loads((short_run / "metrics.json").read_text())["updates"]
+    for u in updates:
+        cov = u["covariance"]
+        assert len(u["estimate"]) == 3 and len(cov) == 3 and all(len(row) == 3 for row in cov)
+        assert all(cov[i][i] > 0 and cov[i][j] == cov[j][i] for i in range(3) for j in range(3))
+        assert 0 < u["estimate_mass"] <= 1
+    # once localized, the estimate lies within a cell (0.25 m) of the best cell's centre
+    late = updates[8:12]
+    assert all(abs(u["estimate"][0] - u["best_pose"][0]) < 0.25 for u in late)
+    capsys.readouterr()
+    assert main(["replay", str(short_run / "log.jsonl")]) == 0
+    first = next(line for line in capsys.readouterr().out.splitlines() if line.startswith("update"))
+    assert "estimate (" in first and " sd (" in first
+
+
+def test_a_replay_cut_off_before_the_kidnapping_says_the_run_ended_first(short_run, tmp_path, capsys):
+    lines = (short_run / "log.jsonl").read_text().splitlines()
+    cut = tmp_path / "cut.jsonl"
+    cut.write_text("\n".join(lines[:1 + 55]) + "\n")  # the header and steps 0..54; the kidnap was at 60
+    capsys.readouterr()
+    assert main(["replay", str(cut)]) == 0
+    last = capsys.readouterr().out.splitlines()[-1]
+    assert "ended before its kidnapping (planned before step 60)" in last and "recovered" not in last
+    # a cut just after the kidnapping sees it
+    after = tmp_path / "after.jsonl"
+    after.write_text("\n".join(lines[:1 + 62]) + "\n")
+    assert main(["replay", str(after)]) == 0
+    assert "kidnapped before update 12" in capsys.readouterr().out.splitlines()[-1]
+
+
 def test_replay_with_another_grid_and_a_video(short_run, tmp_path, capsys):
     video = tmp_path / "replay.mp4"
     assert main(["replay", str(short_run / "log.jsonl"), "--grid", "10", "--video", str(video)]) == 0

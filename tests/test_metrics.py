@@ -93,10 +93,26 @@ def test_quality_is_a_small_frozen_record():
     grid = PoseGrid(ROOM, 10, geometry=POINT_ROBOT)
     q = quality(grid, point_belief(grid, (1, 2, 3)), Pose(1.0, 1.0, 0.0))
     assert list(q.to_dict()) == ["error_m", "error_rad", "expected_distance_m", "mass_near_truth",
-                                 "normalized_entropy"]
+                                 "normalized_entropy", "estimate_error_m", "estimate_error_rad"]
     assert all(isinstance(v, float) for v in q.to_dict().values())
     with pytest.raises(dataclasses.FrozenInstanceError):
         q.error_m = 0.0
     assert isinstance(q, Quality)
     with pytest.raises(LocalizationError, match=r"belief of shape \(10, 10\)"):
         quality(grid, np.zeros((10, 10)), Pose(1.0, 1.0, 0.0))
+
+
+def test_the_estimate_error_is_not_quantised_to_the_cells():
+    # half the mass in each of two neighbouring cells, the robot on the line between them: the
+    # best cell is half a cell off (0.25 m on a 20-cell 5 m grid), the estimate is on the truth
+    grid = PoseGrid(ROOM, 20, 20, 20, geometry=POINT_ROBOT)
+    b = np.zeros(grid.shape)
+    b[8, 10, 5] = b[9, 10, 5] = 0.5
+    truth = Pose((grid.xs[8] + grid.xs[9]) / 2, grid.ys[10], grid.thetas[5])
+    q = quality(grid, b, truth)
+    assert q.error_m == pytest.approx(grid.dx / 2)
+    assert q.estimate_error_m == pytest.approx(0.0, abs=1e-9)
+    assert q.estimate_error_rad == pytest.approx(0.0, abs=1e-9)
+    # a truth a quarter cell north: the estimate is off by exactly that
+    q = quality(grid, b, Pose(truth.x, truth.y + grid.dy / 4, truth.theta))
+    assert q.estimate_error_m == pytest.approx(grid.dy / 4)

@@ -1,4 +1,5 @@
 import math
+import pytest
 
 from beliefbot.behaviors.scoring import first_held, summarize
 
@@ -28,3 +29,24 @@ def test_summary_without_truth_or_convergence():
     assert "no true pose" in summarize([None]).describe()
     s = summarize([BAD] * 5)
     assert s.converged_update is None and "never converged" in s.describe()
+
+
+def test_tracking_figures_by_hand():
+    # converged at 1; kidnapped before update 5; the 40 updates from 5 on are left out
+    errors = [BAD, GOOD, (0.2, 0.0), GOOD, BAD] + [BAD] * 40 + [(0.05, 0.2), BAD, (0.4, 0.0)]
+    s = summarize(errors, kidnap_update=5, log_evidence=[-3.0, -1.0])
+    assert s.converged_update == 1
+    # counted: updates 1-4 and 45-47: errors 0.1, 0.2, 0.1, 1.0, 0.05, 1.0, 0.4 m
+    assert s.tracked_fraction == 4 / 7
+    assert s.median_tracking_error_m == 0.2
+    assert s.median_tracking_error_rad == 0.1
+    assert s.mean_log_evidence == -2.0
+    assert "tracking: 57% of updates" in s.describe()
+
+
+def test_a_run_that_ended_before_its_kidnapping_says_so():
+    s = summarize([GOOD] * 6, ended_before_kidnap_step=250)
+    assert s.kidnap_update is None
+    text = s.describe()
+    assert "ended before its kidnapping (planned before step 250)" in text
+    assert "not recovered" not in text

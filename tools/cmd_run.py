@@ -125,8 +125,13 @@ def _replay(args: argparse.Namespace) -> int:
     result = replay(args.log, settings, video_path=video, fps=args.fps)
     for u in result.updates:
         line = f"update {u.index:4d}  step {u.step:5d}  best {u.best_pose}"
+        if u.estimate is not None:
+            e, (sx, sy, st) = u.estimate.pose, u.estimate.sigmas()
+            line += (f"  estimate ({e.x:.3f}, {e.y:.3f}, {math.degrees(e.theta):6.1f} deg)"
+                     f" sd ({100 * sx:.1f} cm, {100 * sy:.1f} cm, {math.degrees(st):.1f} deg)")
         if u.quality is not None:
-            line += f"  error {u.quality.error_m:.2f} m {math.degrees(u.quality.error_rad):5.1f} deg"
+            line += (f"  error {u.quality.estimate_error_m:.2f} m "
+                     f"{math.degrees(u.quality.estimate_error_rad):5.1f} deg")
         print(line)
     print(result.summary.describe())
     if video:
