@@ -3,6 +3,12 @@
 Simulated runs know their true poses, so every step counts. Real runs do not: the filter is
 replayed over the log and the readings taken where its belief was confident (most of its mass
 within 0.25 m and 15 degrees of its best pose) are paired with that best pose.
+
+With ``grid`` given, the nominal ranges are those of the grid cell the pose falls in (its
+centre), which is what the filter compares a reading with: the model then learns the sonar as
+the filter on that grid sees it, the spread of the nominal range across a cell included. A true
+pose and a confident best cell then give the same pairs whenever the filter has the right cell,
+which is why a calibration from a real robot's logs can match one from the truth.
 """
 
 from __future__ import annotations
@@ -12,8 +18,10 @@ from pathlib import Path
 
 import numpy as np
 
+from beliefbot.localization import PoseGrid
 from beliefbot.localization.metrics import quality
 from beliefbot.localization.ranges import ranges_at_poses
+from beliefbot.maps import Map, Pose
 from beliefbot.robot import read_log
 
 from .brain import Brain, Hook, Update
@@ -41,8 +49,19 @@ class _Confidence(Hook):
         self.confident.append((update.step, near))
 
 
-def reading_pairs(logs: list[str | Path], *, world: str | None = None, min_confidence: float = 0.5) -> Pairs:
-    """All the (expected, observed) pairs of the given logs."""
+def cell_centres(world: Map, poses: np.ndarray, grid_shape: tuple[int, int, int], geometry) -> np.ndarray:
+    """Poses (N, 3) [m, m, rad] moved to the centre of their cell of a grid of ``grid_shape``."""
+    grid = PoseGrid(world, *grid_shape, geometry=geometry)
+    return np.array([grid.indices_to_pose(*grid.pose_to_indices(Pose(*p))).to_list() for p in poses]).reshape(-1, 3)
+
+
+def reading_pairs(logs: list[str | Path], *, world: str | None = None, min_confidence: float = 0.5,
+                  grid: tuple[int, int, int] | None = None, use_truth: bool = True) -> Pairs:
+    """All the (expected, observed) pairs of the given logs.
+
+    grid: take the nominal ranges at the centre of the pose's cell of this grid (and replay logs
+    without truth on it); use_truth False: ignore true poses even where the log has them (to
+    check a calibration from estimates against one from the truth)."""
     expected, observed = [], []
     from_truth = from_estimates = 0
     max_range = None
@@ -53,17 +72,19 @@ def reading_pairs(logs: list[str | Path], *, world: str | None = None, min_confi
             raise RunError(f"{path}: sonar max_range {geometry.max_range} differs from the other logs' {max_range}")
         max_range = geometry.max_range
         world_map = log_world(log, world)
-        if all(step.true_pose is not None for step in log.steps):
+        if use_truth and all(step.true_pose is not None for step in log.steps):
             poses = np.array([step.true_pose.to_list() for step in log.steps])
             readings = np.array([step.sonar for step in log.steps])
             from_truth += len(poses)
         else:
             hook = _Confidence()
-            result = replay(log, ReplaySettings(world=world), hooks=[hook])
+            result = replay(log, ReplaySettings(world=world, grid=grid), hooks=[hook])
             chosen = [(u, step) for u, (step, near) in zip(result.updates, hook.confident) if near >= min_confidence]
             poses = np.array([u.best_pose.to_list() for u, _ in chosen]).reshape(-1, 3)
             readings = np.array([log.steps[step - 1].sonar for _, step in chosen]).reshape(-1, geometry.n_sonars)
             from_estimates += len(poses)
+        if grid is not None:
+            poses = cell_centres(world_map, poses, grid, geometry)
         expected.append(ranges_at_poses(world_map, poses, geometry))
         observed.append(readings)
     e, o = np.concatenate(expected), np.concatenate(observed)

@@ -10,16 +10,16 @@ import math
 from dataclasses import asdict, dataclass
 
 import cv2
+import numba
 import numpy as np
 
 from .errors import LocalizationError
-from .sensor import BeamSensor, GaussianSensor, range_step
+from .sensor import DEFAULT_BAND_EDGES_M, BeamSensor, GaussianSensor, RangeBeamSensor, range_step
 
-_erf = np.frompyfunc(math.erf, 1, 1)
-
-
-def _phi_cdf(x: np.ndarray) -> np.ndarray:
-    return 0.5 * (1.0 + _erf(np.asarray(x, dtype=np.float64) / math.sqrt(2.0)).astype(np.float64))
+@numba.vectorize(["float64(float64)"], cache=True)
+def _phi_cdf(x):
+    """The standard normal CDF, elementwise."""
+    return 0.5 * (1.0 + math.erf(x / math.sqrt(2.0)))
 
 
 @dataclass(frozen=True)
@@ -188,6 +188,56 @@ def _truncated_exponential_rate(z: np.ndarray, limit: np.ndarray, weight: np.nda
         else:
             hi = mid
     return math.sqrt(lo * hi)
+
+
+#: readings a (sonar, band) needs to be fitted on its own; with fewer it takes its band's fit
+#: over all sonars (and a band with fewer over all sonars takes the fit of every reading)
+MIN_BAND_READINGS = 300
+
+
+@dataclass(frozen=True)
+class RangeBeamFit:
+    """The fitted per-sonar, per-band beam mixture; counts: readings per [sonar, band], ndarray
+    (n_sonars, n_bands) int, and which [sonar, band] took the pooled fit instead of its own."""
+
+    model: RangeBeamSensor
+    counts: np.ndarray
+    pooled: np.ndarray
+
+
+def fit_range_beam(expected: np.ndarray, observed: np.ndarray, max_range: float, *,
+                   band_edges_m: tuple[float, ...] = DEFAULT_BAND_EDGES_M,
+                   min_readings: int = MIN_BAND_READINGS) -> RangeBeamFit:
+    """A RangeBeamSensor by EM (fit_beam) on each sonar's readings in each band of nominal range.
+
+    A (sonar, band) with fewer than ``min_readings`` readings takes the band's fit over all
+    sonars, and a band with fewer than that over all sonars the fit of every reading: a sonar
+    that rarely sees a wall at 4 m still gets a model there, learnt from the others.
+    """
+    e, o = _check(expected, observed)
+    n_sonars = e.shape[1]
+    shape = RangeBeamSensor(band_edges_m, tuple(((BeamSensor(),) * (len(band_edges_m) + 1),) * n_sonars))
+    band = shape.band_of(e, max_range)
+    n_bands = len(band_edges_m) + 1
+    everything = fit_beam(e.reshape(-1, 1), o.reshape(-1, 1), max_range).model
+    counts = np.zeros((n_sonars, n_bands), dtype=int)
+    pooled = np.zeros((n_sonars, n_bands), dtype=bool)
+    per_band = []
+    for j in range(n_bands):
+        inside = band == j
+        per_band.append(fit_beam(e[inside].reshape(-1, 1), o[inside].reshape(-1, 1), max_range).model
+                        if inside.sum() >= min_readings else everything)
+    sonars = []
+    for i in range(n_sonars):
+        bands = []
+        for j in range(n_bands):
+            inside = band[:, i] == j
+            counts[i, j] = int(inside.sum())
+            pooled[i, j] = counts[i, j] < min_readings
+            bands.append(per_band[j] if pooled[i, j] else
+                         fit_beam(e[inside, i:i + 1], o[inside, i:i + 1], max_range).model)
+        sonars.append(tuple(bands))
+    return RangeBeamFit(RangeBeamSensor(tuple(band_edges_m), tuple(sonars)), counts, pooled)
 
 
 def residual_histogram(expected: np.ndarray, observed: np.ndarray, max_range: float, *,

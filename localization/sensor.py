@@ -8,8 +8,11 @@ falls in the observed bin | the nominal range is the expected bin's centre), eac
 distribution over the 256 observed bins. The filter then costs the same per cell whatever the
 model: eight table look-ups.
 
-Models are stored as JSON: ``{"model": "gauss", "sigma_m": 0.5, "bias_m": [8 values]}`` or
-``{"model": "beam", "z_hit": ..., ...}``; see GaussianSensor and BeamSensor.
+Models are stored as JSON: ``{"model": "gauss", "sigma_m": 0.5, "bias_m": [8 values]}``,
+``{"model": "beam", "z_hit": ..., ...}`` or ``{"model": "range_beam", "band_edges_m": [...],
+"sonars": [[{beam parameters} per band] per sonar]}``; see GaussianSensor, BeamSensor and
+RangeBeamSensor. By name (``sensor_model_from_spec``): ``lab`` is the lab's Gaussian (sigma
+0.5 m), ``beam`` Probabilistic Robotics' mixture with its textbook weights.
 """
 
 from __future__ import annotations
@@ -190,7 +193,86 @@ class BeamSensor(SensorModel):
         return {"model": self.model, **{f.name: getattr(self, f.name) for f in fields(self)}}
 
 
-_MODELS: dict[str, type[SensorModel]] = {"gauss": GaussianSensor, "beam": BeamSensor}
+#: nominal ranges [m] where the bands of RangeBeamSensor start, by default; the calibration's
+#: residuals change most at short range (the cone reads short near edges), so bands are finer there
+DEFAULT_BAND_EDGES_M = (0.0, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0)
+
+
+@dataclass(frozen=True)
+class RangeBeamSensor(SensorModel):
+    """The beam mixture with its parameters per sonar and per band of nominal range.
+
+    What a calibration from a real ring's logs needs: the hit noise and bias grow with range,
+    the chance of no echo (a smooth wall met at a glancing angle, a wide beam through a door)
+    and of a short reading (the cone's edge meeting a nearer corner) depend on how far the
+    wall is and on where the sonar points. band_edges_m: increasing nominal ranges [m], the
+    first 0, where each band starts; a band runs to the next edge (the last to the maximum
+    range), and one more band holds the cells whose nominal reading is the maximum range
+    itself (no wall within range). sonars: per sonar, one BeamSensor per band
+    (len(band_edges_m) + 1 of them), each a full mixture on its own.
+    """
+
+    band_edges_m: tuple[float, ...]
+    sonars: tuple[tuple[BeamSensor, ...], ...]
+    model: ClassVar[str] = "range_beam"
+
+    def __post_init__(self) -> None:
+        edges = _per_sonar(list(self.band_edges_m), "band_edges_m", positive=False)
+        if edges[0] != 0.0 or any(b <= a for a, b in zip(edges, edges[1:])):
+            raise SensorModelError("sensor model: field 'band_edges_m': expected increasing ranges "
+                                   f"starting at 0, got {list(edges)}")
+        object.__setattr__(self, "band_edges_m", edges)
+        if not isinstance(self.sonars, (list, tuple)) or not self.sonars:
+            raise SensorModelError("sensor model: field 'sonars': expected a list of per-band lists, one per sonar")
+        rows = []
+        for i, bands in enumerate(self.sonars):
+            if not isinstance(bands, (list, tuple)) or len(bands) != len(edges) + 1:
+                raise SensorModelError(f"sensor model: field 'sonars': sonar {i}: expected "
+                                       f"{len(edges) + 1} bands (one per edge and the no-wall band)")
+            rows.append(tuple(b if isinstance(b, BeamSensor) else
+                              _beam_from_dict(b, f"sensor model: sonars[{i}][{j}]") for j, b in enumerate(bands)))
+        object.__setattr__(self, "sonars", tuple(rows))
+
+    def check_sonars(self, n_sonars: int, *, source: str = "sensor model") -> None:
+        if len(self.sonars) != n_sonars:
+            raise SensorModelError(f"{source}: field 'sonars' has {len(self.sonars)} values; "
+                                   f"the robot has {n_sonars} sonars")
+
+    def band_of(self, nominal_m: np.ndarray, max_range: float) -> np.ndarray:
+        """Band index of nominal ranges [m], any shape: int ndarray, the same shape."""
+        nominal = np.asarray(nominal_m, dtype=np.float64)
+        band = np.searchsorted(np.asarray(self.band_edges_m), nominal, side="right") - 1
+        return np.where(nominal >= max_range - range_step(max_range) / 2, len(self.band_edges_m), band)
+
+    def log_lut(self, n_sonars: int, max_range: float) -> np.ndarray:
+        self.check_sonars(n_sonars)
+        return _cached_lut(self, n_sonars, float(max_range))
+
+    def _build(self, n_sonars: int, max_range: float) -> np.ndarray:
+        step = range_step(max_range)
+        band = self.band_of(np.arange(RANGE_BINS) * step, max_range)
+        out = np.empty((n_sonars, RANGE_BINS, RANGE_BINS))
+        for i, bands in enumerate(self.sonars):
+            for j, m in enumerate(bands):
+                rows = band == j
+                if rows.any():
+                    out[i, rows] = m._build(1, max_range)[0, rows]
+        return out
+
+    def to_dict(self) -> dict:
+        return {"model": self.model, "band_edges_m": list(self.band_edges_m),
+                "sonars": [[{k: v for k, v in b.to_dict().items() if k != "model"} for b in bands]
+                           for bands in self.sonars]}
+
+
+def _beam_from_dict(data, source: str) -> BeamSensor:
+    if not isinstance(data, dict):
+        raise SensorModelError(f"{source}: expected an object of beam parameters")
+    return sensor_model_from_dict({"model": "beam", **data}, source=source)
+
+
+_MODELS: dict[str, type[SensorModel]] = {"gauss": GaussianSensor, "beam": BeamSensor,
+                                         "range_beam": RangeBeamSensor}
 
 #: the lab's sonar model: independent Gaussians, sigma 0.5 m
 LAB_SENSOR = GaussianSensor(sigma_m=0.5)
@@ -247,12 +329,18 @@ def load_sensor_model(path: str | Path) -> SensorModel:
     return sensor_model_from_dict(data, source=str(path))
 
 
+#: the models a command line may name instead of a file
+NAMED_MODELS = ("lab", "gauss", "beam")
+
+
 def sensor_model_from_spec(spec: str, *, sigma_m: float | None = None,
                            n_sonars: int | None = None) -> SensorModel:
-    """What a command line names: "gauss" (the lab's Gaussian, ``sigma_m`` or 0.5 m), "beam"
-    (Probabilistic Robotics' defaults), or the path of a model file (checked against
-    ``n_sonars`` when given, the file named on error)."""
-    if spec == "gauss":
+    """What a command line names: "lab" (the lab's Gaussian, sigma 0.5 m), "gauss" (the same
+    Gaussian with ``sigma_m``), "beam" (Probabilistic Robotics' defaults), or the path of a
+    model file (checked against ``n_sonars`` when given, the file named on error)."""
+    if spec in ("lab", "gauss"):
+        if spec == "lab" and sigma_m is not None:
+            raise SensorModelError("--sigma goes with --sensor-model gauss; lab is sigma 0.5 m as the lab has it")
         return LAB_SENSOR if sigma_m is None else GaussianSensor(sigma_m=sigma_m)
     if sigma_m is not None:
         raise SensorModelError(f"--sigma goes with --sensor-model gauss, not {spec}")

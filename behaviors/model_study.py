@@ -1,0 +1,246 @@
+"""The sensor model chosen from data: simulated logs replayed through each model, and the targets.
+
+Simulating is the costly, machine-dependent part, so it is done once: ``record_logs`` writes
+the runs of a scenario (a world, its grid, steps and kidnapping) on a given sonar ring, and
+everything else is computed from logs alone. ``replay_models`` re-runs the filter over each
+log with each sensor model (the truth in a simulated log scores it), ``models_table`` and
+``targets_table`` turn the outcomes into rows. The same logs give the same tables on any
+machine.
+
+A model "calibrated from other logs" is cross-calibrated: the logs are split in two by seed
+parity, and each half is replayed through the RangeBeamSensor fitted (on true poses) to the
+other half, so no log is ever scored by a model that has seen it.
+"""
+
+from __future__ import annotations
+
+import math
+import statistics
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from beliefbot.localization import BeamSensor, SensorModel
+from beliefbot.localization.calibration import fit_range_beam
+from beliefbot.localization.sensor import LAB_SENSOR
+from beliefbot.maps import load_map
+from beliefbot.robot import read_log
+
+from .calibrate import reading_pairs
+from .runs import ReplaySettings, RunConfig, RunError, replay, run
+from .scoring import RECOVER_WITHIN, RunSummary
+
+#: sonar rings by name, as sim: URL query strings. "harsh" is today's simulator set like a real
+#: ring (a 25 degree cone of 7 rays, 3 cm noise, no echo past 40 degrees off a wall's normal, 2%
+#: dropouts); "gentle" is the simulator's default ring.
+RINGS = {
+    "harsh": "sonar_beam_width_rad=0.436&sonar_rays=7&sonar_sigma_m=0.03&sonar_specular_rad=0.698"
+             "&sonar_dropout=0.02",
+    "gentle": "",
+}
+DEFAULT_RING = "harsh"
+#: the label of the cross-calibrated model in the tables
+CALIBRATED = "calibrated (other logs)"
+
+
+def office_grid(resolution_m: float = 0.10, heading_deg: float = 5.0, world: str = "office") -> tuple[int, int, int]:
+    """Cells of about ``resolution_m`` and ``heading_deg`` over a world's bounds."""
+    xmin, ymin, xmax, ymax = load_map(world).bounds
+    return (max(1, round((xmax - xmin) / resolution_m)), max(1, round((ymax - ymin) / resolution_m)),
+            max(1, round(360.0 / heading_deg)))
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One target of issue 11: the runs to record and what they must achieve.
+
+    converge_by: the update by which a run must have converged (the estimate within 0.3 m and
+    30 degrees for 3 updates); min_converged: the share of runs that must; tracked_min: the share
+    of tracking updates (after converging, outside the RECOVER_WITHIN updates after a
+    kidnapping) within the tolerance; min_recovered: the share of kidnapped runs recovered within
+    RECOVER_WITHIN updates (None: no kidnapping); median_error_m / _deg: the largest median
+    tracking error of the estimate (None: no such target).
+    """
+
+    world: str
+    grid: tuple[int, int, int]
+    steps: int
+    kidnap_at: int | None
+    converge_by: int
+    min_converged: float
+    tracked_min: float
+    min_recovered: float | None
+    median_error_m: float | None
+    median_error_deg: float | None
+
+
+def scenarios() -> dict[str, Scenario]:
+    """The targets' scenarios by world: tutorial and shannon at 20^3, 500 steps, kidnapped at 250;
+    the office at 10 cm and 5 degrees, 800 steps, no kidnapping."""
+    room = dict(grid=(20, 20, 20), steps=500, kidnap_at=250, converge_by=30, min_converged=1.0,
+                tracked_min=0.97, min_recovered=19 / 20, median_error_m=0.10, median_error_deg=5.0)
+    return {"tutorial": Scenario("tutorial", **room), "shannon": Scenario("shannon", **room),
+            "office": Scenario("office", office_grid(), 800, None, converge_by=100, min_converged=16 / 20,
+                               tracked_min=0.95, min_recovered=None, median_error_m=None, median_error_deg=None)}
+
+
+def log_path(folder: str | Path, world: str, seed: int) -> Path:
+    return Path(folder) / f"{world}-seed{seed}" / "log.jsonl"
+
+
+def record_logs(folder: str | Path, scenario: Scenario, seeds: Sequence[int], *, ring: str = DEFAULT_RING,
+                progress: Callable[[Path], None] | None = None) -> list[Path]:
+    """Simulate the scenario's runs on ``ring`` (a RINGS name or a sim: query string) into
+    folder/WORLD-seedS/log.jsonl; logs already there are kept. Returns the log paths.
+
+    The robot's path does not depend on the filter (the wanderer reads the sonars only), so the
+    runs are recorded with a coarse grid and every model is scored by replaying them."""
+    query = RINGS.get(ring, ring)
+    paths = []
+    for seed in seeds:
+        path = log_path(folder, scenario.world, seed)
+        if not path.exists():
+            config = RunConfig(robot=f"sim:{scenario.world}" + (f"?{query}" if query else ""),
+                               grid=(10, 10, 8), steps=scenario.steps, seed=seed, kidnap_at=scenario.kidnap_at,
+                               video=False, progress=False)
+            run(config, path.parent)
+        paths.append(path)
+        if progress:
+            progress(path)
+    return paths
+
+
+@dataclass(frozen=True)
+class LogOutcome:
+    """One log replayed through one model."""
+
+    world: str
+    seed: int
+    model: str
+    summary: RunSummary
+
+
+def _world_and_seed(path: Path) -> tuple[str, int]:
+    header = read_log(path).header
+    return header.map_name, int(header.seed)
+
+
+def calibrate_on(logs: Sequence[Path], grids: dict[str, tuple[int, int, int]]) -> SensorModel:
+    """The RangeBeamSensor fitted on the true poses of ``logs``, each world's readings paired
+    with the nominal ranges of its grid's cells (behaviors.calibrate)."""
+    by_world: dict[str, list[Path]] = {}
+    for path in logs:
+        by_world.setdefault(_world_and_seed(path)[0], []).append(path)
+    parts = [reading_pairs(paths, grid=grids[world]) for world, paths in by_world.items()]
+    expected = np.concatenate([p.expected for p in parts])
+    observed = np.concatenate([p.observed for p in parts])
+    return fit_range_beam(expected, observed, parts[0].max_range).model
+
+
+def cross_calibrated(logs: Sequence[Path], grids: dict[str, tuple[int, int, int]]) -> dict[Path, SensorModel]:
+    """For each log, the model ``calibrate_on`` fits to the logs of the other seed parity, as a
+    dict from log path to its model."""
+    halves: dict[int, list[Path]] = {0: [], 1: []}
+    for path in logs:
+        halves[_world_and_seed(path)[1] % 2].append(path)
+    if not (halves[0] and halves[1]):
+        raise RunError("cross-calibration needs logs of both even and odd seeds")
+    fitted = {parity: calibrate_on(halves[1 - parity], grids) for parity in (0, 1)}
+    return {path: fitted[_world_and_seed(path)[1] % 2] for path in logs}
+
+
+def default_models() -> dict[str, SensorModel | None]:
+    """The models ``experiment models`` compares; None stands for the cross-calibrated one."""
+    return {"lab": LAB_SENSOR, "beam": BeamSensor(), CALIBRATED: None}
+
+
+def replay_models(logs: Sequence[str | Path], models: dict[str, SensorModel | None],
+                  grids: dict[str, tuple[int, int, int]], *,
+                  progress: Callable[[LogOutcome], None] | None = None) -> list[LogOutcome]:
+    """Replay every log through every model (None: cross-calibrated from the other logs), on the
+    grid ``grids`` gives its world. Outcomes in (model, log) order."""
+    logs = [Path(p) for p in logs]
+    calibrated = cross_calibrated(logs, grids) if any(m is None for m in models.values()) else {}
+    out = []
+    for label, model in models.items():
+        for path in logs:
+            world, seed = _world_and_seed(path)
+            settings = ReplaySettings(grid=grids[world], sensor=model if model is not None else calibrated[path])
+            outcome = LogOutcome(world, seed, label, replay(path, settings).summary)
+            out.append(outcome)
+            if progress:
+                progress(outcome)
+    return out
+
+
+def _share(flags: list[bool]) -> float | None:
+    return sum(flags) / len(flags) if flags else None
+
+
+def _median(values) -> float | None:
+    values = [v for v in values if v is not None]
+    return statistics.median(values) if values else None
+
+
+def models_table(outcomes: Sequence[LogOutcome], scenario_of: dict[str, Scenario]) -> list[dict]:
+    """One row per (world, model): convergence, tracking, recovery and mean log evidence.
+
+    converged: share of runs converged by the scenario's update; tracked: the mean over runs of
+    the share of tracking updates within 0.3 m and 30 deg, and its worst run; tracking error:
+    the median over runs of each run's median estimate error; recovered: share of kidnapped runs
+    recovered within RECOVER_WITHIN updates; log evidence: the mean over runs of the mean per
+    update (natural log)."""
+    rows = []
+    for world, label in dict.fromkeys((o.world, o.model) for o in outcomes):
+        s = [o.summary for o in outcomes if o.world == world and o.model == label]
+        by = scenario_of[world].converge_by
+        tracked = [x.tracked_fraction for x in s if x.tracked_fraction is not None]
+        kidnapped = [x for x in s if x.kidnap_update is not None]
+        rows.append({
+            "world": world, "model": label, "runs": len(s),
+            "converged_by": by,
+            "converged": _share([x.converged_update is not None and x.converged_update <= by for x in s]),
+            "median_converged_update": _median(x.converged_update for x in s),
+            "tracked": statistics.fmean(tracked) if tracked else None,
+            "worst_tracked": min(tracked) if tracked else None,
+            "tracking_error_m": _median(x.median_tracking_error_m for x in s),
+            "tracking_error_deg": _median(None if x.median_tracking_error_rad is None
+                                          else math.degrees(x.median_tracking_error_rad) for x in s),
+            "recovered": _share([x.updates_to_recover is not None and x.updates_to_recover <= RECOVER_WITHIN
+                                 for x in kidnapped]),
+            "mean_log_evidence": statistics.fmean(x.mean_log_evidence for x in s),
+        })
+    return rows
+
+
+def targets_table(rows: Sequence[dict], scenario_of: dict[str, Scenario]) -> list[dict]:
+    """The issue's targets against the ``models_table`` rows: one row per (world, model, target)
+    with the figure, the target and whether it is met. The tracked share is every run's
+    (worst_tracked), as each run must hold it."""
+    out = []
+    for row in rows:
+        sc = scenario_of[row["world"]]
+        checks = [("converged by update %d" % sc.converge_by, row["converged"], sc.min_converged, ">="),
+                  ("tracking updates within 0.3 m, 30 deg (worst run)", row["worst_tracked"], sc.tracked_min, ">=")]
+        if sc.min_recovered is not None:
+            checks.append((f"recovered within {RECOVER_WITHIN} updates", row["recovered"], sc.min_recovered, ">="))
+        if sc.median_error_m is not None:
+            checks.append(("median tracking error [m]", row["tracking_error_m"], sc.median_error_m, "<="))
+            checks.append(("median tracking error [deg]", row["tracking_error_deg"], sc.median_error_deg, "<="))
+        for name, value, target, sense in checks:
+            met = value is not None and (value >= target - 1e-12 if sense == ">=" else value <= target + 1e-12)
+            out.append({"world": row["world"], "model": row["model"], "target": name, "value": value,
+                        "wanted": f"{sense} {target:.3g}", "met": met})
+    return out
+
+
+def study_scenarios(worlds: Sequence[str], *, steps: int | None = None) -> dict[str, Scenario]:
+    """The scenarios of ``worlds``, with ``steps`` (and the kidnapping halfway) if given."""
+    all_ = scenarios()
+    chosen = {w: all_[w] for w in worlds}
+    if steps is not None:
+        chosen = {w: replace(sc, steps=steps, kidnap_at=None if sc.kidnap_at is None else steps // 2)
+                  for w, sc in chosen.items()}
+    return chosen
