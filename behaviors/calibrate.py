@@ -18,9 +18,11 @@ from pathlib import Path
 
 import numpy as np
 
-from beliefbot.localization import PoseGrid
+from beliefbot.localization import PoseGrid, SensorModel
+from beliefbot.localization.calibration import fit_range_beam
 from beliefbot.localization.metrics import quality
 from beliefbot.localization.ranges import ranges_at_poses
+from beliefbot.localization.sensor import RangeBeamSensor
 from beliefbot.maps import Map, Pose
 from beliefbot.robot import read_log
 
@@ -56,12 +58,14 @@ def cell_centres(world: Map, poses: np.ndarray, grid_shape: tuple[int, int, int]
 
 
 def reading_pairs(logs: list[str | Path], *, world: str | None = None, min_confidence: float = 0.5,
-                  grid: tuple[int, int, int] | None = None, use_truth: bool = True) -> Pairs:
+                  grid: tuple[int, int, int] | None = None, use_truth: bool = True,
+                  sensor: SensorModel | None = None) -> Pairs:
     """All the (expected, observed) pairs of the given logs.
 
     grid: take the nominal ranges at the centre of the pose's cell of this grid (and replay logs
     without truth on it); use_truth False: ignore true poses even where the log has them (to
-    check a calibration from estimates against one from the truth)."""
+    check a calibration from estimates against one from the truth); sensor: the model the filter
+    replays logs without truth with (default: the log's)."""
     expected, observed = [], []
     from_truth = from_estimates = 0
     max_range = None
@@ -78,7 +82,7 @@ def reading_pairs(logs: list[str | Path], *, world: str | None = None, min_confi
             from_truth += len(poses)
         else:
             hook = _Confidence()
-            result = replay(log, ReplaySettings(world=world, grid=grid), hooks=[hook])
+            result = replay(log, ReplaySettings(world=world, grid=grid, sensor=sensor), hooks=[hook])
             chosen = [(u, step) for u, (step, near) in zip(result.updates, hook.confident) if near >= min_confidence]
             poses = np.array([u.best_pose.to_list() for u, _ in chosen]).reshape(-1, 3)
             readings = np.array([log.steps[step - 1].sonar for _, step in chosen]).reshape(-1, geometry.n_sonars)
@@ -92,3 +96,21 @@ def reading_pairs(logs: list[str | Path], *, world: str | None = None, min_confi
         raise RunError(f"no readings to calibrate with: no true poses, and the filter was never "
                        f"confident (>= {min_confidence:.0%} of its mass near its best pose)")
     return Pairs(e, o, float(max_range), from_truth, from_estimates)
+
+
+def calibrate_from_estimates(logs: list[str | Path], start: SensorModel, *, grid: tuple[int, int, int] | None,
+                             rounds: int = 2, world: str | None = None,
+                             min_confidence: float = 0.5) -> tuple[Pairs, RangeBeamSensor]:
+    """A RangeBeamSensor from logs without true poses (a real robot's), true poses ignored.
+
+    Round one replays the logs with ``start`` and pairs the readings of its confident updates
+    with their best cells; each further round replays with the model the previous one fitted
+    (a model closer to the sonar finds the right cell more often, and is confident in more
+    places). grid: the filter's grid (None: each log's own). Returns the last round's pairs and
+    model."""
+    model: SensorModel = start
+    for _ in range(max(1, rounds)):
+        pairs = reading_pairs(logs, world=world, min_confidence=min_confidence, grid=grid, use_truth=False,
+                              sensor=model)
+        model = fit_range_beam(pairs.expected, pairs.observed, pairs.max_range).model
+    return pairs, model

@@ -4,8 +4,11 @@ import numpy as np
 import pytest
 
 from beliefbot.localization import LocalizationError
-from beliefbot.localization.calibration import fit_beam, fit_gaussian, residual_histogram, residual_stats
-from beliefbot.localization.sensor import BeamSensor
+from beliefbot.localization.calibration import (fit_beam, fit_gaussian, fit_range_beam, residual_histogram,
+                                                residual_stats)
+from beliefbot.localization.ranges import ranges_at_poses
+from beliefbot.localization.sensor import BeamSensor, RangeBeamSensor
+from beliefbot.maps import PIONEER_3DX, load_map
 
 MAX = 5.0
 
@@ -97,3 +100,50 @@ def test_a_sonar_without_echoes_takes_the_pooled_fit(rng):
     pooled = (observed[:, 1:] - expected[:, 1:]).ravel()
     assert model.sigma_m[0] == pytest.approx(pooled.std(ddof=1))
     np.testing.assert_allclose(model.sigma_m[1:], sigma[1:], rtol=0.1)
+
+
+def test_a_known_range_dependent_model_is_recovered_band_by_band(rng):
+    # a robot at random free poses of the tutorial room, its readings drawn from a model whose
+    # hit noise, bias and no-echo chance grow with range and differ between sonars
+    world = load_map("tutorial")
+    poses = np.array([world.random_free_pose(rng, PIONEER_3DX.radius).to_list() for _ in range(6000)])
+    expected = ranges_at_poses(world, poses, PIONEER_3DX)
+    edges = (0.0, 1.0, 2.5)
+
+    def truth(i, j):
+        return BeamSensor(z_hit=0.85 - 0.1 * j, z_short=0.05, z_max=0.05 + 0.1 * j, z_rand=0.05,
+                          sigma_hit_m=0.02 + 0.04 * j + 0.005 * i, lambda_short_per_m=1.0, bias_m=-0.03 * j)
+
+    known = RangeBeamSensor(edges, tuple(tuple(truth(i, j) for j in range(4)) for i in range(8)))
+    band = known.band_of(expected, MAX)
+    observed = np.empty_like(expected)
+    for i in range(8):
+        for j in range(4):
+            rows = band[:, i] == j
+            observed[rows, i] = sample_beam(rng, truth(i, j), expected[rows, i:i + 1])[:, 0]
+    fit = fit_range_beam(expected, observed, MAX, band_edges_m=edges, min_readings=800)
+    assert fit.counts.sum() == expected.size
+    own = ~fit.pooled[:, :3]
+    assert own.sum() >= 12  # most sonars have enough readings of their own in the wall bands
+    for i, j in zip(*np.nonzero(own)):
+        m, t = fit.model.sonars[i][j], truth(i, j)
+        assert m.sigma_hit_m == pytest.approx(t.sigma_hit_m, rel=0.2), (i, j)
+        assert m.bias_m == pytest.approx(t.bias_m, abs=0.01), (i, j)
+        assert m.z_hit == pytest.approx(t.z_hit, abs=0.05), (i, j)
+        assert m.z_max == pytest.approx(t.z_max, abs=0.04), (i, j)
+    # the fitted model explains held-out readings better than one mixture for all
+    test_poses = np.array([world.random_free_pose(rng, PIONEER_3DX.radius).to_list() for _ in range(1000)])
+    e2 = ranges_at_poses(world, test_poses, PIONEER_3DX)
+    o2 = np.empty_like(e2)
+    b2 = known.band_of(e2, MAX)
+    for i in range(8):
+        for j in range(4):
+            rows = b2[:, i] == j
+            o2[rows, i] = sample_beam(rng, truth(i, j), e2[rows, i:i + 1])[:, 0]
+    one = fit_beam(expected, observed, MAX).model
+
+    def loglik(model):
+        lut = model.log_lut(8, MAX)
+        q = lambda r: np.rint(np.clip(r, 0, MAX) / (MAX / 255)).astype(int)
+        return lut[np.arange(8)[None, :], q(e2), q(o2)].sum()
+    assert loglik(fit.model) > loglik(one) + 100

@@ -35,7 +35,7 @@ def test_calibrate_a_run_without_true_poses_from_confident_estimates(sim_log, tm
     stripped = [lines[0]] + [json.dumps({**json.loads(line), "true_pose": None}) for line in lines[1:]]
     real = tmp_path / "real.jsonl"
     real.write_text("\n".join(stripped) + "\n")
-    assert main(["calibrate", str(real), "--out", str(tmp_path / "beam.json")]) == 0
+    assert main(["calibrate", str(real), "--model", "beam", "--out", str(tmp_path / "beam.json")]) == 0
     out = capsys.readouterr().out
     assert "at confident estimates" in out and "true poses" not in out
     beam = load_sensor_model(tmp_path / "beam.json")
@@ -45,3 +45,41 @@ def test_calibrate_a_run_without_true_poses_from_confident_estimates(sim_log, tm
 def test_calibrate_refuses_a_missing_log(tmp_path, capsys):
     assert main(["calibrate", str(tmp_path / "none.jsonl")]) == 2
     assert "no such log file" in capsys.readouterr().err
+
+
+HARSH = "sonar_beam_width_rad=0.436&sonar_rays=7&sonar_sigma_m=0.03&sonar_specular_rad=0.698&sonar_dropout=0.02"
+
+
+@pytest.fixture(scope="module")
+def harsh_logs(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("harsh")
+    for seed in (4, 5):
+        assert main(["run", "--robot", f"sim:tutorial?{HARSH}", "--steps", "300", "--no-kidnap", "--no-video",
+                     "--seed", str(seed), "--out", str(folder / f"s{seed}")]) == 0
+    return [str(folder / f"s{seed}" / "log.jsonl") for seed in (4, 5)]
+
+
+def test_a_calibration_from_confident_estimates_lands_near_the_one_from_the_truth(harsh_logs, tmp_path, capsys):
+    # the same logs calibrated twice on the filter's 20^3 grid: from the true poses, and with the
+    # truth hidden from the filter's confident best cells (two replay-and-fit rounds)
+    truth, blind = tmp_path / "truth.json", tmp_path / "blind.json"
+    assert main(["calibrate", *harsh_logs, "--model", "beam", "--grid", "20", "--out", str(truth)]) == 0
+    assert main(["calibrate", *harsh_logs, "--model", "beam", "--grid", "20", "--no-truth", "--out", str(blind)]) == 0
+    assert "at confident estimates" in capsys.readouterr().out
+    a, b = load_sensor_model(truth), load_sensor_model(blind)
+    # the mixture's hit weight, its no-echo weight and the hit noise within 20%
+    for name in ("z_hit", "z_max", "sigma_hit_m"):
+        assert getattr(b, name) == pytest.approx(getattr(a, name), rel=0.2), name
+
+
+def test_calibrate_writes_a_range_dependent_model_by_default(harsh_logs, tmp_path, capsys):
+    out = tmp_path / "rb.json"
+    assert main(["calibrate", harsh_logs[0], "--grid", "20", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "range_beam: per band of nominal range" in text and "no wall" in text
+    model = load_sensor_model(out)
+    assert model.model == "range_beam" and len(model.sonars) == 8
+    # the harsh ring's cone reads short more the farther the wall: the hit bias falls with range
+    biases = [sum(bands[j].bias_m for bands in model.sonars) / 8 for j in (1, 4)]
+    assert biases[1] < biases[0]
+    assert main(["replay", harsh_logs[1], "--sensor-model", str(out)]) == 0

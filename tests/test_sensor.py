@@ -7,12 +7,21 @@ from numpy.testing import assert_allclose
 
 from beliefbot.localization import (BeamSensor, GaussianSensor, SensorModel, SensorModelError, load_sensor_model,
                                     save_sensor_model)
-from beliefbot.localization.sensor import (LOG_FLOOR, RANGE_BINS, quantize_ranges, range_step, reading_factors,
-                                           sensor_model_from_dict)
+from beliefbot.localization.sensor import (LAB_SENSOR, LOG_FLOOR, RANGE_BINS, RangeBeamSensor, quantize_ranges,
+                                           range_step, reading_factors, sensor_model_from_dict,
+                                           sensor_model_from_spec)
 from beliefbot.maps import BeliefbotError
 
 MAX = 5.0
 STEP = MAX / 255
+
+
+def banded(n_sonars=8):
+    """A RangeBeamSensor whose noise grows with range and differs by sonar."""
+    edges = (0.0, 1.0, 2.5)
+    return RangeBeamSensor(edges, tuple(
+        tuple(BeamSensor(0.8 - 0.1 * j, 0.05, 0.1 + 0.05 * j, 0.05 + 0.05 * j, 0.02 + 0.03 * j + 0.01 * i, 1.0, -0.01 * j)
+              for j in range(len(edges) + 1)) for i in range(n_sonars)))
 
 
 def normal_cdf(x, mu, sigma):
@@ -32,7 +41,7 @@ def test_quantisation_has_2_cm_bins_ending_at_the_maximum_range():
 
 
 @pytest.mark.parametrize("model", [GaussianSensor(0.5), GaussianSensor(0.03, -0.1), BeamSensor(),
-                                   BeamSensor(0.5, 0.2, 0.2, 0.1, 0.05, 3.0)])
+                                   BeamSensor(0.5, 0.2, 0.2, 0.1, 0.05, 3.0), banded()])
 def test_every_row_of_a_table_is_a_distribution_over_the_observed_bins(model):
     lut = model.log_lut(8, MAX)
     assert lut.shape == (8, RANGE_BINS, RANGE_BINS)
@@ -124,7 +133,7 @@ def test_reading_factors_rescale_each_column_to_a_peak_of_one(rng):
 
 
 @pytest.mark.parametrize("model", [GaussianSensor(0.4), GaussianSensor([0.1 * i + 0.1 for i in range(8)], 0.02),
-                                   BeamSensor(0.7, 0.1, 0.1, 0.1, 0.12, 0.8, -0.03)])
+                                   BeamSensor(0.7, 0.1, 0.1, 0.1, 0.12, 0.8, -0.03), banded()])
 def test_model_files_round_trip(tmp_path, model):
     path = tmp_path / "sensor.json"
     save_sensor_model(path, model)
@@ -139,7 +148,13 @@ def test_model_files_round_trip(tmp_path, model):
     ("{not json", r"bad.json: not JSON \(line 1"),
     ("[1, 2]", 'bad.json: expected a JSON object with a "model" field'),
     ('{"sigma_m": 0.5}', "bad.json: missing field 'model'"),
-    ('{"model": "laser"}', "bad.json: field 'model' is 'laser'; expected one of \\['beam', 'gauss'\\]"),
+    ('{"model": "laser"}', "bad.json: field 'model' is 'laser'; expected one of \\['beam', 'gauss', 'range_beam'\\]"),
+    ('{"model": "range_beam", "band_edges_m": [0, 2, 1], "sonars": [[{}, {}, {}, {}]]}',
+     "bad.json: field 'band_edges_m': expected increasing ranges starting at 0"),
+    ('{"model": "range_beam", "band_edges_m": [0, 2], "sonars": [[{}, {}]]}',
+     "bad.json: field 'sonars': sonar 0: expected 3 bands"),
+    ('{"model": "range_beam", "band_edges_m": [0], "sonars": [[{}, {"z_hit": 2}]]}',
+     "bad.json: sonars\\[0\\]\\[1\\]: beam weights"),
     ('{"model": "gauss", "sigma": 0.5}', "bad.json: unknown field 'sigma' for model 'gauss'"),
     ('{"model": "gauss", "sigma_m": -0.5}', "bad.json: field 'sigma_m': -0.5 must be positive"),
     ('{"model": "gauss", "sigma_m": [0.5, "x"]}', "bad.json: field 'sigma_m': 'x' is not a finite number"),
@@ -165,3 +180,25 @@ def test_missing_file_and_missing_folder(tmp_path):
 def test_per_sonar_lists_must_match_the_robot():
     with pytest.raises(SensorModelError, match="field 'sigma_m' has 3 values; the robot has 8 sonars"):
         GaussianSensor([0.1, 0.2, 0.3]).log_lut(8, MAX)
+
+
+def test_a_banded_model_uses_each_bands_mixture_for_the_nominal_ranges_in_it():
+    model = banded()
+    lut = model.log_lut(8, MAX)
+    nominal = np.arange(RANGE_BINS) * STEP
+    for i in (0, 7):
+        for e in range(RANGE_BINS):
+            # bands by hand: [0, 1), [1, 2.5), [2.5, max), and the maximum range itself
+            j = 3 if e == RANGE_BINS - 1 else (0 if nominal[e] < 1.0 else 1 if nominal[e] < 2.5 else 2)
+            assert_allclose(lut[i, e], model.sonars[i][j].log_lut(1, MAX)[0, e])
+    assert not np.allclose(lut[0], lut[7])  # the sonars differ
+    with pytest.raises(SensorModelError, match="field 'sonars' has 8 values; the robot has 16 sonars"):
+        model.log_lut(16, MAX)
+
+
+def test_models_by_name():
+    assert sensor_model_from_spec("lab") is LAB_SENSOR and LAB_SENSOR == GaussianSensor(sigma_m=0.5)
+    assert sensor_model_from_spec("gauss", sigma_m=0.2) == GaussianSensor(0.2)
+    assert sensor_model_from_spec("beam") == BeamSensor()
+    with pytest.raises(SensorModelError, match="--sigma goes with --sensor-model gauss"):
+        sensor_model_from_spec("lab", sigma_m=0.2)

@@ -6,19 +6,31 @@ import argparse
 import json
 from pathlib import Path
 
-from beliefbot.behaviors.calibrate import reading_pairs
-from beliefbot.localization.calibration import fit_beam, fit_gaussian, residual_histogram, residual_stats
-from beliefbot.localization.sensor import save_sensor_model
+from beliefbot.behaviors.calibrate import calibrate_from_estimates, reading_pairs
+from beliefbot.localization.calibration import (fit_beam, fit_gaussian, fit_range_beam, residual_histogram,
+                                                residual_stats)
+from beliefbot.localization.sensor import NAMED_MODELS, save_sensor_model, sensor_model_from_spec
 from beliefbot.maps.files import write_png
 
-from .args import probability
+from .args import parse_grid, positive_int, probability
 
 
 def add_parser(sub) -> None:
     p = sub.add_parser("calibrate", help="estimate the sonar noise from recorded runs; write a sensor model")
     p.add_argument("logs", nargs="+", metavar="LOG", help="run logs (log.jsonl)")
-    p.add_argument("--model", choices=("beam", "gauss"), default="beam",
-                   help="which model file to write (default beam; both are printed)")
+    p.add_argument("--model", choices=("range_beam", "beam", "gauss"), default="range_beam",
+                   help="which model file to write: range_beam (default: the beam mixture per sonar and per "
+                        "band of nominal range), beam (one mixture for all), gauss (per-sonar Gaussians)")
+    p.add_argument("--grid", type=parse_grid, metavar="G",
+                   help="pair readings with the nominal ranges of this grid's cells (K or NXxNYxNT), as the "
+                        "filter on that grid sees them (default: the exact pose's)")
+    p.add_argument("--no-truth", action="store_true",
+                   help="ignore true poses in the logs: calibrate from the filter's confident estimates, as "
+                        "on a real robot, refitting and replaying --rounds times")
+    p.add_argument("--rounds", type=positive_int, default=2, metavar="N",
+                   help="--no-truth: replay-and-fit rounds (default 2)")
+    p.add_argument("--sensor-model", default="beam", metavar="|".join(NAMED_MODELS) + "|FILE",
+                   help="--no-truth: the model of the first replay (default beam)")
     p.add_argument("--robust", action="store_true", help="gauss: median and MAD instead of mean and sd")
     p.add_argument("--out", metavar="FILE.json", help="model file (default: sensor-MODEL.json beside the first log)")
     p.add_argument("--histogram", metavar="FILE.png", help="residual histogram (default: residuals.png beside it)")
@@ -29,7 +41,12 @@ def add_parser(sub) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    pairs = reading_pairs(args.logs, world=args.world, min_confidence=args.min_confidence)
+    if args.no_truth:
+        start = sensor_model_from_spec(args.sensor_model)
+        pairs, _ = calibrate_from_estimates(args.logs, start, grid=args.grid, rounds=args.rounds, world=args.world,
+                                            min_confidence=args.min_confidence)
+    else:
+        pairs = reading_pairs(args.logs, world=args.world, min_confidence=args.min_confidence, grid=args.grid)
     source = (f"{pairs.from_truth} readings at true poses" if pairs.from_truth else "") + (
         (", " if pairs.from_truth and pairs.from_estimates else "")
         + (f"{pairs.from_estimates} at confident estimates" if pairs.from_estimates else ""))
@@ -48,6 +65,24 @@ def _run(args: argparse.Namespace) -> int:
     if args.model == "gauss":
         model = fit_gaussian(pairs.expected, pairs.observed, pairs.max_range, robust=args.robust)
         print("gauss model: " + json.dumps(model.to_dict()))
+    elif args.model == "range_beam":
+        fit = fit_range_beam(pairs.expected, pairs.observed, pairs.max_range)
+        model = fit.model
+        edges = list(model.band_edges_m) + [None]
+        print("range_beam: per band of nominal range, over sonars (min..max); * = some sonars took the band's "
+              "pooled fit")
+        print("band m      readings  z_hit       z_max       z_short     sigma_hit cm   bias cm")
+        for j, lo in enumerate(edges):
+            hi = edges[j + 1] if j + 1 < len(edges) and edges[j + 1] is not None else pairs.max_range
+            name = "no wall" if lo is None else f"{lo:.1f}-{hi:.1f}"
+            bands = [bands[j] for bands in model.sonars]
+
+            def span(key, scale=1.0):
+                values = [scale * getattr(b, key) for b in bands]
+                return f"{min(values):.3g}..{max(values):.3g}"
+            print(f"{name:10s} {int(fit.counts[:, j].sum()):9d}  {span('z_hit'):11s} {span('z_max'):11s} "
+                  f"{span('z_short'):11s} {span('sigma_hit_m', 100):14s} {span('bias_m', 100)}"
+                  + (" *" if fit.pooled[:, j].any() else ""))
     else:
         model = beam.model
     save_sensor_model(out, model)
