@@ -25,12 +25,12 @@ import numpy as np
 from beliefbot.localization import BeamSensor, SensorModel
 from beliefbot.localization.calibration import fit_range_beam
 from beliefbot.localization.sensor import LAB_SENSOR
-from beliefbot.maps import load_map
+from beliefbot.maps import Pose, load_map
 from beliefbot.robot import read_log
 
 from .calibrate import reading_pairs
-from .runs import ReplaySettings, RunConfig, RunError, replay, run
-from .scoring import RECOVER_WITHIN, RunSummary
+from .runs import ReplaySettings, RunConfig, RunError, default_sensor, replay, run
+from .scoring import RECOVER_WITHIN, RunSummary, within
 
 #: sonar rings by name, as sim: URL query strings. "harsh" is today's simulator set like a real
 #: ring (a 25 degree cone of 7 rays, 3 cm noise, no echo past 40 degrees off a wall's normal, 2%
@@ -244,3 +244,27 @@ def study_scenarios(worlds: Sequence[str], *, steps: int | None = None) -> dict[
         chosen = {w: replace(sc, steps=steps, kidnap_at=None if sc.kidnap_at is None else steps // 2)
                   for w, sc in chosen.items()}
     return chosen
+
+
+def twin_pose_report(folder: str | Path, seeds: Sequence[int], *, ring: str = DEFAULT_RING,
+                     sensor: SensorModel | None = None) -> str:
+    """The empty room's symmetry: a half turn about its centre maps it onto itself, so its
+    belief splits between the true pose and that twin. Records the room's runs (as the rooms'
+    scenario: 20^3, 500 steps, kidnapped at 250) and says how many end with the estimate at
+    the truth, how many at the twin, how many elsewhere (within 0.3 m and 30 degrees)."""
+    room = replace(scenarios()["tutorial"], world="empty")
+    world = load_map("empty")
+    xmin, ymin, xmax, ymax = world.bounds
+    truth = twin = other = 0
+    for path in record_logs(folder, room, seeds, ring=ring):
+        last = replay(path, ReplaySettings(grid=room.grid, sensor=sensor or default_sensor())).updates[-1]
+        t, e = last.true_pose, last.estimate.pose
+        mirrored = Pose(xmin + xmax - t.x, ymin + ymax - t.y, t.theta + math.pi)
+        if within(e.distance_to(t), e.angle_to(t)):
+            truth += 1
+        elif within(e.distance_to(mirrored), e.angle_to(mirrored)):
+            twin += 1
+        else:
+            other += 1
+    return (f"the final estimate is at the true pose in {truth}, at its twin (the half turn about the "
+            f"room's centre) in {twin}, elsewhere in {other}")

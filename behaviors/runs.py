@@ -16,8 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from beliefbot.localization import GridFilter, MotionModel, PoseGrid, SensorModel, expected_ranges, render_frame
-from beliefbot.localization.sensor import LAB_SENSOR
-from beliefbot.localization.sensor import sensor_model_from_dict
+from beliefbot.localization.sensor import LAB_SENSOR, sensor_model_from_dict, sensor_model_from_spec
 from beliefbot.maps import PIONEER_3DX, BeliefbotError, Map, builtin_worlds, load_map
 from beliefbot.robot import (LogError, RecordingRobot, ReplayError, ReplayRobot, RunLog, open_robot, read_log,
                              split_query, split_url)
@@ -31,6 +30,15 @@ from .wander import AvoidAndWander, Stay
 DEFAULT_GRID = (20, 20, 20)
 DEFAULT_UPDATE_EVERY = 5
 BEHAVIORS = ("wander", "stay")
+#: the sonar model of a run unless told otherwise: the one that met the targets in
+#: ``beliefbot experiment models`` (README, "The sensor model")
+DEFAULT_SENSOR_NAME = "calibrated"
+
+
+def default_sensor() -> SensorModel:
+    """The model DEFAULT_SENSOR_NAME names."""
+    return sensor_model_from_spec(DEFAULT_SENSOR_NAME)
+
 STARTS = ("random", "map")
 
 
@@ -50,7 +58,7 @@ class RunConfig:
     update_every: int = DEFAULT_UPDATE_EVERY
     steps: int = 500
     seed: int = 0
-    sensor: SensorModel = LAB_SENSOR
+    sensor: SensorModel = field(default_factory=default_sensor)
     motion: MotionModel = field(default_factory=MotionModel)
     kidnap_at: int | str | None = "auto"
     #: where a simulated robot starts: "random" (a seeded free pose; the filter starts uniform
@@ -153,7 +161,8 @@ def make_filter(world: Map, grid_shape: tuple[int, int, int], sensor: SensorMode
 def frame_renderer(brain: Brain, update: Update) -> np.ndarray:
     f = brain.filter
     return render_frame(f.grid, f.belief, f.likelihood(), update=update.index, step=update.step,
-                        previous_best=update.previous_best, delta=update.delta, true_pose=update.true_pose)
+                        previous_best=update.previous_best, delta=update.delta, true_pose=update.true_pose,
+                        estimate=update.estimate)
 
 
 def choose_out_dir(out: str | Path | None, default_name: str, root: str | Path = "runs") -> Path:

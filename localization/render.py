@@ -11,10 +11,15 @@ square's best heading relative to the panel's largest value, in decades:
 
 with the walls drawn over them in grey. The belief panel adds the best pose as an orange robot
 with a nose, a short black line from the previous best square along the update's odometry,
-and optionally the true pose as a cyan robot; the Pr(o|s) panel adds an orange robot at the
-pose that explains the reading best. ``render_frame`` puts both side by side under a title
-line with the update and step numbers, above a legend; its size depends only on the map and
-``width_px``, so frames of one run make a video.
+the sub-cell estimate as a magenta dot inside its 2-sigma ellipse in x-y, and optionally the
+true pose as a cyan robot; the Pr(o|s) panel adds an orange robot at the pose that explains
+the reading best. ``render_frame`` puts both side by side under their titles (wrapped to the
+panel's width), above a legend; on a building-sized map a third panel zooms in on the
+estimate. A frame's size depends only on the map and ``width_px``, so frames of one run make
+a video.
+
+Panels are ``width_px`` wide and as tall as the map's aspect makes them, up to MAX_ASPECT
+times the width (a taller map is fitted to that height instead).
 """
 
 from __future__ import annotations
@@ -22,10 +27,13 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from beliefbot.maps import Pose
+import math
+
+from beliefbot.maps import Map, Pose
 from beliefbot.maps.render import ORANGE, MapView, draw_robot, draw_walls
 
 from .errors import LocalizationError
+from .estimate import PoseEstimate
 from .grid import PoseGrid
 
 RED = (40, 40, 220)
@@ -36,14 +44,29 @@ BLACK = (0, 0, 0)
 WHITE = (255, 255, 255)
 WALL = (170, 170, 170)
 TRUE_POSE = (230, 230, 0)
+ESTIMATE = (200, 0, 200)
 #: colors from more to less likely, and the lower edge of each but the last, relative to the max
 LEVEL_COLORS = (RED, GREEN, BLUE, PURPLE)
 LEVEL_EDGES = (1e-1, 1e-2, 1e-3)
 
-_TITLE_PX = 30
+_LINE_PX = 20
 _LEGEND_PX = 56
 _GAP_PX = 10
 _FONT = cv2.FONT_HERSHEY_SIMPLEX
+_TITLE_SCALE = 0.5
+#: a panel is at most this many times as tall as it is wide
+MAX_ASPECT = 2.0
+#: maps with a side longer than this [m] get the zoomed panel around the estimate
+INSET_ABOVE_M = 12.0
+#: the zoomed panel's side [m]
+INSET_SIDE_M = 6.0
+
+
+def panel_view(map: Map, width_px: int, margin_px: int = 10) -> MapView:
+    """The view of a panel: ``width_px`` wide, the map's aspect, at most MAX_ASPECT times as tall."""
+    inner = width_px - 2 * margin_px
+    px_per_m = min(inner / map.width, (MAX_ASPECT * width_px - 2 * margin_px) / map.height)
+    return MapView(map.bounds, px_per_m, margin_px)
 
 
 def level_colors(values: np.ndarray, free: np.ndarray) -> np.ndarray:
@@ -64,14 +87,54 @@ def level_colors(values: np.ndarray, free: np.ndarray) -> np.ndarray:
 
 
 def belief_panel(grid: PoseGrid, belief: np.ndarray, *, previous_best: Pose | None = None,
-                 delta: Pose | None = None, true_pose: Pose | None = None, width_px: int = 400) -> np.ndarray:
+                 delta: Pose | None = None, true_pose: Pose | None = None, estimate: PoseEstimate | None = None,
+                 width_px: int = 400) -> np.ndarray:
     """The belief: per (x, y) the probability at its best heading; belief (nx, ny, ntheta).
 
     previous_best and delta (the update's odometry, in the robot frame) draw the odometry line;
-    true_pose, when known, is drawn in cyan. Returns (H, W, 3) uint8 BGR, MapView.fit's size.
+    true_pose, when known, is drawn in cyan; estimate, when given, as a magenta dot in its
+    2-sigma ellipse. Returns (H, W, 3) uint8 BGR, panel_view's size.
     """
     b = _check(grid, belief, "belief")
     img, view = _cells(grid, b.max(axis=2), width_px)
+    _draw_poses(img, view, grid, b, previous_best, delta, true_pose, estimate)
+    return img
+
+
+def zoom_panel(grid: PoseGrid, belief: np.ndarray, centre: Pose, *, true_pose: Pose | None = None,
+               estimate: PoseEstimate | None = None, side_m: float = INSET_SIDE_M, width_px: int = 400) -> np.ndarray:
+    """The belief panel of a square of ``side_m`` around ``centre`` (kept inside the map), with
+    the same colors (relative to the whole belief's maximum) and marks. Returns (W, W, 3) uint8."""
+    b = _check(grid, belief, "belief")
+    xmin, ymin, xmax, ymax = grid.map.bounds
+    half = side_m / 2
+    x0 = min(max(centre.x - half, xmin), max(xmin, xmax - side_m))
+    y0 = min(max(centre.y - half, ymin), max(ymin, ymax - side_m))
+    margin = 10
+    view = MapView((x0, y0, x0 + side_m, y0 + side_m), (width_px - 2 * margin) / side_m, margin)
+    img = view.blank()
+    colors = level_colors(b.max(axis=2), grid.free)
+    # each pixel takes the color of the cell under its centre
+    n = width_px - 2 * margin
+    xs = x0 + (np.arange(n) + 0.5) / view.px_per_m
+    ys = y0 + side_m - (np.arange(n) + 0.5) / view.px_per_m
+    ix = np.floor((xs - xmin) / grid.dx).astype(int)
+    iy = np.floor((ys - ymin) / grid.dy).astype(int)
+    inside = ((ix >= 0) & (ix < grid.nx))[None, :] & ((iy >= 0) & (iy < grid.ny))[:, None]
+    block = colors[np.clip(ix, 0, grid.nx - 1)[None, :], np.clip(iy, 0, grid.ny - 1)[:, None]]
+    img[margin:margin + n, margin:margin + n] = np.where(inside[:, :, None], block, WHITE)
+    draw_walls(img, view, grid.map, color=WALL)
+    _draw_poses(img, view, grid, b, None, None, true_pose, estimate)
+    # walls and marks run on past the window: clear the margin, then frame the window
+    inner = img[margin:margin + n, margin:margin + n].copy()
+    img[:] = WHITE
+    img[margin:margin + n, margin:margin + n] = inner
+    cv2.rectangle(img, (margin - 1, margin - 1), (margin + n, margin + n), BLACK, 1)
+    return img
+
+
+def _draw_poses(img: np.ndarray, view: MapView, grid: PoseGrid, b: np.ndarray, previous_best: Pose | None,
+                delta: Pose | None, true_pose: Pose | None, estimate: PoseEstimate | None) -> None:
     if previous_best is not None and delta is not None:
         ends = np.array([[previous_best.x, previous_best.y], list(previous_best @ delta)[:2]])
         a, e = (tuple(int(v) for v in p) for p in view.to_px(ends))
@@ -80,7 +143,29 @@ def belief_panel(grid: PoseGrid, belief: np.ndarray, *, previous_best: Pose | No
     if true_pose is not None:
         draw_robot(img, view, true_pose, grid.geometry.radius, color=TRUE_POSE)
     draw_robot(img, view, _best_pose(grid, b), grid.geometry.radius, color=ORANGE)
-    return img
+    if estimate is not None:
+        draw_estimate(img, view, estimate)
+
+
+def ellipse_axes(cov_xy: np.ndarray, n_sigma: float = 2.0) -> tuple[float, float, float]:
+    """The n-sigma ellipse of a 2 x 2 covariance [m^2]: (major, minor) half-axes [m] and the
+    major axis' direction [rad, counter-clockwise from +x]."""
+    values, vectors = np.linalg.eigh(np.asarray(cov_xy, dtype=np.float64))
+    major, minor = (n_sigma * math.sqrt(max(v, 0.0)) for v in values[::-1])
+    return major, minor, math.atan2(vectors[1, 1], vectors[0, 1])
+
+
+def draw_estimate(img: np.ndarray, view: MapView, estimate: PoseEstimate, color=ESTIMATE) -> None:
+    """The estimate as a dot inside its 2-sigma x-y ellipse, in place."""
+    if not np.isfinite(estimate.cov[:2, :2]).all():
+        return
+    major, minor, angle = ellipse_axes(estimate.cov[:2, :2])
+    c = view.to_px(np.array([[estimate.pose.x, estimate.pose.y]]))[0]
+    centre = (int(c[0]), int(c[1]))
+    axes = (max(1, int(round(major * view.px_per_m))), max(1, int(round(minor * view.px_per_m))))
+    # image rows run down: a counter-clockwise world angle is a clockwise one in the image
+    cv2.ellipse(img, centre, axes, -math.degrees(angle), 0, 360, color, 2, cv2.LINE_AA)
+    cv2.circle(img, centre, 3, color, -1, cv2.LINE_AA)
 
 
 def likelihood_panel(grid: PoseGrid, likelihood: np.ndarray, *, width_px: int = 400) -> np.ndarray:
@@ -96,24 +181,53 @@ def likelihood_panel(grid: PoseGrid, likelihood: np.ndarray, *, width_px: int = 
 
 def render_frame(grid: PoseGrid, belief: np.ndarray, likelihood: np.ndarray, *, update: int | None = None,
                  step: int | None = None, previous_best: Pose | None = None, delta: Pose | None = None,
-                 true_pose: Pose | None = None, width_px: int = 400) -> np.ndarray:
-    """The belief and Pr(o|s) panels side by side, a title line and a legend.
+                 true_pose: Pose | None = None, estimate: PoseEstimate | None = None,
+                 width_px: int = 400) -> np.ndarray:
+    """The belief and Pr(o|s) panels side by side under their titles, above a legend; on a map
+    with a side over INSET_ABOVE_M, a third panel zooms in on the estimate (the best pose
+    without one).
 
     Returns (H, W, 3) uint8 BGR whose size depends only on the map and width_px.
     """
-    left = belief_panel(grid, belief, previous_best=previous_best, delta=delta, true_pose=true_pose,
-                        width_px=width_px)
-    right = likelihood_panel(grid, likelihood, width_px=width_px)
-    h, w = left.shape[:2]
-    frame = np.full((_TITLE_PX + h + _LEGEND_PX, 2 * w + _GAP_PX, 3), 255, dtype=np.uint8)
-    frame[_TITLE_PX:_TITLE_PX + h, :w] = left
-    frame[_TITLE_PX:_TITLE_PX + h, w + _GAP_PX:] = right
+    panels = [belief_panel(grid, belief, previous_best=previous_best, delta=delta, true_pose=true_pose,
+                           estimate=estimate, width_px=width_px),
+              likelihood_panel(grid, likelihood, width_px=width_px)]
     numbers = "   ".join(f"{name} {value}" for name, value in (("update", update), ("step", step))
                          if value is not None)
-    _text(frame, f"belief   {numbers}".rstrip(), (8, 20))
-    _text(frame, "Pr(o|s): how well each pose explains the reading", (w + _GAP_PX + 8, 20))
-    _legend(frame, _TITLE_PX + h + 8)
+    titles = [f"belief   {numbers}".rstrip(), "Pr(o|s): how well each pose explains the reading"]
+    # the title block is as tall as the longest title could need, whatever the numbers
+    sizing = ["belief   update 000000   step 0000000", titles[1]]
+    if max(grid.map.width, grid.map.height) > INSET_ABOVE_M:
+        centre = estimate.pose if estimate is not None else _best_pose(grid, _check(grid, belief, "belief"))
+        panels.append(zoom_panel(grid, belief, centre, true_pose=true_pose, estimate=estimate,
+                                 width_px=width_px))
+        titles.append(f"the {INSET_SIDE_M:g} m around the estimate")
+        sizing.append(titles[-1])
+    widths = [p.shape[1] for p in panels]
+    lines = max(len(_wrap(t, w - 16)) for t, w in zip(sizing, widths))
+    title_px = 10 + _LINE_PX * lines
+    h = max(p.shape[0] for p in panels)
+    frame = np.full((title_px + h + _LEGEND_PX, sum(widths) + _GAP_PX * (len(panels) - 1), 3), 255, dtype=np.uint8)
+    x = 0
+    for panel, title in zip(panels, titles):
+        frame[title_px:title_px + panel.shape[0], x:x + panel.shape[1]] = panel
+        for k, line in enumerate(_wrap(title, panel.shape[1] - 16)):
+            _text(frame, line, (x + 8, _LINE_PX * (k + 1)), _TITLE_SCALE)
+        x += panel.shape[1] + _GAP_PX
+    _legend(frame, title_px + h + 8)
     return frame
+
+
+def _wrap(text: str, width_px: int, scale: float = _TITLE_SCALE) -> list[str]:
+    """``text`` in lines of words no wider than ``width_px`` (a word wider than that alone on its line)."""
+    lines: list[str] = []
+    for word in text.split(" "):
+        trial = f"{lines[-1]} {word}" if lines else word
+        if lines and cv2.getTextSize(trial, _FONT, scale, 1)[0][0] <= width_px:
+            lines[-1] = trial
+        else:
+            lines.append(word)
+    return lines
 
 
 def _check(grid: PoseGrid, values: np.ndarray, what: str) -> np.ndarray:
@@ -129,7 +243,7 @@ def _best_pose(grid: PoseGrid, values: np.ndarray) -> Pose:
 
 def _cells(grid: PoseGrid, values: np.ndarray, width_px: int) -> tuple[np.ndarray, MapView]:
     """The map view with one colored square per cell and the walls on top."""
-    view = MapView.fit(grid.map, width_px)
+    view = panel_view(grid.map, width_px)
     img = view.blank()
     colors = level_colors(values, grid.free)
     xmin, ymin, xmax, ymax = grid.map.bounds
@@ -155,9 +269,12 @@ def _legend(frame: np.ndarray, top: int) -> None:
         _text(frame, label, (x + 20, top + 12), 0.42)
         x += 28 + cv2.getTextSize(label, _FONT, 0.42, 1)[0][0]
     x, y = 8, top + 28
-    for color, label, kind in ((ORANGE, "best pose", "robot"), (TRUE_POSE, "true pose", "robot"),
-                               (BLACK, "odometry since the last update", "line")):
-        if kind == "robot":
+    for color, label, kind in ((ORANGE, "best pose", "robot"), (ESTIMATE, "estimate, 2 sigma", "ellipse"),
+                               (TRUE_POSE, "true pose", "robot"), (BLACK, "odometry since the last update", "line")):
+        if kind == "ellipse":
+            cv2.ellipse(frame, (x + 7, y + 7), (8, 5), 0, 0, 360, color, 2, cv2.LINE_AA)
+            cv2.circle(frame, (x + 7, y + 7), 2, color, -1, cv2.LINE_AA)
+        elif kind == "robot":
             cv2.circle(frame, (x + 7, y + 7), 6, color, 2, cv2.LINE_AA)
             cv2.line(frame, (x + 7, y + 7), (x + 14, y + 7), color, 2, cv2.LINE_AA)
         else:

@@ -22,6 +22,7 @@ import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, fields
 from functools import lru_cache
+from importlib import resources
 from pathlib import Path
 from typing import ClassVar
 
@@ -330,14 +331,18 @@ def load_sensor_model(path: str | Path) -> SensorModel:
 
 
 #: the models a command line may name instead of a file
-NAMED_MODELS = ("lab", "gauss", "beam")
+NAMED_MODELS = ("lab", "gauss", "beam", "calibrated")
+#: the model ``calibrated`` names: a RangeBeamSensor fitted by ``beliefbot calibrate`` to simulated
+#: runs on the realistic ring (how it was made: README, "The sensor model")
+CALIBRATED_FILE = "sensor_calibrated.json"
 
 
 def sensor_model_from_spec(spec: str, *, sigma_m: float | None = None,
                            n_sonars: int | None = None) -> SensorModel:
     """What a command line names: "lab" (the lab's Gaussian, sigma 0.5 m), "gauss" (the same
-    Gaussian with ``sigma_m``), "beam" (Probabilistic Robotics' defaults), or the path of a
-    model file (checked against ``n_sonars`` when given, the file named on error)."""
+    Gaussian with ``sigma_m``), "beam" (Probabilistic Robotics' defaults), "calibrated" (the
+    shipped CALIBRATED_FILE), or the path of a model file (checked against ``n_sonars`` when
+    given, the file named on error)."""
     if spec in ("lab", "gauss"):
         if spec == "lab" and sigma_m is not None:
             raise SensorModelError("--sigma goes with --sensor-model gauss; lab is sigma 0.5 m as the lab has it")
@@ -346,6 +351,9 @@ def sensor_model_from_spec(spec: str, *, sigma_m: float | None = None,
         raise SensorModelError(f"--sigma goes with --sensor-model gauss, not {spec}")
     if spec == "beam":
         return BeamSensor()
+    if spec == "calibrated":
+        with resources.as_file(resources.files("beliefbot.localization") / CALIBRATED_FILE) as path:
+            return load_sensor_model(path)
     model = load_sensor_model(spec)
     if n_sonars is not None:
         model.check_sonars(n_sonars, source=spec)

@@ -176,3 +176,34 @@ def test_a_non_finite_delta_is_refused(tutorial_grid):
 def tutorial_grid():
     from beliefbot.maps import load_map
     return PoseGrid(load_map("tutorial"), 12, 12, 8)
+
+
+@pytest.mark.parametrize("backend", ["numba", "numpy"])
+@pytest.mark.parametrize("delta", [Pose(1.0, 0.0, 0.5), Pose(0.3, 0.2, -1.2), Pose(0.0, 0.0, 0.0)])
+def test_the_predicted_spread_is_the_models_stated_noise(backend, delta):
+    # a point belief on a fine grid (5 cm, 5 deg) in an empty room, moved once by a noisy
+    # model without jumps: its spread in metres and radians is what MotionModel.sigmas says
+    # (each axis' discrete Gaussian is truncated at 3 sigma, which keeps 97.3% of the variance)
+    grid = PoseGrid(Map("room", (0.0, 0.0, 6.0, 6.0), Pose(3.0, 3.0, 0.0)), 120, 120, 72, geometry=POINT_ROBOT)
+    motion = MotionModel(trans_per_m=0.15, trans_per_rad=0.05, rot_per_rad=0.15, rot_per_m=0.1,
+                         sigma_xy_floor_m=0.08, sigma_theta_floor_rad=0.1, jump_probability=0.0)
+    f = neutral_filter(grid, motion, backend)
+    start = grid.indices_to_pose(50, 60, 20)
+    f.set_pose(start, (0.0, 0.0))
+    f.predict(delta)
+    b = f.belief
+    assert b.sum() == pytest.approx(1.0)
+    px, py, pt = b.sum(axis=(1, 2)), b.sum(axis=(0, 2)), b.sum(axis=(0, 1))
+    var_x = px @ grid.xs ** 2 - (px @ grid.xs) ** 2
+    var_y = py @ grid.ys ** 2 - (py @ grid.ys) ** 2
+    mean_t = math.atan2(pt @ np.sin(grid.thetas), pt @ np.cos(grid.thetas))
+    var_t = pt @ (np.angle(np.exp(1j * (grid.thetas - mean_t))) ** 2)
+    sigma_xy, sigma_theta = motion.sigmas(delta)
+    assert sigma_xy / grid.dx > 1.5 and sigma_theta / grid.dtheta > 1.1  # wider than the interpolation
+    kept = 0.973
+    assert math.sqrt(var_x) == pytest.approx(sigma_xy * math.sqrt(kept), rel=0.05)
+    assert math.sqrt(var_y) == pytest.approx(sigma_xy * math.sqrt(kept), rel=0.05)
+    assert math.sqrt(var_t) == pytest.approx(sigma_theta * math.sqrt(kept), rel=0.05)
+    # and the mean moved by the delta from the start
+    end = start @ delta
+    assert px @ grid.xs == pytest.approx(end.x, abs=0.01) and py @ grid.ys == pytest.approx(end.y, abs=0.01)

@@ -2,10 +2,11 @@ import numpy as np
 import pytest
 
 from beliefbot.localization import LocalizationError, PoseGrid
-from beliefbot.localization.render import (BLUE, GREEN, PURPLE, RED, TRUE_POSE, belief_panel, level_colors,
-                                           likelihood_panel, render_frame)
+from beliefbot.localization.estimate import PoseEstimate
+from beliefbot.localization.render import (BLUE, ESTIMATE, GREEN, MAX_ASPECT, PURPLE, RED, TRUE_POSE, belief_panel,
+                                           ellipse_axes, level_colors, likelihood_panel, panel_view, render_frame)
 from beliefbot.localization.video import VideoWriter
-from beliefbot.maps import Pose, load_map
+from beliefbot.maps import Map, Pose, load_map
 from beliefbot.maps.render import ORANGE, MapView
 
 TUTORIAL = load_map("tutorial")
@@ -125,3 +126,76 @@ def test_frames_have_one_size_for_a_map_and_make_a_video(rng, tmp_path):
 def test_a_belief_of_the_wrong_shape_is_refused():
     with pytest.raises(LocalizationError, match=r"belief of shape \(25, 25\)"):
         belief_panel(GRID, np.zeros((25, 25)))
+
+
+def rotated_cov(sx, sy, angle):
+    c, s = np.cos(angle), np.sin(angle)
+    r = np.array([[c, -s], [s, c]])
+    cov = np.zeros((3, 3))
+    cov[:2, :2] = r @ np.diag([sx ** 2, sy ** 2]) @ r.T
+    cov[2, 2] = 0.01
+    return cov
+
+
+def test_the_estimate_is_drawn_inside_its_two_sigma_ellipse():
+    angle = np.radians(30)
+    major, minor, direction = ellipse_axes(rotated_cov(0.3, 0.1, angle)[:2, :2])
+    assert (major, minor) == pytest.approx((0.6, 0.2))
+    assert np.tan(direction) == pytest.approx(np.tan(angle))
+    est = PoseEstimate(Pose(2.0, 2.2, 0.0), rotated_cov(0.3, 0.1, angle), 0.9)
+    img = belief_panel(GRID, peaked_belief((20, 4, 3)), estimate=est, width_px=WIDTH)
+    view = MapView.fit(TUTORIAL, WIDTH)
+    magenta = np.argwhere(near_color(img, ESTIMATE, tol=30))
+    r, c = pixel(view, 2.0, 2.2)
+    assert near_color(img[r - 1:r + 2, c - 1:c + 2], ESTIMATE, tol=30).any()  # the dot
+    d = np.hypot(magenta[:, 0] - r, magenta[:, 1] - c)
+    assert d.max() == pytest.approx(0.6 * view.px_per_m, abs=3)  # the ends of the major axis
+    far = magenta[np.argmax(d)]
+    # the major axis lies along 30 degrees (rows run down: -dy), the minor half-axis is 0.2 m
+    assert np.degrees(np.arctan2(-(far[0] - r), far[1] - c)) % 180 == pytest.approx(30, abs=4)
+    assert d[d > 5].min() == pytest.approx(0.2 * view.px_per_m, abs=2)
+
+
+def test_a_tall_map_keeps_its_aspect_and_its_titles():
+    tall = Map("tall", (0.0, 0.0, 4.0, 7.0), Pose(1.0, 1.0, 0.0))
+    grid = PoseGrid(tall, 16, 28, 8)
+    b = np.ones(grid.shape) / grid.size
+    frame = render_frame(grid, b, np.ones(grid.shape), update=3, step=16, width_px=WIDTH)
+    view = panel_view(tall, WIDTH)
+    w, h = view.size
+    assert w == WIDTH and h == pytest.approx(10 + 10 + 7.0 * (WIDTH - 20) / 4.0, abs=1)
+    # the two panels and the gap fill the frame's width; each title is inked inside its own panel
+    assert frame.shape[1] == 2 * w + 10
+    title = frame[:frame.shape[0] - h - 56]
+    ink = (title < 100).all(axis=2)
+    for x0 in (0, w + 10):
+        assert ink[:, x0:x0 + w].any()
+    assert not ink[:, w:w + 10].any()  # nothing runs over the gap
+    # the right panel's long title fits its width: wrapped onto two lines
+    rows = np.nonzero(ink[:, w + 10:].any(axis=1))[0]
+    assert rows.max() - rows.min() > 20
+    # a very tall map is fitted to MAX_ASPECT times the width instead
+    tower = Map("tower", (0.0, 0.0, 2.0, 20.0), Pose(1.0, 1.0, 0.0))
+    w, h = panel_view(tower, WIDTH).size
+    assert h == pytest.approx(MAX_ASPECT * WIDTH, abs=1) and w < WIDTH
+
+
+def test_a_building_gets_a_zoomed_panel_around_the_estimate():
+    office = load_map("office")
+    grid = PoseGrid(office, 32, 52, 8)
+    b = np.full(grid.shape, 1e-12)
+    b[20, 30, 2] = 1.0
+    b /= b.sum()
+    best = grid.indices_to_pose(20, 30, 2)
+    est = PoseEstimate(best, rotated_cov(0.2, 0.2, 0.0), 1.0)
+    frame = render_frame(grid, b, b, estimate=est, width_px=WIDTH)
+    w, h = panel_view(office, WIDTH).size
+    assert frame.shape[1] == 2 * w + 10 + 10 + WIDTH
+    zoom = frame[:, 2 * w + 20:]
+    magenta = np.argwhere(near_color(zoom, ESTIMATE, tol=30))
+    # the estimate sits at the zoom panel's centre, its ellipse at 0.4 m drawn at the zoom's scale
+    px_per_m = (WIDTH - 20) / 6.0
+    top = frame.shape[0] - 56 - h
+    centre = (top + WIDTH / 2, WIDTH / 2)
+    d = np.hypot(magenta[:, 0] - centre[0], magenta[:, 1] - centre[1])
+    assert d.min() < 3 and d.max() == pytest.approx(0.4 * px_per_m, abs=3)

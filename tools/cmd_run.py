@@ -7,9 +7,10 @@ import math
 import sys
 from pathlib import Path
 
-from beliefbot.behaviors.runs import (DEFAULT_GRID, DEFAULT_UPDATE_EVERY, STARTS, ReplaySettings, RunConfig,
-                                      choose_out_dir, plan, replay, run)
+from beliefbot.behaviors.runs import (DEFAULT_GRID, DEFAULT_SENSOR_NAME, DEFAULT_UPDATE_EVERY, STARTS,
+                                      ReplaySettings, RunConfig, choose_out_dir, plan, replay, run)
 from beliefbot.localization import sensor_model_from_spec
+from beliefbot.localization.sensor import NAMED_MODELS
 from beliefbot.maps import PIONEER_3DX
 
 from .args import parse_grid, positive_float, positive_int, seed
@@ -24,8 +25,11 @@ def add_filter_options(parser: argparse.ArgumentParser, *, defaults: bool) -> No
     parser.add_argument("--update-every", type=positive_int, default=DEFAULT_UPDATE_EVERY if defaults else None,
                         metavar="N", help="steps between filter updates (default "
                         + ("5)" if defaults else "the log's)"))
-    parser.add_argument("--sensor-model", default="gauss" if defaults else None, metavar="gauss|beam|FILE",
-                        help="sonar model: the lab's Gaussian, the beam mixture, or a calibrated model file")
+    parser.add_argument("--sensor-model", metavar="|".join(NAMED_MODELS) + "|FILE",
+                        help="sonar model: lab (the lab's Gaussian, sigma 0.5 m), gauss (with --sigma), beam (the "
+                             "textbook mixture), calibrated (the shipped range_beam model) or a model file "
+                             "from `beliefbot calibrate` (default " + (DEFAULT_SENSOR_NAME if defaults else "the log's")
+                             + ")")
     parser.add_argument("--sigma", type=positive_float, metavar="M",
                         help="sigma of the gauss model [m] (default 0.5)")
 
@@ -59,10 +63,10 @@ def add_parser(sub) -> None:
     r.set_defaults(func=_replay)
 
 
-def _sensor(args):
-    if args.sensor_model is None and args.sigma is None:
-        return None
-    return sensor_model_from_spec(args.sensor_model or "gauss", sigma_m=args.sigma, n_sonars=PIONEER_3DX.n_sonars)
+def _sensor(args, default: str | None):
+    """The model the options name; --sigma alone means gauss; neither: ``default`` (None: the log's)."""
+    spec = args.sensor_model or ("gauss" if args.sigma is not None else default)
+    return None if spec is None else sensor_model_from_spec(spec, sigma_m=args.sigma, n_sonars=PIONEER_3DX.n_sonars)
 
 
 _OUTPUTS = ("log.jsonl", "metrics.json", "belief.mp4", "belief.png")
@@ -92,7 +96,7 @@ def _discard_if_nothing_ran(out: Path, new_folders: list[Path]) -> None:
 def _run(args: argparse.Namespace) -> int:
     robot = args.robot or f"sim:{args.world or 'tutorial'}"
     config = RunConfig(robot=robot, world=args.world, grid=args.grid, update_every=args.update_every,
-                       steps=args.steps, seed=args.seed, sensor=_sensor(args),
+                       steps=args.steps, seed=args.seed, sensor=_sensor(args, DEFAULT_SENSOR_NAME),
                        kidnap_at=None if args.no_kidnap else (args.kidnap_at or "auto"),
                        video=not args.no_video, fps=args.fps, start=args.start)
     checked = plan(config)  # every option checked before anything is created
@@ -120,7 +124,7 @@ def _run(args: argparse.Namespace) -> int:
 
 def _replay(args: argparse.Namespace) -> int:
     settings = ReplaySettings(world=args.world, grid=args.grid, update_every=args.update_every,
-                              sensor=_sensor(args))
+                              sensor=_sensor(args, None))
     video = Path(args.video) if args.video else None
     result = replay(args.log, settings, video_path=video, fps=args.fps)
     for u in result.updates:

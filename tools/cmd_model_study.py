@@ -1,0 +1,96 @@
+"""``beliefbot experiment models|targets``: the sensor models compared on recorded logs, and the targets.
+
+Both record the simulated logs they need once (under --logs, kept for the next time) and
+compute everything else from the logs, so the tables are the same on any machine that has
+the same logs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+from tqdm import tqdm
+
+from beliefbot.behaviors.model_study import (DEFAULT_RING, RINGS, default_models, models_table, record_logs,
+                                             replay_models, study_scenarios, targets_table, twin_pose_report)
+from beliefbot.behaviors.runs import DEFAULT_SENSOR_NAME, default_sensor
+
+NAMES = ("models", "targets")
+WORLDS = ("tutorial", "shannon", "office")
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The options of these two experiments (the others ignore them)."""
+    p.add_argument("--ring", default=DEFAULT_RING, metavar="NAME|QUERY",
+                   help=f"models, targets: the simulated sonar ring, {' or '.join(RINGS)} or a sim: query string "
+                        f"(default {DEFAULT_RING})")
+    p.add_argument("--logs", metavar="DIR", help="models, targets: where the simulated logs are kept "
+                   "(default runs/logs-RING)")
+    p.add_argument("--worlds", default=",".join(WORLDS), metavar="W,W",
+                   help=f"models, targets: worlds, comma-separated, of {', '.join(WORLDS)} (default all)")
+
+
+def _fmt(value) -> str:
+    if value is None:
+        return "-"
+    if isinstance(value, bool):
+        return "yes" if value else "NO"
+    if isinstance(value, float):
+        return f"{value:.3g}" if math.isfinite(value) else str(value)
+    return str(value)
+
+
+def _print_rows(rows: list[dict]) -> None:
+    keys = list(rows[0])
+    shown = [{k: _fmt(r[k]) for k in keys} for r in rows]
+    widths = {k: max(len(k), *(len(r[k]) for r in shown)) for k in keys}
+    print("  ".join(k.ljust(widths[k]) for k in keys))
+    for r in shown:
+        print("  ".join(r[k].ljust(widths[k]) for k in keys))
+
+
+def run(args: argparse.Namespace) -> int:
+    worlds = [w.strip() for w in args.worlds.split(",") if w.strip()]
+    bad = [w for w in worlds if w not in WORLDS]
+    if bad or not worlds:
+        print(f"beliefbot: --worlds {args.worlds}: expected some of {', '.join(WORLDS)}", file=sys.stderr)
+        return 2
+    n_seeds = args.seeds or (20 if args.name == "targets" else 10)
+    if args.name == "models" and n_seeds < 2:
+        print("beliefbot: --seeds: models needs at least 2 seeds (it calibrates on one half, scores the other)",
+              file=sys.stderr)
+        return 2
+    steps = None if args.steps == 500 else args.steps
+    scenario_of = study_scenarios(worlds, steps=steps)
+    folder = Path(args.logs) if args.logs else Path("runs") / f"logs-{args.ring if args.ring in RINGS else 'custom'}"
+    seeds = range(n_seeds)
+    logs = []
+    with tqdm(total=len(worlds) * n_seeds, desc="recording logs", unit="run", disable=None, leave=False) as bar:
+        for world in worlds:
+            logs += record_logs(folder, scenario_of[world], seeds, ring=args.ring, progress=lambda _: bar.update(1))
+    models = default_models() if args.name == "models" else {DEFAULT_SENSOR_NAME: default_sensor()}
+    grids = {w: sc.grid for w, sc in scenario_of.items()}
+    with tqdm(total=len(models) * len(logs), desc=f"experiment {args.name}", unit="replay", disable=None,
+              leave=False) as bar:
+        outcomes = replay_models(logs, models, grids, progress=lambda _: bar.update(1))
+    rows = models_table(outcomes, scenario_of)
+    targets = targets_table(rows, scenario_of) if args.name == "targets" else None
+    if args.json:
+        json.dump({"ring": args.ring, "logs": str(folder), "table": rows, "targets": targets}, sys.stdout)
+        print()
+        return 0
+    print(f"sonar ring: {args.ring} ({RINGS.get(args.ring, args.ring) or 'the simulator default'}); "
+          f"logs in {folder}; {n_seeds} seeds per world")
+    _print_rows(rows)
+    if targets is not None:
+        print()
+        _print_rows(targets)
+        met = sum(t["met"] for t in targets)
+        print(f"\n{met} of {len(targets)} targets met by the default model ({DEFAULT_SENSOR_NAME})")
+        twin = twin_pose_report(folder, seeds, ring=args.ring)
+        print(f"empty room ({len(seeds)} runs): {twin}")
+    return 0
