@@ -187,8 +187,8 @@ def _median(values) -> float | None:
 def models_table(outcomes: Sequence[LogOutcome], scenario_of: dict[str, Scenario]) -> list[dict]:
     """One row per (world, model): convergence, tracking, recovery and mean log evidence.
 
-    converged: share of runs converged by the scenario's update; tracked: the mean over runs of
-    the share of tracking updates within 0.3 m and 30 deg, and its worst run; tracking error:
+    converged: share of runs converged by the scenario's update; tracked: the share of all runs'
+    tracking updates within 0.3 m and 30 deg, and worst_tracked that of the worst run; tracking error:
     the median over runs of each run's median estimate error; recovered: share of kidnapped runs
     recovered within RECOVER_WITHIN updates; log evidence: the mean over runs of the mean per
     update (natural log)."""
@@ -197,13 +197,15 @@ def models_table(outcomes: Sequence[LogOutcome], scenario_of: dict[str, Scenario
         s = [o.summary for o in outcomes if o.world == world and o.model == label]
         by = scenario_of[world].converge_by
         tracked = [x.tracked_fraction for x in s if x.tracked_fraction is not None]
+        counted = sum(x.tracked_updates for x in s)
         kidnapped = [x for x in s if x.kidnap_update is not None]
         rows.append({
             "world": world, "model": label, "runs": len(s),
             "converged_by": by,
             "converged": _share([x.converged_update is not None and x.converged_update <= by for x in s]),
             "median_converged_update": _median(x.converged_update for x in s),
-            "tracked": statistics.fmean(tracked) if tracked else None,
+            "tracked": sum(x.tracked_fraction * x.tracked_updates for x in s if x.tracked_updates) / counted
+            if counted else None,
             "worst_tracked": min(tracked) if tracked else None,
             "tracking_error_m": _median(x.median_tracking_error_m for x in s),
             "tracking_error_deg": _median(None if x.median_tracking_error_rad is None
@@ -217,13 +219,13 @@ def models_table(outcomes: Sequence[LogOutcome], scenario_of: dict[str, Scenario
 
 def targets_table(rows: Sequence[dict], scenario_of: dict[str, Scenario]) -> list[dict]:
     """The issue's targets against the ``models_table`` rows: one row per (world, model, target)
-    with the figure, the target and whether it is met. The tracked share is every run's
-    (worst_tracked), as each run must hold it."""
+    with the figure, the target and whether it is met. The tracked share is that of all the
+    runs' tracking updates together ("at least 97% of updates")."""
     out = []
     for row in rows:
         sc = scenario_of[row["world"]]
         checks = [("converged by update %d" % sc.converge_by, row["converged"], sc.min_converged, ">="),
-                  ("tracking updates within 0.3 m, 30 deg (worst run)", row["worst_tracked"], sc.tracked_min, ">=")]
+                  ("tracking updates within 0.3 m, 30 deg", row["tracked"], sc.tracked_min, ">=")]
         if sc.min_recovered is not None:
             checks.append((f"recovered within {RECOVER_WITHIN} updates", row["recovered"], sc.min_recovered, ">="))
         if sc.median_error_m is not None:

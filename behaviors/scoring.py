@@ -33,6 +33,7 @@ class RunSummary:
     #: the updates after converging, except the RECOVER_WITHIN after a kidnapping: the share
     #: within the tolerance, and the median estimate error [m], [rad] over them
     tracked_fraction: float | None = None
+    tracked_updates: int = 0
     median_tracking_error_m: float | None = None
     median_tracking_error_rad: float | None = None
     #: mean over updates of log Pr(reading | belief before it) (natural log, range bins)
@@ -114,6 +115,7 @@ def summarize(errors: Sequence[tuple[float, float] | None], *, kidnap_update: in
         final_error_m=errors[-1][0], final_error_rad=errors[-1][1],
         mean_error_m=sum(m for m, _ in errors) / n, degenerate_updates=degenerate_updates,
         tracked_fraction=sum(ok[i] for i in tracked) / len(tracked) if tracked else None,
+        tracked_updates=len(tracked),
         median_tracking_error_m=statistics.median(errors[i][0] for i in tracked) if tracked else None,
         median_tracking_error_rad=statistics.median(errors[i][1] for i in tracked) if tracked else None,
         mean_log_evidence=mean_log_evidence, ended_before_kidnap_step=ended_before_kidnap_step)

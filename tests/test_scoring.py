@@ -37,7 +37,7 @@ def test_tracking_figures_by_hand():
     s = summarize(errors, kidnap_update=5, log_evidence=[-3.0, -1.0])
     assert s.converged_update == 1
     # counted: updates 1-4 and 45-47: errors 0.1, 0.2, 0.1, 1.0, 0.05, 1.0, 0.4 m
-    assert s.tracked_fraction == 4 / 7
+    assert s.tracked_fraction == 4 / 7 and s.tracked_updates == 7
     assert s.median_tracking_error_m == 0.2
     assert s.median_tracking_error_rad == 0.1
     assert s.mean_log_evidence == -2.0

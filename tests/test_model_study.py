@@ -1,0 +1,78 @@
+import json
+import subprocess
+import sys
+from dataclasses import replace
+
+import pytest
+
+from beliefbot.behaviors.model_study import (CALIBRATED, default_models, models_table, record_logs, replay_models,
+                                             scenarios, targets_table)
+from beliefbot.localization import BeamSensor
+from beliefbot.localization.sensor import LAB_SENSOR
+from beliefbot.tools.cli import main
+
+SHORT = replace(scenarios()["tutorial"], steps=60, kidnap_at=30)
+GRIDS = {"tutorial": (20, 20, 20)}
+
+
+@pytest.fixture(scope="module")
+def logs(tmp_path_factory):
+    return record_logs(tmp_path_factory.mktemp("logs"), SHORT, [0, 1])
+
+
+def test_recorded_logs_are_kept_not_simulated_again(logs):
+    stamps = [p.stat().st_mtime_ns for p in logs]
+    again = record_logs(logs[0].parent.parent, SHORT, [0, 1])
+    assert again == logs and [p.stat().st_mtime_ns for p in again] == stamps
+
+
+def test_the_models_table_is_computed_from_the_logs_alone(logs, tmp_path):
+    rows = models_table(replay_models(logs, default_models(), GRIDS), {"tutorial": SHORT})
+    assert [r["model"] for r in rows] == ["lab", "beam", CALIBRATED] and all(r["runs"] == 2 for r in rows)
+    # the same table in a process where the simulator cannot even be imported
+    script = (
+        "import sys, json; sys.modules['pybullet'] = None; sys.modules['beliefbot.sim'] = None\n"
+        "from dataclasses import replace\n"
+        "from pathlib import Path\n"
+        "from beliefbot.behaviors.model_study import *\n"
+        "sc = replace(scenarios()['tutorial'], steps=60, kidnap_at=30)\n"
+        f"logs = [Path(p) for p in {[str(p) for p in logs]!r}]\n"
+        "rows = models_table(replay_models(logs, default_models(), {'tutorial': (20, 20, 20)}), {'tutorial': sc})\n"
+        "print(json.dumps(rows))\n")
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert json.loads(out.stdout) == json.loads(json.dumps(rows))
+    # and it is the logs' readings that decide it: a log whose sonars all read "no echo" never converges
+    deaf = tmp_path / "tutorial-seed0" / "log.jsonl"
+    deaf.parent.mkdir()
+    lines = logs[0].read_text().splitlines()
+    deaf.write_text("\n".join([lines[0]] + [json.dumps({**json.loads(x), "sonar": [5.0] * 8}) for x in lines[1:]])
+                    + "\n")
+    row = models_table(replay_models([deaf], {"beam": BeamSensor()}, GRIDS), {"tutorial": SHORT})[0]
+    assert row["converged"] == 0.0
+
+
+def test_the_table_summarises_the_replays_by_hand(logs):
+    outcomes = replay_models(logs, {"lab": LAB_SENSOR}, GRIDS)
+    row = models_table(outcomes, {"tutorial": SHORT})[0]
+    s = [o.summary for o in outcomes]
+    assert row["converged"] == sum(x.converged_update is not None and x.converged_update <= 30 for x in s) / 2
+    assert row["mean_log_evidence"] == pytest.approx((s[0].mean_log_evidence + s[1].mean_log_evidence) / 2)
+    assert row["recovered"] == sum(x.updates_to_recover is not None and x.updates_to_recover <= 40 for x in s) / 2
+
+
+def test_targets_against_a_row_by_hand():
+    row = {"world": "tutorial", "model": "m", "converged": 1.0, "tracked": 0.968, "worst_tracked": 0.9,
+           "recovered": 0.95, "tracking_error_m": 0.1, "tracking_error_deg": 5.2}
+    got = {t["target"]: t["met"] for t in targets_table([row], scenarios())}
+    assert got == {"converged by update 30": True, "tracking updates within 0.3 m, 30 deg": False,
+                   "recovered within 40 updates": True, "median tracking error [m]": True,
+                   "median tracking error [deg]": False}
+    office = {**row, "world": "office", "converged": 0.8, "tracked": 0.95}
+    got = {t["target"]: t["met"] for t in targets_table([office], scenarios())}
+    assert got == {"converged by update 100": True, "tracking updates within 0.3 m, 30 deg": True}
+
+
+def test_bad_worlds_are_one_line_errors(capsys):
+    assert main(["experiment", "models", "--worlds", "tutorial,moon"]) == 2
+    assert "--worlds tutorial,moon: expected some of tutorial, shannon, office" in capsys.readouterr().err
