@@ -151,6 +151,18 @@ def cross_calibrated(logs: Sequence[Path], grids: dict[str, tuple[int, int, int]
     return {path: fitted[_world_and_seed(path)[1] % 2] for path in logs}
 
 
+#: the seeds the shipped model is calibrated on: none of the seeds the tables score (0..19)
+CALIBRATION_SEEDS = range(100, 110)
+
+
+def calibrate_shipped(folder: str | Path, scenario_of: dict[str, Scenario], *, ring: str = DEFAULT_RING,
+                      seeds: Sequence[int] = CALIBRATION_SEEDS) -> SensorModel:
+    """The model to ship as ``calibrated``: recorded on ``ring`` in every scenario's world with
+    ``seeds``, fitted by ``calibrate_on`` on each world's grid."""
+    logs = [p for sc in scenario_of.values() for p in record_logs(folder, sc, seeds, ring=ring)]
+    return calibrate_on(logs, {w: sc.grid for w, sc in scenario_of.items()})
+
+
 def default_models() -> dict[str, SensorModel | None]:
     """The models ``experiment models`` compares; None stands for the cross-calibrated one."""
     return {"lab": LAB_SENSOR, "beam": BeamSensor(), CALIBRATED: None}

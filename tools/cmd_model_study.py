@@ -1,4 +1,5 @@
-"""``beliefbot experiment models|targets``: the sensor models compared on recorded logs, and the targets.
+"""``beliefbot experiment models|targets|calibration``: the sensor models compared on recorded logs, the
+targets, and the calibration of the model shipped as ``calibrated``.
 
 Both record the simulated logs they need once (under --logs, kept for the next time) and
 compute everything else from the logs, so the tables are the same on any machine that has
@@ -15,11 +16,13 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from beliefbot.behaviors.model_study import (DEFAULT_RING, RINGS, default_models, models_table, record_logs,
-                                             replay_models, study_scenarios, targets_table, twin_pose_report)
+from beliefbot.behaviors.model_study import (CALIBRATION_SEEDS, DEFAULT_RING, RINGS, calibrate_shipped,
+                                             default_models, models_table, record_logs, replay_models,
+                                             study_scenarios, targets_table, twin_pose_report)
+from beliefbot.localization.sensor import CALIBRATED_FILE, save_sensor_model
 from beliefbot.behaviors.runs import DEFAULT_SENSOR_NAME, default_sensor
 
-NAMES = ("models", "targets")
+NAMES = ("models", "targets", "calibration")
 WORLDS = ("tutorial", "shannon", "office")
 
 
@@ -32,6 +35,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    "(default runs/logs-RING)")
     p.add_argument("--worlds", default=",".join(WORLDS), metavar="W,W",
                    help=f"models, targets: worlds, comma-separated, of {', '.join(WORLDS)} (default all)")
+    p.add_argument("--model-out", metavar="FILE.json", default=CALIBRATED_FILE,
+                   help=f"calibration: where to write the model (default {CALIBRATED_FILE}; copy it into "
+                        "localization/ to ship it as --sensor-model calibrated)")
 
 
 def _fmt(value) -> str:
@@ -59,6 +65,13 @@ def run(args: argparse.Namespace) -> int:
     if bad or not worlds:
         print(f"beliefbot: --worlds {args.worlds}: expected some of {', '.join(WORLDS)}", file=sys.stderr)
         return 2
+    folder = Path(args.logs) if args.logs else Path("runs") / f"logs-{args.ring if args.ring in RINGS else 'custom'}"
+    if args.name == "calibration":
+        model = calibrate_shipped(folder, study_scenarios(worlds), ring=args.ring)
+        save_sensor_model(args.model_out, model)
+        print(f"wrote {args.model_out}: range_beam calibrated on seeds {CALIBRATION_SEEDS.start}.."
+              f"{CALIBRATION_SEEDS.stop - 1} of {', '.join(worlds)} on the {args.ring} ring (logs in {folder})")
+        return 0
     n_seeds = args.seeds or (20 if args.name == "targets" else 10)
     if args.name == "models" and n_seeds < 2:
         print("beliefbot: --seeds: models needs at least 2 seeds (it calibrates on one half, scores the other)",
@@ -66,7 +79,6 @@ def run(args: argparse.Namespace) -> int:
         return 2
     steps = None if args.steps == 500 else args.steps
     scenario_of = study_scenarios(worlds, steps=steps)
-    folder = Path(args.logs) if args.logs else Path("runs") / f"logs-{args.ring if args.ring in RINGS else 'custom'}"
     seeds = range(n_seeds)
     logs = []
     with tqdm(total=len(worlds) * n_seeds, desc="recording logs", unit="run", disable=None, leave=False) as bar:
