@@ -19,6 +19,10 @@ def test_a_short_headless_run_writes_log_video_and_metrics_and_converges(short_r
     log = read_log(short_run / "log.jsonl")
     assert len(log.steps) == 121 and not log.truncated  # the settle step and 120 more
     assert log.header.extra["grid"] == [20, 20, 20] and log.header.extra["kidnap_at"] == 60
+    # the default sonar model is the shipped calibrated one
+    from beliefbot.localization import sensor_model_from_spec
+    assert log.header.extra["sensor_model"] == sensor_model_from_spec("calibrated").to_dict()
+    assert log.header.extra["sensor_model"]["model"] == "range_beam"
     assert all(s.true_pose is not None for s in log.steps)
     metrics = json.loads((short_run / "metrics.json").read_text())
     updates = metrics["updates"]
