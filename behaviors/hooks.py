@@ -55,7 +55,7 @@ class ProgressHook(Hook):
 
     def on_update(self, brain: Brain, update: Update) -> None:
         if update.quality is not None:
-            self._bar.set_postfix_str(f"err {update.quality.error_m:.2f} m")
+            self._bar.set_postfix_str(f"err {update.quality.estimate_error_m:.2f} m")
 
     def close(self, brain: Brain, error: BaseException | None) -> None:
         self._bar.close()
