@@ -12,7 +12,7 @@ DATA = Path(__file__).parent / "data"
 
 
 def test_builtin_worlds_have_the_lab_coordinates():
-    assert builtin_worlds() == ["empty", "shannon", "tutorial"]
+    assert builtin_worlds() == ["empty", "office", "shannon", "tutorial"]
     t = load_map("tutorial")
     assert t.bounds == (0.0, 0.0, 5.0, 5.0)
     assert_allclose(t.boxes, [[0, 4, 1, 5], [2.5, 0, 2.6, 2.5], [2.5, 2.5, 3.9, 2.6]])
@@ -22,6 +22,8 @@ def test_builtin_worlds_have_the_lab_coordinates():
     assert_allclose(s.boxes, [[0.51, 1.88, 1.12, 2.24]])
     e = load_map("empty")
     assert e.bounds == s.bounds and len(e.boxes) == 0
+    o = load_map("office")  # a building floor: at least 15 x 25 m
+    assert o.width >= 15 and o.height >= 25
 
 
 def write(tmp_path, text, name="w.toml"):
@@ -183,3 +185,28 @@ def test_moving_the_start_keeps_the_content_hash(tmp_path):
     a = load_map(write(tmp_path, GOOD, "a.toml"))
     b = load_map(write(tmp_path, GOOD.replace("start = [1.0, 1.0, 0.0]", "start = [1.2, 1.0, 1.0]"), "b.toml"))
     assert a.content_hash == b.content_hash and a.start != b.start
+
+
+def test_every_room_of_the_office_is_reachable_through_its_door():
+    from beliefbot.localization import PoseGrid
+
+    office = load_map("office")
+    free = PoseGrid(office, 160, 260, 1).free  # 10 cm cells where the Pioneer's centre may be
+    reached = np.zeros_like(free)
+    reached[80, 20] = True  # the corridor
+    assert free[80, 20]
+    while True:  # flood fill through free cells, 4-connected
+        grown = reached.copy()
+        grown[1:] |= reached[:-1]
+        grown[:-1] |= reached[1:]
+        grown[:, 1:] |= reached[:, :-1]
+        grown[:, :-1] |= reached[:, 1:]
+        grown &= free
+        if (grown == reached).all():
+            break
+        reached = grown
+    # nothing bigger than the robot's own footprint (pi 0.25^2 m^2, 20 cells) is sealed off
+    assert free.sum() - reached.sum() < math.pi * 0.25 ** 2 / 0.01
+    # one point in each of the nine offices is reached
+    for x, y in [(3, 3), (3, 8), (3, 13), (3, 19), (3, 24), (12, 4), (12, 10), (12, 16), (12, 22)]:
+        assert reached[int(x * 10), int(y * 10)], (x, y)
