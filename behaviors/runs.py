@@ -30,6 +30,7 @@ from .wander import AvoidAndWander, Stay
 DEFAULT_GRID = (20, 20, 20)
 DEFAULT_UPDATE_EVERY = 5
 BEHAVIORS = ("wander", "stay")
+STARTS = ("random", "map")
 #: the sonar model of a run unless told otherwise: the one that met the targets in
 #: ``beliefbot experiment models`` (README, "The sensor model")
 DEFAULT_SENSOR_NAME = "calibrated"
@@ -38,8 +39,6 @@ DEFAULT_SENSOR_NAME = "calibrated"
 def default_sensor() -> SensorModel:
     """The model DEFAULT_SENSOR_NAME names."""
     return sensor_model_from_spec(DEFAULT_SENSOR_NAME)
-
-STARTS = ("random", "map")
 
 
 class RunError(BeliefbotError):
