@@ -10,15 +10,16 @@ from __future__ import annotations
 
 import math
 from contextlib import ExitStack
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
 from beliefbot.localization import GridFilter, MotionModel, PoseGrid, SensorModel, expected_ranges, render_frame
-from beliefbot.localization.sensor import LAB_SENSOR
-from beliefbot.localization.sensor import sensor_model_from_dict
-from beliefbot.maps import LAB_TYPE, BeliefbotError, Map, RobotType, builtin_worlds, load_map, robot_type
+from beliefbot.localization.sensor import (LAB_SENSOR, BeamSensor, SensorModelError, sensor_model_from_dict,
+                                           sensor_model_from_spec)
+from beliefbot.maps import (LAB_TYPE, PIONEER_3DX, BeliefbotError, Map, RobotType, builtin_worlds, load_map,
+                            robot_type)
 from beliefbot.robot import (LogError, RecordingRobot, ReplayError, ReplayRobot, RunLog, open_robot, read_log,
                              split_query, split_url)
 
@@ -32,6 +33,21 @@ DEFAULT_GRID = (20, 20, 20)
 DEFAULT_UPDATE_EVERY = 5
 BEHAVIORS = ("wander", "stay")
 STARTS = ("random", "map")
+#: the sonar model of a run unless told otherwise: the one that met the targets in
+#: ``beliefbot experiment models`` (README, "The sensor model")
+DEFAULT_SENSOR_NAME = "calibrated"
+
+
+def default_sensor(n_sonars: int = PIONEER_3DX.n_sonars) -> SensorModel:
+    """The model DEFAULT_SENSOR_NAME names, for a ring of ``n_sonars``: the shipped calibration
+    is per sonar of the lab's ring, so another ring gets the beam mixture (calibrate your own
+    with ``beliefbot calibrate``)."""
+    model = sensor_model_from_spec(DEFAULT_SENSOR_NAME)
+    try:
+        model.check_sonars(n_sonars)
+    except SensorModelError:
+        return BeamSensor()
+    return model
 
 
 class RunError(BeliefbotError):
@@ -50,7 +66,8 @@ class RunConfig:
     update_every: int = DEFAULT_UPDATE_EVERY
     steps: int = 500
     seed: int = 0
-    sensor: SensorModel = LAB_SENSOR
+    #: None: ``default_sensor`` for the robot's ring
+    sensor: SensorModel | None = None
     motion: MotionModel = field(default_factory=MotionModel)
     kidnap_at: int | str | None = "auto"
     #: where a simulated robot starts: "random" (a seeded free pose; the filter starts uniform
@@ -124,6 +141,8 @@ def plan(config: RunConfig) -> RunPlan:
     if in_url is not None and config.robot_type is not None and in_url != config.robot_type:
         raise RunError(f"--robot-type {config.robot_type} but the robot URL says robot={in_url}")
     kind = robot_type(in_url or config.robot_type or LAB_TYPE)
+    if config.sensor is None:
+        config = replace(config, sensor=default_sensor(kind.n_sonars))
     config.sensor.check_sonars(kind.n_sonars, source=f"sensor model {config.sensor.model}")
     return RunPlan(config, world, world_spec(name), sim_world, sim_query, _kidnap_step(config, sim_world),
                    kind, in_url is not None)
@@ -168,7 +187,8 @@ def make_filter(world: Map, grid_shape: tuple[int, int, int], sensor: SensorMode
 def frame_renderer(brain: Brain, update: Update) -> np.ndarray:
     f = brain.filter
     return render_frame(f.grid, f.belief, f.likelihood(), update=update.index, step=update.step,
-                        previous_best=update.previous_best, delta=update.delta, true_pose=update.true_pose)
+                        previous_best=update.previous_best, delta=update.delta, true_pose=update.true_pose,
+                        estimate=update.estimate)
 
 
 def choose_out_dir(out: str | Path | None, default_name: str, root: str | Path = "runs") -> Path:
@@ -315,5 +335,11 @@ def replay(log: str | Path | RunLog, settings: ReplaySettings = ReplaySettings()
     brain = Brain(robot, filt, behavior=None, update_every=chosen.update_every, hooks=all_hooks)
     brain.run(robot.steps_left - 1)
     at_step = log.header.extra.get("kidnap_at")
-    kidnap_update = None if not isinstance(at_step, int) else sum(1 for u in brain.updates if u.step <= at_step)
-    return RunResult(brain.updates, run_summary(brain, kidnap_update), None)
+    kidnap_update = unreached = None
+    if isinstance(at_step, int):
+        # the kidnapping came before step at_step: the log's later steps were taken after it
+        if len(log.steps) > at_step:
+            kidnap_update = sum(1 for u in brain.updates if u.step <= at_step)
+        else:
+            unreached = at_step
+    return RunResult(brain.updates, run_summary(brain, kidnap_update, ended_before_kidnap_step=unreached), None)

@@ -7,9 +7,10 @@ import math
 import sys
 from pathlib import Path
 
-from beliefbot.behaviors.runs import (DEFAULT_GRID, DEFAULT_UPDATE_EVERY, STARTS, ReplaySettings, RunConfig,
-                                      choose_out_dir, plan, replay, run)
+from beliefbot.behaviors.runs import (DEFAULT_GRID, DEFAULT_SENSOR_NAME, DEFAULT_UPDATE_EVERY, STARTS,
+                                      ReplaySettings, RunConfig, choose_out_dir, plan, replay, run)
 from beliefbot.localization import sensor_model_from_spec
+from beliefbot.localization.sensor import NAMED_MODELS
 from beliefbot.maps import LAB_TYPE, robot_types
 
 from .args import parse_grid, positive_float, positive_int, seed
@@ -24,8 +25,11 @@ def add_filter_options(parser: argparse.ArgumentParser, *, defaults: bool) -> No
     parser.add_argument("--update-every", type=positive_int, default=DEFAULT_UPDATE_EVERY if defaults else None,
                         metavar="N", help="steps between filter updates (default "
                         + ("5)" if defaults else "the log's)"))
-    parser.add_argument("--sensor-model", default="gauss" if defaults else None, metavar="gauss|beam|FILE",
-                        help="sonar model: the lab's Gaussian, the beam mixture, or a calibrated model file")
+    parser.add_argument("--sensor-model", metavar="|".join(NAMED_MODELS) + "|FILE",
+                        help="sonar model: lab (the lab's Gaussian, sigma 0.5 m), gauss (with --sigma), beam (the "
+                             "textbook mixture), calibrated (the shipped range_beam model) or a model file "
+                             "from `beliefbot calibrate` (default " + (f"{DEFAULT_SENSOR_NAME} for the lab's ring, beam for "
+                                                                    "others" if defaults else "the log's") + ")")
     parser.add_argument("--sigma", type=positive_float, metavar="M",
                         help="sigma of the gauss model [m] (default 0.5)")
 
@@ -63,12 +67,12 @@ def add_parser(sub) -> None:
     r.set_defaults(func=_replay)
 
 
-def _sensor(args):
-    """The sensor model the options name; its per-sonar fields are checked against the robot's
-    ring once that is known (the run's plan, the replayed log's filter)."""
-    if args.sensor_model is None and args.sigma is None:
-        return None
-    return sensor_model_from_spec(args.sensor_model or "gauss", sigma_m=args.sigma)
+def _sensor(args, default: str | None):
+    """The model the options name (--sigma alone means gauss; neither: ``default``, None for the
+    log's); its per-sonar fields are checked against the robot's ring once that is known (the
+    run's plan, the replayed log's filter)."""
+    spec = args.sensor_model or ("gauss" if args.sigma is not None else default)
+    return None if spec is None else sensor_model_from_spec(spec, sigma_m=args.sigma)
 
 
 _OUTPUTS = ("log.jsonl", "metrics.json", "belief.mp4", "belief.png")
@@ -98,7 +102,7 @@ def _discard_if_nothing_ran(out: Path, new_folders: list[Path]) -> None:
 def _run(args: argparse.Namespace) -> int:
     robot = args.robot or f"sim:{args.world or 'tutorial'}"
     config = RunConfig(robot=robot, world=args.world, grid=args.grid, update_every=args.update_every,
-                       steps=args.steps, seed=args.seed, sensor=_sensor(args),
+                       steps=args.steps, seed=args.seed, sensor=_sensor(args, None),
                        kidnap_at=None if args.no_kidnap else (args.kidnap_at or "auto"),
                        video=not args.no_video, fps=args.fps, start=args.start, robot_type=args.robot_type)
     checked = plan(config)  # every option checked before anything is created
@@ -126,13 +130,18 @@ def _run(args: argparse.Namespace) -> int:
 
 def _replay(args: argparse.Namespace) -> int:
     settings = ReplaySettings(world=args.world, grid=args.grid, update_every=args.update_every,
-                              sensor=_sensor(args))
+                              sensor=_sensor(args, None))
     video = Path(args.video) if args.video else None
     result = replay(args.log, settings, video_path=video, fps=args.fps)
     for u in result.updates:
         line = f"update {u.index:4d}  step {u.step:5d}  best {u.best_pose}"
+        if u.estimate is not None:
+            e, (sx, sy, st) = u.estimate.pose, u.estimate.sigmas()
+            line += (f"  estimate ({e.x:.3f}, {e.y:.3f}, {math.degrees(e.theta):6.1f} deg)"
+                     f" sd ({100 * sx:.1f} cm, {100 * sy:.1f} cm, {math.degrees(st):.1f} deg)")
         if u.quality is not None:
-            line += f"  error {u.quality.error_m:.2f} m {math.degrees(u.quality.error_rad):5.1f} deg"
+            line += (f"  error {u.quality.estimate_error_m:.2f} m "
+                     f"{math.degrees(u.quality.estimate_error_rad):5.1f} deg")
         print(line)
     print(result.summary.describe())
     if video:
