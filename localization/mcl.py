@@ -1,0 +1,525 @@
+"""Monte Carlo localization: a particle filter on the grid filter's motion and sonar models.
+
+The algorithm is amcl's, as published (Thrun, Burgard and Fox, Probabilistic Robotics,
+Tables 4.3, 4.4, 8.2 and 8.3; Fox 2003 for KLD sampling):
+
+    predict:  every particle moves by the odometry delta in its own frame, with Gaussian noise
+              of MotionModel.sigmas(delta) (isotropic sigma_xy on the translation, sigma_theta
+              on the heading), and with MotionModel.jump_probability it lands at a uniformly
+              random occupiable pose instead: the grid's motion model, sampled. A particle that
+              lands where the robot cannot be gets weight 0 (the grid loses that mass too).
+    correct:  w *= Pr(o | particle), the product over sonars of the sensor model's 256-bin
+              table at the quantised range cast from the particle's exact pose (not its cell)
+              and the quantised reading: the very numbers the grid uses at its cell centres.
+    resample: low-variance, only when the effective sample size 1 / sum w^2 falls below
+              ``resample_ess`` of the count, or when augmented MCL asks for random particles:
+              w_slow and w_fast, long- and short-term averages of the evidence, inject a share
+              max(0, 1 - w_fast / w_slow) of uniformly random particles (so a kidnapped robot
+              is found again). The new count is KLD-adaptive: enough particles that the
+              Kullback-Leibler distance between the sample and the posterior stays below
+              ``kld_epsilon`` with probability 1 - delta, over bins of kld_bin_m x kld_bin_m x
+              kld_bin_rad, between ``min_particles`` and ``max_particles``.
+
+Particles live in arrays (x, y, theta, weight), never objects; all randomness comes from the
+injected Generator, so the same seed and the same readings give the same particles. Rays are
+cast by ranges.py's bucket walk, from a numba kernel here that fuses casting, quantising and
+the table look-ups (``backend="numba"``); ``backend="numpy"`` does the same with
+``ranges_at_poses`` and numpy indexing, as the reference the fast one is held to.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields
+
+import numba
+import numpy as np
+
+from beliefbot.maps import PIONEER_3DX, Map, Pose, RobotGeometry, wrap_angles
+
+from .errors import LocalizationError
+from .estimate import NEIGHBOURHOOD_M, NEIGHBOURHOOD_RAD, PoseEstimate, weighted_pose_stats
+from .filter import DEGENERATE_EVIDENCE, LAB_MOTION, Correction, PoseSpread
+from .metrics import NEAR_M, NEAR_RAD, Quality, quality
+from .motion import MotionModel
+from .ranges import WallBuckets, _walk, ranges_at_poses
+from .sensor import FACTOR_FLOOR, LAB_SENSOR, SensorModel, quantize_ranges, reading_factors
+
+BACKENDS = ("numba", "numpy")
+#: the free-space raster's finest resolution [m]; coarser on maps so large it would pass 4M points
+_FREE_RES_M = 0.02
+_FREE_MAX_POINTS = 4_000_000
+# rejection sampling of free poses gives up after this many rounds (the free share is checked)
+_SAMPLE_ROUNDS = 200
+# the mode of the particles is refined by this many mean-shift steps over its neighbourhood
+_MEAN_SHIFT_STEPS = 3
+
+
+@dataclass(frozen=True)
+class MclConfig:
+    """The particle filter's own settings (the models are the grid's).
+
+    min_particles, max_particles: bounds of the KLD-adaptive count; equal bounds give a fixed
+        count. The filter starts (reset_uniform, set_pose) with max_particles.
+    kld_epsilon: the bound on the KL distance between the sample and the posterior.
+    kld_z: the upper 1 - delta quantile of the standard normal (2.326: delta = 0.01, amcl's).
+    kld_bin_m, kld_bin_rad: the histogram bins over which KLD counts occupied bins [m, rad].
+    resample_ess: resample when the effective sample size falls below this share of the count.
+    alpha_slow, alpha_fast: the rates of augmented MCL's long- and short-term evidence
+        averages (0 < alpha_slow << alpha_fast <= 1; Probabilistic Robotics Table 8.3).
+    """
+
+    min_particles: int = 500
+    max_particles: int = 5000
+    kld_epsilon: float = 0.01
+    kld_z: float = 2.326
+    kld_bin_m: float = 0.5
+    kld_bin_rad: float = math.radians(10.0)
+    resample_ess: float = 0.5
+    alpha_slow: float = 0.001
+    alpha_fast: float = 0.1
+
+    def __post_init__(self) -> None:
+        for name in ("min_particles", "max_particles"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+                raise LocalizationError(f"particle filter: {name}={v!r}; expected a positive integer")
+            object.__setattr__(self, name, int(v))
+        if self.min_particles > self.max_particles:
+            raise LocalizationError(f"particle filter: min_particles={self.min_particles} is above "
+                                    f"max_particles={self.max_particles}")
+        for f in fields(self):
+            if f.name.endswith("_particles"):
+                continue
+            v = getattr(self, f.name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+                raise LocalizationError(f"particle filter: {f.name}={v!r}; expected a positive number")
+            object.__setattr__(self, f.name, float(v))
+        if not (self.resample_ess <= 1.0 and self.alpha_fast <= 1.0 and self.alpha_slow < self.alpha_fast):
+            raise LocalizationError("particle filter: expected resample_ess <= 1 and "
+                                    "0 < alpha_slow < alpha_fast <= 1")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data, *, source: str = "particle filter") -> MclConfig:
+        if not isinstance(data, dict):
+            raise LocalizationError(f"{source}: expected an object of particle filter settings")
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise LocalizationError(f"{source}: unknown field '{unknown[0]}'; expected some of {sorted(known)}")
+        return cls(**data)
+
+
+# -- the pieces, as pure functions ----------------------------------------------------------
+
+def low_variance_indices(weights: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
+    """Probabilistic Robotics Table 4.4: n indices drawn by one random offset and n equal strides.
+
+    weights: ndarray (M,) >= 0, summing to 1. Returns int64 (n,), sorted; index m appears
+    floor or ceil of n * weights[m] times.
+    """
+    cumulative = np.cumsum(weights)
+    cumulative[-1] = 1.0  # rounding must not leave the last stride past the end
+    u = (rng.uniform(0.0, 1.0 / n) + np.arange(n) / n)
+    return np.minimum(np.searchsorted(cumulative, u, side="right"), len(weights) - 1)
+
+
+def kld_count(k: np.ndarray | int, epsilon: float, z: float) -> np.ndarray:
+    """Fox 2003, eq. 12: particles needed for k occupied bins (Wilson-Hilferty chi-square).
+
+    n = (k - 1) / (2 epsilon) * (1 - 2 / (9 (k - 1)) + sqrt(2 / (9 (k - 1))) z)^3, and 1 for
+    k <= 1. Returns float64, the shape of k.
+    """
+    k = np.asarray(k, dtype=np.float64)
+    km1 = np.maximum(k - 1.0, 1.0)
+    a = 2.0 / (9.0 * km1)
+    n = km1 / (2.0 * epsilon) * (1.0 - a + np.sqrt(a) * z) ** 3
+    return np.where(k > 1.0, n, 1.0)
+
+
+def kld_bin_keys(x: np.ndarray, y: np.ndarray, theta: np.ndarray, bin_m: float,
+                 bin_rad: float) -> np.ndarray:
+    """One int64 key per particle naming its (x, y, theta) histogram bin."""
+    bx = np.floor(x / bin_m).astype(np.int64)
+    by = np.floor(y / bin_m).astype(np.int64)
+    nth = max(1, math.ceil(2 * math.pi / bin_rad))
+    bt = np.minimum(np.floor((theta + math.pi) / bin_rad).astype(np.int64), nth - 1)
+    # x and y bins of any map under 1e6 bins a side fit 21 bits each
+    return ((bx + (1 << 20)) << 32) | ((by + (1 << 20)) << 11) | bt
+
+
+def adaptive_count(x: np.ndarray, y: np.ndarray, theta: np.ndarray, config: MclConfig) -> int:
+    """KLD sampling's count for a sample (x, y, theta), drawn in random order: the smallest n
+    in [min, max] such that n >= kld_count(bins occupied by the first n), else the max."""
+    n_max = min(len(x), config.max_particles)
+    keys = kld_bin_keys(x[:n_max], y[:n_max], theta[:n_max], config.kld_bin_m, config.kld_bin_rad)
+    first = np.zeros(n_max, dtype=bool)
+    first[np.unique(keys, return_index=True)[1]] = True
+    k = np.cumsum(first)  # occupied bins among the first n, for n = 1..n_max
+    n = np.arange(1, n_max + 1)
+    ok = (n >= kld_count(k, config.kld_epsilon, config.kld_z)) & (n >= config.min_particles)
+    hit = np.flatnonzero(ok)
+    return int(n[hit[0]]) if len(hit) else config.max_particles
+
+
+def sample_motion(x: np.ndarray, y: np.ndarray, theta: np.ndarray, delta: Pose, motion: MotionModel,
+                  rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Move particles (n,) by the odometry ``delta`` with the motion model's noise (no jumps).
+
+    Each particle's world displacement is the delta's translation rotated by its own heading,
+    plus N(0, sigma_xy^2) on x and y; its heading turns by delta.theta plus N(0, sigma_theta^2):
+    the same mean and spread as the grid's kernels (motion.py). Returns new arrays.
+    """
+    sigma_xy, sigma_theta = motion.sigmas(delta)
+    noise = rng.standard_normal((3, len(x)))
+    c, s = np.cos(theta), np.sin(theta)
+    nx = x + c * delta.x - s * delta.y + sigma_xy * noise[0]
+    ny = y + s * delta.x + c * delta.y + sigma_xy * noise[1]
+    nt = wrap_angles(theta + delta.theta + sigma_theta * noise[2])
+    return nx, ny, nt
+
+
+# -- the ray-casting kernel -------------------------------------------------------------------
+
+@numba.njit(parallel=True, cache=True)
+def _cast_and_weigh(x, y, theta, sonars, walls, gx0, gy0, cell, gnx, gny, starts, ids, rmin, rmax,
+                    factors, bins, lik):
+    """For each particle p: cast every sonar from its exact pose, quantise, look up the factors.
+
+    x, y, theta (n,) float64; sonars (n_sonars, 3) mountings; factors (n_sonars, 256). Writes
+    bins[p, i] (uint8, the quantised nominal range, as quantize_ranges) and lik[p] = prod_i
+    factors[i, bins[p, i]].
+    """
+    step = rmax / 255.0
+    ns = sonars.shape[0]
+    for p in numba.prange(x.shape[0]):
+        c, s = math.cos(theta[p]), math.sin(theta[p])
+        value = 1.0
+        for i in range(ns):
+            ox = x[p] + c * sonars[i, 0] - s * sonars[i, 1]
+            oy = y[p] + s * sonars[i, 0] + c * sonars[i, 1]
+            a = theta[p] + sonars[i, 2]
+            t = _walk(ox, oy, math.cos(a), math.sin(a), walls, gx0, gy0, cell, gnx, gny, starts, ids, rmax)
+            r = min(max(t, rmin), rmax)
+            q = np.uint8(np.rint(r / step))
+            bins[p, i] = q
+            value *= factors[i, q]
+        lik[p] = value
+
+
+class _FreeSpace:
+    """Where the robot's centre may be: a fine raster of ``Map.blocked`` at radius, read at the
+    nearest raster point (the grid filter's rule at its cell centres, on a finer lattice)."""
+
+    def __init__(self, map: Map, radius_m: float):
+        xmin, ymin, xmax, ymax = map.bounds
+        res = max(_FREE_RES_M, math.sqrt((xmax - xmin) * (ymax - ymin) / _FREE_MAX_POINTS))
+        self.origin = (xmin, ymin)
+        self.res = res
+        self.bounds = map.bounds
+        self.xs = xmin + (np.arange(max(1, round((xmax - xmin) / res))) + 0.5) * res
+        self.ys = ymin + (np.arange(max(1, round((ymax - ymin) / res))) + 0.5) * res
+        self.free = ~map.blocked(self.xs, self.ys, radius_m)
+        self.share = float(self.free.mean())
+
+    def contains(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """bool, the shape of x: True where a particle's position is free."""
+        xmin, ymin, xmax, ymax = self.bounds
+        inside = (x > xmin) & (x < xmax) & (y > ymin) & (y < ymax)
+        ix = np.clip(((x - xmin) / self.res).astype(np.int64), 0, len(self.xs) - 1)
+        iy = np.clip(((y - ymin) / self.res).astype(np.int64), 0, len(self.ys) - 1)
+        return inside & self.free[ix, iy]
+
+    def sample(self, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """n poses uniform over the free space and headings: (x, y, theta) ndarrays (n,)."""
+        xmin, ymin, xmax, ymax = self.bounds
+        xs, ys = [], []
+        got = 0
+        for _ in range(_SAMPLE_ROUNDS):
+            m = int((n - got) / max(self.share, 1e-3) * 1.2) + 16
+            cx, cy = rng.uniform(xmin, xmax, m), rng.uniform(ymin, ymax, m)
+            ok = self.contains(cx, cy)
+            xs.append(cx[ok])
+            ys.append(cy[ok])
+            got += int(ok.sum())
+            if got >= n:
+                break
+        x, y = np.concatenate(xs)[:n], np.concatenate(ys)[:n]
+        if len(x) < n:
+            raise LocalizationError("particle filter: the map has (almost) no room for the robot")
+        return x, y, rng.uniform(-math.pi, math.pi, n)
+
+
+class ParticleFilter:
+    """Monte Carlo localization in ``map``, with the grid filter's interface.
+
+    geometry: the robot's sonars and radius. motion, sensor: the models, the grid filter's by
+    default. rng: the Generator every random draw comes from. config: MclConfig.
+    backend: "numba" (the fused kernel) or "numpy" (the reference). Particles: ``x``, ``y``,
+    ``theta`` (n,) float64 [m, m, rad], ``weights`` (n,) float64 summing to 1.
+    """
+
+    def __init__(self, map: Map, geometry: RobotGeometry = PIONEER_3DX, *, rng: np.random.Generator,
+                 motion: MotionModel = LAB_MOTION, sensor: SensorModel = LAB_SENSOR,
+                 config: MclConfig = MclConfig(), backend: str = "numba"):
+        if backend not in BACKENDS:
+            raise LocalizationError(f"particle filter backend {backend!r}; expected one of {', '.join(BACKENDS)}")
+        if not isinstance(rng, np.random.Generator):
+            raise LocalizationError(f"rng {rng!r}: expected a numpy.random.Generator")
+        if not isinstance(motion, MotionModel):
+            raise LocalizationError(f"motion model {motion!r}; expected a MotionModel")
+        if not isinstance(sensor, SensorModel):
+            raise LocalizationError(f"sensor model {sensor!r}; expected a SensorModel")
+        if not isinstance(config, MclConfig):
+            raise LocalizationError(f"particle filter settings {config!r}; expected an MclConfig")
+        sensor.check_sonars(geometry.n_sonars, source=f"sensor model {sensor.model}")
+        self.map = map
+        self.geometry = geometry
+        self.motion = motion
+        self.sensor = sensor
+        self.config = config
+        self.backend = backend
+        self.rng = rng
+        self._max_range = float(geometry.max_range)
+        self._log_lut = sensor.log_lut(geometry.n_sonars, self._max_range)
+        self._sonars = np.ascontiguousarray(geometry.sonar_array())
+        self._walls = np.ascontiguousarray(map.walls, dtype=np.float64)
+        self._buckets = WallBuckets.build(self._walls, map.bounds, self._max_range)
+        self._free = _FreeSpace(map, geometry.radius)
+        if self._free.share == 0.0:
+            raise LocalizationError(f"map {map.name!r}: no place can hold the robot")
+        n_theta_bins = max(1, math.ceil(2 * math.pi / config.kld_bin_rad))
+        self._n_bins = max(1, self._occupiable_bins()) * n_theta_bins
+        self.last_correction: Correction | None = None
+        #: the last reading's Pr(o | particle) relative to a perfect match, (n,); None before one
+        self.likelihood: np.ndarray | None = None
+        #: augmented MCL's long- and short-term averages of the evidence
+        self.w_slow = 0.0
+        self.w_fast = 0.0
+        #: updates that resampled, and the random particles injected in all, since the start
+        self.resamples = 0
+        self.injected = 0
+        self._lost = 0.0
+        self._estimate: PoseEstimate | None = None
+        self.reset_uniform()
+
+    def _occupiable_bins(self) -> int:
+        f = self._free
+        gx, gy = np.meshgrid(f.xs, f.ys, indexing="ij")
+        keys = np.floor(gx[f.free] / self.config.kld_bin_m) * 1e6 + np.floor(gy[f.free] / self.config.kld_bin_m)
+        return len(np.unique(keys))
+
+    # -- state ---------------------------------------------------------------------------
+
+    @property
+    def n(self) -> int:
+        """The number of particles now."""
+        return len(self.x)
+
+    def _set(self, x: np.ndarray, y: np.ndarray, theta: np.ndarray, weights: np.ndarray) -> None:
+        self.x, self.y, self.theta, self.weights = x, y, theta, weights
+        self._estimate = None
+
+    def reset_uniform(self) -> None:
+        """Forget everything: max_particles uniform over the free space, equal weights."""
+        n = self.config.max_particles
+        self._set(*self._free.sample(n, self.rng), np.full(n, 1.0 / n))
+        self.w_slow = self.w_fast = 0.0
+        self.likelihood = None
+        self._lost = 0.0
+
+    def set_pose(self, pose: Pose, spread: PoseSpread | tuple[float, float] = PoseSpread()) -> None:
+        """Believe the robot is near ``pose``: max_particles from a Gaussian of ``spread``; those
+        that fall where the robot cannot be get weight 0 (an error if all do)."""
+        if not isinstance(spread, PoseSpread):
+            spread = PoseSpread(*spread)
+        sxy, sth = float(spread.sigma_xy_m), float(spread.sigma_theta_rad)
+        if not (math.isfinite(sxy) and math.isfinite(sth) and sxy >= 0 and sth >= 0):
+            raise LocalizationError(f"pose spread {spread}: expected finite non-negative sigmas")
+        xmin, ymin, xmax, ymax = self.map.bounds
+        if not (xmin <= pose.x <= xmax and ymin <= pose.y <= ymax):
+            raise LocalizationError(f"pose {pose} is outside the map's bounds {self.map.bounds}")
+        n = self.config.max_particles
+        noise = self.rng.standard_normal((3, n))
+        x, y = pose.x + sxy * noise[0], pose.y + sxy * noise[1]
+        theta = wrap_angles(pose.theta + sth * noise[2])
+        ok = self._free.contains(x, y)
+        if not ok.any():
+            raise LocalizationError(f"pose {pose} with spread {spread}: the robot cannot be there")
+        self._set(x, y, theta, ok / ok.sum())
+        self.likelihood = None
+        self._lost = 0.0
+
+    # -- the update ----------------------------------------------------------------------
+
+    def predict(self, delta: Pose) -> None:
+        """Move every particle by the odometry ``delta`` (``new_odom.relative_to(old_odom)``)."""
+        if not all(math.isfinite(v) for v in delta):
+            raise LocalizationError(f"odometry delta {delta} is not finite")
+        x, y, theta = sample_motion(self.x, self.y, self.theta, delta, self.motion, self.rng)
+        jump = self.rng.random(self.n) < self.motion.jump_probability
+        if jump.any():
+            x[jump], y[jump], theta[jump] = self._free.sample(int(jump.sum()), self.rng)
+        w = self.weights * self._free.contains(x, y)
+        kept = float(w.sum())
+        self._lost = 1.0 - kept
+        if not kept > 0.0:  # every particle moved into a wall: start over, as the grid does
+            self.reset_uniform()
+            self._lost = 1.0
+            return
+        self._set(x, y, theta, w / kept)
+
+    def cast_and_weigh(self, factors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The nominal range bins and likelihood factors of the particles for ``factors``
+        (n_sonars, 256) (``reading_factors``): bins (n, n_sonars) uint8, lik (n,) float64."""
+        if self.backend == "numpy":
+            poses = np.stack([self.x, self.y, self.theta], axis=1)
+            bins = quantize_ranges(ranges_at_poses(self.map, poses, self.geometry), self._max_range)
+            lik = np.prod(factors[np.arange(factors.shape[0]), bins], axis=1)
+            return bins, lik
+        b = self._buckets
+        bins = np.empty((self.n, self.geometry.n_sonars), dtype=np.uint8)
+        lik = np.empty(self.n)
+        _cast_and_weigh(self.x, self.y, self.theta, self._sonars, self._walls, *b.origin, b.cell, *b.shape,
+                        b.starts, b.ids, float(self.geometry.min_range), self._max_range,
+                        np.ascontiguousarray(factors), bins, lik)
+        return bins, lik
+
+    def correct(self, ranges: np.ndarray) -> Correction:
+        """Fold in one reading: ranges ndarray (n_sonars,) metres; max_range means no echo.
+
+        Weighs the particles; then resamples if the effective sample size is low or augmented
+        MCL asks for random particles. A reading that no particle explains (evidence below
+        1e-150 of a perfect match) leaves the weights as they were (degenerate).
+        """
+        r = np.asarray(ranges, dtype=np.float64)
+        ns = self.geometry.n_sonars
+        if r.shape != (ns,):
+            raise LocalizationError(f"sonar reading of shape {r.shape}; expected ({ns},)")
+        if not np.all(np.isfinite(r)) or r.min() < 0:
+            raise LocalizationError(f"sonar reading {r.tolist()}: expected finite ranges >= 0 m")
+        observed = quantize_ranges(r, self._max_range)
+        factors, log_peak = reading_factors(self._log_lut, observed)
+        bins, lik = self.cast_and_weigh(factors)
+        v = self.weights * lik
+        v[v < FACTOR_FLOOR] = 0.0
+        evidence = float(v.sum())  # Pr(o | particles) / exp(log_peak)
+        degenerate = evidence < DEGENERATE_EVIDENCE
+        if degenerate:
+            loglik = self._log_lut[np.arange(ns), bins, observed].sum(axis=1)
+            with np.errstate(divide="ignore"):
+                terms = np.log(self.weights) + loglik
+            top = terms.max()
+            log_evidence = float(top + np.log(np.exp(terms - top).sum()))
+        else:
+            log_evidence = math.log(evidence) + log_peak
+            self._set(self.x, self.y, self.theta, v / evidence)
+        self.likelihood = lik
+        self.last_correction = Correction(bool(degenerate), log_evidence, self._lost)
+        self._lost = 0.0
+        # Table 8.3: the averages follow the evidence relative to a perfect match, which does
+        # not depend on how unusual the reading itself is
+        self.w_slow += self.config.alpha_slow * (evidence - self.w_slow)
+        self.w_fast += self.config.alpha_fast * (evidence - self.w_fast)
+        inject = max(0.0, 1.0 - self.w_fast / self.w_slow) if self.w_slow > 0.0 else 0.0
+        ess = 1.0 / float(np.dot(self.weights, self.weights))
+        if inject > 0.0 or ess < self.config.resample_ess * self.n:
+            self._estimate = self.estimate()  # resampling adds noise, no information
+            self._resample(inject)
+        return self.last_correction
+
+    def _resample(self, inject: float) -> None:
+        """Low-variance resampling to a KLD-adaptive count, a share ``inject`` of it random."""
+        rng = self.rng
+        cfg = self.config
+        trial = rng.permutation(low_variance_indices(self.weights, cfg.max_particles, rng))
+        n = adaptive_count(self.x[trial], self.y[trial], self.theta[trial], cfg)
+        n_random = int(rng.binomial(n, inject)) if inject > 0.0 else 0
+        keep = low_variance_indices(self.weights, n - n_random, rng) if n > n_random else np.empty(0, np.int64)
+        x, y, theta = self.x[keep], self.y[keep], self.theta[keep]
+        if n_random:
+            rx, ry, rt = self._free.sample(n_random, rng)
+            x, y, theta = np.concatenate([x, rx]), np.concatenate([y, ry]), np.concatenate([theta, rt])
+            # amcl resets the averages after injecting, so recovery does not feed on itself
+            self.w_slow = self.w_fast = 0.0
+        estimate = self._estimate
+        self._set(x, y, theta, np.full(n, 1.0 / n))
+        self._estimate = estimate
+        self.likelihood = None
+        self.resamples += 1
+        self.injected += n_random
+
+    @property
+    def degenerate(self) -> bool:
+        """True when the last correct found the reading impossible for every particle."""
+        return self.last_correction is not None and self.last_correction.degenerate
+
+    # -- estimates -----------------------------------------------------------------------
+
+    def estimate(self, *, radius_m: float = NEIGHBOURHOOD_M, radius_rad: float = NEIGHBOURHOOD_RAD) -> PoseEstimate:
+        """Mean and covariance of the particles near the heaviest mode, as the grid's estimate.
+
+        The mode: the heaviest bin of radius_m x radius_m x radius_rad; then a few mean-shift
+        steps over the particles within radius_m (in x and y) and radius_rad of the mean.
+        mass is the weight of those particles.
+        """
+        if self._estimate is not None:
+            return self._estimate
+        x, y, t, w = self.x, self.y, self.theta, self.weights
+        keys = kld_bin_keys(x, y, t, radius_m, radius_rad)
+        uniq, inverse = np.unique(keys, return_inverse=True)
+        heaviest = int(np.argmax(np.bincount(inverse, weights=w, minlength=len(uniq))))
+        near = inverse == heaviest
+        centre, _ = weighted_pose_stats(x[near], y[near], t[near], w[near] + 1e-300)
+        for _ in range(_MEAN_SHIFT_STEPS):
+            near = ((np.abs(x - centre.x) <= radius_m) & (np.abs(y - centre.y) <= radius_m)
+                    & (np.abs(wrap_angles(t - centre.theta)) <= radius_rad))
+            centre, cov = weighted_pose_stats(x[near], y[near], t[near], w[near] + 1e-300)
+        self._estimate = PoseEstimate(centre, cov, min(1.0, float(w[near].sum())))
+        return self._estimate
+
+    def best_pose(self) -> Pose:
+        """The estimate's mean (a particle filter has no cells to take the centre of)."""
+        return self.estimate().pose
+
+    def quality(self, true_pose: Pose, *, near_m: float = NEAR_M, near_rad: float = NEAR_RAD) -> Quality:
+        """The grid's quality figures (metrics.Quality) for the particles against the truth.
+
+        error_m, error_rad: of best_pose(); expected_distance_m and mass_near_truth: weighted
+        over the particles; normalized_entropy: the entropy of the weights binned as KLD bins
+        them, over log of the number of bins the robot can occupy.
+        """
+        best = self.best_pose()
+        w = self.weights
+        d = np.hypot(self.x - true_pose.x, self.y - true_pose.y)
+        near = (d <= near_m) & (np.abs(wrap_angles(self.theta - true_pose.theta)) <= near_rad)
+        keys = kld_bin_keys(self.x, self.y, self.theta, self.config.kld_bin_m, self.config.kld_bin_rad)
+        _, inverse = np.unique(keys, return_inverse=True)
+        p = np.bincount(inverse, weights=w)
+        p = p[p > 0]
+        entropy = float(-(p * np.log(p)).sum() / math.log(self._n_bins)) if self._n_bins > 1 else 0.0
+        return Quality(error_m=best.distance_to(true_pose), error_rad=best.angle_to(true_pose),
+                       expected_distance_m=float(w @ d), mass_near_truth=float(w[near].sum()),
+                       normalized_entropy=min(1.0, entropy))
+
+    def nbytes(self) -> int:
+        """Memory the filter's state holds: particles, last likelihoods, tables, rasters [bytes]."""
+        arrays = [self.x, self.y, self.theta, self.weights, self._walls, self._buckets.starts,
+                  self._buckets.ids, self._free.free, self._log_lut]
+        if self.likelihood is not None:
+            arrays.append(self.likelihood)
+        return int(sum(a.nbytes for a in arrays))
+
+    def __repr__(self) -> str:
+        return (f"ParticleFilter({self.map.name!r}, n={self.n}, sensor={self.sensor.model}, "
+                f"backend={self.backend!r})")
+
+
+def filter_quality(filt, true_pose: Pose) -> Quality:
+    """The quality figures of either filter's belief against the truth."""
+    if isinstance(filt, ParticleFilter):
+        return filt.quality(true_pose)
+    return quality(filt.grid, filt.belief, true_pose)
