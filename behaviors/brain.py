@@ -14,7 +14,8 @@ from typing import Protocol
 
 import numpy as np
 
-from beliefbot.localization.metrics import Quality, quality
+from beliefbot.localization.mcl import filter_quality
+from beliefbot.localization.metrics import Quality
 from beliefbot.maps import Pose
 from beliefbot.maps.pose import IDENTITY
 from beliefbot.robot import NotSupported, Robot
@@ -96,7 +97,7 @@ class Brain:
         update = Update(
             index=len(self.updates), step=self.steps_taken, delta=delta, sonar=sonar,
             best_pose=self.filter.best_pose(), previous_best=previous, true_pose=truth,
-            quality=None if truth is None else quality(self.filter.grid, self.filter.belief, truth),
+            quality=None if truth is None else filter_quality(self.filter, truth),
             degenerate=bool(self.filter.degenerate))
         self.updates.append(update)
         for hook in self.hooks:

@@ -16,6 +16,8 @@ from pathlib import Path
 import numpy as np
 
 from beliefbot.localization import GridFilter, MotionModel, PoseGrid, SensorModel, expected_ranges, render_frame
+from beliefbot.localization.mcl import MclConfig, ParticleFilter
+from beliefbot.localization.particles_render import render_particle_frame
 from beliefbot.localization.sensor import LAB_SENSOR
 from beliefbot.localization.sensor import sensor_model_from_dict
 from beliefbot.maps import PIONEER_3DX, BeliefbotError, Map, builtin_worlds, load_map
@@ -32,6 +34,8 @@ DEFAULT_GRID = (20, 20, 20)
 DEFAULT_UPDATE_EVERY = 5
 BEHAVIORS = ("wander", "stay")
 STARTS = ("random", "map")
+#: the localization filters a run can use: the grid Bayes filter, Monte Carlo localization
+FILTERS = ("grid", "mcl")
 
 
 class RunError(BeliefbotError):
@@ -61,6 +65,9 @@ class RunConfig:
     video: bool = True
     fps: float = 5.0
     progress: bool | None = None
+    #: "grid" (GridFilter over ``grid``) or "mcl" (ParticleFilter with ``mcl``'s settings)
+    filter: str = "grid"
+    mcl: MclConfig = field(default_factory=MclConfig)
 
 
 @dataclass(frozen=True)
@@ -112,6 +119,8 @@ def plan(config: RunConfig) -> RunPlan:
         raise RunError(f"behavior {config.behavior!r}: expected one of {', '.join(BEHAVIORS)}")
     if config.start not in STARTS:
         raise RunError(f"start {config.start!r}: expected one of {', '.join(STARTS)}")
+    if config.filter not in FILTERS:
+        raise RunError(f"filter {config.filter!r}: expected one of {', '.join(FILTERS)}")
     if config.update_every < 1 or config.steps < 1:
         raise RunError("steps and update_every must be positive")
     config.sensor.check_sonars(PIONEER_3DX.n_sonars, source=f"sensor model {config.sensor.model}")
@@ -145,13 +154,26 @@ def sim_options(p: RunPlan, rng: np.random.Generator) -> dict:
 
 
 def make_filter(world: Map, grid_shape: tuple[int, int, int], sensor: SensorModel, motion: MotionModel,
-                geometry) -> GridFilter:
+                geometry, *, kind: str = "grid", mcl: MclConfig = MclConfig(),
+                seed: int | None = None) -> GridFilter | ParticleFilter:
+    """The run's filter: a GridFilter of grid_shape, or (kind "mcl") a ParticleFilter drawing
+    from ``filter_rng(seed)``."""
+    if kind == "mcl":
+        return ParticleFilter(world, geometry, rng=filter_rng(seed), motion=motion, sensor=sensor, config=mcl)
     grid = PoseGrid(world, *grid_shape, geometry=geometry)
     return GridFilter(grid, expected_ranges(world, grid, geometry), motion=motion, sensor=sensor)
 
 
+def filter_rng(seed: int | None) -> np.random.Generator:
+    """The particle filter's generator for a run's seed: the live run and its replay share it."""
+    return np.random.default_rng(np.random.SeedSequence(seed or 0).spawn(4)[3])
+
+
 def frame_renderer(brain: Brain, update: Update) -> np.ndarray:
     f = brain.filter
+    if isinstance(f, ParticleFilter):
+        return render_particle_frame(f, update=update.index, step=update.step, previous_best=update.previous_best,
+                                     delta=update.delta, true_pose=update.true_pose)
     return render_frame(f.grid, f.belief, f.likelihood(), update=update.index, step=update.step,
                         previous_best=update.previous_best, delta=update.delta, true_pose=update.true_pose)
 
@@ -183,7 +205,8 @@ def run(config: RunConfig | RunPlan, out_dir: Path | None = None) -> RunResult:
     seeds = np.random.SeedSequence(config.seed).spawn(3)
     with ExitStack() as stack:  # the robot is stopped and closed whatever happens below
         robot = stack.enter_context(open_robot(config.robot, **sim_options(p, np.random.default_rng(seeds[2]))))
-        filt = make_filter(p.world, config.grid, config.sensor, config.motion, robot.geometry)
+        filt = make_filter(p.world, config.grid, config.sensor, config.motion, robot.geometry, kind=config.filter,
+                           mcl=config.mcl, seed=config.seed)
         hooks: list[Hook] = []
         if config.progress is not False:
             hooks.append(ProgressHook(config.steps, desc=f"run {p.world.name}"))
@@ -203,7 +226,8 @@ def run(config: RunConfig | RunPlan, out_dir: Path | None = None) -> RunResult:
             hooks.append(MetricsHook(out_dir / "metrics.json", kidnap,
                                      extra={"world": p.world_spec, "seed": config.seed}))
             settings = ReplaySettings(world=p.world_spec, grid=tuple(config.grid), update_every=config.update_every,
-                                      sensor=config.sensor, motion=config.motion)
+                                      sensor=config.sensor, motion=config.motion, filter=config.filter,
+                                      mcl=config.mcl)
             robot = stack.enter_context(RecordingRobot(
                 robot, out_dir / "log.jsonl", map_name=p.world.name, map_hash=p.world.content_hash,
                 url=config.robot, seed=config.seed, extra={**settings.to_header(), "kidnap_at": p.kidnap_at}))
@@ -222,10 +246,13 @@ class ReplaySettings:
     update_every: int | None = None
     sensor: SensorModel | None = None
     motion: MotionModel | None = None
+    filter: str | None = None
+    mcl: MclConfig | None = None
 
     def to_header(self) -> dict:
         return {"world": self.world, "grid": list(self.grid), "update_every": self.update_every,
-                "sensor_model": self.sensor.to_dict(), "motion_model": self.motion.to_dict()}
+                "sensor_model": self.sensor.to_dict(), "motion_model": self.motion.to_dict(),
+                "filter": self.filter, "mcl": self.mcl.to_dict()}
 
     @classmethod
     def from_header(cls, extra: dict, source: str) -> ReplaySettings:
@@ -245,21 +272,26 @@ class ReplaySettings:
         update_every = extra.get("update_every")
         if update_every is not None and not (isinstance(update_every, int) and update_every > 0):
             raise field_error("update_every", "a positive integer")
-        sensor = motion = None
+        kind = extra.get("filter")
+        if kind is not None and kind not in FILTERS:
+            raise field_error("filter", f"one of {', '.join(FILTERS)}")
+        sensor = motion = mcl = None
         try:
+            if extra.get("mcl") is not None:
+                mcl = MclConfig.from_dict(extra["mcl"], source=f"{source}: mcl")
             if extra.get("sensor_model") is not None:
                 sensor = sensor_model_from_dict(extra["sensor_model"], source=f"{source}: sensor_model")
             if extra.get("motion_model") is not None:
                 motion = MotionModel.from_dict(extra["motion_model"], source=f"{source}: motion_model")
         except BeliefbotError as exc:
             raise LogError(str(exc)) from None
-        return cls(world, grid, update_every, sensor, motion)
+        return cls(world, grid, update_every, sensor, motion, kind, mcl)
 
     def over(self, base: ReplaySettings) -> ReplaySettings:
         """These settings, with ``base``'s where these are None."""
         return ReplaySettings(*(a if a is not None else b for a, b in zip(
-            (self.world, self.grid, self.update_every, self.sensor, self.motion),
-            (base.world, base.grid, base.update_every, base.sensor, base.motion))))
+            (self.world, self.grid, self.update_every, self.sensor, self.motion, self.filter, self.mcl),
+            (base.world, base.grid, base.update_every, base.sensor, base.motion, base.filter, base.mcl))))
 
 
 def log_world(log: RunLog, world: str | None = None) -> Map:
@@ -288,12 +320,14 @@ def replay(log: str | Path | RunLog, settings: ReplaySettings = ReplaySettings()
     log = log if isinstance(log, RunLog) else read_log(log)
     recorded = ReplaySettings.from_header(log.header.extra, str(log.path))
     chosen = settings.over(recorded).over(ReplaySettings(
-        grid=DEFAULT_GRID, update_every=DEFAULT_UPDATE_EVERY, sensor=LAB_SENSOR, motion=MotionModel()))
+        grid=DEFAULT_GRID, update_every=DEFAULT_UPDATE_EVERY, sensor=LAB_SENSOR, motion=MotionModel(),
+        filter="grid", mcl=MclConfig()))
     world = log_world(log, settings.world)
     robot = ReplayRobot(log, map=world)
     if robot.steps_left == 0:
         raise RunError(f"{log.path}: the log holds no steps to replay")
-    filt = make_filter(world, chosen.grid, chosen.sensor, chosen.motion, robot.geometry)
+    filt = make_filter(world, chosen.grid, chosen.sensor, chosen.motion, robot.geometry, kind=chosen.filter,
+                       mcl=chosen.mcl, seed=log.header.seed)
     all_hooks = list(hooks or [])
     if video_path is not None:
         all_hooks.append(VideoHook(video_path, None, frame_renderer, fps=fps))

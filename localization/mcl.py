@@ -53,6 +53,8 @@ _FREE_MAX_POINTS = 4_000_000
 _SAMPLE_ROUNDS = 200
 # the mode of the particles is refined by this many mean-shift steps over its neighbourhood
 _MEAN_SHIFT_STEPS = 3
+# and started from this many of the heaviest bins
+_MODE_CANDIDATES = 8
 
 
 @dataclass(frozen=True)
@@ -210,7 +212,18 @@ def _cast_and_weigh(x, y, theta, sonars, walls, gx0, gy0, cell, gnx, gny, starts
         lik[p] = value
 
 
-class _FreeSpace:
+@dataclass(frozen=True, eq=False)
+class Weighed:
+    """Particles as one reading weighed them: x, y [m], theta [rad], likelihood (n,) float64,
+    Pr(o | particle) relative to a perfect match, in [0, 1]."""
+
+    x: np.ndarray
+    y: np.ndarray
+    theta: np.ndarray
+    likelihood: np.ndarray
+
+
+class FreeSpace:
     """Where the robot's centre may be: a fine raster of ``Map.blocked`` at radius, read at the
     nearest raster point (the grid filter's rule at its cell centres, on a finer lattice)."""
 
@@ -288,17 +301,16 @@ class ParticleFilter:
         self._sonars = np.ascontiguousarray(geometry.sonar_array())
         self._walls = np.ascontiguousarray(map.walls, dtype=np.float64)
         self._buckets = WallBuckets.build(self._walls, map.bounds, self._max_range)
-        self._free = _FreeSpace(map, geometry.radius)
-        if self._free.share == 0.0:
+        self.free_space = FreeSpace(map, geometry.radius)
+        if self.free_space.share == 0.0:
             raise LocalizationError(f"map {map.name!r}: no place can hold the robot")
         n_theta_bins = max(1, math.ceil(2 * math.pi / config.kld_bin_rad))
         self._n_bins = max(1, self._occupiable_bins()) * n_theta_bins
         self.last_correction: Correction | None = None
-        #: the last reading's Pr(o | particle) relative to a perfect match, (n,); None before one
-        self.likelihood: np.ndarray | None = None
-        #: augmented MCL's long- and short-term averages of the evidence
-        self.w_slow = 0.0
-        self.w_fast = 0.0
+        #: the particles the last reading weighed (before any resampling) and their likelihoods
+        self.weighed: Weighed | None = None
+        #: augmented MCL's long- and short-term averages of the evidence (see _recovery)
+        self._reset_recovery()
         #: updates that resampled, and the random particles injected in all, since the start
         self.resamples = 0
         self.injected = 0
@@ -306,8 +318,13 @@ class ParticleFilter:
         self._estimate: PoseEstimate | None = None
         self.reset_uniform()
 
+    def _reset_recovery(self) -> None:
+        self.w_slow = self.w_fast = 0.0
+        self._slow_sum = self._fast_sum = 0.0
+        self._averaged = 0
+
     def _occupiable_bins(self) -> int:
-        f = self._free
+        f = self.free_space
         gx, gy = np.meshgrid(f.xs, f.ys, indexing="ij")
         keys = np.floor(gx[f.free] / self.config.kld_bin_m) * 1e6 + np.floor(gy[f.free] / self.config.kld_bin_m)
         return len(np.unique(keys))
@@ -326,9 +343,9 @@ class ParticleFilter:
     def reset_uniform(self) -> None:
         """Forget everything: max_particles uniform over the free space, equal weights."""
         n = self.config.max_particles
-        self._set(*self._free.sample(n, self.rng), np.full(n, 1.0 / n))
-        self.w_slow = self.w_fast = 0.0
-        self.likelihood = None
+        self._set(*self.free_space.sample(n, self.rng), np.full(n, 1.0 / n))
+        self._reset_recovery()
+        self.weighed = None
         self._lost = 0.0
 
     def set_pose(self, pose: Pose, spread: PoseSpread | tuple[float, float] = PoseSpread()) -> None:
@@ -346,11 +363,28 @@ class ParticleFilter:
         noise = self.rng.standard_normal((3, n))
         x, y = pose.x + sxy * noise[0], pose.y + sxy * noise[1]
         theta = wrap_angles(pose.theta + sth * noise[2])
-        ok = self._free.contains(x, y)
+        ok = self.free_space.contains(x, y)
         if not ok.any():
             raise LocalizationError(f"pose {pose} with spread {spread}: the robot cannot be there")
         self._set(x, y, theta, ok / ok.sum())
-        self.likelihood = None
+        self._reset_recovery()
+        self.weighed = None
+        self._lost = 0.0
+
+    def set_particles(self, x: np.ndarray, y: np.ndarray, theta: np.ndarray,
+                      weights: np.ndarray | None = None) -> None:
+        """Replace the particles: x, y [m], theta [rad] ndarrays (n,); weights (n,) >= 0, not
+        all zero (equal if None), normalised here. Particles are not checked against the map."""
+        x, y, theta = (np.array(a, dtype=np.float64).ravel() for a in (x, y, theta))
+        w = np.full(len(x), 1.0) if weights is None else np.array(weights, dtype=np.float64).ravel()
+        if not (len(x) == len(y) == len(theta) == len(w) >= 1):
+            raise LocalizationError("particles: expected x, y, theta and weights of one length >= 1")
+        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(y)) and np.all(np.isfinite(theta))):
+            raise LocalizationError("particles: expected finite poses")
+        if not (np.all(np.isfinite(w)) and w.min() >= 0 and w.sum() > 0):
+            raise LocalizationError("particles: expected finite weights >= 0, not all zero")
+        self._set(x, y, wrap_angles(theta), w / w.sum())
+        self.weighed = None
         self._lost = 0.0
 
     # -- the update ----------------------------------------------------------------------
@@ -362,8 +396,8 @@ class ParticleFilter:
         x, y, theta = sample_motion(self.x, self.y, self.theta, delta, self.motion, self.rng)
         jump = self.rng.random(self.n) < self.motion.jump_probability
         if jump.any():
-            x[jump], y[jump], theta[jump] = self._free.sample(int(jump.sum()), self.rng)
-        w = self.weights * self._free.contains(x, y)
+            x[jump], y[jump], theta[jump] = self.free_space.sample(int(jump.sum()), self.rng)
+        w = self.weights * self.free_space.contains(x, y)
         kept = float(w.sum())
         self._lost = 1.0 - kept
         if not kept > 0.0:  # every particle moved into a wall: start over, as the grid does
@@ -417,19 +451,32 @@ class ParticleFilter:
         else:
             log_evidence = math.log(evidence) + log_peak
             self._set(self.x, self.y, self.theta, v / evidence)
-        self.likelihood = lik
+        self.weighed = Weighed(self.x, self.y, self.theta, lik)
         self.last_correction = Correction(bool(degenerate), log_evidence, self._lost)
         self._lost = 0.0
-        # Table 8.3: the averages follow the evidence relative to a perfect match, which does
-        # not depend on how unusual the reading itself is
-        self.w_slow += self.config.alpha_slow * (evidence - self.w_slow)
-        self.w_fast += self.config.alpha_fast * (evidence - self.w_fast)
-        inject = max(0.0, 1.0 - self.w_fast / self.w_slow) if self.w_slow > 0.0 else 0.0
+        inject = self._recovery(evidence)
         ess = 1.0 / float(np.dot(self.weights, self.weights))
         if inject > 0.0 or ess < self.config.resample_ess * self.n:
             self._estimate = self.estimate()  # resampling adds noise, no information
             self._resample(inject)
         return self.last_correction
+
+    def _recovery(self, evidence: float) -> float:
+        """Augmented MCL (Table 8.3): update w_slow and w_fast, return the share to inject.
+
+        The averages follow the evidence relative to a perfect match, which does not depend on
+        how unusual the reading itself is. Unlike the book's and amcl's (which start at zero, so
+        w_slow stays far below the evidence for ~1/alpha_slow updates and the first kidnapping
+        of a run goes unnoticed), they are bias-corrected exponential averages: the weighted mean
+        of the evidence so far from the first update on.
+        """
+        cfg = self.config
+        self._averaged += 1
+        self._slow_sum += cfg.alpha_slow * (evidence - self._slow_sum)
+        self._fast_sum += cfg.alpha_fast * (evidence - self._fast_sum)
+        self.w_slow = self._slow_sum / (1.0 - (1.0 - cfg.alpha_slow) ** self._averaged)
+        self.w_fast = self._fast_sum / (1.0 - (1.0 - cfg.alpha_fast) ** self._averaged)
+        return max(0.0, 1.0 - self.w_fast / self.w_slow) if self.w_slow > 0.0 else 0.0
 
     def _resample(self, inject: float) -> None:
         """Low-variance resampling to a KLD-adaptive count, a share ``inject`` of it random."""
@@ -441,14 +488,11 @@ class ParticleFilter:
         keep = low_variance_indices(self.weights, n - n_random, rng) if n > n_random else np.empty(0, np.int64)
         x, y, theta = self.x[keep], self.y[keep], self.theta[keep]
         if n_random:
-            rx, ry, rt = self._free.sample(n_random, rng)
+            rx, ry, rt = self.free_space.sample(n_random, rng)
             x, y, theta = np.concatenate([x, rx]), np.concatenate([y, ry]), np.concatenate([theta, rt])
-            # amcl resets the averages after injecting, so recovery does not feed on itself
-            self.w_slow = self.w_fast = 0.0
         estimate = self._estimate
         self._set(x, y, theta, np.full(n, 1.0 / n))
         self._estimate = estimate
-        self.likelihood = None
         self.resamples += 1
         self.injected += n_random
 
@@ -462,24 +506,30 @@ class ParticleFilter:
     def estimate(self, *, radius_m: float = NEIGHBOURHOOD_M, radius_rad: float = NEIGHBOURHOOD_RAD) -> PoseEstimate:
         """Mean and covariance of the particles near the heaviest mode, as the grid's estimate.
 
-        The mode: the heaviest bin of radius_m x radius_m x radius_rad; then a few mean-shift
-        steps over the particles within radius_m (in x and y) and radius_rad of the mean.
-        mass is the weight of those particles.
+        Candidate modes: the _MODE_CANDIDATES heaviest bins of radius_m x radius_m x radius_rad
+        (a mode on a bin edge splits over several); from each, a few mean-shift steps over the
+        particles within radius_m (in x and y) and radius_rad of the mean. The estimate is the
+        window holding the most weight; mass is that weight.
         """
         if self._estimate is not None:
             return self._estimate
         x, y, t, w = self.x, self.y, self.theta, self.weights
         keys = kld_bin_keys(x, y, t, radius_m, radius_rad)
         uniq, inverse = np.unique(keys, return_inverse=True)
-        heaviest = int(np.argmax(np.bincount(inverse, weights=w, minlength=len(uniq))))
-        near = inverse == heaviest
-        centre, _ = weighted_pose_stats(x[near], y[near], t[near], w[near] + 1e-300)
-        for _ in range(_MEAN_SHIFT_STEPS):
-            near = ((np.abs(x - centre.x) <= radius_m) & (np.abs(y - centre.y) <= radius_m)
-                    & (np.abs(wrap_angles(t - centre.theta)) <= radius_rad))
+        bin_mass = np.bincount(inverse, weights=w, minlength=len(uniq))
+        best = None
+        for b in np.argsort(-bin_mass, kind="stable")[:_MODE_CANDIDATES]:
+            near = inverse == b
             centre, cov = weighted_pose_stats(x[near], y[near], t[near], w[near] + 1e-300)
-        self._estimate = PoseEstimate(centre, cov, min(1.0, float(w[near].sum())))
-        return self._estimate
+            for _ in range(_MEAN_SHIFT_STEPS):
+                near = ((np.abs(x - centre.x) <= radius_m) & (np.abs(y - centre.y) <= radius_m)
+                        & (np.abs(wrap_angles(t - centre.theta)) <= radius_rad))
+                centre, cov = weighted_pose_stats(x[near], y[near], t[near], w[near] + 1e-300)
+            mass = float(w[near].sum())
+            if best is None or mass > best.mass:
+                best = PoseEstimate(centre, cov, min(1.0, mass))
+        self._estimate = best
+        return best
 
     def best_pose(self) -> Pose:
         """The estimate's mean (a particle filter has no cells to take the centre of)."""
@@ -508,9 +558,9 @@ class ParticleFilter:
     def nbytes(self) -> int:
         """Memory the filter's state holds: particles, last likelihoods, tables, rasters [bytes]."""
         arrays = [self.x, self.y, self.theta, self.weights, self._walls, self._buckets.starts,
-                  self._buckets.ids, self._free.free, self._log_lut]
-        if self.likelihood is not None:
-            arrays.append(self.likelihood)
+                  self._buckets.ids, self.free_space.free, self._log_lut]
+        if self.weighed is not None:
+            arrays += [self.weighed.x, self.weighed.y, self.weighed.theta, self.weighed.likelihood]
         return int(sum(a.nbytes for a in arrays))
 
     def __repr__(self) -> str:

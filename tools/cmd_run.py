@@ -7,9 +7,10 @@ import math
 import sys
 from pathlib import Path
 
-from beliefbot.behaviors.runs import (DEFAULT_GRID, DEFAULT_UPDATE_EVERY, STARTS, ReplaySettings, RunConfig,
-                                      choose_out_dir, plan, replay, run)
+from beliefbot.behaviors.runs import (DEFAULT_GRID, DEFAULT_UPDATE_EVERY, FILTERS, STARTS, ReplaySettings,
+                                      RunConfig, choose_out_dir, plan, replay, run)
 from beliefbot.localization import sensor_model_from_spec
+from beliefbot.localization.mcl import MclConfig
 from beliefbot.maps import PIONEER_3DX
 
 from .args import parse_grid, positive_float, positive_int, seed
@@ -28,6 +29,14 @@ def add_filter_options(parser: argparse.ArgumentParser, *, defaults: bool) -> No
                         help="sonar model: the lab's Gaussian, the beam mixture, or a calibrated model file")
     parser.add_argument("--sigma", type=positive_float, metavar="M",
                         help="sigma of the gauss model [m] (default 0.5)")
+    parser.add_argument("--filter", choices=FILTERS, default="grid" if defaults else None,
+                        help="the grid Bayes filter or Monte Carlo localization (default "
+                        + ("grid)" if defaults else "the log's)"))
+    parser.add_argument("--particles", type=positive_int, metavar="N",
+                        help=f"mcl: at most N particles (default {MclConfig().max_particles})")
+    parser.add_argument("--min-particles", type=positive_int, metavar="N",
+                        help=f"mcl: at least N particles (default {MclConfig().min_particles}, or N of "
+                             "--particles if that is fewer)")
 
 
 def add_parser(sub) -> None:
@@ -65,6 +74,14 @@ def _sensor(args):
     return sensor_model_from_spec(args.sensor_model or "gauss", sigma_m=args.sigma, n_sonars=PIONEER_3DX.n_sonars)
 
 
+def _mcl(args) -> MclConfig | None:
+    if args.particles is None and args.min_particles is None:
+        return None
+    base = MclConfig()
+    top = args.particles or max(base.max_particles, args.min_particles)
+    return MclConfig(min_particles=args.min_particles or min(base.min_particles, top), max_particles=top)
+
+
 _OUTPUTS = ("log.jsonl", "metrics.json", "belief.mp4", "belief.png")
 
 
@@ -94,7 +111,8 @@ def _run(args: argparse.Namespace) -> int:
     config = RunConfig(robot=robot, world=args.world, grid=args.grid, update_every=args.update_every,
                        steps=args.steps, seed=args.seed, sensor=_sensor(args),
                        kidnap_at=None if args.no_kidnap else (args.kidnap_at or "auto"),
-                       video=not args.no_video, fps=args.fps, start=args.start)
+                       video=not args.no_video, fps=args.fps, start=args.start, filter=args.filter,
+                       mcl=_mcl(args) or MclConfig())
     checked = plan(config)  # every option checked before anything is created
     name = Path(checked.sim_world).stem if checked.sim_world else robot.split(":", 1)[0]
     out = choose_out_dir(args.out, f"{Path(args.world).stem if args.world else name}-seed{args.seed}")
@@ -120,7 +138,7 @@ def _run(args: argparse.Namespace) -> int:
 
 def _replay(args: argparse.Namespace) -> int:
     settings = ReplaySettings(world=args.world, grid=args.grid, update_every=args.update_every,
-                              sensor=_sensor(args))
+                              sensor=_sensor(args), filter=args.filter, mcl=_mcl(args))
     video = Path(args.video) if args.video else None
     result = replay(args.log, settings, video_path=video, fps=args.fps)
     for u in result.updates:

@@ -1,0 +1,150 @@
+"""Pictures of the particle filter, in the grid's frame layout: pure functions returning BGR images.
+
+Each panel shows the map from above with a dot per particle, colored by its value relative
+to the panel's largest, in the grid pictures' decades (red from the max to 1/10 of it, green
+to 1/100, blue to 1/1000, purple below); where dots overlap the larger value shows. Places
+the robot cannot be are light grey, walls grey. The particles panel adds the estimate as an
+orange robot with its 2-sigma position ellipse, the odometry line from the previous best pose
+and the true pose in cyan; the Pr(o|s) panel shows the particles as the last reading weighed
+them (before resampling) and an orange robot at the best of them. ``render_particle_frame``
+has the size of ``render.render_frame`` for the same map and width, so either filter's frames
+make the same video.
+"""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+
+from beliefbot.maps import Pose
+from beliefbot.maps.render import ORANGE, MapView, draw_robot, draw_walls
+
+from .estimate import PoseEstimate
+from .mcl import ParticleFilter
+from .render import _GAP_PX, _LEGEND_PX, _TITLE_PX, BLACK, LEVEL_COLORS, LEVEL_EDGES, TRUE_POSE, WALL, _text
+
+BLOCKED = (225, 225, 225)
+#: dots are squares of this side [px]
+DOT_PX = 3
+#: the ellipse spans this many standard deviations each way
+ELLIPSE_SIGMAS = 2.0
+
+
+def _view(pf: ParticleFilter, width_px: int) -> tuple[np.ndarray, MapView]:
+    """The blank panel: white where the robot can be, light grey elsewhere, walls on top."""
+    view = MapView.fit(pf.map, width_px)
+    img = view.blank()
+    fs = pf.free_space
+    xmin, ymin, xmax, ymax = pf.map.bounds
+    (c0, r0), (c1, r1) = view.to_px(np.array([[xmin, ymax], [xmax, ymin]]))
+    blocked = np.ascontiguousarray((~fs.free).T[::-1]).astype(np.uint8)
+    mask = cv2.resize(blocked, (c1 - c0, r1 - r0), interpolation=cv2.INTER_NEAREST).astype(bool)
+    img[r0:r1, c0:c1][mask] = BLOCKED
+    draw_walls(img, view, pf.map, color=WALL)
+    return img, view
+
+
+def draw_dots(img: np.ndarray, view: MapView, x: np.ndarray, y: np.ndarray, values: np.ndarray) -> None:
+    """A dot per point (x, y) [m] (n,), colored by values (n,) >= 0 in decades below their max."""
+    h, w = img.shape[:2]
+    px = view.to_px(np.stack([x, y], axis=1))
+    inside = (px[:, 0] >= 0) & (px[:, 0] < w) & (px[:, 1] >= 0) & (px[:, 1] < h)
+    v = np.asarray(values, dtype=np.float64)[inside]
+    top = float(v.max()) if len(v) else 0.0
+    ratio = v / top if top > 0 else np.zeros_like(v)
+    # the largest value per pixel, then each dot grown to DOT_PX by a max filter
+    level_img = np.full((h, w), -1.0, dtype=np.float32)
+    np.maximum.at(level_img, (px[inside, 1], px[inside, 0]), ratio.astype(np.float32))
+    level_img = cv2.dilate(level_img, np.ones((DOT_PX, DOT_PX), np.uint8))
+    drawn = level_img >= 0
+    level = np.full((h, w), len(LEVEL_COLORS) - 1)
+    for i, edge in reversed(list(enumerate(LEVEL_EDGES))):
+        level[level_img >= edge] = i
+    img[drawn] = np.array(LEVEL_COLORS, dtype=np.uint8)[level[drawn]]
+
+
+def draw_ellipse(img: np.ndarray, view: MapView, estimate: PoseEstimate, color=ORANGE) -> None:
+    """The estimate's ELLIPSE_SIGMAS position ellipse (from its x-y covariance)."""
+    cov = np.asarray(estimate.cov, dtype=np.float64)[:2, :2]
+    if not np.all(np.isfinite(cov)):
+        return
+    eigvals, eigvecs = np.linalg.eigh(cov)
+    axes = [max(1, int(round(ELLIPSE_SIGMAS * math.sqrt(max(v, 0.0)) * view.px_per_m))) for v in eigvals]
+    # image rows run south: angles in the image are the world's negated
+    angle = -math.degrees(math.atan2(eigvecs[1, 0], eigvecs[0, 0]))
+    centre = tuple(int(v) for v in view.to_px(np.array([[estimate.pose.x, estimate.pose.y]]))[0])
+    cv2.ellipse(img, centre, tuple(axes), angle, 0, 360, color, 1, cv2.LINE_AA)
+
+
+def particles_panel(pf: ParticleFilter, *, previous_best: Pose | None = None, delta: Pose | None = None,
+                    true_pose: Pose | None = None, width_px: int = 400) -> np.ndarray:
+    """The particles by weight, the estimate and its ellipse. Returns (H, W, 3) uint8 BGR."""
+    img, view = _view(pf, width_px)
+    order = np.argsort(pf.weights, kind="stable")
+    draw_dots(img, view, pf.x[order], pf.y[order], pf.weights[order])
+    if previous_best is not None and delta is not None:
+        ends = np.array([[previous_best.x, previous_best.y], list(previous_best @ delta)[:2]])
+        a, e = (tuple(int(v) for v in p) for p in view.to_px(ends))
+        cv2.circle(img, a, 3, BLACK, -1, cv2.LINE_AA)
+        cv2.line(img, a, e, BLACK, 2, cv2.LINE_AA)
+    if true_pose is not None:
+        draw_robot(img, view, true_pose, pf.geometry.radius, color=TRUE_POSE)
+    estimate = pf.estimate()
+    draw_ellipse(img, view, estimate)
+    draw_robot(img, view, estimate.pose, pf.geometry.radius, color=ORANGE)
+    return img
+
+
+def likelihood_panel(pf: ParticleFilter, *, width_px: int = 400) -> np.ndarray:
+    """Pr(o|s) of each particle the last reading weighed; the best of them as an orange robot."""
+    img, view = _view(pf, width_px)
+    weighed = pf.weighed
+    if weighed is not None:
+        draw_dots(img, view, weighed.x, weighed.y, weighed.likelihood)
+        best = int(np.argmax(weighed.likelihood))
+        draw_robot(img, view, Pose(weighed.x[best], weighed.y[best], weighed.theta[best]),
+                   pf.geometry.radius, color=ORANGE)
+    return img
+
+
+def render_particle_frame(pf: ParticleFilter, *, update: int | None = None, step: int | None = None,
+                          previous_best: Pose | None = None, delta: Pose | None = None,
+                          true_pose: Pose | None = None, width_px: int = 400) -> np.ndarray:
+    """The particles and Pr(o|s) panels side by side, a title line and a legend.
+
+    Returns (H, W, 3) uint8 BGR, the size of render.render_frame's for the same map and width.
+    """
+    left = particles_panel(pf, previous_best=previous_best, delta=delta, true_pose=true_pose, width_px=width_px)
+    right = likelihood_panel(pf, width_px=width_px)
+    h, w = left.shape[:2]
+    frame = np.full((_TITLE_PX + h + _LEGEND_PX, 2 * w + _GAP_PX, 3), 255, dtype=np.uint8)
+    frame[_TITLE_PX:_TITLE_PX + h, :w] = left
+    frame[_TITLE_PX:_TITLE_PX + h, w + _GAP_PX:] = right
+    numbers = "   ".join(f"{name} {value}" for name, value in
+                         (("update", update), ("step", step), ("particles", pf.n)) if value is not None)
+    _text(frame, f"particles   {numbers}".rstrip(), (8, 20))
+    _text(frame, "Pr(o|s) of each particle the reading weighed", (w + _GAP_PX + 8, 20))
+    _legend(frame, _TITLE_PX + h + 8)
+    return frame
+
+
+def _legend(frame: np.ndarray, top: int) -> None:
+    entries = [(LEVEL_COLORS[0], "max to 1/10"), (LEVEL_COLORS[1], "1/10 to 1/100"),
+               (LEVEL_COLORS[2], "1/100 to 1/1000"), (LEVEL_COLORS[3], "below 1/1000"), (BLOCKED, "unoccupiable")]
+    x = 8
+    for color, label in entries:
+        cv2.rectangle(frame, (x, top), (x + 14, top + 14), color, -1)
+        _text(frame, label, (x + 20, top + 12), 0.42)
+        x += 28 + cv2.getTextSize(label, cv2.FONT_HERSHEY_SIMPLEX, 0.42, 1)[0][0]
+    x, y = 8, top + 28
+    for color, label, kind in ((ORANGE, "estimate, 2-sigma ellipse", "robot"), (TRUE_POSE, "true pose", "robot"),
+                               (BLACK, "odometry since the last update", "line")):
+        if kind == "robot":
+            cv2.circle(frame, (x + 7, y + 7), 6, color, 2, cv2.LINE_AA)
+            cv2.line(frame, (x + 7, y + 7), (x + 14, y + 7), color, 2, cv2.LINE_AA)
+        else:
+            cv2.line(frame, (x, y + 7), (x + 14, y + 7), color, 2, cv2.LINE_AA)
+        _text(frame, label, (x + 20, y + 12), 0.42)
+        x += 28 + cv2.getTextSize(label, cv2.FONT_HERSHEY_SIMPLEX, 0.42, 1)[0][0]

@@ -1,0 +1,260 @@
+import math
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from beliefbot.behaviors.runs import ReplaySettings, RunConfig, replay, run
+from beliefbot.localization import GaussianSensor, GridFilter, LocalizationError, MotionModel, PoseGrid
+from beliefbot.localization.mcl import (MclConfig, ParticleFilter, adaptive_count, kld_count, low_variance_indices,
+                                        sample_motion)
+from beliefbot.localization.particles_render import render_particle_frame
+from beliefbot.localization.ranges import expected_ranges, ranges_at_poses
+from beliefbot.localization.render import render_frame
+from beliefbot.localization.sensor import BeamSensor, quantize_ranges, reading_factors
+from beliefbot.maps import PIONEER_3DX, Pose, load_map
+
+TUTORIAL = load_map("tutorial")
+
+
+def cell_centres(grid):
+    """Every free cell centre of the grid, all headings: (ix, iy, it) index arrays and x, y, theta."""
+    ix, iy, it = np.nonzero(np.broadcast_to(grid.free[:, :, None], grid.shape))
+    return (ix, iy, it), grid.xs[ix], grid.ys[iy], grid.thetas[it]
+
+
+# -- the sensor model: the grid's Pr(o|s) at the grid's cell centres ----------------------------
+
+@pytest.mark.parametrize("sensor, backend", [(GaussianSensor(0.5), "numba"), (BeamSensor(), "numba"),
+                                             (GaussianSensor(0.2, 0.05), "numpy")])
+def test_particle_weights_are_the_grids_likelihood_at_cell_centres(rng, sensor, backend):
+    grid = PoseGrid(TUTORIAL, 20)
+    table = expected_ranges(TUTORIAL, grid, cache=False)
+    gf = GridFilter(grid, table, sensor=sensor)
+    pf = ParticleFilter(TUTORIAL, rng=rng, sensor=sensor, backend=backend)
+    (ix, iy, it), x, y, theta = cell_centres(grid)
+    pf.set_particles(x, y, theta)
+    truth = Pose(1.2, 1.4, 0.7)
+    reading = np.clip(ranges_at_poses(TUTORIAL, np.array([truth.to_list()]))[0] + rng.normal(0, 0.1, 8), 0, 5)
+    gf.correct(reading)
+    factors, _ = reading_factors(sensor.log_lut(8, PIONEER_3DX.max_range), quantize_ranges(reading, 5.0))
+    bins, lik = pf.cast_and_weigh(factors)
+    grid_bins = quantize_ranges(table[ix, iy, it], PIONEER_3DX.max_range)
+    # the grid's table (float32, another formula) and the exact casts land in the same bin but
+    # for ranges right on a bin edge: never more than one bin apart, and almost never apart
+    diff = np.abs(bins.astype(int) - grid_bins.astype(int))
+    assert diff.max() <= 1
+    same = (diff == 0).all(axis=1)
+    assert same.mean() > 0.99
+    assert_allclose(lik[same], gf.likelihood()[ix, iy, it][same], rtol=1e-12, atol=1e-300)
+
+
+def test_fast_casts_match_the_numpy_reference(rng):
+    fast = ParticleFilter(TUTORIAL, rng=np.random.default_rng(1), config=MclConfig(500, 2000))
+    ref = ParticleFilter(TUTORIAL, rng=np.random.default_rng(1), config=MclConfig(500, 2000), backend="numpy")
+    x, y, t = fast.x, fast.y, fast.theta
+    ref.set_particles(x, y, t)
+    factors, _ = reading_factors(GaussianSensor(0.5).log_lut(8, 5.0), rng.integers(0, 256, 8).astype(np.uint8))
+    bf, lf = fast.cast_and_weigh(factors)
+    br, lr = ref.cast_and_weigh(factors)
+    assert np.abs(bf.astype(int) - br.astype(int)).max() <= 1
+    same = (bf == br).all(axis=1)
+    assert same.mean() > 0.99
+    assert_allclose(lf[same], lr[same], rtol=1e-12)
+
+
+def test_the_estimate_is_the_heavier_cluster_and_its_spread(rng):
+    pf = ParticleFilter(TUTORIAL, rng=rng, config=MclConfig(100, 100))
+    a = rng.normal([1.0, 1.0, 0.5], [0.05, 0.08, 0.05], (3000, 3))
+    b = rng.normal([4.0, 3.5, -2.0], [0.05, 0.05, 0.05], (1000, 3))
+    p = np.concatenate([a, b])
+    pf.set_particles(p[:, 0], p[:, 1], p[:, 2], np.r_[np.full(3000, 1.0), np.full(1000, 2.5)])
+    e = pf.estimate()
+    # b weighs 2500 against a's 3000: a wins
+    assert e.pose.distance_to(Pose(1.0, 1.0, 0.5)) < 0.01
+    assert e.mass == pytest.approx(3000 / 5500, abs=0.01)
+    assert_allclose(np.sqrt(np.diag(e.cov)), [0.05, 0.08, 0.05], rtol=0.1)
+    assert pf.best_pose() == e.pose
+
+
+# -- the motion model against the grid's kernels ---------------------------------------------------
+
+@pytest.mark.parametrize("delta", [Pose(0.3, 0.05, 0.4), Pose(0.0, 0.0, -1.2), Pose(-0.15, 0.0, 0.0)])
+def test_motion_samples_have_the_grid_kernels_mean_and_spread(delta):
+    motion = MotionModel()
+    # cells small enough that the kernels' variance is the model's, not the interpolation's
+    grid = PoseGrid(TUTORIAL, 100, 100, 72)
+    kernels = motion.kernels(delta, grid)
+    taps = lambda base, w: base + np.arange(w.shape[-1])  # noqa: E731
+    n = 200_000
+    rng = np.random.default_rng(7)
+    for k in (0, 13, 40):
+        x0, y0, t0 = 2.0, 2.0, grid.thetas[k]
+        x, y, t = sample_motion(np.full(n, x0), np.full(n, y0), np.full(n, t0), delta, motion, rng)
+        for samples, base, weights, cell in ((x - x0, kernels.x_base[k], kernels.x_weights[k], grid.dx),
+                                             (y - y0, kernels.y_base[k], kernels.y_weights[k], grid.dy)):
+            offsets = taps(base, weights) * cell
+            mean = weights @ offsets
+            var = weights @ (offsets - mean) ** 2
+            assert samples.mean() == pytest.approx(mean, abs=5 * math.sqrt(var / n))
+            assert samples.var() == pytest.approx(var, rel=0.03)
+        offsets = taps(kernels.theta_base, kernels.theta_weights) * grid.dtheta
+        mean = kernels.theta_weights @ offsets
+        var = kernels.theta_weights @ (offsets - mean) ** 2
+        turn = np.mod(t - t0 + math.pi, 2 * math.pi) - math.pi
+        assert turn.mean() == pytest.approx(mean, abs=5 * math.sqrt(var / n))
+        assert turn.var() == pytest.approx(var, rel=0.03)
+
+
+def test_predict_jumps_at_the_models_rate_and_drops_particles_in_walls(rng):
+    pf = ParticleFilter(TUTORIAL, rng=rng, motion=MotionModel(jump_probability=0.2), config=MclConfig(20000, 20000))
+    pf.set_particles(np.full(20000, 1.5), np.full(20000, 1.5), np.zeros(20000))
+    pf.predict(Pose(0.0, 0.0, 0.0))
+    moved = np.hypot(pf.x - 1.5, pf.y - 1.5) > 0.5
+    assert moved.mean() == pytest.approx(0.2 * 0.92, abs=0.02)  # jumps that land far from (1.5, 1.5)
+    # driving 1.2 m east from x = 1.5 puts the particles in the wall at x = 2.5..2.6 (grown by the radius)
+    pf.set_particles(np.full(1000, 1.5), np.full(1000, 1.5), np.zeros(1000))
+    pf.predict(Pose(1.05, 0.0, 0.0))
+    correction = pf.correct(np.full(8, 5.0))
+    assert correction.lost_mass > 0.5
+
+
+# -- resampling and KLD ---------------------------------------------------------------------------
+
+def test_low_variance_resampling_keeps_the_weighted_mean(rng):
+    m, n = 300, 10_000
+    x = rng.normal(0, 2, m)
+    w = rng.gamma(0.5, size=m)
+    w /= w.sum()
+    idx = low_variance_indices(w, n, rng)
+    counts = np.bincount(idx, minlength=m)
+    assert np.all((counts == np.floor(n * w)) | (counts == np.ceil(n * w)))
+    assert x[idx].mean() == pytest.approx(w @ x, abs=m / n * np.abs(x).max())
+
+
+def test_the_filter_resamples_only_when_the_sample_size_is_low(rng):
+    pf = ParticleFilter(TUTORIAL, rng=rng, config=MclConfig(2000, 2000))
+    truth = Pose(1.2, 1.4, 0.7)
+    reading = ranges_at_poses(TUTORIAL, np.array([truth.to_list()]))[0]
+    pf.set_particles(*rng.normal([1.2, 1.4, 0.7], 0.01, (2000, 3)).T)  # all explain it alike
+    pf.correct(reading)
+    assert pf.resamples == 0
+    pf.reset_uniform()
+    pf.correct(reading)  # most of a uniform sample does not: resampled
+    assert pf.resamples == 1 and np.all(pf.weights == 1.0 / pf.n)
+
+
+def test_kld_count_follows_the_chi_square_quantiles():
+    # (k, chi-square 0.99 quantile with k - 1 degrees of freedom), from published tables
+    for k, chi2 in ((2, 6.635), (11, 23.209), (101, 135.807)):
+        assert kld_count(k, 0.05, 2.326) == pytest.approx(chi2 / (2 * 0.05), rel=0.01)
+    assert kld_count(1, 0.05, 2.326) == 1
+
+
+def test_kld_counts_stay_in_bounds_and_grow_with_spread(rng):
+    config = MclConfig(min_particles=200, max_particles=20_000)
+    counts = []
+    for sigma in (0.02, 0.1, 0.2, 2.0):
+        p = rng.normal([2.25, 2.25, 0.09], [sigma, sigma, sigma], (20_000, 3))  # mid-bin
+        counts.append(adaptive_count(p[:, 0], p[:, 1], p[:, 2], config))
+    assert counts[0] == 200  # one bin: the minimum
+    assert counts[1] < counts[2] < counts[3]
+    assert counts[3] == 20_000  # thousands of bins: the maximum
+
+
+def test_the_count_adapts_as_the_filter_converges(rng):
+    pf = ParticleFilter(TUTORIAL, rng=rng, config=MclConfig(300, 8000))
+    truth = Pose(1.2, 1.4, 0.7)
+    for _ in range(6):
+        pf.predict(Pose(0.0, 0.0, 0.5))
+        truth = truth @ Pose(0.0, 0.0, 0.5)
+        pf.correct(ranges_at_poses(TUTORIAL, np.array([truth.to_list()]))[0])
+    assert pf.estimate().pose.distance_to(truth) < 0.2
+    assert 300 <= pf.n < 2000
+
+
+# -- recovery, determinism -------------------------------------------------------------------------
+
+def spin(pf, truth, updates, noise):
+    """Turn on the spot ``updates`` times, reading noisy exact ranges; returns the position errors."""
+    errors = []
+    for _ in range(updates):
+        delta = Pose(0.0, 0.0, 0.4)
+        truth = truth @ delta
+        pf.predict(delta)
+        reading = ranges_at_poses(TUTORIAL, np.array([truth.to_list()]))[0] + noise.normal(0, 0.05, 8)
+        pf.correct(np.clip(reading, 0, 5))
+        errors.append(pf.best_pose().distance_to(truth))
+    return errors
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_kidnapped_robot_is_found_again(seed):
+    noise = np.random.default_rng(100 + seed)
+    pf = ParticleFilter(TUTORIAL, rng=np.random.default_rng(seed), config=MclConfig(300, 3000))
+    assert spin(pf, Pose(1.2, 1.5, 0.0), 30, noise)[-1] < 0.2
+    errors = spin(pf, Pose(4.2, 3.6, 2.0), 40, noise)  # kidnapped: the filter is not told
+    assert errors[0] > 1.0
+    assert max(errors[-5:]) < 0.3
+    assert pf.injected > 0
+
+
+def test_the_same_seed_gives_the_same_particles():
+    a, b = (ParticleFilter(TUTORIAL, rng=np.random.default_rng(5), config=MclConfig(200, 2000)) for _ in range(2))
+    noise = np.random.default_rng(1)
+    reading = np.clip(ranges_at_poses(TUTORIAL, np.array([[1.2, 1.5, 0.0]]))[0] + noise.normal(0, 0.05, 8), 0, 5)
+    for pf in (a, b):
+        for _ in range(4):
+            pf.predict(Pose(0.05, 0.0, 0.3))
+            pf.correct(reading)
+    assert np.array_equal(a.x, b.x) and np.array_equal(a.weights, b.weights)
+
+
+def test_a_replay_reproduces_the_live_estimates_bit_for_bit(tmp_path):
+    config = RunConfig(robot="sim:tutorial", steps=60, seed=4, filter="mcl", mcl=MclConfig(300, 2000),
+                       video=False, progress=False, kidnap_at=None)
+    live = run(config, tmp_path / "run")
+    again = replay(tmp_path / "run" / "log.jsonl")
+    assert [u.best_pose for u in again.updates] == [u.best_pose for u in live.updates]
+    assert [u.quality for u in again.updates] == [u.quality for u in live.updates]
+    # the log says which filter it was; replaying it with the grid gives other estimates
+    grid = replay(tmp_path / "run" / "log.jsonl", ReplaySettings(filter="grid"))
+    assert [u.best_pose for u in grid.updates] != [u.best_pose for u in live.updates]
+
+
+def test_bad_settings_are_refused():
+    with pytest.raises(LocalizationError, match="min_particles=20 is above max_particles=10"):
+        MclConfig(20, 10)
+    with pytest.raises(LocalizationError, match="kld_epsilon=0"):
+        MclConfig(kld_epsilon=0)
+    with pytest.raises(LocalizationError, match="expected a numpy.random.Generator"):
+        ParticleFilter(TUTORIAL, rng=3)
+    pf = ParticleFilter(TUTORIAL, rng=np.random.default_rng(0), config=MclConfig(10, 10))
+    with pytest.raises(LocalizationError, match=r"sonar reading of shape \(3,\); expected \(8,\)"):
+        pf.correct(np.ones(3))
+    with pytest.raises(LocalizationError, match="outside the map's bounds"):
+        pf.set_pose(Pose(9.0, 1.0, 0.0))
+
+
+# -- pictures --------------------------------------------------------------------------------------
+
+def test_the_particle_frame_has_the_grid_frames_size_and_draws_the_particles(rng):
+    grid = PoseGrid(TUTORIAL, 10)
+    grid_frame = render_frame(grid, np.full(grid.shape, 1.0 / grid.size), np.ones(grid.shape))
+    pf = ParticleFilter(TUTORIAL, rng=rng, config=MclConfig(50, 50))
+    pf.set_particles(np.r_[1.0, 4.0], np.r_[1.0, 4.0], np.r_[0.0, 0.0], np.r_[1.0, 1e-5])
+    frame = render_particle_frame(pf, update=3, step=15, true_pose=Pose(2.0, 1.0, 0.0))
+    assert frame.shape == grid_frame.shape and frame.dtype == np.uint8
+    from beliefbot.maps.render import MapView
+    view = MapView.fit(TUTORIAL, 400)
+    heavy, light = view.to_px(np.array([[1.0, 1.0], [4.0, 4.0]])) + [0, 30]  # the title line
+    # the heavy particle is under the estimate's robot; the light one is a purple dot
+    assert tuple(frame[light[1], light[0]]) == (190, 110, 160)
+
+
+def test_runs_render_either_filter(tmp_path):
+    config = RunConfig(robot="sim:tutorial", steps=10, seed=1, filter="mcl", mcl=MclConfig(100, 500),
+                       video=True, progress=False, kidnap_at=None)
+    run(config, tmp_path / "run")
+    assert (tmp_path / "run" / "belief.mp4").stat().st_size > 0
+    assert (tmp_path / "run" / "belief.png").exists()
