@@ -506,10 +506,12 @@ class ParticleFilter:
     def estimate(self, *, radius_m: float = NEIGHBOURHOOD_M, radius_rad: float = NEIGHBOURHOOD_RAD) -> PoseEstimate:
         """Mean and covariance of the particles near the heaviest mode, as the grid's estimate.
 
-        Candidate modes: the _MODE_CANDIDATES heaviest bins of radius_m x radius_m x radius_rad
-        (a mode on a bin edge splits over several); from each, a few mean-shift steps over the
-        particles within radius_m (in x and y) and radius_rad of the mean. The estimate is the
-        window holding the most weight; mass is that weight.
+        Candidate modes: up to _MODE_CANDIDATES of the heaviest bins of radius_m x radius_m x
+        radius_rad holding at least a tenth of the heaviest's weight (a mode on a bin edge
+        splits over several), each unless its weighted mean lies in a window already found; from
+        each, a few mean-shift steps over the particles within radius_m (in x and y) and
+        radius_rad of the mean. The estimate is the window holding the most weight; mass is
+        that weight.
         """
         if self._estimate is not None:
             return self._estimate
@@ -517,14 +519,22 @@ class ParticleFilter:
         keys = kld_bin_keys(x, y, t, radius_m, radius_rad)
         uniq, inverse = np.unique(keys, return_inverse=True)
         bin_mass = np.bincount(inverse, weights=w, minlength=len(uniq))
-        best = None
-        for b in np.argsort(-bin_mass, kind="stable")[:_MODE_CANDIDATES]:
+        def window(c: Pose) -> np.ndarray:
+            return ((np.abs(x - c.x) <= radius_m) & (np.abs(y - c.y) <= radius_m)
+                    & (np.abs(wrap_angles(t - c.theta)) <= radius_rad))
+
+        best, found = None, []
+        order = np.argsort(-bin_mass, kind="stable")[:_MODE_CANDIDATES]
+        for b in order[bin_mass[order] >= 0.1 * bin_mass[order[0]]]:
             near = inverse == b
             centre, cov = weighted_pose_stats(x[near], y[near], t[near], w[near] + 1e-300)
+            if any(abs(centre.x - c.x) <= radius_m and abs(centre.y - c.y) <= radius_m
+                   and abs(wrap_angles(np.array(centre.theta - c.theta))) <= radius_rad for c in found):
+                continue
             for _ in range(_MEAN_SHIFT_STEPS):
-                near = ((np.abs(x - centre.x) <= radius_m) & (np.abs(y - centre.y) <= radius_m)
-                        & (np.abs(wrap_angles(t - centre.theta)) <= radius_rad))
+                near = window(centre)
                 centre, cov = weighted_pose_stats(x[near], y[near], t[near], w[near] + 1e-300)
+            found.append(centre)
             mass = float(w[near].sum())
             if best is None or mass > best.mass:
                 best = PoseEstimate(centre, cov, min(1.0, mass))

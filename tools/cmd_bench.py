@@ -17,6 +17,7 @@ BENCHMARKS: dict[str, str] = {
     "sim": "bench_sim:run",
     "p2os": "bench_p2os:run",
     "filter": "bench_filter:run",
+    "mcl": "bench_mcl:run",
 }
 
 
