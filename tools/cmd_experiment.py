@@ -12,17 +12,20 @@ from tqdm import tqdm
 from beliefbot.behaviors.experiments import (CONVERGE_BY, EXPERIMENTS, RECOVER_WITHIN, conditions, experiment,
                                              stationary_trace, table)
 
+from . import experiment_filters
 from .args import positive_int
 
 
 def add_parser(sub) -> None:
     p = sub.add_parser("experiment", help="the lab's questions as tables over seeds: " + ", ".join(EXPERIMENTS))
-    p.add_argument("name", choices=EXPERIMENTS, metavar="NAME", help=", ".join(EXPERIMENTS))
+    p.add_argument("name", choices=EXPERIMENTS + ("filters",), metavar="NAME",
+                   help=", ".join(EXPERIMENTS) + ", filters (grid against particles on the same logs)")
     p.add_argument("--seeds", type=positive_int, default=None, metavar="N",
                    help="seeds 0..N-1 per condition (default 20 for targets, 10 otherwise)")
     p.add_argument("--steps", type=positive_int, default=500, help="steps per run (default 500; stationary: 40)")
     p.add_argument("--workers", type=positive_int, default=2, help="processes in parallel (default 2)")
     p.add_argument("--json", action="store_true", help="print the table as JSON")
+    experiment_filters.add_options(p)
     p.set_defaults(func=_run)
 
 
@@ -45,6 +48,8 @@ def _print_table(rows: list[dict]) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
+    if args.name == "filters":
+        return experiment_filters.run(args)
     seeds = list(range(args.seeds or (20 if args.name == "targets" else 10)))
     total = len(conditions(args.name, steps=args.steps)) * len(seeds)
     with tqdm(total=total, desc=f"experiment {args.name}", unit="run", disable=None, leave=False) as bar:
