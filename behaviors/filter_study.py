@@ -166,9 +166,10 @@ def study(out_dir: Path, *, worlds: Sequence[str], seeds: Sequence[int], steps: 
           progress: Callable[[], None] | None = None) -> list[Replayed]:
     """Record a log per (world, seed) under out_dir (kept, reused if already there), then replay
     every condition over each. Results in (world, seed, condition) order."""
-    logs = [out_dir / f"{w}-seed{s}" / "log.jsonl" for w in worlds for s in seeds]
-    todo = [(w, s, steps, out_dir / f"{w}-seed{s}", ring) for w in worlds for s in seeds
-            if not (out_dir / f"{w}-seed{s}" / "log.jsonl").exists()]
+    folder = {w: Path(w).stem for w in worlds}  # a map file's runs are named by its stem
+    logs = [out_dir / f"{folder[w]}-seed{s}" / "log.jsonl" for w in worlds for s in seeds]
+    todo = [(w, s, steps, out_dir / f"{folder[w]}-seed{s}", ring) for w in worlds for s in seeds
+            if not (out_dir / f"{folder[w]}-seed{s}" / "log.jsonl").exists()]
     _map(_record_job, todo, workers, progress)
     # replays run one at a time per process: CPU time is the figure, so they must not crowd a core
     return _map(_replay_job, [(log, c) for log in logs for c in conditions], workers, progress)

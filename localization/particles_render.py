@@ -6,9 +6,9 @@ to 1/100, blue to 1/1000, purple below); where dots overlap the larger value sho
 the robot cannot be are light grey, walls grey. The particles panel adds the estimate as an
 orange robot with its 2-sigma position ellipse, the odometry line from the previous best pose
 and the true pose in cyan; the Pr(o|s) panel shows the particles as the last reading weighed
-them (before resampling) and an orange robot at the best of them. ``render_particle_frame``
-has the size of ``render.render_frame`` for the same map and width, so either filter's frames
-make the same video.
+them (before resampling; those moved where the robot cannot be are left out) and an orange
+robot at the best of them. ``render_particle_frame`` has the size of ``render.render_frame``
+for the same map and width, so either filter's frames make the same video.
 """
 
 from __future__ import annotations
@@ -102,10 +102,13 @@ def likelihood_panel(pf: ParticleFilter, *, width_px: int = 400) -> np.ndarray:
     img, view = _view(pf, width_px)
     weighed = pf.weighed
     if weighed is not None:
-        draw_dots(img, view, weighed.x, weighed.y, weighed.likelihood)
-        best = int(np.argmax(weighed.likelihood))
-        draw_robot(img, view, Pose(weighed.x[best], weighed.y[best], weighed.theta[best]),
-                   pf.geometry.radius, color=ORANGE)
+        # as the grid's panel leaves out unoccupiable cells: particles moved into walls are out
+        free = pf.free_space.contains(weighed.x, weighed.y)
+        if free.any():
+            x, y, theta, lik = (a[free] for a in (weighed.x, weighed.y, weighed.theta, weighed.likelihood))
+            draw_dots(img, view, x, y, lik)
+            best = int(np.argmax(lik))
+            draw_robot(img, view, Pose(x[best], y[best], theta[best]), pf.geometry.radius, color=ORANGE)
     return img
 
 

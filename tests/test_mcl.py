@@ -250,6 +250,18 @@ def test_the_particle_frame_has_the_grid_frames_size_and_draws_the_particles(rng
     heavy, light = view.to_px(np.array([[1.0, 1.0], [4.0, 4.0]])) + [0, 30]  # the title line
     # the heavy particle is under the estimate's robot; the light one is a purple dot
     assert tuple(frame[light[1], light[0]]) == (190, 110, 160)
+    # Pr(o|s) leaves out a particle inside the wall at x = 2.5..2.6 and draws the one in the room
+    pf.set_particles(np.r_[1.0, 2.55], np.r_[1.0, 1.0], np.r_[0.0, 0.0])
+    pf.correct(np.full(8, 5.0))
+    right = render_particle_frame(pf)[30:, 400 + 10:]
+    room, wall = view.to_px(np.array([[1.0, 1.0], [2.55, 1.0]]))
+    levels = {(40, 40, 220), (60, 180, 60), (230, 130, 40), (190, 110, 160)}
+
+    def colors_near(px):
+        return {tuple(c) for c in right[px[1] - 1:px[1] + 2, px[0] - 1:px[0] + 2].reshape(-1, 3)}
+    assert not colors_near(wall) & levels
+    # the particle in the room is the best: the orange robot stands on it
+    assert (0, 140, 255) in colors_near(room)
 
 
 def test_runs_render_either_filter(tmp_path):

@@ -17,13 +17,15 @@ def add_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--logs", metavar="DIR", default="runs/filters",
                         help="filters: where the recorded runs go (kept and reused; default runs/filters)")
     parser.add_argument("--plot", metavar="FILE.png", help="filters: also plot tracking error against CPU time")
+    parser.add_argument("--worlds", metavar="W,W,...",
+                        help="filters: worlds by name or map file (default tutorial, shannon and office if built in)")
     parser.add_argument("--ring", metavar="QUERY", default=REALISTIC_RING,
                         help="filters: the sim: URL query of the sonar ring (default: the realistic ring)")
 
 
 def run(args: argparse.Namespace) -> int:
     seeds = list(range(args.seeds or 20))
-    worlds = study_worlds()
+    worlds = args.worlds.split(",") if args.worlds else study_worlds()
     total = len(worlds) * len(seeds) * (1 + len(CONDITIONS))
     with tqdm(total=total, desc="experiment filters", unit="job", disable=None, leave=False) as bar:
         results = study(Path(args.logs), worlds=worlds, seeds=seeds, steps=args.steps, ring=args.ring,
@@ -42,7 +44,7 @@ def run(args: argparse.Namespace) -> int:
     print("  ".join(k.ljust(widths[k]) for k in keys))
     for r in shown:
         print("  ".join(r[k].ljust(widths[k]) for k in keys))
-    if "office" not in worlds:
+    if not any(Path(w).stem == "office" for w in worlds):
         print("\n(no built-in office world on this branch: tutorial and shannon only)")
     if args.plot:
         print(f"wrote {args.plot}")
