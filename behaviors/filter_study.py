@@ -8,7 +8,10 @@ on the brain's schedule (an update every ``update_every`` steps from the first, 
 the particles:
 
     converged_by_30     runs within 0.3 m and 30 deg for 3 updates by update 30
-    tracking_error_m    mean position error from convergence up to the kidnapping (converged runs)
+    tracking_median_m   median position error over the updates from convergence up to the
+                        kidnapping (converged runs): how precise the filter is while it tracks
+    tracking_mean_m     the mean over the same updates, which the updates lost in between weigh on
+    lost_share          the share of those updates outside 0.3 m and 30 deg: how often it lost track
     recovered_within_40 kidnapped runs localized again within 40 updates
     cpu_ms_per_update   process CPU time of predict + correct + estimate, all threads, mean over
                         the updates after the first (which loads kernels and tables)
@@ -36,7 +39,7 @@ from beliefbot.robot import read_log
 
 from .experiments import CONVERGE_BY, RECOVER_WITHIN
 from .runs import DEFAULT_UPDATE_EVERY, ReplaySettings, RunConfig, log_world, make_filter, run
-from .scoring import summarize
+from .scoring import summarize, within
 
 #: the sonar ring of a real Pioneer as the simulator models it (beam width, rays per beam,
 #: noise, specular reflection, dropouts), until the simulator's defaults are that ring
@@ -187,13 +190,15 @@ def table(results: Sequence[Replayed]) -> list[dict]:
             if s.converged_update is None:
                 continue
             end = r.kidnap_update if r.kidnap_update is not None else len(r.errors)
-            tracking += [e for e, _ in r.errors[s.converged_update:end]]
+            tracking += list(r.errors[s.converged_update:end])
         kidnapped = [s for s in summaries if s.kidnap_update is not None]
         rows.append({
             "world": world, "filter": label, "runs": len(group),
             "converged_by_30": sum(s.converged_update is not None and s.converged_update <= CONVERGE_BY
                                    for s in summaries) / len(summaries),
-            "tracking_error_m": statistics.mean(tracking) if tracking else None,
+            "tracking_median_m": statistics.median(e for e, _ in tracking) if tracking else None,
+            "tracking_mean_m": statistics.mean(e for e, _ in tracking) if tracking else None,
+            "lost_share": (sum(not within(*e) for e in tracking) / len(tracking)) if tracking else None,
             "recovered_within_40": (sum(s.updates_to_recover is not None and s.updates_to_recover <= RECOVER_WITHIN
                                         for s in kidnapped) / len(kidnapped)) if kidnapped else None,
             "final_error_m": statistics.mean(s.final_error_m for s in summaries),
@@ -206,7 +211,7 @@ def table(results: Sequence[Replayed]) -> list[dict]:
 
 
 def plot(rows: Sequence[dict], path: Path) -> None:
-    """Tracking error against CPU time per update, a point per (world, filter), as a PNG."""
+    """Median tracking error against CPU time per update, a point per (world, filter), as a PNG."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -218,15 +223,15 @@ def plot(rows: Sequence[dict], path: Path) -> None:
     labels = list(dict.fromkeys(r["filter"] for r in rows))
     colors = dict(zip(labels, plt.rcParams["axes.prop_cycle"].by_key()["color"]))
     for r in rows:
-        if r["tracking_error_m"] is None:
+        if r["tracking_median_m"] is None:
             continue
-        ax.scatter(r["cpu_ms_per_update"], r["tracking_error_m"], marker=markers[r["world"]],
+        ax.scatter(r["cpu_ms_per_update"], r["tracking_median_m"], marker=markers[r["world"]],
                    color=colors[r["filter"]], s=40)
     handles = [Patch(color=colors[label], label=label) for label in labels]
     handles += [ax.scatter([], [], color="grey", marker=markers[w], label=w) for w in worlds]
     ax.set_xscale("log")
     ax.set_xlabel("CPU time per update [ms] (log scale)")
-    ax.set_ylabel("tracking error [m]")
+    ax.set_ylabel("median tracking error [m]")
     ax.set_title("grid and particle filters on the same logs")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(handles=handles, fontsize=8, ncol=2)

@@ -45,19 +45,26 @@ class Estimates(Hook):
 def test_the_table_scores_by_hand_made_errors():
     from beliefbot.behaviors.filter_study import Replayed
     good = ((1.0, 0.0),) + ((0.1, 0.0),) * 5 + ((2.0, 1.0),) + ((0.2, 0.1),) * 3
+    wobbly = ((0.1, 0.0),) * 3 + ((1.3, 0.0),) + ((0.1, 0.0),) * 2 + ((0.2, 0.1),) * 4
     lost = ((1.0, 0.0),) * 10
     rows = table([Replayed("w", 0, "f", good, 6, 2.0, 1.0, None), Replayed("w", 1, "f", lost, 6, 4.0, 3.0, None)])
+    wobbly_row = table([Replayed("w", 0, "f", wobbly, 6, 2.0, 1.0, None)])[0]
+    assert wobbly_row["tracking_median_m"] == pytest.approx(0.1)  # updates 0..5, one of them lost
+    assert wobbly_row["tracking_mean_m"] == pytest.approx(1.8 / 6)
+    assert wobbly_row["lost_share"] == pytest.approx(1 / 6)
     assert len(rows) == 1
     row = rows[0]
     assert row["converged_by_30"] == 0.5
-    assert row["tracking_error_m"] == pytest.approx(0.1)  # updates 1..5 of the converged run
+    assert row["tracking_median_m"] == pytest.approx(0.1)  # updates 1..5 of the converged run
+    assert row["tracking_mean_m"] == pytest.approx(0.1)
+    assert row["lost_share"] == 0.0
     assert row["recovered_within_40"] == 0.5
     assert row["final_error_m"] == pytest.approx(0.6)
     assert row["cpu_ms_per_update"] == 3.0 and row["memory_mb"] == 3.0
 
 
 def test_the_plot_is_a_png(tmp_path):
-    rows = [{"world": "w", "filter": f, "tracking_error_m": e, "cpu_ms_per_update": c}
+    rows = [{"world": "w", "filter": f, "tracking_median_m": e, "cpu_ms_per_update": c}
             for f, e, c in (("grid", 0.2, 0.5), ("mcl", 0.1, 3.0), ("none", None, 1.0))]
     plot(rows, tmp_path / "p.png")
     assert (tmp_path / "p.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -77,5 +84,5 @@ def test_experiment_filters_records_once_and_prints_a_row_per_world_and_filter(t
     assert main(args) == 0  # the log is reused, not recorded again
     assert (tmp_path / "logs" / "shannon-seed0" / "log.jsonl").stat().st_mtime_ns == stamp
     again = json.loads(capsys.readouterr().out)
-    scores = ("converged_by_30", "tracking_error_m", "recovered_within_40", "final_error_m")
+    scores = ("converged_by_30", "tracking_median_m", "lost_share", "recovered_within_40", "final_error_m")
     assert [[r[k] for k in scores] for r in again] == [[r[k] for k in scores] for r in rows]

@@ -38,7 +38,7 @@ def run(args: argparse.Namespace) -> int:
         print()
         return 0
     keys = list(rows[0])
-    shown = [{k: ("-" if r[k] is None else f"{r[k]:.0%}" if k in ("converged_by_30", "recovered_within_40")
+    shown = [{k: ("-" if r[k] is None else f"{r[k]:.0%}" if k in ("converged_by_30", "recovered_within_40", "lost_share")
                   else f"{r[k]:.3g}" if isinstance(r[k], float) else str(r[k])) for k in keys} for r in rows]
     widths = {k: max(len(k), *(len(r[k]) for r in shown)) for k in keys}
     print("  ".join(k.ljust(widths[k]) for k in keys))
