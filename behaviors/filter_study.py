@@ -216,6 +216,7 @@ def plot(rows: Sequence[dict], path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from matplotlib.patches import Patch
+    from matplotlib.ticker import FormatStrFormatter
 
     fig, ax = plt.subplots(figsize=(7, 4.5), dpi=110)
     worlds = list(dict.fromkeys(r["world"] for r in rows))
@@ -230,8 +231,12 @@ def plot(rows: Sequence[dict], path: Path) -> None:
     handles = [Patch(color=colors[label], label=label) for label in labels]
     handles += [ax.scatter([], [], color="grey", marker=markers[w], label=w) for w in worlds]
     ax.set_xscale("log")
+    ax.set_yscale("log")
+    for axis in (ax.xaxis, ax.yaxis):
+        axis.set_major_formatter(FormatStrFormatter("%g"))
+    ax.yaxis.set_minor_formatter(FormatStrFormatter("%g"))
     ax.set_xlabel("CPU time per update [ms] (log scale)")
-    ax.set_ylabel("median tracking error [m]")
+    ax.set_ylabel("median tracking error [m] (log scale)")
     ax.set_title("grid and particle filters on the same logs")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(handles=handles, fontsize=8, ncol=2)

@@ -80,6 +80,7 @@ def test_experiment_filters_records_once_and_prints_a_row_per_world_and_filter(t
     rows = json.loads(capsys.readouterr().out)
     assert [(r["world"], r["filter"], r["runs"]) for r in rows] == [("shannon", "grid 12", 1), ("shannon", "mcl 300", 1)]
     assert (tmp_path / "plot.png").exists()
+    assert json.loads((tmp_path / "logs" / "filters.json").read_text()) == rows
     stamp = (tmp_path / "logs" / "shannon-seed0" / "log.jsonl").stat().st_mtime_ns
     assert main(args) == 0  # the log is reused, not recorded again
     assert (tmp_path / "logs" / "shannon-seed0" / "log.jsonl").stat().st_mtime_ns == stamp

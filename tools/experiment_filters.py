@@ -10,12 +10,14 @@ from pathlib import Path
 from tqdm import tqdm
 
 from beliefbot.behaviors.filter_study import CONDITIONS, REALISTIC_RING, plot, study, study_worlds, table
+from beliefbot.maps.files import write_text_atomic
 
 
 def add_options(parser: argparse.ArgumentParser) -> None:
     """The options only ``experiment filters`` takes."""
     parser.add_argument("--logs", metavar="DIR", default="runs/filters",
-                        help="filters: where the recorded runs go (kept and reused; default runs/filters)")
+                        help="filters: where the recorded runs go (kept and reused; default runs/filters), "
+                             "and the table as filters.json")
     parser.add_argument("--plot", metavar="FILE.png", help="filters: also plot tracking error against CPU time")
     parser.add_argument("--worlds", metavar="W,W,...",
                         help="filters: worlds by name or map file (default tutorial, shannon and office if built in)")
@@ -31,6 +33,7 @@ def run(args: argparse.Namespace) -> int:
         results = study(Path(args.logs), worlds=worlds, seeds=seeds, steps=args.steps, ring=args.ring,
                         workers=args.workers, progress=lambda: bar.update(1))
     rows = table(results)
+    write_text_atomic(Path(args.logs) / "filters.json", json.dumps(rows, indent=1) + "\n")
     if args.plot:
         plot(rows, Path(args.plot))
     if args.json:
