@@ -12,10 +12,10 @@ Tables 4.3, 4.4, 8.2 and 8.3; Fox 2003 for KLD sampling):
               table at the quantised range cast from the particle's exact pose (not its cell)
               and the quantised reading: the very numbers the grid uses at its cell centres.
     resample: low-variance, only when the effective sample size 1 / sum w^2 falls below
-              ``resample_ess`` of the count, or when augmented MCL asks for random particles:
-              w_slow and w_fast, long- and short-term averages of the evidence, inject a share
-              max(0, 1 - w_fast / w_slow) of uniformly random particles (so a kidnapped robot
-              is found again). The new count is KLD-adaptive: enough particles that the
+              ``resample_ess`` of the count; augmented MCL's w_slow and w_fast, long- and
+              short-term averages of the evidence, then make a share max(0, 1 - w_fast /
+              w_slow) of the new particles uniformly random (so a kidnapped robot is found
+              again; a lost filter's weights are uneven, so it resamples). The new count is KLD-adaptive: enough particles that the
               Kullback-Leibler distance between the sample and the posterior stays below
               ``kld_epsilon`` with probability 1 - delta, over bins of kld_bin_m x kld_bin_m x
               kld_bin_rad, between ``min_particles`` and ``max_particles``.
@@ -425,8 +425,8 @@ class ParticleFilter:
     def correct(self, ranges: np.ndarray) -> Correction:
         """Fold in one reading: ranges ndarray (n_sonars,) metres; max_range means no echo.
 
-        Weighs the particles; then resamples if the effective sample size is low or augmented
-        MCL asks for random particles. A reading that no particle explains (evidence below
+        Weighs the particles; then, if the effective sample size is below resample_ess of the
+        count, resamples, with the share of random particles augmented MCL asks for. A reading that no particle explains (evidence below
         1e-150 of a perfect match) leaves the weights as they were (degenerate).
         """
         r = np.asarray(ranges, dtype=np.float64)
@@ -456,7 +456,7 @@ class ParticleFilter:
         self._lost = 0.0
         inject = self._recovery(evidence)
         ess = 1.0 / float(np.dot(self.weights, self.weights))
-        if inject > 0.0 or ess < self.config.resample_ess * self.n:
+        if ess < self.config.resample_ess * self.n:
             self._estimate = self.estimate()  # resampling adds noise, no information
             self._resample(inject)
         return self.last_correction
