@@ -16,11 +16,13 @@ the particles:
     cpu_ms_per_update   process CPU time of predict + correct + estimate, all threads, mean over
                         the updates after the first (which loads kernels and tables)
     memory_mb           peak of the memory traced while building the filter and running its
-                        first update (tables, beliefs, particles)
+                        first update (tables, beliefs, particles), median over the runs (a
+                        process's first run of a kind also loads its compiled kernels)
 """
 
 from __future__ import annotations
 
+import json
 import math
 import multiprocessing
 import statistics
@@ -28,13 +30,14 @@ import time
 import tracemalloc
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from beliefbot.localization import MotionModel
 from beliefbot.localization.mcl import MclConfig
 from beliefbot.localization.sensor import LAB_SENSOR
-from beliefbot.maps import builtin_worlds
+from beliefbot.maps import BeliefbotError, builtin_worlds
+from beliefbot.maps.files import write_text_atomic
 from beliefbot.robot import read_log
 
 from .experiments import CONVERGE_BY, RECOVER_WITHIN
@@ -45,9 +48,15 @@ from .scoring import summarize, within
 #: noise, specular reflection, dropouts), until the simulator's defaults are that ring
 REALISTIC_RING = ("sonar_beam_width_rad=0.436&sonar_rays=7&sonar_sigma_m=0.03&sonar_specular_rad=0.698"
                   "&sonar_dropout=0.02")
+#: where a study keeps its replays, beside the logs
+REPLAYS_FILE = "replays.json"
 #: the grid's cells for the "10 cm" condition, and its heading bins
 FINE_CELL_M = 0.1
 FINE_HEADINGS = 36
+
+
+class StudyError(BeliefbotError):
+    """A study's saved results that cannot be read."""
 
 
 @dataclass(frozen=True)
@@ -174,8 +183,21 @@ def study(out_dir: Path, *, worlds: Sequence[str], seeds: Sequence[int], steps: 
     todo = [(w, s, steps, out_dir / f"{folder[w]}-seed{s}", ring) for w in worlds for s in seeds
             if not (out_dir / f"{folder[w]}-seed{s}" / "log.jsonl").exists()]
     _map(_record_job, todo, workers, progress)
-    # replays run one at a time per process: CPU time is the figure, so they must not crowd a core
-    return _map(_replay_job, [(log, c) for log in logs for c in conditions], workers, progress)
+    results = _map(_replay_job, [(log, c) for log in logs for c in conditions], workers, progress)
+    write_text_atomic(out_dir / REPLAYS_FILE, json.dumps([asdict(r) for r in results]) + "\n")
+    return results
+
+
+def load_replays(out_dir: Path) -> list[Replayed]:
+    """The replays a study saved in out_dir, to tabulate again without replaying."""
+    path = out_dir / REPLAYS_FILE
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+        return [Replayed(**{**d, "errors": tuple(tuple(e) for e in d["errors"])}) for d in data]
+    except OSError as exc:
+        raise StudyError(f"{path}: cannot read the saved replays ({exc.strerror}); run the study first") from None
+    except (ValueError, TypeError, KeyError) as exc:
+        raise StudyError(f"{path}: not a study's saved replays ({exc})") from None
 
 
 def table(results: Sequence[Replayed]) -> list[dict]:
@@ -203,7 +225,7 @@ def table(results: Sequence[Replayed]) -> list[dict]:
                                         for s in kidnapped) / len(kidnapped)) if kidnapped else None,
             "final_error_m": statistics.mean(s.final_error_m for s in summaries),
             "cpu_ms_per_update": statistics.mean(r.cpu_ms_per_update for r in group),
-            "memory_mb": max(r.memory_mb for r in group),
+            "memory_mb": statistics.median(r.memory_mb for r in group),
             "mean_particles": (statistics.mean(r.mean_particles for r in group)
                                if group[0].mean_particles is not None else None),
         })

@@ -60,7 +60,7 @@ def test_the_table_scores_by_hand_made_errors():
     assert row["lost_share"] == 0.0
     assert row["recovered_within_40"] == 0.5
     assert row["final_error_m"] == pytest.approx(0.6)
-    assert row["cpu_ms_per_update"] == 3.0 and row["memory_mb"] == 3.0
+    assert row["cpu_ms_per_update"] == 3.0 and row["memory_mb"] == 2.0  # mean CPU, median memory
 
 
 def test_the_plot_is_a_png(tmp_path):
@@ -87,3 +87,12 @@ def test_experiment_filters_records_once_and_prints_a_row_per_world_and_filter(t
     again = json.loads(capsys.readouterr().out)
     scores = ("converged_by_30", "tracking_median_m", "lost_share", "recovered_within_40", "final_error_m")
     assert [[r[k] for k in scores] for r in again] == [[r[k] for k in scores] for r in rows]
+    # tabulating the saved replays again gives the same table without replaying
+    monkeypatch.setattr(cli_module, "study", None)
+    assert main(args + ["--tabulate"]) == 0
+    assert json.loads(capsys.readouterr().out) == again
+
+
+def test_tabulating_without_saved_replays_is_a_one_line_error(tmp_path, capsys):
+    assert main(["experiment", "filters", "--tabulate", "--logs", str(tmp_path)]) == 2
+    assert "replays.json: cannot read the saved replays" in capsys.readouterr().err

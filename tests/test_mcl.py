@@ -13,6 +13,7 @@ from beliefbot.localization.ranges import expected_ranges, ranges_at_poses
 from beliefbot.localization.render import render_frame
 from beliefbot.localization.sensor import BeamSensor, quantize_ranges, reading_factors
 from beliefbot.maps import PIONEER_3DX, Pose, load_map
+from beliefbot.tools.cli import main
 
 TUTORIAL = load_map("tutorial")
 
@@ -220,6 +221,15 @@ def test_a_replay_reproduces_the_live_estimates_bit_for_bit(tmp_path):
     # the log says which filter it was; replaying it with the grid gives other estimates
     grid = replay(tmp_path / "run" / "log.jsonl", ReplaySettings(filter="grid"))
     assert [u.best_pose for u in grid.updates] != [u.best_pose for u in live.updates]
+
+
+def test_the_command_line_refuses_particle_counts_for_the_grid(tmp_path, capsys):
+    assert main(["run", "--particles", "100", "--steps", "3", "--out", str(tmp_path / "r")]) == 2
+    assert "--particles and --min-particles are for --filter mcl" in capsys.readouterr().err
+    assert main(["run", "--filter", "mcl", "--particles", "10", "--min-particles", "20", "--steps", "3",
+                 "--out", str(tmp_path / "r")]) == 2
+    assert "min_particles=20 is above max_particles=10" in capsys.readouterr().err
+    assert not (tmp_path / "r").exists()
 
 
 def test_bad_settings_are_refused():

@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 from beliefbot.behaviors.runs import (DEFAULT_GRID, DEFAULT_UPDATE_EVERY, FILTERS, STARTS, ReplaySettings,
-                                      RunConfig, choose_out_dir, plan, replay, run)
+                                      RunConfig, RunError, choose_out_dir, plan, replay, run)
 from beliefbot.localization import sensor_model_from_spec
 from beliefbot.localization.mcl import MclConfig
 from beliefbot.maps import PIONEER_3DX
@@ -107,6 +107,8 @@ def _discard_if_nothing_ran(out: Path, new_folders: list[Path]) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
+    if args.filter != "mcl" and (args.particles or args.min_particles):
+        raise RunError("--particles and --min-particles are for --filter mcl")
     robot = args.robot or f"sim:{args.world or 'tutorial'}"
     config = RunConfig(robot=robot, world=args.world, grid=args.grid, update_every=args.update_every,
                        steps=args.steps, seed=args.seed, sensor=_sensor(args),

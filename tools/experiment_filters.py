@@ -9,7 +9,8 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from beliefbot.behaviors.filter_study import CONDITIONS, REALISTIC_RING, plot, study, study_worlds, table
+from beliefbot.behaviors.filter_study import (CONDITIONS, REALISTIC_RING, load_replays, plot, study, study_worlds,
+                                              table)
 from beliefbot.maps.files import write_text_atomic
 
 
@@ -21,6 +22,8 @@ def add_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--plot", metavar="FILE.png", help="filters: also plot tracking error against CPU time")
     parser.add_argument("--worlds", metavar="W,W,...",
                         help="filters: worlds by name or map file (default tutorial, shannon and office if built in)")
+    parser.add_argument("--tabulate", action="store_true",
+                        help="filters: tabulate (and plot) the replays saved in --logs again, replaying nothing")
     parser.add_argument("--ring", metavar="QUERY", default=REALISTIC_RING,
                         help="filters: the sim: URL query of the sonar ring (default: the realistic ring)")
 
@@ -29,9 +32,13 @@ def run(args: argparse.Namespace) -> int:
     seeds = list(range(args.seeds or 20))
     worlds = args.worlds.split(",") if args.worlds else study_worlds()
     total = len(worlds) * len(seeds) * (1 + len(CONDITIONS))
-    with tqdm(total=total, desc="experiment filters", unit="job", disable=None, leave=False) as bar:
-        results = study(Path(args.logs), worlds=worlds, seeds=seeds, steps=args.steps, ring=args.ring,
-                        workers=args.workers, progress=lambda: bar.update(1))
+    if args.tabulate:
+        results = load_replays(Path(args.logs))
+        worlds = list(dict.fromkeys(r.world for r in results))
+    else:
+        with tqdm(total=total, desc="experiment filters", unit="job", disable=None, leave=False) as bar:
+            results = study(Path(args.logs), worlds=worlds, seeds=seeds, steps=args.steps, ring=args.ring,
+                            workers=args.workers, progress=lambda: bar.update(1))
     rows = table(results)
     write_text_atomic(Path(args.logs) / "filters.json", json.dumps(rows, indent=1) + "\n")
     if args.plot:
