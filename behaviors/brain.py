@@ -15,7 +15,8 @@ from typing import Protocol
 import numpy as np
 
 from beliefbot.localization.estimate import PoseEstimate
-from beliefbot.localization.metrics import Quality, quality
+from beliefbot.localization.mcl import filter_quality
+from beliefbot.localization.metrics import Quality
 from beliefbot.maps import Pose
 from beliefbot.maps.pose import IDENTITY
 from beliefbot.robot import NotSupported, Robot
@@ -102,8 +103,7 @@ class Brain:
         update = Update(
             index=len(self.updates), step=self.steps_taken, delta=delta, sonar=sonar,
             best_pose=self.filter.best_pose(), previous_best=previous, true_pose=truth,
-            quality=None if truth is None else quality(self.filter.grid, self.filter.belief, truth,
-                                                       estimate=estimate),
+            quality=None if truth is None else filter_quality(self.filter, truth, estimate=estimate),
             degenerate=bool(self.filter.degenerate), estimate=estimate,
             log_evidence=correction.log_evidence)
         self.updates.append(update)

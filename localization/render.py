@@ -203,6 +203,21 @@ def render_frame(grid: PoseGrid, belief: np.ndarray, likelihood: np.ndarray, *, 
                                  width_px=width_px))
         titles.append(f"the {INSET_SIDE_M:g} m around the estimate")
         sizing.append(titles[-1])
+    return compose_frame(panels, titles, sizing=sizing)
+
+
+#: the marks the legend's second row explains: (color, label, kind of swatch)
+GRID_MARKS = ((ORANGE, "best pose", "robot"), (ESTIMATE, "estimate, 2 sigma", "ellipse"),
+              (TRUE_POSE, "true pose", "robot"), (BLACK, "odometry since the last update", "line"))
+
+
+def compose_frame(panels: list[np.ndarray], titles: list[str], *, sizing: list[str] | None = None,
+                  unoccupiable=BLACK, marks=GRID_MARKS) -> np.ndarray:
+    """Panels side by side under their titles (wrapped to each panel's width), above a legend of
+    the level colors, the ``unoccupiable`` color and ``marks``. ``sizing``: the longest titles
+    each panel can have, so that the title block (and the frame) keeps its height over a run.
+    Returns (H, W, 3) uint8 BGR."""
+    sizing = sizing or titles
     widths = [p.shape[1] for p in panels]
     lines = max(len(_wrap(t, w - 16)) for t, w in zip(sizing, widths))
     title_px = 10 + _LINE_PX * lines
@@ -214,7 +229,7 @@ def render_frame(grid: PoseGrid, belief: np.ndarray, likelihood: np.ndarray, *, 
         for k, line in enumerate(_wrap(title, panel.shape[1] - 16)):
             _text(frame, line, (x + 8, _LINE_PX * (k + 1)), _TITLE_SCALE)
         x += panel.shape[1] + _GAP_PX
-    _legend(frame, title_px + h + 8)
+    _legend(frame, title_px + h + 8, unoccupiable, marks)
     return frame
 
 
@@ -259,18 +274,17 @@ def _text(img: np.ndarray, text: str, org: tuple[int, int], scale: float = 0.5) 
     cv2.putText(img, text, org, _FONT, scale, BLACK, 1, cv2.LINE_AA)
 
 
-def _legend(frame: np.ndarray, top: int) -> None:
+def _legend(frame: np.ndarray, top: int, unoccupiable, marks) -> None:
     """Swatches with labels, in two rows along the bottom of the frame."""
     entries = [(RED, "max to 1/10"), (GREEN, "1/10 to 1/100"), (BLUE, "1/100 to 1/1000"),
-               (PURPLE, "below 1/1000"), (BLACK, "unoccupiable")]
+               (PURPLE, "below 1/1000"), (unoccupiable, "unoccupiable")]
     x = 8
     for color, label in entries:
         cv2.rectangle(frame, (x, top), (x + 14, top + 14), color, -1)
         _text(frame, label, (x + 20, top + 12), 0.42)
         x += 28 + cv2.getTextSize(label, _FONT, 0.42, 1)[0][0]
     x, y = 8, top + 28
-    for color, label, kind in ((ORANGE, "best pose", "robot"), (ESTIMATE, "estimate, 2 sigma", "ellipse"),
-                               (TRUE_POSE, "true pose", "robot"), (BLACK, "odometry since the last update", "line")):
+    for color, label, kind in marks:
         if kind == "ellipse":
             cv2.ellipse(frame, (x + 7, y + 7), (8, 5), 0, 0, 360, color, 2, cv2.LINE_AA)
             cv2.circle(frame, (x + 7, y + 7), 2, color, -1, cv2.LINE_AA)
@@ -281,4 +295,3 @@ def _legend(frame: np.ndarray, top: int) -> None:
             cv2.line(frame, (x, y + 7), (x + 14, y + 7), color, 2, cv2.LINE_AA)
         _text(frame, label, (x + 20, y + 12), 0.42)
         x += 28 + cv2.getTextSize(label, _FONT, 0.42, 1)[0][0]
-

@@ -28,13 +28,14 @@ WORLDS = ("tutorial", "shannon", "office")
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """The options of these two experiments (the others ignore them)."""
-    p.add_argument("--ring", default=DEFAULT_RING, metavar="NAME|QUERY",
-                   help=f"models, targets: the simulated sonar ring, {' or '.join(RINGS)} or a sim: query string "
-                        f"(default {DEFAULT_RING})")
-    p.add_argument("--logs", metavar="DIR", help="models, targets: where the simulated logs are kept "
-                   "(default runs/logs-RING)")
-    p.add_argument("--worlds", default=",".join(WORLDS), metavar="W,W",
-                   help=f"models, targets: worlds, comma-separated, of {', '.join(WORLDS)} (default all)")
+    p.add_argument("--ring", metavar="NAME|QUERY",
+                   help=f"models, targets, filters: the simulated sonar ring, {' or '.join(RINGS)} or a sim: "
+                        f"query string (default {DEFAULT_RING})")
+    p.add_argument("--logs", metavar="DIR", help="models, targets, filters: where the simulated logs are kept "
+                   "(default runs/logs-RING; filters: runs/filters)")
+    p.add_argument("--worlds", metavar="W,W",
+                   help=f"models, targets: worlds, comma-separated, of {', '.join(WORLDS)} (default all); "
+                        "filters: worlds by name or map file (default tutorial, shannon, office)")
     p.add_argument("--model-out", metavar="FILE.json", default=CALIBRATED_FILE,
                    help=f"calibration: where to write the model (default {CALIBRATED_FILE}; copy it into "
                         "localization/ to ship it as --sensor-model calibrated)")
@@ -60,6 +61,8 @@ def _print_rows(rows: list[dict]) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    args.ring = args.ring or DEFAULT_RING
+    args.worlds = args.worlds or ",".join(WORLDS)
     worlds = [w.strip() for w in args.worlds.split(",") if w.strip()]
     bad = [w for w in worlds if w not in WORLDS]
     if bad or not worlds:

@@ -1,0 +1,55 @@
+"""``beliefbot experiment filters``: the grid and the particle filter on the same logs, as a table."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from tqdm import tqdm
+
+from beliefbot.behaviors.filter_study import CONDITIONS, load_replays, plot, study, study_worlds, table
+from beliefbot.behaviors.model_study import DEFAULT_RING, RINGS
+from beliefbot.maps.files import write_text_atomic
+
+
+def add_options(parser: argparse.ArgumentParser) -> None:
+    """The options only ``experiment filters`` takes (--ring, --logs and --worlds are shared
+    with ``experiment models``: see cmd_model_study.add_arguments)."""
+    parser.add_argument("--plot", metavar="FILE.png", help="filters: also plot tracking error against CPU time")
+    parser.add_argument("--tabulate", action="store_true",
+                        help="filters: tabulate (and plot) the replays saved in --logs again, replaying nothing")
+
+
+def run(args: argparse.Namespace) -> int:
+    seeds = list(range(args.seeds or 20))
+    logs = Path(args.logs or "runs/filters")
+    ring = RINGS.get(args.ring or DEFAULT_RING, args.ring)
+    worlds = args.worlds.split(",") if args.worlds else study_worlds()
+    total = len(worlds) * len(seeds) * (1 + len(CONDITIONS))
+    if args.tabulate:
+        results = load_replays(logs)
+        worlds = list(dict.fromkeys(r.world for r in results))
+    else:
+        with tqdm(total=total, desc="experiment filters", unit="job", disable=None, leave=False) as bar:
+            results = study(logs, worlds=worlds, seeds=seeds, steps=args.steps, ring=ring,
+                            workers=args.workers, progress=lambda: bar.update(1))
+    rows = table(results)
+    write_text_atomic(logs / "filters.json", json.dumps(rows, indent=1) + "\n")
+    if args.plot:
+        plot(rows, Path(args.plot))
+    if args.json:
+        json.dump(rows, sys.stdout)
+        print()
+        return 0
+    keys = list(rows[0])
+    shown = [{k: ("-" if r[k] is None else f"{r[k]:.0%}" if k in ("converged_by_30", "recovered_within_40", "lost_share")
+                  else f"{r[k]:.3g}" if isinstance(r[k], float) else str(r[k])) for k in keys} for r in rows]
+    widths = {k: max(len(k), *(len(r[k]) for r in shown)) for k in keys}
+    print("  ".join(k.ljust(widths[k]) for k in keys))
+    for r in shown:
+        print("  ".join(r[k].ljust(widths[k]) for k in keys))
+    if args.plot:
+        print(f"wrote {args.plot}")
+    return 0
