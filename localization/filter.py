@@ -1,4 +1,4 @@
-"""The grid Bayes filter over poses: predict with odometry, correct with the eight sonars.
+"""The grid Bayes filter over poses: predict with odometry, correct with the sonar ring.
 
 The belief is a histogram over PoseGrid cells, indexed [ix, iy, itheta], zero on cells the
 robot cannot occupy. One update is
@@ -33,9 +33,10 @@ import numpy as np
 from beliefbot.maps import Pose, wrap_angles
 
 from .errors import LocalizationError
-from .estimate import PoseEstimate, estimate
-from .grid import PoseGrid
+from .estimate import PoseEstimate, estimate_in_window, neighbourhood
+from .grid import PoseGrid, filter_bytes
 from .motion import MotionKernels, MotionModel
+from .ranges import RangeBins, expected_range_bins
 from .sensor import LAB_SENSOR, SensorModel, quantize_ranges, reading_factors
 
 # GNU OpenMP (numba's threading layer here) spins at the end of a parallel region. When the
@@ -57,10 +58,6 @@ _PARALLEL_MIN_CELLS = 200_000
 _AUTO_CHUNKS = 2
 # set_pose treats a zero spread as this (m, rad): the nearest cell takes everything
 _TINY_SPREAD = 1e-9
-# the fused kernel multiplies exactly this many factors per cell
-_FAST_SONARS = 8
-# zero padding on each side of a row of the fast layout [cells]: y shifts up to this are flat runs
-_ROW_PAD = 8
 
 BACKENDS = ("numba", "numpy")
 #: the default models: the lab's Gaussian sonars (sigma 0.5 m) and MotionModel's defaults
@@ -96,8 +93,11 @@ class GridFilter:
     """Bayes filter over ``grid`` with the expected-range ``table``.
 
     table: ndarray (nx, ny, ntheta, n_sonars), metres, the nominal reading of each sonar in
-    each cell (``expected_ranges``); it is quantised to 2 cm bins here. motion, sensor: the
-    models (the lab's by default: sigma 0.5 m Gaussian sonars). backend: "numba" or "numpy".
+    each cell (``expected_ranges``), quantised to 2 cm bins here; or those bins already made
+    (``RangeBins``, see ``for_grid``), which is all the filter keeps. Any number of sonars.
+    motion, sensor: the models (the lab's by default: sigma 0.5 m Gaussian sonars). backend:
+    "numba" or "numpy". selective: update only the cells holding the mass once the belief is
+    concentrated (numba only; None: on grids of SELECTIVE_MIN_CELLS or more), see _NumbaBelief.
     threads: for the numba backend, the number of chunks of heading slices an update is split
     into, each on its own thread. The default (None) splits grids of 200 000 cells or more in
     two and runs the chunks on two threads or one after the other on one, whichever the last
@@ -105,9 +105,9 @@ class GridFilter:
     Either way the arithmetic is the same, so the result does not depend on the choice.
     """
 
-    def __init__(self, grid: PoseGrid, table: np.ndarray, *, motion: MotionModel = LAB_MOTION,
+    def __init__(self, grid: PoseGrid, table: np.ndarray | RangeBins, *, motion: MotionModel = LAB_MOTION,
                  sensor: SensorModel = LAB_SENSOR, backend: str = "numba",
-                 threads: int | None = None):
+                 threads: int | None = None, selective: bool | None = None):
         if backend not in BACKENDS:
             raise LocalizationError(f"filter backend {backend!r}; expected one of {', '.join(BACKENDS)}")
         if not isinstance(motion, MotionModel):
@@ -116,37 +116,48 @@ class GridFilter:
             raise LocalizationError(f"sensor model {sensor!r}; expected a SensorModel")
         geometry = grid.geometry
         n_sonars = geometry.n_sonars
-        table = np.asarray(table)
-        if table.shape != grid.shape + (n_sonars,):
-            raise LocalizationError(f"expected-range table of shape {table.shape}; the grid "
-                                    f"{grid!r} needs {grid.shape + (n_sonars,)}")
-        if not np.issubdtype(table.dtype, np.floating) or not np.all(np.isfinite(table)) or table.min() < 0:
-            raise LocalizationError("expected-range table: expected finite non-negative float ranges [m]")
+        self._max_range = float(geometry.max_range)
+        bins = _table_bins(grid, table, self._max_range)
         sensor.check_sonars(n_sonars, source=f"sensor model {sensor.model}")
+        if selective is not None and not isinstance(selective, bool):
+            raise LocalizationError(f"selective={selective!r}: expected True, False or None")
         self.grid = grid
         self.motion = motion
         self.sensor = sensor
         self.backend = backend
-        self._max_range = float(geometry.max_range)
         self._log_lut = sensor.log_lut(n_sonars, self._max_range)
         self._free = np.ascontiguousarray(grid.free)
         self._n_free = int(self._free.sum()) * grid.ntheta
         if self._n_free == 0:
             raise LocalizationError(f"{grid!r}: no cell of the grid can hold the robot")
-        quantised = quantize_ranges(table, self._max_range)
         if backend == "numba":
             if threads is not None and not (isinstance(threads, (int, np.integer)) and threads >= 1):
                 raise LocalizationError(f"threads={threads!r}: expected a positive integer or None")
-            self._impl = _NumbaBelief(grid, quantised, self._free, self._n_free, threads)
+            if selective is None:
+                selective = grid.size >= SELECTIVE_MIN_CELLS
+            self._impl = _NumbaBelief(grid, bins, self._free, self._n_free, threads, selective)
             #: chunks an update is split into, each on its own thread when run in parallel
             self.threads = self._impl.chunks
         else:
-            self._impl = _NumpyBelief(grid, quantised, self._free, self._n_free)
+            if selective:
+                raise LocalizationError("selective updates need backend='numba'")
+            self._impl = _NumpyBelief(grid, bins.transpose(1, 2, 0, 3), self._free, self._n_free)
             self.threads = 1
+        #: whether updates go selective once the belief is concentrated (numba backend)
+        self.selective = bool(selective)
         self._factors: np.ndarray | None = None
         self._log_peak = 0.0
         self.last_correction: Correction | None = None
         self.reset_uniform()
+
+    @classmethod
+    def for_grid(cls, grid: PoseGrid, *, cache: bool = True, progress: bool | None = None,
+                 **options) -> GridFilter:
+        """The filter over ``grid`` with its table built (or read from the cache) straight into
+        range bins: the float32 table is never held whole, so memory stays near what the
+        belief and the bins need. ``options`` as for the constructor."""
+        return cls(grid, expected_range_bins(grid.map, grid, grid.geometry, cache=cache, progress=progress),
+                   **options)
 
     # -- state ---------------------------------------------------------------------------
 
@@ -235,8 +246,15 @@ class GridFilter:
         return self.grid.indices_to_pose(*self.best_indices())
 
     def estimate(self) -> PoseEstimate:
-        """The belief's mean and covariance over the neighbourhood of its mode (sub-cell)."""
-        return estimate(self.belief, self.grid, self.best_indices())
+        """The belief's mean and covariance over the neighbourhood of its mode (sub-cell); reads
+        only that neighbourhood of the belief."""
+        ix, iy, it = neighbourhood(self.grid, self.best_indices())
+        return estimate_in_window(self.grid, self._impl.values(ix, iy, it), ix, iy, it)
+
+    @property
+    def selective_active(self) -> bool:
+        """True while the belief is held as a window and updates are selective."""
+        return getattr(self._impl, "_win", None) is not None
 
     def __repr__(self) -> str:
         return f"GridFilter({self.grid!r}, sensor={self.sensor.model}, backend={self.backend!r})"
@@ -315,6 +333,25 @@ def _log_evidence(table_q: np.ndarray, belief: np.ndarray, log_lut: np.ndarray,
     return m + math.log(float(np.exp(lb - m).sum())) if math.isfinite(m) else -math.inf
 
 
+def _table_bins(grid: PoseGrid, table, max_range: float) -> np.ndarray:
+    """The filter's bins from a float table (nx, ny, ntheta, n_sonars) metres or RangeBins:
+    ndarray (ntheta, nx, ny, n_sonars) uint8."""
+    shape = grid.shape + (grid.geometry.n_sonars,)
+    if isinstance(table, RangeBins):
+        want = (grid.ntheta, grid.nx, grid.ny, shape[3])
+        if table.bins.shape != want or table.bins.dtype != np.uint8 or table.max_range != max_range:
+            raise LocalizationError(f"range bins {table.bins.dtype} {table.bins.shape} up to {table.max_range} m; "
+                                    f"the grid {grid!r} needs uint8 {want} up to {max_range} m")
+        return table.bins
+    table = np.asarray(table)
+    if table.shape != shape:
+        raise LocalizationError(f"expected-range table of shape {table.shape}; the grid "
+                                f"{grid!r} needs {shape}")
+    if not np.issubdtype(table.dtype, np.floating) or not np.all(np.isfinite(table)) or table.min() < 0:
+        raise LocalizationError("expected-range table: expected finite non-negative float ranges [m]")
+    return np.ascontiguousarray(quantize_ranges(table, max_range).transpose(2, 0, 1, 3))
+
+
 class _NumpyBelief:
     """The reference backend: a normalised float64 belief in the public layout, eager updates."""
 
@@ -351,63 +388,145 @@ class _NumpyBelief:
     def argmax(self) -> tuple[int, int, int]:
         return tuple(int(i) for i in np.unravel_index(int(np.argmax(self._b)), self._b.shape))
 
+    def values(self, ix: np.ndarray, iy: np.ndarray, it: np.ndarray) -> np.ndarray:
+        return self._b[np.ix_(ix, iy, it)]
+
 
 # -- the fast backend: numba, theta-major layout, predict fused into the next correct ---------
 
-class _NumbaBelief:
-    """The belief as scale * buf, buf ndarray (ntheta, nx, ny + 2 pad) float64, zero where blocked.
+@dataclass(frozen=True)
+class _Box:
+    """Cells x0 <= ix < x1, y0 <= iy < y1 (every heading)."""
 
-    Theta-major so that every kernel streams whole (nx, ny) slices, and each row padded with
-    zeros so that moving a slice is a few flat runs over memory; the table is stored the
-    same way, (ntheta, nx, ny, 8) uint8 (fewer sonars are padded with factor-1 columns). A
-    predict is only recorded; the next correct (or anything that needs the belief) runs it,
-    fused with the correct in one pass.
+    x0: int
+    x1: int
+    y0: int
+    y1: int
+
+    @property
+    def area(self) -> int:
+        return (self.x1 - self.x0) * (self.y1 - self.y0)
+
+    def grown(self, rx: int, ry: int, nx: int, ny: int) -> _Box:
+        return _Box(max(0, self.x0 - rx), min(nx, self.x1 + rx), max(0, self.y0 - ry), min(ny, self.y1 + ry))
+
+    def xy(self) -> tuple[slice, slice]:
+        return slice(self.x0, self.x1), slice(self.y0, self.y1)
+
+
+@dataclass
+class _Window:
+    """The selective belief: exact values in ``box`` (every heading), one floor value elsewhere.
+
+    values: ndarray (ntheta, box width, box height) float64, the belief in the box; floor: the
+    belief of every occupiable cell outside it; values.sum() + floor * (occupiable cells
+    outside) == 1. cover: the part of the box that holds all but SELECTIVE_COVER of the mass.
     """
 
-    def __init__(self, grid: PoseGrid, table_q: np.ndarray, free: np.ndarray, n_free: int,
-                 threads: int | None):
+    box: _Box
+    values: np.ndarray
+    floor: float
+    cover: _Box
+
+
+class _NumbaBelief:
+    """The belief as scale * buf, buf ndarray (ntheta, nx, ny) float64, zero where blocked.
+
+    Theta-major so that every kernel streams whole rows; the table is stored the same way,
+    (ntheta, nx, ny, 8 * n_words) uint8 bins, a cell's sonars read as n_words 64-bit words
+    (a ring that is not a multiple of eight is padded with factor-1 columns). A predict is only
+    recorded; the next correct (or anything that needs the belief) runs it, fused with the
+    correct in one pass.
+
+    Selective updates (Fox, Burgard and Thrun 1999): once all but SELECTIVE_ENTER of the mass
+    sits in a box of at most SELECTIVE_MAX_AREA of the map, the belief is held as a _Window,
+    and an update computes only that box grown by the motion kernel's reach; the rest of the
+    map is one floor value, moved by the jump term and scaled by the reading's mean
+    likelihood over a fixed sample of cells outside the box. When the floor holds more than
+    SELECTIVE_FLOOR_MAX of the mass after a correct (the reading fits the box badly: a kidnap,
+    an ambiguous place), or the box outgrows its limit, that update is redone in full.
+    """
+
+    def __init__(self, grid: PoseGrid, bins: np.ndarray, free: np.ndarray, n_free: int,
+                 threads: int | None, selective: bool):
         self._grid = grid
-        self._n_sonars = table_q.shape[-1]
-        if self._n_sonars > _FAST_SONARS:
-            raise LocalizationError(f"the numba filter handles up to {_FAST_SONARS} sonars, the robot has "
-                                    f"{self._n_sonars}; use backend='numpy'")
-        tq = np.zeros((grid.ntheta, grid.nx, grid.ny, _FAST_SONARS), dtype=np.uint8)
-        tq[..., :self._n_sonars] = table_q.transpose(2, 0, 1, 3)
-        self._table_q = tq
+        self._n_sonars = bins.shape[-1]
+        width = -(-self._n_sonars // 8) * 8
+        if width != self._n_sonars:
+            padded = np.zeros(bins.shape[:3] + (width,), dtype=np.uint8)
+            padded[..., :self._n_sonars] = bins
+            bins = padded
+        self._bins = np.ascontiguousarray(bins)
+        self._words = self._bins.view(np.uint64)
         self._free = free
         self._freef = np.ascontiguousarray(free, dtype=np.float64)
         self._n_free = n_free
-        self._pad = min(grid.ny, _ROW_PAD)
-        self._buf = np.zeros((grid.ntheta, grid.nx, grid.ny + 2 * self._pad))
+        self._buf = np.zeros((grid.ntheta, grid.nx, grid.ny))
         self._out = np.zeros_like(self._buf)
+        self._margs = np.zeros((3, grid.nx, grid.ny))
         self._scale = 1.0
         self._lost = 0.0
         self._pending: MotionKernels | None = None
-        # chunks of heading slices; with auto, they run on one thread or on several, whichever
-        # was faster lately (same arithmetic, so the same result)
+        # chunks of x rows; with auto, they run on one thread or on several, whichever was
+        # faster lately (the same arithmetic per cell, and the sums are taken afterwards)
         self._auto = threads is None and grid.size >= _PARALLEL_MIN_CELLS
         chunks = (_AUTO_CHUNKS if self._auto else 1) if threads is None else int(threads)
-        self.chunks = max(1, min(chunks, grid.ntheta))
+        self.chunks = max(1, min(chunks, grid.nx))
         self._timer = _KernelTimer() if self._auto and self.chunks > 1 else None
-        # the kernel's scratch, per chunk of slices: a ring of moved slices (grown to the widest
-        # theta kernel seen), the x-moved slice and the theta sum
-        slice_size = grid.nx * (grid.ny + 2 * self._pad)
-        self._rings = np.zeros((self.chunks, 4, slice_size))
-        self._moves = np.zeros((self.chunks, slice_size))
-        self._accs = np.zeros((self.chunks, slice_size))
+        self._scratch = _Scratch(self.chunks, grid.ntheta, grid.ny)
         self._identity = MotionKernels.identity(grid)
-        self._ones = np.ones((_FAST_SONARS, 256))
+        self._ones = np.ones((width, 256))
+        self.selective = selective
+        self._win: _Window | None = None
+        #: updates done selectively and in full since construction
+        self.selective_updates = 0
+        self.full_updates = 0
+        if selective:
+            # cells where the floor's mean likelihood is measured: a fixed uniform sample
+            rng = np.random.default_rng(0)
+            fx, fy = np.nonzero(free)
+            pick = rng.integers(0, len(fx), _FLOOR_SAMPLES)
+            self._sample_x, self._sample_y = fx[pick], fy[pick]
+            self._sample_t = rng.integers(0, grid.ntheta, _FLOOR_SAMPLES)
+            self._sample_bins = self._bins[self._sample_t, self._sample_x, self._sample_y, :self._n_sonars]
+            self._free_cumsum = np.zeros((grid.nx + 1, grid.ny + 1), dtype=np.int64)
+            self._free_cumsum[1:, 1:] = free.astype(np.int64).cumsum(0).cumsum(1)
+
+    # -- the public operations ---------------------------------------------------------------
 
     def set_belief(self, b: np.ndarray) -> None:
-        self._interior(self._buf)[:] = np.asarray(b).transpose(2, 0, 1)
+        self._buf[:] = np.asarray(b).transpose(2, 0, 1)
         self._scale = 1.0
         self._lost = 0.0
         self._pending = None
+        self._win = None
 
     def belief(self) -> np.ndarray:
         self._flush_pending()
         out = np.empty(self._grid.shape)
-        _to_public(self._buf, self._pad, self._scale, out)
+        if self._win is None:
+            _to_public(self._buf, self._scale, out)
+        else:
+            w = self._win
+            out[:] = (w.floor * self._freef)[:, :, None]
+            xs, ys = w.box.xy()
+            out[xs, ys, :] = w.values.transpose(1, 2, 0)
+        return out
+
+    def values(self, ix: np.ndarray, iy: np.ndarray, it: np.ndarray) -> np.ndarray:
+        """The belief on the cells np.ix_(ix, iy, it): ndarray (len(ix), len(iy), len(it)),
+        read from the internal layout without copying the rest."""
+        self._flush_pending()
+        if self._win is None:
+            return self._buf[np.ix_(it, ix, iy)].transpose(1, 2, 0) * self._scale
+        w = self._win
+        out = np.broadcast_to((w.floor * self._freef[np.ix_(ix, iy)])[:, :, None],
+                              (len(ix), len(iy), len(it))).copy()
+        inx = (ix >= w.box.x0) & (ix < w.box.x1)
+        iny = (iy >= w.box.y0) & (iy < w.box.y1)
+        if inx.any() and iny.any():
+            sub = w.values[np.ix_(it, ix[inx] - w.box.x0, iy[iny] - w.box.y0)].transpose(1, 2, 0)
+            out[np.ix_(np.flatnonzero(inx), np.flatnonzero(iny))] = sub
         return out
 
     def predict(self, kernels: MotionKernels) -> None:
@@ -417,6 +536,13 @@ class _NumbaBelief:
     def correct(self, factors: np.ndarray) -> _Sums:
         factors = self._padded(factors)
         kernels, self._pending = self._pending, None
+        if self._win is not None:
+            sums = self._selective_update(kernels or self._identity, factors)
+            if sums is not None:
+                self.selective_updates += 1
+                return sums
+            self._materialise()
+        self.full_updates += 1
         if kernels is not None:
             kept, total, evid = self._run(kernels, factors, True)
             self._lost = 1.0 - kept
@@ -434,21 +560,31 @@ class _NumbaBelief:
             self._swap(total)
             return _Sums(True, evidence, lost)
         self._swap(evid)
+        if self.selective:
+            self._maybe_enter()
         return _Sums(False, evidence, lost)
 
     def log_evidence(self, log_lut: np.ndarray, observed: np.ndarray) -> float:
-        tq = self._table_q[..., :self._n_sonars]
-        return _log_evidence(tq, self._interior(self._buf) * self._scale, log_lut, observed)
+        self._materialise()
+        tq = self._bins[..., :self._n_sonars]
+        return _log_evidence(tq, self._buf * self._scale, log_lut, observed)
 
     def likelihood(self, factors: np.ndarray) -> np.ndarray:
         out = np.empty(self._grid.shape)
-        _likelihood_public(self._table_q, self._padded(factors), self._freef, out)
+        _likelihood_public(self._words, self._padded(factors), self._freef, out)
         return out
 
     def argmax(self) -> tuple[int, int, int]:
         self._flush_pending()
-        ix, iy, ith = _argmax_public(self._buf, self._pad)
+        w = self._win
+        if w is not None and w.values.max() > w.floor:
+            ix, iy, ith = _argmax_public(w.values)
+            return int(ix) + w.box.x0, int(iy) + w.box.y0, int(ith)
+        self._materialise()
+        ix, iy, ith = _argmax_public(self._buf)
         return int(ix), int(iy), int(ith)
+
+    # -- the full update -----------------------------------------------------------------------
 
     def _padded(self, factors: np.ndarray) -> np.ndarray:
         if factors.shape[0] == self._ones.shape[0]:
@@ -458,9 +594,10 @@ class _NumbaBelief:
         return out
 
     def _flush_pending(self) -> None:
-        """Run a recorded predict on its own."""
+        """Run a recorded predict on its own (in full)."""
         if self._pending is None:
             return
+        self._materialise()
         kernels, self._pending = self._pending, None
         kept, total, _ = self._run(kernels, self._ones, False)
         self._lost = 1.0 - kept
@@ -471,34 +608,186 @@ class _NumbaBelief:
 
     def _start_over(self) -> None:
         """Everything moved into walls and nothing may jump: the uniform belief."""
-        self._interior(self._buf)[:] = self._freef[None, :, :]
+        self._buf[:] = self._freef[None, :, :]
         self._scale = 1.0 / self._n_free
+        self._win = None
 
     def _run(self, k: MotionKernels, factors: np.ndarray, use_factors: bool) -> tuple[float, float, float]:
         """One pass from buf into out: (mass kept on the map, sum of the prediction,
         sum of prediction * likelihood), for a normalised buf."""
-        sums = np.zeros((self.chunks, 3))
         eps = k.jump_probability
-        kt = len(k.theta_weights)
-        if self._rings.shape[1] < kt:
-            self._rings = np.zeros((self.chunks, kt, self._rings.shape[2]))
         parallel = self.chunks > 1 if self._timer is None else self._timer.choose_parallel()
         kernel = _fused_update_parallel if parallel else _fused_update_serial
         t0 = time.perf_counter()
-        kernel(self._buf, self._pad, k.x_base, k.x_weights * self._scale, k.y_base, k.y_weights,
+        kernel(self._buf, k.x_base, k.x_weights * self._scale, k.y_base, k.y_weights,
                k.theta_base, k.theta_weights, 1.0 - eps, eps / self._n_free, self._freef,
-               self._table_q, factors, use_factors, self._out, sums, self._rings, self._moves, self._accs)
+               self._words, factors, use_factors, self._out, self._margs, *self._scratch.arrays(self.chunks))
         if self._timer is not None and use_factors:
             self._timer.record(parallel, time.perf_counter() - t0)
-        kept, total, evid = (float(v) for v in sums.sum(axis=0))
+        kept, total, evid = (float(v) for v in self._margs.sum(axis=(1, 2)))
         return kept, total, evid
-
-    def _interior(self, buf: np.ndarray) -> np.ndarray:
-        return buf[:, :, self._pad:self._pad + self._grid.ny]
 
     def _swap(self, total: float) -> None:
         self._buf, self._out = self._out, self._buf
         self._scale = 1.0 / total
+
+    # -- the selective update ------------------------------------------------------------------
+
+    def _free_cells(self, box: _Box) -> int:
+        """Occupiable (x, y) cells in ``box``."""
+        c = self._free_cumsum
+        return int(c[box.x1, box.y1] - c[box.x0, box.y1] - c[box.x1, box.y0] + c[box.x0, box.y0])
+
+    def _max_area(self) -> int:
+        return int(SELECTIVE_MAX_AREA * self._grid.nx * self._grid.ny)
+
+    def _maybe_enter(self) -> None:
+        """After a full update: hold the belief as a window if its mass is concentrated."""
+        g = self._grid
+        marg = self._margs[2] * self._scale  # the posterior's (x, y) marginal
+        box = _cover_box(marg, SELECTIVE_ENTER, _ENTER_BLOCK)
+        if box is None or box.grown(_ENTER_MARGIN, _ENTER_MARGIN, g.nx, g.ny).area > self._max_area():
+            return
+        box = box.grown(_ENTER_MARGIN, _ENTER_MARGIN, g.nx, g.ny)
+        xs, ys = box.xy()
+        values = self._buf[:, xs, ys] * self._scale
+        inside = float(values.sum())
+        n_out = self._n_free - self._free_cells(box) * g.ntheta
+        floor = max(0.0, 1.0 - inside) / n_out if n_out > 0 else 0.0
+        self._win = _Window(box, values, floor, box)
+
+    def _materialise(self) -> None:
+        """Leave the selective belief: write the window and the floor into the full buffer."""
+        w, self._win = self._win, None
+        if w is None:
+            return
+        self._buf[:] = w.floor * self._freef[None, :, :]
+        xs, ys = w.box.xy()
+        self._buf[:, xs, ys] = w.values
+        self._scale = 1.0
+
+    def _selective_update(self, k: MotionKernels, factors: np.ndarray) -> _Sums | None:
+        """One predict + correct on the window; None when it must be done in full instead."""
+        g = self._grid
+        w = self._win
+        rx, ry = _reach(k.x_base, k.x_weights), _reach(k.y_base, k.y_weights)
+        # cells within the reach of the covered mass are computed exactly; to compute them the
+        # kernel reads one more reach, where the belief is the window's or the floor
+        box = w.cover.grown(rx, ry, g.nx, g.ny)
+        src_box = box.grown(rx, ry, g.nx, g.ny)
+        if src_box.area > self._max_area():
+            return None
+        xs, ys = src_box.xy()
+        free = np.ascontiguousarray(self._freef[xs, ys])
+        src = np.empty((g.ntheta,) + free.shape)
+        src[:] = (w.floor * free)[None]
+        ox, oy = max(w.box.x0, src_box.x0), max(w.box.y0, src_box.y0)
+        ex, ey = min(w.box.x1, src_box.x1), min(w.box.y1, src_box.y1)
+        if ox < ex and oy < ey:
+            src[:, ox - src_box.x0:ex - src_box.x0, oy - src_box.y0:ey - src_box.y0] = \
+                w.values[:, ox - w.box.x0:ex - w.box.x0, oy - w.box.y0:ey - w.box.y0]
+        words = np.ascontiguousarray(self._words[:, xs, ys])
+        out = np.empty_like(src)
+        margs = np.zeros((3,) + free.shape)
+        eps = k.jump_probability
+        keep, jump = 1.0 - eps, eps / self._n_free
+        _fused_update_serial(src, k.x_base, k.x_weights, k.y_base, k.y_weights, k.theta_base,
+                             k.theta_weights, keep, jump, free, words, factors, True, out, margs,
+                             *self._scratch.arrays(1))
+        cx0, cx1 = box.x0 - src_box.x0, box.x1 - src_box.x0
+        cy0, cy1 = box.y0 - src_box.y0, box.y1 - src_box.y0
+        kept_in, total_in, evid_in = (float(v) for v in margs[:, cx0:cx1, cy0:cy1].sum(axis=(1, 2)))
+        n_out = self._n_free - self._free_cells(box) * g.ntheta
+        floor_pred = keep * w.floor + jump
+        floor_post = floor_pred * self._mean_likelihood_outside(factors, box)
+        total = total_in + floor_pred * n_out
+        evid = evid_in + floor_post * n_out
+        evidence = evid / total if total > 0 else 0.0
+        if not evidence >= DEGENERATE_EVIDENCE or floor_post * n_out > SELECTIVE_FLOOR_MAX * evid:
+            return None
+        marg = margs[2, cx0:cx1, cy0:cy1] / evid
+        cover = _cover_box(marg, SELECTIVE_COVER, 1)
+        if cover is None:
+            return None
+        cover = _Box(cover.x0 + box.x0, cover.x1 + box.x0, cover.y0 + box.y0, cover.y1 + box.y0)
+        values = out[:, cx0:cx1, cy0:cy1]
+        values *= 1.0 / evid
+        self._win = _Window(box, values, floor_post / evid, cover)
+        return _Sums(False, evidence, 1.0 - (kept_in + w.floor * n_out))
+
+    def _mean_likelihood_outside(self, factors: np.ndarray, box: _Box) -> float:
+        """The reading's mean likelihood over the sample cells outside ``box``."""
+        outside = ~((self._sample_x >= box.x0) & (self._sample_x < box.x1)
+                    & (self._sample_y >= box.y0) & (self._sample_y < box.y1))
+        if not outside.any():
+            return 0.0
+        bins = self._sample_bins[outside]
+        p = factors[np.arange(self._n_sonars)[None, :], bins].prod(axis=1)
+        return float(p.mean())
+
+
+#: selective updates: the mass left out of the window when it is made, the floor's largest
+#: share before a full update takes over, the window's largest share of the map's (x, y)
+#: cells, the mass a window's cover may leave out
+SELECTIVE_ENTER = 1e-4
+SELECTIVE_FLOOR_MAX = 2e-3
+SELECTIVE_MAX_AREA = 1.0 / 8.0
+SELECTIVE_COVER = 1e-6
+#: grids of at least this many cells update selectively by default
+SELECTIVE_MIN_CELLS = 1_000_000
+# cells whose likelihood stands for the floor's
+_FLOOR_SAMPLES = 4096
+# the window is found on blocks of this many (x, y) cells each way, and grown by this margin
+_ENTER_BLOCK = 2
+_ENTER_MARGIN = 2
+
+
+def _reach(base: np.ndarray, weights: np.ndarray) -> int:
+    """How far (cells) a set of per-slice 1-D kernels moves any mass, either way."""
+    nonzero = np.flatnonzero(weights.any(axis=0))
+    lo = int(base.min()) + int(nonzero[0])
+    hi = int(base.max()) + int(nonzero[-1])
+    return max(abs(lo), abs(hi))
+
+
+def _cover_box(marg: np.ndarray, leave_out: float, block: int) -> _Box | None:
+    """The bounding box (in cells) of the fewest blocks of block x block cells of ``marg``
+    (nx, ny), mass per cell, that hold all but ``leave_out`` of its mass; None if it is empty."""
+    nx, ny = marg.shape
+    if block > 1:
+        bx, by = -(-nx // block), -(-ny // block)
+        padded = np.zeros((bx * block, by * block))
+        padded[:nx, :ny] = marg
+        coarse = padded.reshape(bx, block, by, block).sum(axis=(1, 3))
+    else:
+        coarse = marg
+    flat = coarse.ravel()
+    total = float(flat.sum())
+    if not total > 0.0:
+        return None
+    order = np.argsort(flat)[::-1]
+    held = np.cumsum(flat[order])
+    n = int(np.searchsorted(held, total - leave_out)) + 1
+    idx = order[:min(n, len(order))]
+    ix, iy = np.unravel_index(idx, coarse.shape)
+    return _Box(int(ix.min()) * block, min(nx, (int(ix.max()) + 1) * block),
+                int(iy.min()) * block, min(ny, (int(iy.max()) + 1) * block))
+
+
+class _Scratch:
+    """The fused kernel's scratch, per chunk of rows: the xy-moved rows of every heading slice
+    for the current x row, an x-moved row, a theta sum row, a likelihood row and the row's sum
+    over headings; allocated once."""
+
+    def __init__(self, chunks: int, ntheta: int, ny: int):
+        self.moved = np.zeros((chunks, ntheta, ny))
+        self.xrow = np.zeros((chunks, ny))
+        self.acc = np.zeros((chunks, ny))
+        self.prow = np.zeros((chunks, ny))
+        self.msum = np.zeros((chunks, ny))
+
+    def arrays(self, chunks: int) -> tuple[np.ndarray, ...]:
+        return self.moved[:chunks], self.xrow[:chunks], self.acc[:chunks], self.prow[:chunks], self.msum[:chunks]
 
 
 class _KernelTimer:
@@ -528,135 +817,126 @@ class _KernelTimer:
         return parallel
 
 
-def _fused_update(buf, pad, x_base, x_weights, y_base, y_weights, t_base, t_weights, keep, jump,
-                  freef, table_q, factors, use_factors, out, sums, rings, moves, accs):
+def _fused_update(buf, x_base, x_weights, y_base, y_weights, t_base, t_weights, keep, jump,
+                  freef, words, factors, use_factors, out, margs, moved, xrow, acc, prow, msum):
     """One predict (x, y, then theta kernels; mask; jump mixing) times the reading's likelihood.
 
-    buf, out: (nt, nx, ny + 2*pad) float64, rows padded with zeros on both sides so that a
-    shift is one flat run over a whole slice; x/y kernels per source slice; freef (nx, ny) 0/1;
-    table_q (nt, nx, ny, 8) uint8; factors (8, 256). Writes the interior of out =
-    (keep*t + jump*free) * prod factors (or without the factors), and per chunk of slices
-    sums[c] = (sum t, sum (keep*t + jump*free), sum out). Each chunk keeps a ring of
-    xy-moved source slices, so every source slice is moved once per chunk and the theta
-    kernel reads them from cache. Scratch per chunk c: rings[c] (>= kt, nx * width),
-    moves[c] and accs[c] (nx * width), allocated by the caller once.
+    buf, out: (nt, nx, ny) float64; x/y kernels per source slice; freef (nx, ny) 0/1; words
+    (nt, nx, ny, nw) uint64, a cell's bins eight to a word; factors (8 nw, 256). Writes out =
+    (keep*t + jump*free) * prod factors (or without the factors), t the moved belief masked,
+    and the (x, y) marginals margs[0] = sum_theta t, margs[1] = sum_theta (keep*t + jump*free),
+    margs[2] = sum_theta out. The rows of x are split into chunks, one per scratch row of
+    moved (chunks, nt, ny), xrow, acc, prow and msum (chunks, ny); for each x row, the xy-moved rows of
+    every heading slice are made once, in cache, and the theta kernel reads them there.
     """
-    nt, nx, width = buf.shape
-    ny = width - 2 * pad
-    n2p = nx * width
+    nt, nx, ny = buf.shape
+    nw = words.shape[3]
     kx = x_weights.shape[1]
     ky = y_weights.shape[1]
     kt = t_weights.shape[0]
-    nchunks = sums.shape[0]
-    buf2 = buf.reshape(nt, n2p)
-    out2 = out.reshape(nt, n2p)
-    # a cell's eight bins are one 64-bit word: one load, then shifts
-    words = table_q.view(np.uint64).reshape(nt, nx, ny)
-    f0, f1, f2, f3 = factors[0], factors[1], factors[2], factors[3]
-    f4, f5, f6, f7 = factors[4], factors[5], factors[6], factors[7]
+    nchunks = moved.shape[0]
     for c in numba.prange(nchunks):
-        k0 = c * nt // nchunks
-        k1 = (c + 1) * nt // nchunks
-        ring = rings[c]
-        ring_tag = np.full(kt, -(1 << 40), dtype=np.int64)
-        moved = moves[c]
-        acc = accs[c]
-        kept = 0.0
-        total = 0.0
-        evidence = 0.0
-        for k in range(k0, k1):
-            # the source slices this output slice needs: (k - t_base - j) for j < kt
-            for j in range(kt):
-                u = k - t_base - j          # unwrapped, so kt consecutive ones fill distinct slots
-                slot = u % kt
-                if ring_tag[slot] == u:
-                    continue
-                ring_tag[slot] = u
-                s = u % nt
-                src = buf2[s]
-                # x: whole rows move by d, a flat run of d * width
-                for i in range(n2p):
-                    moved[i] = 0.0
-                for jj in range(kx):
-                    w = x_weights[s, jj]
-                    d = x_base[s] + jj
-                    if w == 0.0 or d >= nx or d <= -nx:
+        i0 = c * nx // nchunks
+        i1 = (c + 1) * nx // nchunks
+        mv = moved[c]
+        xr = xrow[c]
+        ac = acc[c]
+        pr = prow[c]
+        ms = msum[c]
+        for ix in range(i0, i1):
+            for i in range(ny):
+                ms[i] = 0.0
+            for s in range(nt):
+                # x: mass at row i lands in row i + d, so this row takes row ix - d
+                first = True
+                for a in range(kx):
+                    w = x_weights[s, a]
+                    src = ix - x_base[s] - a
+                    if w == 0.0 or src < 0 or src >= nx:
                         continue
-                    lo = max(0, d) * width
-                    hi = min(nx, nx + d) * width
-                    mv = moved[lo:hi]
-                    sv = src[lo - d * width:hi - d * width]
-                    for i in range(hi - lo):
-                        mv[i] += w * sv[i]
-                # y: a flat run too while the shift stays inside the zero padding
-                dst = ring[slot]
-                for i in range(n2p):
-                    dst[i] = 0.0
-                for jj in range(ky):
-                    w = y_weights[s, jj]
-                    d = y_base[s] + jj
+                    if first:
+                        _scaled(xr, buf[s, src], w)
+                        first = False
+                    else:
+                        _axpy(xr, buf[s, src], w)
+                dst = mv[s]
+                for iy in range(ny):
+                    dst[iy] = 0.0
+                if first:
+                    continue
+                # y: within the row
+                for b in range(ky):
+                    w = y_weights[s, b]
+                    d = y_base[s] + b
                     if w == 0.0 or d >= ny or d <= -ny:
                         continue
-                    if -pad <= d <= pad:
-                        lo = max(0, d)
-                        hi = n2p + min(0, d)
-                        dv = dst[lo:hi]
-                        sv = moved[lo - d:hi - d]
-                        for i in range(hi - lo):
-                            dv[i] += w * sv[i]
+                    lo = max(0, d)
+                    hi = ny + min(0, d)
+                    _axpy(dst[lo:hi], xr[lo - d:hi - d], w)
+                _axpy(ms, dst, 1.0)
+            # sum over theta of t, the moved belief masked (the theta kernel sums to one), and
+            # of the prediction keep * t + jump * free
+            fv = freef[ix]
+            m0 = margs[0, ix]
+            m1 = margs[1, ix]
+            m2 = margs[2, ix]
+            for iy in range(ny):
+                m0[iy] = ms[iy] * fv[iy]
+                m1[iy] = keep * m0[iy] + (jump * nt) * fv[iy]
+                m2[iy] = 0.0
+            for k in range(nt):
+                # theta: mass at slice s lands in s + t_base + j
+                for j in range(kt):
+                    if j == 0:
+                        _scaled(ac, mv[(k - t_base) % nt], t_weights[0])
                     else:
-                        for ix in range(nx):
-                            row = ix * width + pad
-                            lo = max(0, d)
-                            hi = ny + min(0, d)
-                            dv = dst[row + lo:row + hi]
-                            sv = moved[row + lo - d:row + hi - d]
-                            for i in range(hi - lo):
-                                dv[i] += w * sv[i]
-            # theta: weighted sum of the ring's slices
-            for j in range(kt):
-                w = t_weights[j]
-                sv = ring[(k - t_base - j) % kt]
-                if j == 0:
-                    for i in range(n2p):
-                        acc[i] = w * sv[i]
-                else:
-                    for i in range(n2p):
-                        acc[i] += w * sv[i]
-            # mask, jump, likelihood, on the interior of each row
-            dst = out2[k]
-            for ix in range(nx):
-                row = ix * width + pad
-                av = acc[row:row + ny]
-                ov = dst[row:row + ny]
-                fv = freef[ix]
-                qv = words[k, ix]
+                        _axpy(ac, mv[(k - t_base - j) % nt], t_weights[j])
+                # the likelihood, one word of eight sonars at a time
                 if use_factors:
-                    for iy in range(ny):
-                        fr = fv[iy]
-                        t = av[iy] * fr
-                        num = keep * t + jump * fr
-                        q = qv[iy]
-                        p = ((f0[q & 255] * f1[(q >> 8) & 255]) * (f2[(q >> 16) & 255] * f3[(q >> 24) & 255])) * (
-                            (f4[(q >> 32) & 255] * f5[(q >> 40) & 255]) * (f6[(q >> 48) & 255] * f7[q >> 56]))
-                        v = num * p
-                        v = v if v >= 1e-300 else 0.0
-                        ov[iy] = v
-                        kept += t
-                        total += num
-                        evidence += v
-                else:
-                    for iy in range(ny):
-                        fr = fv[iy]
-                        t = av[iy] * fr
-                        num = keep * t + jump * fr
-                        num = num if num >= 1e-300 else 0.0
-                        ov[iy] = num
-                        kept += t
-                        total += num
-        sums[c, 0] = kept
-        sums[c, 1] = total
-        sums[c, 2] = evidence
+                    for n in range(nw):
+                        f0, f1, f2, f3 = factors[8 * n], factors[8 * n + 1], factors[8 * n + 2], factors[8 * n + 3]
+                        f4, f5, f6, f7 = factors[8 * n + 4], factors[8 * n + 5], factors[8 * n + 6], factors[8 * n + 7]
+                        qv = words[k, ix, :, n]
+                        for iy in range(ny):
+                            if fv[iy] == 0.0:  # blocked: no need to look anything up
+                                pr[iy] = 0.0
+                                continue
+                            q = qv[iy]
+                            p = ((f0[q & 255] * f1[(q >> 8) & 255]) * (f2[(q >> 16) & 255] * f3[(q >> 24) & 255])) * (
+                                (f4[(q >> 32) & 255] * f5[(q >> 40) & 255]) * (f6[(q >> 48) & 255] * f7[q >> 56]))
+                            pr[iy] = p if n == 0 else pr[iy] * p
+                _finish_row(out[k, ix], m2, ac, fv, pr, keep, jump, use_factors)
+
+
+@numba.njit(fastmath={"contract"}, cache=True)
+def _axpy(dst, src, w):
+    """dst += w * src (one row; a function of its own so that LLVM vectorises it)."""
+    for i in range(dst.shape[0]):
+        dst[i] += w * src[i]
+
+
+@numba.njit(fastmath={"contract"}, cache=True)
+def _scaled(dst, src, w):
+    """dst = w * src."""
+    for i in range(dst.shape[0]):
+        dst[i] = w * src[i]
+
+
+@numba.njit(fastmath={"contract"}, cache=True)
+def _finish_row(ov, m2, ac, fv, pr, keep, jump, use_factors):
+    """ov = (keep * ac + jump) * free (* likelihood), tiny values flushed; m2 += ov."""
+    if use_factors:
+        for iy in range(ov.shape[0]):
+            v = (keep * ac[iy] + jump) * fv[iy] * pr[iy]
+            v = v if v >= 1e-300 else 0.0
+            ov[iy] = v
+            m2[iy] += v
+    else:
+        for iy in range(ov.shape[0]):
+            v = (keep * ac[iy] + jump) * fv[iy]
+            v = v if v >= 1e-300 else 0.0
+            ov[iy] = v
+            m2[iy] += v
 
 
 def _renamed(func, name: str):
@@ -673,40 +953,41 @@ _fused_update_parallel = numba.njit(fastmath={"contract"}, cache=True, parallel=
 
 
 @numba.njit(cache=True)
-def _to_public(buf, pad, scale, out):
-    """out[ix, iy, k] = scale * buf[k, ix, pad + iy] (rows of buf read whole, out written in L2)."""
-    nt, nx, width = buf.shape
-    ny = width - 2 * pad
+def _to_public(buf, scale, out):
+    """out[ix, iy, k] = scale * buf[k, ix, iy] (rows of buf read whole, out written in L2)."""
+    nt, nx, ny = buf.shape
     for ix in range(nx):
         for k in range(nt):
-            row = buf[k, ix, pad:pad + ny]
+            row = buf[k, ix]
             for iy in range(ny):
                 out[ix, iy, k] = scale * row[iy]
 
 
 @numba.njit(cache=True)
-def _likelihood_public(table_q, factors, freef, out):
-    """out[ix, iy, k] = free * prod_i factors[i, table_q[k, ix, iy, i]], table_q (nt, nx, ny, 8)."""
-    nt, nx, ny, _ = table_q.shape
-    f0, f1, f2, f3 = factors[0], factors[1], factors[2], factors[3]
-    f4, f5, f6, f7 = factors[4], factors[5], factors[6], factors[7]
+def _likelihood_public(words, factors, freef, out):
+    """out[ix, iy, k] = free * prod_i factors[i, bin i of cell (k, ix, iy)], words (nt, nx, ny, nw)."""
+    nt, nx, ny, nw = words.shape
     for ix in range(nx):
         fv = freef[ix]
         for k in range(nt):
-            qv = table_q[k, ix]
+            qv = words[k, ix]
             for iy in range(ny):
-                out[ix, iy, k] = fv[iy] * (f0[qv[iy, 0]] * f1[qv[iy, 1]] * f2[qv[iy, 2]] * f3[qv[iy, 3]]
-                                           * f4[qv[iy, 4]] * f5[qv[iy, 5]] * f6[qv[iy, 6]] * f7[qv[iy, 7]])
+                p = fv[iy]
+                for n in range(nw):
+                    q = qv[iy, n]
+                    for j in range(8):
+                        p *= factors[8 * n + j, (q >> (8 * j)) & 255]
+                out[ix, iy, k] = p
 
 
 @numba.njit(cache=True)
-def _argmax_public(buf, pad):
-    """The first maximum of the interior of buf (nt, nx, ny + 2 pad) in [ix, iy, k] order."""
+def _argmax_public(buf):
+    """The first maximum of buf (nt, nx, ny) in [ix, iy, k] order."""
     m = buf.max()
-    nt, nx, width = buf.shape
+    nt, nx, ny = buf.shape
     for ix in range(nx):
-        for iy in range(pad, width - pad):
+        for iy in range(ny):
             for k in range(nt):
                 if buf[k, ix, iy] == m:
-                    return ix, iy - pad, k
+                    return ix, iy, k
     return 0, 0, 0

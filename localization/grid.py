@@ -72,3 +72,37 @@ class PoseGrid:
 
     def __repr__(self) -> str:
         return f"PoseGrid({self.map.name!r}, {self.nx}, {self.ny}, {self.ntheta})"
+
+
+#: cells of about this size on a map that is not one of the lab's rooms (``default_shape``)
+DEFAULT_CELL_M = 0.10
+DEFAULT_HEADING_BINS = 72
+
+
+def default_shape(map: Map, *, cell_m: float = DEFAULT_CELL_M,
+                  ntheta: int = DEFAULT_HEADING_BINS) -> tuple[int, int, int]:
+    """The grid for a map nobody chose one for: cells of about ``cell_m`` (10 cm) and
+    ``ntheta`` heading bins (72: 5 degrees)."""
+    return (max(1, round(map.width / cell_m)), max(1, round(map.height / cell_m)), ntheta)
+
+
+def filter_bytes(shape: tuple[int, int, int], n_sonars: int) -> int:
+    """Bytes a fast GridFilter over ``shape`` holds: the range bins (one byte per sonar, the
+    ring padded to a multiple of eight), the belief and its one scratch buffer (float64 each),
+    and three float64 (x, y) marginals. The process around it (Python, numpy, numba, the map)
+    comes on top."""
+    nx, ny, nt = shape
+    cells = nx * ny * nt
+    return cells * (-(-n_sonars // 8) * 8) + 2 * 8 * cells + 3 * 8 * nx * ny
+
+
+def available_memory_bytes() -> int | None:
+    """The memory this machine can give a new process (MemAvailable), None where unknown."""
+    try:
+        with open("/proc/meminfo", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        return None
+    return None

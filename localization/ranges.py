@@ -21,6 +21,7 @@ import logging
 import math
 import os
 import re
+import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -34,6 +35,7 @@ from beliefbot.maps.files import OutputError, write_bytes_atomic
 
 from .errors import LocalizationError
 from .grid import PoseGrid
+from .sensor import quantize_ranges
 
 log = logging.getLogger(__name__)
 
@@ -121,6 +123,153 @@ def build_expected_ranges(map: Map, grid: PoseGrid, geometry: RobotGeometry = PI
               time.perf_counter() - start)
     out.setflags(write=False)
     return out
+
+
+@dataclass(frozen=True, eq=False)
+class RangeBins:
+    """The table as the filter keeps it: bins ndarray (ntheta, nx, ny, n_sonars) uint8,
+    heading-major, each ``sensor.quantize_ranges(range, max_range)`` of the table's entry
+    [ix, iy, itheta, sonar]; max_range [m] the geometry's."""
+
+    bins: np.ndarray
+    max_range: float
+
+
+#: the table is built and read in pieces of about this many float32 entries (x rows at a time)
+_PIECE_ENTRIES = 1 << 22
+
+
+def expected_range_bins(map: Map, grid: PoseGrid, geometry: RobotGeometry = PIONEER_3DX, *,
+                        cache: bool = True, progress: bool | None = None) -> RangeBins:
+    """The table quantised for the filter, never holding the float32 table whole.
+
+    The same bins as quantising ``expected_ranges``; with ``cache`` the float32 table is read
+    from (or written to) the same cache file, a few x rows at a time.
+    """
+    _check_inputs(map, grid, geometry)
+    n_sonars = geometry.n_sonars
+    bins = np.empty((grid.ntheta, grid.nx, grid.ny, n_sonars), dtype=np.uint8)
+    rmax = float(geometry.max_range)
+    rows = max(1, _PIECE_ENTRIES // (grid.ny * grid.ntheta * n_sonars))
+
+    def place(ix0: int, piece: np.ndarray) -> None:
+        bins[:, ix0:ix0 + len(piece)] = quantize_ranges(piece, rmax).transpose(2, 0, 1, 3)
+
+    if cache and _read_cached_pieces(map, grid, geometry, rows, place):
+        return RangeBins(bins, rmax)
+    path = ranges_cache_path(map, grid, geometry)
+    writer = _CacheWriter(path, (*grid.shape, n_sonars)) if cache else None
+    try:
+        for ix0, piece in _build_pieces(map, grid, geometry, rows, progress):
+            place(ix0, piece)
+            if writer is not None:
+                writer.write(piece)
+        if writer is not None:
+            writer.commit()
+    finally:
+        if writer is not None:
+            writer.discard()
+    return RangeBins(bins, rmax)
+
+
+def _build_pieces(map: Map, grid: PoseGrid, geometry: RobotGeometry, rows: int, progress: bool | None):
+    """(ix0, table[ix0:ix0 + rows]) float32 pieces of the table, built in order."""
+    method = "buckets" if len(map.walls) > BUCKET_WALLS else "direct"
+    offsets, directions = sonar_offsets(grid, geometry)
+    walls = np.ascontiguousarray(map.walls, dtype=np.float64)
+    ys = np.ascontiguousarray(grid.ys)
+    rmin, rmax = float(geometry.min_range), float(geometry.max_range)
+    if method == "buckets":
+        buckets = WallBuckets.build(walls, map.bounds, rmax)
+    desc = f"expected ranges {map.name} {grid.nx}x{grid.ny}x{grid.ntheta}"
+    with tqdm(total=grid.nx, desc=desc, unit="row", leave=False,
+              disable=None if progress is None else not progress) as bar:
+        for ix0 in range(0, grid.nx, rows):
+            xs = np.ascontiguousarray(grid.xs[ix0:ix0 + rows])
+            out = np.empty((len(xs), grid.ny, grid.ntheta, geometry.n_sonars), dtype=np.float32)
+            if method == "direct":
+                _direct_kernel(xs, ys, offsets, directions, walls, 0, grid.ntheta, rmin, rmax, out)
+            else:
+                _bucket_kernel(xs, ys, offsets, directions, walls, *buckets.origin, buckets.cell,
+                               *buckets.shape, buckets.starts, buckets.ids, 0, grid.ntheta, rmin, rmax, out)
+            bar.update(len(xs))
+            yield ix0, out
+
+
+def _read_cached_pieces(map: Map, grid: PoseGrid, geometry: RobotGeometry, rows: int, place) -> bool:
+    """Feed the cached table to ``place(ix0, piece)`` a few rows at a time; False (having fed
+    nothing usable) when the cache is missing or not what was expected."""
+    path = ranges_cache_path(map, grid, geometry)
+    if not path.is_file():
+        return False
+    shape = (*grid.shape, geometry.n_sonars)
+    lo, hi = np.float32(geometry.min_range), np.float32(geometry.max_range)
+    try:
+        with open(path, "rb") as f:
+            version = np.lib.format.read_magic(f)
+            read_header = (np.lib.format.read_array_header_1_0 if version == (1, 0)
+                           else np.lib.format.read_array_header_2_0)
+            header = read_header(f)
+            if header != (shape, False, np.dtype(np.float32)):
+                log.warning("expected ranges: rebuilding cache %s: it holds %s, expected float32 %s",
+                            path, header, shape)
+                return False
+            per_row = shape[1] * shape[2] * shape[3]
+            for ix0 in range(0, shape[0], rows):
+                n = min(rows, shape[0] - ix0)
+                piece = np.fromfile(f, dtype=np.float32, count=n * per_row)
+                if piece.size != n * per_row:
+                    raise ValueError("the file is shorter than its header says")
+                if not (np.all(piece >= lo) and np.all(piece <= hi)):
+                    log.warning("expected ranges: rebuilding cache %s: it holds values outside [%s, %s] m "
+                                "or NaN", path, geometry.min_range, geometry.max_range)
+                    return False
+                place(ix0, piece.reshape(n, *shape[1:]))
+    except (OSError, ValueError, EOFError) as exc:
+        log.warning("expected ranges: rebuilding unreadable cache %s (%s)", path, exc)
+        return False
+    return True
+
+
+class _CacheWriter:
+    """A .npy cache file written piece by piece beside its place, renamed over it when whole."""
+
+    def __init__(self, path: Path, shape: tuple[int, ...]):
+        self._path = path
+        self._file = None
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".part")
+        except OSError as exc:
+            log.warning("expected ranges: cannot write the cache %s (%s); set BELIEFBOT_CACHE to a "
+                        "writable folder", path.parent, exc.strerror)
+            return
+        self._tmp = Path(tmp)
+        self._file = os.fdopen(fd, "wb")
+        np.lib.format.write_array_header_1_0(self._file, {"descr": np.dtype(np.float32).str,
+                                                          "fortran_order": False, "shape": shape})
+
+    def write(self, piece: np.ndarray) -> None:
+        if self._file is not None:
+            self._file.write(np.ascontiguousarray(piece, dtype=np.float32).data)
+
+    def commit(self) -> None:
+        if self._file is None:
+            return
+        try:
+            self._file.flush()
+            os.fsync(self._file.fileno())
+            self._file.close()
+            os.replace(self._tmp, self._path)
+        except OSError as exc:
+            log.warning("expected ranges: cannot write the cache %s (%s)", self._path, exc.strerror)
+        self._file = None
+
+    def discard(self) -> None:
+        if self._file is not None:
+            self._file.close()
+            self._tmp.unlink(missing_ok=True)
+            self._file = None
 
 
 def expected_ranges_reference(map: Map, grid: PoseGrid,
