@@ -10,17 +10,18 @@ from __future__ import annotations
 
 import math
 from contextlib import ExitStack
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
-from beliefbot.localization import GridFilter, MotionModel, PoseGrid, SensorModel, expected_ranges, render_frame
+from beliefbot.localization import GridFilter, MotionModel, PoseGrid, SensorModel, render_frame
 from beliefbot.localization.sensor import LAB_SENSOR
 from beliefbot.localization.sensor import sensor_model_from_dict
 from beliefbot.maps import PIONEER_3DX, BeliefbotError, Map, builtin_worlds, load_map
 from beliefbot.robot import (LogError, RecordingRobot, ReplayError, ReplayRobot, RunLog, open_robot, read_log,
                              split_query, split_url)
+from beliefbot.localization.grid import available_memory_bytes, default_shape, filter_bytes
 
 from .brain import Brain, Hook, Update
 from .hooks import KidnapHook, MetricsHook, ProgressHook, VideoHook, run_summary
@@ -46,7 +47,8 @@ class RunConfig:
 
     robot: str = "sim:tutorial"
     world: str | None = None
-    grid: tuple[int, int, int] = DEFAULT_GRID
+    #: None: the lab's 20 x 20 x 20 on the lab's rooms, cells of about 10 cm and 5 degrees elsewhere
+    grid: tuple[int, int, int] | None = None
     update_every: int = DEFAULT_UPDATE_EVERY
     steps: int = 500
     seed: int = 0
@@ -115,6 +117,12 @@ def plan(config: RunConfig) -> RunPlan:
     if config.update_every < 1 or config.steps < 1:
         raise RunError("steps and update_every must be positive")
     config.sensor.check_sonars(PIONEER_3DX.n_sonars, source=f"sensor model {config.sensor.model}")
+    shape = tuple(config.grid) if config.grid is not None else default_shape(world)
+    need, have = filter_bytes(shape, PIONEER_3DX.n_sonars), available_memory_bytes()
+    if have is not None and need > have:
+        raise RunError(f"--grid {'x'.join(map(str, shape))}: the filter would need {need / 1e6:,.0f} MB, more than "
+                       f"the {have / 1e6:,.0f} MB this machine has available; choose a coarser grid")
+    config = replace(config, grid=shape)
     return RunPlan(config, world, world_spec(name), sim_world, sim_query, _kidnap_step(config, sim_world))
 
 
@@ -147,7 +155,7 @@ def sim_options(p: RunPlan, rng: np.random.Generator) -> dict:
 def make_filter(world: Map, grid_shape: tuple[int, int, int], sensor: SensorModel, motion: MotionModel,
                 geometry) -> GridFilter:
     grid = PoseGrid(world, *grid_shape, geometry=geometry)
-    return GridFilter(grid, expected_ranges(world, grid, geometry), motion=motion, sensor=sensor)
+    return GridFilter.for_grid(grid, motion=motion, sensor=sensor)
 
 
 def frame_renderer(brain: Brain, update: Update) -> np.ndarray:

@@ -74,6 +74,9 @@ class PoseGrid:
         return f"PoseGrid({self.map.name!r}, {self.nx}, {self.ny}, {self.ntheta})"
 
 
+#: the lab's grid, for the lab's rooms: maps no larger than LAB_ROOM_M either way
+LAB_GRID = (20, 20, 20)
+LAB_ROOM_M = 6.0
 #: cells of about this size on a map that is not one of the lab's rooms (``default_shape``)
 DEFAULT_CELL_M = 0.10
 DEFAULT_HEADING_BINS = 72
@@ -81,9 +84,19 @@ DEFAULT_HEADING_BINS = 72
 
 def default_shape(map: Map, *, cell_m: float = DEFAULT_CELL_M,
                   ntheta: int = DEFAULT_HEADING_BINS) -> tuple[int, int, int]:
-    """The grid for a map nobody chose one for: cells of about ``cell_m`` (10 cm) and
-    ``ntheta`` heading bins (72: 5 degrees)."""
+    """The grid for a map nobody chose one for: the lab's 20 x 20 x 20 on a room of at most
+    LAB_ROOM_M a side (the lab's rooms), else cells of about ``cell_m`` (10 cm) and ``ntheta``
+    heading bins (72: 5 degrees)."""
+    if max(map.width, map.height) <= LAB_ROOM_M:
+        return LAB_GRID
     return (max(1, round(map.width / cell_m)), max(1, round(map.height / cell_m)), ntheta)
+
+
+def describe_grid(map: Map, shape: tuple[int, int, int], n_sonars: int) -> str:
+    """One line: the grid, its cell size and what a filter over it holds in memory."""
+    nx, ny, nt = shape
+    return (f"{map.name}: grid {nx}x{ny}x{nt} ({nx * ny * nt / 1e6:.1f} M cells of {100 * map.width / nx:.1f} x "
+            f"{100 * map.height / ny:.1f} cm, {360 / nt:.1f} deg), filter memory {filter_bytes(shape, n_sonars) / 1e6:,.0f} MB")
 
 
 def filter_bytes(shape: tuple[int, int, int], n_sonars: int) -> int:

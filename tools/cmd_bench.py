@@ -8,6 +8,8 @@ import json
 
 from beliefbot.maps.errors import BeliefbotError
 
+from .args import parse_grid, positive_int
+
 # Benchmark name -> "module:function" under beliefbot.tools; each function takes the parsed
 # arguments and returns a dict of named figures (numbers or short strings).
 BENCHMARKS: dict[str, str] = {
@@ -29,6 +31,12 @@ def add_parser(sub) -> None:
     parser.add_argument("name", metavar="NAME", help="one of: " + ", ".join(sorted(BENCHMARKS)))
     parser.add_argument("--json", action="store_true", help="print one JSON object of named figures")
     parser.add_argument("--repeat", type=int, default=None, help="repetitions (default: the benchmark's own)")
+    parser.add_argument("--map", metavar="PATH|building", help="filter, ranges: measure on this map (building: "
+                        "a synthetic 24 x 52 m floor of 66,000 walls)")
+    parser.add_argument("--grid", type=parse_grid, metavar="G", help="filter, ranges: the grid on --map "
+                        "(default: cells of about 10 cm and 5 degrees)")
+    parser.add_argument("--run-steps", type=positive_int, metavar="N", help="filter with --map: steps of the "
+                        "whole run measured (default 60)")
     parser.set_defaults(func=_run)
 
 

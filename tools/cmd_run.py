@@ -11,6 +11,7 @@ from beliefbot.behaviors.runs import (DEFAULT_GRID, DEFAULT_UPDATE_EVERY, STARTS
                                       choose_out_dir, plan, replay, run)
 from beliefbot.localization import sensor_model_from_spec
 from beliefbot.maps import PIONEER_3DX
+from beliefbot.localization.grid import describe_grid
 
 from .args import parse_grid, positive_float, positive_int, seed
 
@@ -19,8 +20,9 @@ def add_filter_options(parser: argparse.ArgumentParser, *, defaults: bool) -> No
     """Options that decide the filter; a replay defaults them to what the log recorded."""
     parser.add_argument("--world", metavar="NAME|PATH", help="the map to localize in (default: the "
                         "simulated robot's world, else tutorial)" if defaults else "(default: the log's)")
-    parser.add_argument("--grid", type=parse_grid, default=DEFAULT_GRID if defaults else None, metavar="G",
-                        help="K for K x K x K, or NXxNYxNT (default " + ("20)" if defaults else "the log's)"))
+    parser.add_argument("--grid", type=parse_grid, metavar="G", help="K for K x K x K, or NXxNYxNT (default "
+                        + (f"{DEFAULT_GRID[0]} on the lab's rooms, cells of about 10 cm and 5 degrees on larger maps)"
+                           if defaults else "the log's)"))
     parser.add_argument("--update-every", type=positive_int, default=DEFAULT_UPDATE_EVERY if defaults else None,
                         metavar="N", help="steps between filter updates (default "
                         + ("5)" if defaults else "the log's)"))
@@ -99,6 +101,7 @@ def _run(args: argparse.Namespace) -> int:
     name = Path(checked.sim_world).stem if checked.sim_world else robot.split(":", 1)[0]
     out = choose_out_dir(args.out, f"{Path(args.world).stem if args.world else name}-seed{args.seed}")
     new_folders = _new_folders(out)
+    print(describe_grid(checked.world, checked.config.grid, PIONEER_3DX.n_sonars), flush=True)
     try:
         result = run(checked, out)
     except KeyboardInterrupt:
