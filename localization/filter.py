@@ -174,8 +174,7 @@ class GridFilter:
 
     def reset_uniform(self) -> None:
         """Forget everything: the uniform belief over occupiable cells."""
-        b = np.broadcast_to(self._free[:, :, None], self.grid.shape) / self._n_free
-        self._impl.set_belief(b)
+        self._impl.set_product(self._free / self._n_free, np.ones(self.grid.ntheta))
 
     def set_pose(self, pose: Pose, spread: PoseSpread | tuple[float, float] = PoseSpread()) -> None:
         """Believe the robot is near ``pose``: a Gaussian of ``spread`` over occupiable cells.
@@ -194,10 +193,11 @@ class GridFilter:
         sxy, sth = max(sxy, _TINY_SPREAD), max(sth, _TINY_SPREAD)
         d2 = (g.xs[:, None] - pose.x) ** 2 + (g.ys[None, :] - pose.y) ** 2
         dth = wrap_angles(g.thetas - pose.theta)
-        logw = -d2[:, :, None] / (2 * sxy ** 2) - (dth ** 2)[None, None, :] / (2 * sth ** 2)
-        logw = np.where(self._free[:, :, None], logw, -np.inf)
-        w = np.exp(logw - logw.max())
-        self._impl.set_belief(w / w.sum())
+        # separable: a Gaussian in (x, y) over occupiable cells times one in theta
+        log_xy = np.where(self._free, -d2 / (2 * sxy ** 2), -np.inf)
+        log_t = -dth ** 2 / (2 * sth ** 2)
+        w_xy, w_t = np.exp(log_xy - log_xy.max()), np.exp(log_t - log_t.max())
+        self._impl.set_product(w_xy / w_xy.sum(), w_t / w_t.sum())
 
     # -- the update ----------------------------------------------------------------------
 
@@ -362,8 +362,9 @@ class _NumpyBelief:
         self._b = np.zeros(grid.shape)
         self._lost = 0.0
 
-    def set_belief(self, b: np.ndarray) -> None:
-        self._b = np.array(b, dtype=np.float64)
+    def set_product(self, b_xy: np.ndarray, b_theta: np.ndarray) -> None:
+        """The belief b_xy[ix, iy] * b_theta[itheta]."""
+        self._b = b_xy[:, :, None] * b_theta[None, None, :]
         self._lost = 0.0
 
     def belief(self) -> np.ndarray:
@@ -494,8 +495,10 @@ class _NumbaBelief:
 
     # -- the public operations ---------------------------------------------------------------
 
-    def set_belief(self, b: np.ndarray) -> None:
-        self._buf[:] = np.asarray(b).transpose(2, 0, 1)
+    def set_product(self, b_xy: np.ndarray, b_theta: np.ndarray) -> None:
+        """The belief b_xy[ix, iy] * b_theta[itheta], written slice by slice."""
+        for k, w in enumerate(b_theta):
+            np.multiply(b_xy, w, out=self._buf[k])
         self._scale = 1.0
         self._lost = 0.0
         self._pending = None
@@ -670,11 +673,19 @@ class _NumbaBelief:
         """One predict + correct on the window; None when it must be done in full instead."""
         g = self._grid
         w = self._win
-        rx, ry = _reach(k.x_base, k.x_weights), _reach(k.y_base, k.y_weights)
-        # cells within the reach of the covered mass are computed exactly; to compute them the
-        # kernel reads one more reach, where the belief is the window's or the floor
-        box = w.cover.grown(rx, ry, g.nx, g.ny)
-        src_box = box.grown(rx, ry, g.nx, g.ny)
+        # the heading slices that hold the window's mass, and how far they move it each way
+        per_slice = w.values.sum(axis=(1, 2))
+        active = per_slice > SELECTIVE_COVER / g.ntheta
+        if not active.any():
+            return None
+        (xlo, xhi), (ylo, yhi) = _reach(k.x_base, k.x_weights, active), _reach(k.y_base, k.y_weights, active)
+        # the cells the covered mass can reach are computed exactly; to compute them the kernel
+        # reads the cells they take mass from, where the belief is the window's or the floor
+        # (the floor outside that is moved only as far as the active slices move: a band of
+        # cells of the other slices at the box's edge misses at most the floor's inflow)
+        c = w.cover
+        box = _Box(max(0, c.x0 - xlo), min(g.nx, c.x1 + xhi), max(0, c.y0 - ylo), min(g.ny, c.y1 + yhi))
+        src_box = _Box(max(0, box.x0 - xhi), min(g.nx, box.x1 + xlo), max(0, box.y0 - yhi), min(g.ny, box.y1 + ylo))
         if src_box.area > self._max_area():
             return None
         xs, ys = src_box.xy()
@@ -731,7 +742,7 @@ class _NumbaBelief:
 #: cells, the mass a window's cover may leave out
 SELECTIVE_ENTER = 1e-4
 SELECTIVE_FLOOR_MAX = 2e-3
-SELECTIVE_MAX_AREA = 1.0 / 8.0
+SELECTIVE_MAX_AREA = 0.25
 SELECTIVE_COVER = 1e-6
 #: grids of at least this many cells update selectively by default
 SELECTIVE_MIN_CELLS = 1_000_000
@@ -742,12 +753,15 @@ _ENTER_BLOCK = 2
 _ENTER_MARGIN = 2
 
 
-def _reach(base: np.ndarray, weights: np.ndarray) -> int:
-    """How far (cells) a set of per-slice 1-D kernels moves any mass, either way."""
-    nonzero = np.flatnonzero(weights.any(axis=0))
-    lo = int(base.min()) + int(nonzero[0])
-    hi = int(base.max()) + int(nonzero[-1])
-    return max(abs(lo), abs(hi))
+def _reach(base: np.ndarray, weights: np.ndarray, slices: np.ndarray) -> tuple[int, int]:
+    """How far (cells, >= 0) per-slice 1-D kernels move mass of the chosen ``slices`` (bool
+    (ntheta,)) towards lower and towards higher indices."""
+    lo, hi = 0, 0
+    for s in np.flatnonzero(slices):
+        taps = np.flatnonzero(weights[s])
+        lo = max(lo, -(int(base[s]) + int(taps[0])))
+        hi = max(hi, int(base[s]) + int(taps[-1]))
+    return lo, hi
 
 
 def _cover_box(marg: np.ndarray, leave_out: float, block: int) -> _Box | None:
@@ -908,21 +922,21 @@ def _fused_update(buf, x_base, x_weights, y_base, y_weights, t_base, t_weights, 
                 _finish_row(out[k, ix], m2, ac, fv, pr, keep, jump, use_factors)
 
 
-@numba.njit(fastmath={"contract"}, cache=True)
+@numba.njit(fastmath={"contract"}, cache=True, inline="always")
 def _axpy(dst, src, w):
     """dst += w * src (one row; a function of its own so that LLVM vectorises it)."""
     for i in range(dst.shape[0]):
         dst[i] += w * src[i]
 
 
-@numba.njit(fastmath={"contract"}, cache=True)
+@numba.njit(fastmath={"contract"}, cache=True, inline="always")
 def _scaled(dst, src, w):
     """dst = w * src."""
     for i in range(dst.shape[0]):
         dst[i] = w * src[i]
 
 
-@numba.njit(fastmath={"contract"}, cache=True)
+@numba.njit(fastmath={"contract"}, cache=True, inline="always")
 def _finish_row(ov, m2, ac, fv, pr, keep, jump, use_factors):
     """ov = (keep * ac + jump) * free (* likelihood), tiny values flushed; m2 += ov."""
     if use_factors:

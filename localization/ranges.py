@@ -136,7 +136,7 @@ class RangeBins:
 
 
 #: the table is built and read in pieces of about this many float32 entries (x rows at a time)
-_PIECE_ENTRIES = 1 << 22
+_PIECE_ENTRIES = 1 << 20
 
 
 def expected_range_bins(map: Map, grid: PoseGrid, geometry: RobotGeometry = PIONEER_3DX, *,

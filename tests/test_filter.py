@@ -11,15 +11,16 @@ from beliefbot.localization import filter as filter_module
 from beliefbot.localization.filter import correct_reference, predict_reference
 from beliefbot.localization.metrics import normalized_entropy
 from beliefbot.localization.motion import MotionKernels
-from beliefbot.localization.ranges import expected_ranges
+from beliefbot.localization.ranges import RangeBins, expected_range_bins, expected_ranges
 from beliefbot.localization.sensor import LOG_FLOOR, quantize_ranges, reading_factors
 from beliefbot.maps import PIONEER_3DX, Pose, load_map
+from beliefbot.tools.bench_filter import P3DX_16
 
 TUTORIAL = load_map("tutorial")
 
 
 def random_table(grid, rng):
-    return rng.uniform(0.1, 5.6, grid.shape + (8,)).astype(np.float32)
+    return rng.uniform(0.1, 5.6, grid.shape + (grid.geometry.n_sonars,)).astype(np.float32)
 
 
 def assert_same_filters(a: GridFilter, b: GridFilter):
@@ -298,11 +299,10 @@ def test_bad_construction_and_readings():
         GridFilter(grid, good, threads=0)
     with pytest.raises(LocalizationError, match="field 'bias_m' has 2 values; the robot has 8 sonars"):
         GridFilter(grid, good, sensor=GaussianSensor(0.5, [0.1, 0.2]))
-    ring16 = dataclasses.replace(PIONEER_3DX, sonars=PIONEER_3DX.sonars * 2)
-    grid16 = PoseGrid(TUTORIAL, 6, 6, 4, geometry=ring16)
-    with pytest.raises(LocalizationError, match="up to 8 sonars, the robot has 16; use backend='numpy'"):
-        GridFilter(grid16, np.ones(grid16.shape + (16,), dtype=np.float32))
-    GridFilter(grid16, np.ones(grid16.shape + (16,), dtype=np.float32), backend="numpy").correct(np.ones(16))
+    with pytest.raises(LocalizationError, match=r"range bins uint8 \(4, 6, 6, 7\) up to 5.0 m; the grid .* needs uint8 \(4, 6, 6, 8\)"):
+        GridFilter(grid, RangeBins(np.zeros((4, 6, 6, 7), dtype=np.uint8), 5.0))
+    with pytest.raises(LocalizationError, match="selective updates need backend='numba'"):
+        GridFilter(grid, good, backend="numpy", selective=True)
     filt = GridFilter(grid, good)
     with pytest.raises(LocalizationError, match=r"reading of shape \(7,\); expected \(8,\)"):
         filt.correct(np.ones(7))
@@ -334,4 +334,128 @@ def test_identity_kernels_leave_the_belief_alone(rng):
     b = rng.random(grid.shape) * free[:, :, None]
     b /= b.sum()
     got, lost = predict_reference(b, MotionKernels.identity(grid), free, int(free.sum()) * 6)
-    assert_allclose(got, b, rtol=1e-14) and lost == pytest.approx(0.0)
+    assert_allclose(got, b, rtol=1e-14)
+    assert lost == pytest.approx(0.0)
+
+
+# -- any ring ----------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("geometry", [P3DX_16, dataclasses.replace(P3DX_16, sonars=P3DX_16.sonars[:12])],
+                         ids=["16 sonars", "12 sonars"])
+@pytest.mark.parametrize("threads", [1, 2])
+def test_the_fast_filter_matches_the_reference_for_rings_of_more_than_eight(rng, geometry, threads):
+    grid = PoseGrid(TUTORIAL, 14, 11, 12, geometry=geometry)
+    n = geometry.n_sonars
+    table = random_table(grid, rng)
+    sensor = GaussianSensor(list(np.linspace(0.3, 0.7, n)))
+    fast = GridFilter(grid, table, sensor=sensor, threads=threads)
+    ref = GridFilter(grid, table, sensor=sensor, backend="numpy")
+    for f in (fast, ref):
+        f.set_pose(Pose(1.5, 1.2, 0.4), (0.6, 0.8))
+    for _ in range(5):
+        delta, reading = Pose(*rng.normal(0, [0.25, 0.08, 0.6])), rng.uniform(0, 5.2, n)
+        for f in (fast, ref):
+            f.predict(delta)
+        cf, cr = fast.correct(reading), ref.correct(reading)
+        assert cf.log_evidence == pytest.approx(cr.log_evidence, rel=1e-12)
+        assert cf.lost_mass == pytest.approx(cr.lost_mass, abs=1e-12)
+        assert_same_filters(fast, ref)
+    assert_allclose(fast.likelihood(), ref.likelihood(), rtol=1e-12, atol=1e-300)
+    # the likelihood of one cell, by hand: the product over all n sonars
+    factors, _ = reading_factors(sensor.log_lut(n, 5.0), quantize_ranges(reading, 5.0))
+    q = quantize_ranges(table[3, 4, 5], 5.0)
+    assert fast.likelihood()[3, 4, 5] == pytest.approx(np.prod(factors[np.arange(n), q]), rel=1e-12)
+
+
+def test_a_filter_from_range_bins_is_the_filter_from_the_float_table(tmp_path, monkeypatch, rng):
+    monkeypatch.setenv("BELIEFBOT_CACHE", str(tmp_path))
+    grid = PoseGrid(TUTORIAL, 17, 13, 10)
+    from_table = GridFilter(grid, expected_ranges(TUTORIAL, grid, cache=False))
+    from_bins = GridFilter.for_grid(grid)
+    for _ in range(3):
+        delta, reading = Pose(*rng.normal(0, [0.2, 0.05, 0.3])), rng.uniform(0, 5, 8)
+        for f in (from_table, from_bins):
+            f.predict(delta)
+            f.correct(reading)
+        np.testing.assert_array_equal(from_table.belief, from_bins.belief)
+
+
+# -- selective updates -------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def recorded_run(tmp_path_factory):
+    """A simulated run in the tutorial world, recorded through behaviors.runs, kidnapped at step 160."""
+    from beliefbot.behaviors.runs import RunConfig, run
+    from beliefbot.robot import read_log
+    out = tmp_path_factory.mktemp("recorded")
+    run(RunConfig(robot="sim:tutorial", grid=(20, 20, 20), steps=300, seed=3, kidnap_at=160, video=False,
+                  progress=False), out)
+    return read_log(out / "log.jsonl")
+
+
+def _replay(log, filters, every=5):
+    """Feed the log's odometry and sonar to each filter as the brain does (an update every
+    ``every`` steps); yields (update index, step record) after each update."""
+    last = None
+    for n, step in enumerate(log.steps):
+        if n % every:
+            continue
+        delta = Pose(0, 0, 0) if last is None else step.odometry.relative_to(last)
+        last = step.odometry
+        for f in filters:
+            if n:
+                f.predict(delta)
+            f.correct(step.sonar)
+        yield n // every, step
+
+
+def test_selective_updates_stay_within_total_variation_001_of_full_ones_and_find_a_kidnapped_robot(recorded_run):
+    grid = PoseGrid(TUTORIAL, 100, 100, 36)
+    table = expected_range_bins(TUTORIAL, grid)
+    sensor = BeamSensor()
+    full = GridFilter(grid, table, sensor=sensor, selective=False)
+    selective = GridFilter(grid, table, sensor=sensor, selective=True)
+    kidnap_step = 160
+    worst, modes, errors = 0.0, [], []
+    for update, step in _replay(recorded_run, (full, selective)):
+        tv = 0.5 * float(np.abs(full.belief - selective.belief).sum())
+        worst = max(worst, tv)
+        modes.append((update, step.odometry, selective.selective_active))
+        errors.append((update, selective.estimate().pose.distance_to(step.true_pose),
+                       full.estimate().pose.distance_to(step.true_pose)))
+        assert tv <= 0.01, f"update {update}: total variation {tv:.4f} from the full update"
+    impl = selective._impl
+    # it was selective most of the time, and went back to full updates when the robot moved under it
+    assert impl.selective_updates > 0.6 * len(modes)
+    kidnap_update = kidnap_step // 5
+    after = [active for u, _, active in modes if kidnap_update <= u < kidnap_update + 3]
+    assert not all(after), "no full update after the kidnap"
+    # both filters had the robot before the kidnap and have it again at the end
+    before = [e for u, e, _ in errors if 10 <= u < kidnap_update]
+    end = [(e, ef) for u, e, ef in errors if u >= len(modes) - 5]
+    assert np.median(before) < 0.3
+    assert all(e < 0.3 and ef < 0.3 for e, ef in end), end
+
+
+def test_selective_updates_of_a_concentrated_belief_touch_only_its_window(rng):
+    grid = PoseGrid(TUTORIAL, 100, 100, 36)
+    table = expected_range_bins(TUTORIAL, grid)
+    filt = GridFilter(grid, table, selective=True)
+    pose = Pose(1.2, 2.3, 0.3)
+    filt.set_pose(pose, (0.05, 0.05))
+    ix, iy, it = grid.pose_to_indices(pose)
+    reading = table.bins[it, ix, iy] * (5.0 / 255)
+    filt.correct(reading)
+    assert filt.selective_active
+    box = filt._impl._win.box
+    assert box.area < 0.05 * grid.nx * grid.ny
+    before = filt.belief
+    filt.predict(Pose(0.05, 0.0, 0.0))
+    filt.correct(reading)
+    after = filt.belief
+    # outside the window (grown by the kernel's reach) every occupiable cell holds one floor value
+    outside = np.ones((grid.nx, grid.ny), dtype=bool)
+    outside[max(0, box.x0 - 4):box.x1 + 4, max(0, box.y0 - 4):box.y1 + 4] = False
+    floor = after[outside & grid.free]
+    assert floor.max() == floor.min() and floor.max() < 1e-7
+    assert after.sum() == pytest.approx(1.0) and before.sum() == pytest.approx(1.0)
