@@ -10,6 +10,7 @@ import numpy as np
 from beliefbot.maps import PIONEER_3DX, Map, Pose, RobotGeometry
 
 from .errors import LocalizationError
+from .sensor import RANGE_BINS
 
 
 class PoseGrid:
@@ -102,11 +103,12 @@ def describe_grid(map: Map, shape: tuple[int, int, int], n_sonars: int) -> str:
 def filter_bytes(shape: tuple[int, int, int], n_sonars: int) -> int:
     """Bytes a fast GridFilter over ``shape`` holds: the range bins (one byte per sonar, the
     ring padded to a multiple of eight), the belief and its one scratch buffer (float64 each),
-    and three float64 (x, y) marginals. The process around it (Python, numpy, numba, the map)
-    comes on top."""
+    three float64 (x, y) marginals, and the sensor model's log table (n_sonars x 256 x 256
+    float64). The process around it (Python, numpy, numba, the map) comes on top."""
     nx, ny, nt = shape
     cells = nx * ny * nt
-    return cells * (-(-n_sonars // 8) * 8) + 2 * 8 * cells + 3 * 8 * nx * ny
+    return (cells * (-(-n_sonars // 8) * 8) + 2 * 8 * cells + 3 * 8 * nx * ny
+            + n_sonars * RANGE_BINS * RANGE_BINS * 8)
 
 
 def available_memory_bytes() -> int | None:

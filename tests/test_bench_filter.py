@@ -1,16 +1,34 @@
 import json
 
+from beliefbot.maps import load_map
 from beliefbot.tools import bench_filter
 from beliefbot.tools.cli import main
+from beliefbot.tools.floorplan import write_building_map
 
 
-def test_bench_filter_prints_both_implementations_and_the_ratio(capsys, monkeypatch, tmp_path):
+def test_bench_filter_reports_the_probe_the_ratios_and_the_memory(capsys, monkeypatch, tmp_path):
     monkeypatch.setenv("BELIEFBOT_CACHE", str(tmp_path))
-    monkeypatch.setattr(bench_filter, "CASES", (("12x10x8", (12, 10, 8), 2),))
+    monkeypatch.setattr(bench_filter, "CASES", (("12x10x8", "tutorial", (12, 10, 8)),))
     assert main(["bench", "filter", "--json", "--repeat", "3"]) == 0
     figures = json.loads(capsys.readouterr().out)
-    assert set(figures) == {f"12x10x8_{k}" for k in ("fast_ms", "numpy_ms", "speedup", "chunks", "one_thread_ms",
-                                                     "two_threads_ms", "belief_copy_ms")}
-    assert figures["12x10x8_chunks"] == 1
-    for key in ("fast_ms", "numpy_ms", "one_thread_ms", "two_threads_ms", "belief_copy_ms"):
-        assert figures[f"12x10x8_{key}"] > 0
+    for key in ("probe_ms", "full_ms", "full_ratio", "tracking_ms", "tracking_ratio", "numpy_ms", "numpy_ratio",
+                "peak_rss_mb"):
+        assert figures[f"12x10x8_{key}"] > 0, key
+    assert figures["12x10x8_cells"] == 12 * 10 * 8 and figures["12x10x8_sonars"] == 8
+    assert 0 <= figures["12x10x8_selective_share"] <= 1
+    # each ratio is of figures timed together: the medians' ratio is near it
+    f = {k.split("_", 1)[1]: v for k, v in figures.items()}
+    assert 0.2 < f["full_ratio"] / (f["full_ms"] / f["probe_ms"]) < 5
+
+
+def test_bench_filter_on_a_map_file_prints_8_and_16_sonars_and_a_whole_run(capsys, monkeypatch, tmp_path):
+    monkeypatch.setenv("BELIEFBOT_CACHE", str(tmp_path))
+    path = write_building_map(tmp_path / "floor.map", width_m=9.0, height_m=9.0, walls=3000, seed=1)
+    assert len(load_map(str(path)).walls) > 2000
+    assert main(["bench", "filter", "--json", "--repeat", "3", "--map", str(path), "--grid", "30x30x12",
+                 "--run-steps", "3"]) == 0
+    figures = json.loads(capsys.readouterr().out)
+    assert figures["grid"] == "30x30x12"
+    assert figures["s8_sonars"] == 8 and figures["s16_sonars"] == 16
+    assert figures["sixteen_over_eight"] == figures["s16_full_ms"] / figures["s8_full_ms"]
+    assert figures["run_steps"] == 3 and figures["run_peak_rss_mb"] > figures["s8_peak_rss_mb"] / 4

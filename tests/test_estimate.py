@@ -89,3 +89,22 @@ def test_filter_estimate_is_within_the_mode_cell_after_set_pose():
     e = f.estimate()
     assert math.hypot(e.pose.x - true.x, e.pose.y - true.y) < 0.05
     assert e.mass > 0.99
+
+
+def test_filter_estimate_reads_the_same_window_in_full_and_selective_updates():
+    from beliefbot.localization import GridFilter
+    from beliefbot.localization.ranges import expected_range_bins
+    from beliefbot.maps import Pose
+    g = PoseGrid(load_map("tutorial"), 100, 100, 36)
+    table = expected_range_bins(g.map, g)
+    for selective in (False, True):
+        f = GridFilter(g, table, selective=selective)
+        f.set_pose(Pose(1.2, 2.3, 3.1), (0.08, math.radians(8)))  # straddling +-pi
+        f.predict(Pose(0.05, 0.0, 0.05))
+        f.correct(table.bins[0, 24, 46] * (5.0 / 255))
+        assert f.selective_active is selective
+        want = estimate(f.belief, g, f.best_indices())
+        got = f.estimate()
+        assert_allclose(got.pose.to_list(), want.pose.to_list(), rtol=0, atol=1e-12)
+        assert_allclose(got.cov, want.cov, rtol=1e-9, atol=1e-15)
+        assert got.mass == pytest.approx(want.mass, rel=1e-12)

@@ -37,3 +37,59 @@ def test_free_mask_by_hand():
     assert not free[1, 7]             # (0.75, 3.75): exactly the radius below the box
     assert not free[5, 2]             # (2.75, 1.25): 0.15 m from the thin wall at x = 2.6
     assert free[3, 2]                 # (1.75, 1.25)
+
+
+def test_default_shape_is_the_labs_grid_on_its_rooms_and_10_cm_5_degrees_elsewhere():
+    from beliefbot.localization.grid import default_shape
+    from beliefbot.maps import Map
+    assert default_shape(load_map("tutorial")) == (20, 20, 20)
+    floor = Map(name="floor", bounds=(0.0, 0.0, 24.4, 51.7), start=Pose(1, 1, 0))
+    assert default_shape(floor) == (244, 517, 72)
+
+
+def test_filter_bytes_counts_bins_belief_scratch_and_marginals():
+    from beliefbot.localization.grid import filter_bytes
+    cells = 244 * 517 * 72
+    # one byte per sonar and cell, two float64 beliefs, three float64 (x, y) marginals, and
+    # the sensor's log table of 256 x 256 float64 per sonar
+    assert filter_bytes((244, 517, 72), 8) == cells * 8 + cells * 16 + 3 * 8 * 244 * 517 + 8 * 2 ** 19
+    assert filter_bytes((244, 517, 72), 16) == cells * 16 + cells * 16 + 3 * 8 * 244 * 517 + 16 * 2 ** 19
+    # the bins of a ring of five are padded to eight columns
+    assert filter_bytes((10, 10, 10), 5) - 5 * 2 ** 19 == filter_bytes((10, 10, 10), 8) - 8 * 2 ** 19
+
+
+def test_the_memory_a_filter_allocates_is_what_filter_bytes_says(rng):
+    """tracemalloc sees numpy's allocations: building the filter from range bins and running
+    full and selective updates allocates the belief, its scratch and the marginals, and no
+    further belief-sized temporaries."""
+    import tracemalloc
+
+    from beliefbot.localization import GridFilter
+    from beliefbot.localization.grid import filter_bytes
+    from beliefbot.localization.ranges import RangeBins
+    world = load_map("tutorial")
+    grid = PoseGrid(world, 120, 120, 72)
+    bins = RangeBins(rng.integers(0, 256, (72, 120, 120, 8), dtype=np.uint8), 5.0)
+    grid.free  # the mask is the grid's, made once
+    belief_bytes = grid.size * 8
+    # load the kernels (numba's compiler allocates too) and the sensor's table first
+    small = GridFilter(PoseGrid(world, 6, 6, 4), RangeBins(bins.bins[:4, :6, :6].copy(), 5.0), selective=True)
+    small.predict(Pose(0.1, 0.0, 0.1))
+    small.correct(np.full(8, 2.0))
+    tracemalloc.start()
+    try:
+        f = GridFilter(grid, bins, selective=True)
+        f.set_pose(Pose(1.2, 2.4, 0.3), (0.05, 0.05))
+        f.predict(Pose(0.1, 0.0, 0.1))
+        f.correct(np.full(8, 2.0))
+        f.reset_uniform()
+        f.predict(Pose(0.1, 0.0, 0.1))
+        f.correct(np.full(8, 2.0))
+        f.estimate()
+        current, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    # the bins were given and the sensor's table was made before
+    held = filter_bytes(grid.shape, 8) - bins.bins.nbytes - 8 * 2 ** 19
+    assert current <= held + belief_bytes // 5  # (x, y) masks, scratch rows, the window
+    assert peak <= held + belief_bytes // 4, f"peak {peak / 1e6:.1f} MB over {held / 1e6:.1f} MB held"

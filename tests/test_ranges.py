@@ -324,3 +324,45 @@ def test_ranges_at_a_hand_placed_pose():
     r = ranges_at_poses(load_map("tutorial"), np.array([[1.5, 1.0, math.pi / 2]]))[0]
     assert r[0] == pytest.approx(1.5 - 0.136)
     assert r[7] == pytest.approx(2.5 - 1.5 - 0.136)
+
+
+# -- range bins, built and read a few rows at a time -----------------------------------------
+
+
+def test_range_bins_are_the_quantised_table_built_or_read_back(cache, tutorial, monkeypatch):
+    from beliefbot.localization.ranges import RangeBins, expected_range_bins
+    from beliefbot.localization.sensor import quantize_ranges
+    from beliefbot.tools.bench_filter import P3DX_16
+    # pieces of one x row at a time, so that the cache is written and read in many pieces
+    monkeypatch.setattr(ranges, "_PIECE_ENTRIES", 1)
+    for geometry in (PIONEER_3DX, P3DX_16):
+        grid = PoseGrid(tutorial, 9, 7, 6, geometry=geometry)
+        want = quantize_ranges(expected_ranges_reference(tutorial, grid, geometry), geometry.max_range)
+        built = expected_range_bins(tutorial, grid, geometry)
+        assert isinstance(built, RangeBins) and built.max_range == geometry.max_range
+        assert built.bins.dtype == np.uint8 and built.bins.shape == (6, 9, 7, geometry.n_sonars)
+        # float32 rounding may move a range across a bin edge by one bin, no more
+        got = built.bins.transpose(1, 2, 0, 3).astype(int)
+        assert np.abs(got - want).max() <= 1 and np.mean(got == want) > 0.99
+        # the cache file it wrote is the float32 table, whole
+        assert_allclose(load_cached_ranges(tutorial, grid, geometry), build_expected_ranges(tutorial, grid, geometry),
+                        rtol=0, atol=0)
+
+        def no_build(*args, **kwargs):
+            raise AssertionError("rebuilt although cached")
+        with monkeypatch.context() as m:
+            m.setattr(ranges, "_build_pieces", no_build)
+            np.testing.assert_array_equal(expected_range_bins(tutorial, grid, geometry).bins, built.bins)
+
+
+def test_range_bins_rebuild_a_cache_file_that_is_cut_short(cache, tutorial, caplog):
+    from beliefbot.localization.ranges import expected_range_bins
+    grid = PoseGrid(tutorial, 9, 7, 6)
+    first = expected_range_bins(tutorial, grid).bins
+    path = ranges_cache_path(tutorial, grid)
+    path.write_bytes(path.read_bytes()[:-100])
+    with caplog.at_level(logging.WARNING):
+        again = expected_range_bins(tutorial, grid).bins
+    assert "rebuilding unreadable cache" in caplog.text
+    np.testing.assert_array_equal(again, first)
+    assert load_cached_ranges(tutorial, grid) is not None  # written whole again
