@@ -16,3 +16,16 @@ def test_bench_ranges_agrees_with_pybullet_on_a_small_grid(capsys, monkeypatch):
     for key in ("numba_compile_s", "numba_first_call_cached_s", "fast_s_median", "pybullet_s",
                 "speedup_vs_pybullet", "large_map_buckets_s_median"):
         assert figures[key] > 0
+
+
+def test_bench_ranges_on_a_map_file_samples_pybullet_and_scales_it(capsys, tmp_path, monkeypatch):
+    from beliefbot.tools.floorplan import write_building_map
+    monkeypatch.setattr(bench_ranges, "SAMPLED_RAYS", 3000)
+    path = write_building_map(tmp_path / "floor.map", width_m=9.0, height_m=9.0, walls=3000, seed=1)
+    assert main(["bench", "ranges", "--json", "--repeat", "1", "--map", str(path), "--grid", "30x30x12"]) == 0
+    f = json.loads(capsys.readouterr().out)
+    assert f["grid"] == "30x30x12" and f["rays"] == 30 * 30 * 12 * 8 and f["walls"] > 2000
+    assert f["pybullet_sampled_rays"] == 3000
+    assert f["pybullet_s_scaled"] == f["pybullet_s_sampled"] * f["rays"] / 3000
+    assert f["agree_2cm_fraction_free"] >= 0.99 and f["free_rays_sampled"] > 1000
+    assert f["probe_ms"] > 0 and f["speedup_vs_pybullet"] > 0

@@ -4,8 +4,13 @@ The tutorial world on a 100 x 100 x 72 grid (5.76 million rays): the numba table
 --repeat builds, cache off), PyBullet's rayTestBatch over the simulator's scene of the same
 map (sim.world.build_world, one run), and how often the two agree within 2 cm on rays from
 free cells. Also: numba's cold compile time (in a subprocess with an empty numba cache) and
-its first call here (loaded from numba's cache), the plain numpy reference, and the bucket
-walk on a large synthetic ARIA map."""
+its first call here (loaded from numba's cache), the plain numpy reference, the bucket walk
+on a large synthetic ARIA map, and the memory-bandwidth probe (an in-place multiply of a
+float64 array of the grid's size).
+
+With ``--map PATH`` (``--map building``: the synthetic 24 x 52 m floor of 66,000 walls) and
+``--grid G`` (default about 10 cm and 5 degrees): that table against the probe, and PyBullet
+over SAMPLED_RAYS of its rays chosen at random, its time scaled to all of them."""
 
 from __future__ import annotations
 
@@ -21,6 +26,7 @@ import numpy as np
 from beliefbot.sim.bullet import p
 
 from beliefbot.localization import PoseGrid
+from beliefbot.localization.grid import default_shape
 from beliefbot.localization.ranges import (build_expected_ranges, expected_ranges_reference,
                                            sonar_offsets)
 from beliefbot.maps import PIONEER_3DX, Map, load_aria_map, load_map
@@ -28,6 +34,7 @@ from beliefbot.sim.sonar import SonarModel
 from beliefbot.sim.world import build_world
 
 from .bench_maps import write_large_aria_map
+from .floorplan import resolve_map
 
 SHAPE = (100, 100, 72)
 SONAR_HEIGHT_M = SonarModel.ideal().height_m  # the simulator's sonars, inside its walls
@@ -38,6 +45,7 @@ _COMPILE_SNIPPET = """
 import json, time
 t0 = time.perf_counter()
 from beliefbot.localization import PoseGrid
+from beliefbot.localization.grid import default_shape
 from beliefbot.localization.ranges import build_expected_ranges
 from beliefbot.maps import load_map
 world = load_map("tutorial")
@@ -59,20 +67,29 @@ def _cold_compile_s() -> dict:
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 
-def _pybullet_ranges(world: Map, grid: PoseGrid) -> tuple[np.ndarray, float]:
-    """The table by rayTestBatch on all threads, shaped like expected_ranges; seconds casting."""
+def _ray_ends(grid: PoseGrid, geometry, index: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    """Origins and ends (M, 3) of the table's rays, all of them (index None) or those at the
+    flat indices ``index`` into (nx, ny, ntheta, n_sonars), at the simulator's sonar height."""
+    offsets, directions = sonar_offsets(grid, geometry)
+    shape = (*grid.shape, geometry.n_sonars)
+    flat = np.arange(int(np.prod(shape))) if index is None else index
+    ix, iy, it, k = np.unravel_index(flat, shape)
+    origins = np.empty((len(flat), 3))
+    origins[:, 0] = grid.xs[ix] + offsets[it, k, 0]
+    origins[:, 1] = grid.ys[iy] + offsets[it, k, 1]
+    origins[:, 2] = SONAR_HEIGHT_M
+    ends = origins.copy()
+    ends[:, :2] += geometry.max_range * directions[it, k]
+    return origins, ends
+
+
+def _pybullet_ranges(world: Map, grid: PoseGrid, index: np.ndarray | None = None) -> tuple[np.ndarray, float]:
+    """Ranges by rayTestBatch on all threads over the simulator's scene of ``world``, for the
+    rays ``_ray_ends`` names (shaped like the table when index is None); seconds casting."""
     client = p.connect(p.DIRECT)
     try:
         build_world(world, client)
-        offsets, directions = sonar_offsets(grid, PIONEER_3DX)
-        cx, cy = np.meshgrid(grid.xs, grid.ys, indexing="ij")
-        origins = np.empty((*grid.shape, PIONEER_3DX.n_sonars, 3))
-        origins[..., 0] = cx[:, :, None, None] + offsets[None, None, :, :, 0]
-        origins[..., 1] = cy[:, :, None, None] + offsets[None, None, :, :, 1]
-        origins[..., 2] = SONAR_HEIGHT_M
-        ends = origins.copy()
-        ends[..., :2] += PIONEER_3DX.max_range * directions[None, None]
-        origins, ends = origins.reshape(-1, 3), ends.reshape(-1, 3)
+        origins, ends = _ray_ends(grid, PIONEER_3DX, index)
         fraction = np.empty(len(origins))
         seconds = 0.0
         for start in range(0, len(origins), _RAY_BATCH):
@@ -87,7 +104,20 @@ def _pybullet_ranges(world: Map, grid: PoseGrid) -> tuple[np.ndarray, float]:
     finally:
         p.disconnect(client)
     ranges = np.clip(fraction * PIONEER_3DX.max_range, PIONEER_3DX.min_range, PIONEER_3DX.max_range)
-    return ranges.reshape(*grid.shape, PIONEER_3DX.n_sonars).astype(np.float32), seconds
+    if index is None:
+        ranges = ranges.reshape(*grid.shape, PIONEER_3DX.n_sonars)
+    return ranges.astype(np.float32), seconds
+
+
+def _probe_s(cells: int, repeat: int = 5) -> float:
+    """The memory-bandwidth probe: an in-place multiply of a float64 array of ``cells``."""
+    a = np.ones(cells)
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        a *= 1.0000001
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times))
 
 
 def _median_build_s(world: Map, grid: PoseGrid, repeat: int) -> tuple[np.ndarray, float]:
@@ -99,8 +129,41 @@ def _median_build_s(world: Map, grid: PoseGrid, repeat: int) -> tuple[np.ndarray
     return table, float(np.median(times))
 
 
+#: rays cast by PyBullet on a --map, sampled from the table's and scaled up
+SAMPLED_RAYS = 200_000
+
+
+def _on_map(args, repeat: int) -> dict:
+    """The table of ``--map`` on ``--grid`` (default about 10 cm and 5 degrees) against PyBullet
+    over a sample of its rays, scaled to all of them; the probe of the grid's size."""
+    world = load_map(resolve_map(args.map))
+    shape = tuple(args.grid) if args.grid else default_shape(world)
+    grid = PoseGrid(world, *shape)
+    build_expected_ranges(world, PoseGrid(world, 2), PIONEER_3DX, progress=False)  # loaded or compiled
+    table, fast_s = _median_build_s(world, grid, repeat)
+    probe_s = _probe_s(grid.size)
+    rng = np.random.default_rng(0)
+    index = np.sort(rng.choice(table.size, size=min(SAMPLED_RAYS, table.size), replace=False))
+    bullet, bullet_s = _pybullet_ranges(world, grid, index)
+    bullet_all_s = bullet_s * table.size / len(index)
+    ix, iy = np.unravel_index(index, table.shape)[:2]
+    free = grid.free[ix, iy]
+    error = np.abs(table.reshape(-1)[index] - bullet)[free]
+    return {
+        "map": world.name, "walls": len(world.walls), "grid": "x".join(map(str, shape)), "rays": int(table.size),
+        "fast_s_median": fast_s, "fast_mrays_per_s": table.size / fast_s / 1e6,
+        "probe_ms": probe_s * 1e3, "fast_over_probe": fast_s / probe_s,
+        "pybullet_sampled_rays": len(index), "pybullet_s_sampled": bullet_s, "pybullet_s_scaled": bullet_all_s,
+        "speedup_vs_pybullet": bullet_all_s / fast_s,
+        "free_rays_sampled": int(error.size), "agree_2cm_fraction_free": float(np.mean(error <= 0.02)),
+        "error_p99_m_free": float(np.percentile(error, 99)),
+    }
+
+
 def run(args) -> dict:
     repeat = args.repeat or 5
+    if getattr(args, "map", None):
+        return _on_map(args, max(1, repeat // 2))
     compile_s = _cold_compile_s()
     world = load_map("tutorial")
     grid = PoseGrid(world, *SHAPE)
@@ -129,6 +192,7 @@ def run(args) -> dict:
         "numba_first_call_cached_s": first_call_s,
         "fast_s_median": fast_s,
         "fast_mrays_per_s": table.size / fast_s / 1e6,
+        "probe_ms": _probe_s(grid.size) * 1e3,
         "pybullet_s": bullet_s,
         "pybullet_mrays_per_s": table.size / bullet_s / 1e6,
         "speedup_vs_pybullet": bullet_s / fast_s,
