@@ -6,9 +6,9 @@ import argparse
 import time
 
 from beliefbot.localization import PoseGrid
-from beliefbot.localization.ranges import (build_expected_ranges, load_cached_ranges,
-                                           ranges_cache_path, store_cached_ranges)
+from beliefbot.localization.ranges import expected_range_bins, load_cached_ranges, ranges_cache_path
 from beliefbot.maps import PIONEER_3DX, load_map
+from beliefbot.maps.files import OutputError
 
 from .args import parse_grid
 
@@ -30,10 +30,19 @@ def _run(args: argparse.Namespace) -> int:
     if load_cached_ranges(world, grid, PIONEER_3DX) is not None:
         print(f"{what}: already cached in {ranges_cache_path(world, grid, PIONEER_3DX)}")
         return 0
+    path = ranges_cache_path(world, grid, PIONEER_3DX)
+    try:  # before building anything
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"cannot write the cache {path.parent} ({exc.strerror}); set BELIEFBOT_CACHE "
+                          "to a writable folder") from None
     start = time.perf_counter()
-    table = build_expected_ranges(world, grid, PIONEER_3DX)
+    # built and written a few rows at a time: a building's table never sits whole in memory
+    expected_range_bins(world, grid, PIONEER_3DX, cache=True)
     seconds = time.perf_counter() - start
-    path = store_cached_ranges(world, grid, PIONEER_3DX, table)
-    print(f"{what}: {table.size:,} rays in {seconds:.2f} s ({len(world.walls)} walls), "
-          f"wrote {path} ({table.nbytes / 1e6:.1f} MB)")
+    if not path.is_file():
+        raise OutputError(f"cannot write the cache {path}; set BELIEFBOT_CACHE to a writable folder")
+    rays = grid.size * PIONEER_3DX.n_sonars
+    print(f"{what}: {rays:,} rays in {seconds:.2f} s ({len(world.walls)} walls), "
+          f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB)")
     return 0
