@@ -445,7 +445,9 @@ class _NumbaBelief:
     map is one floor value, moved by the jump term and scaled by the reading's mean
     likelihood over a fixed sample of cells outside the box. When the floor holds more than
     SELECTIVE_FLOOR_MAX of the mass after a correct (the reading fits the box badly: a kidnap,
-    an ambiguous place), or the box outgrows its limit, that update is redone in full.
+    an ambiguous place), or the box outgrows its limit, that update is redone in full. In the
+    box, only the heading slices holding mass above the floor, and those the motion moves it
+    into, are computed; the others are floor too.
     """
 
     def __init__(self, grid: PoseGrid, bins: np.ndarray, free: np.ndarray, n_free: int,
@@ -477,6 +479,7 @@ class _NumbaBelief:
         self._scratch = _Scratch(self.chunks, grid.ntheta, grid.ny)
         self._identity = MotionKernels.identity(grid)
         self._ones = np.ones((width, 256))
+        self._all_slices = np.ones(grid.ntheta, dtype=np.bool_)
         self.selective = selective
         self._win: _Window | None = None
         #: updates done selectively and in full since construction
@@ -624,7 +627,8 @@ class _NumbaBelief:
         t0 = time.perf_counter()
         kernel(self._buf, k.x_base, k.x_weights * self._scale, k.y_base, k.y_weights,
                k.theta_base, k.theta_weights, 1.0 - eps, eps / self._n_free, self._freef,
-               self._words, factors, use_factors, self._out, self._margs, *self._scratch.arrays(self.chunks))
+               self._words, factors, use_factors, self._all_slices, 0.0, self._all_slices, self._out,
+               self._margs, *self._scratch.arrays(self.chunks))
         if self._timer is not None and use_factors:
             self._timer.record(parallel, time.perf_counter() - t0)
         kept, total, evid = (float(v) for v in self._margs.sum(axis=(1, 2)))
@@ -674,10 +678,15 @@ class _NumbaBelief:
         g = self._grid
         w = self._win
         # the heading slices that hold the window's mass, and how far they move it each way
-        per_slice = w.values.sum(axis=(1, 2))
+        # (above the floor: slices the window holds at the floor value are the floor's)
+        per_slice = w.values.sum(axis=(1, 2)) - w.floor * self._free_cells(w.box)
         active = per_slice > SELECTIVE_COVER / g.ntheta
         if not active.any():
             return None
+        # the slices the active ones move mass into; the others stay at the floor
+        out_active = np.zeros(g.ntheta, dtype=np.bool_)
+        for j in np.flatnonzero(k.theta_weights):
+            out_active[(np.flatnonzero(active) + k.theta_base + j) % g.ntheta] = True
         (xlo, xhi), (ylo, yhi) = _reach(k.x_base, k.x_weights, active), _reach(k.y_base, k.y_weights, active)
         # the cells the covered mass can reach are computed exactly; to compute them the kernel
         # reads the cells they take mass from, where the belief is the window's or the floor
@@ -703,14 +712,14 @@ class _NumbaBelief:
         eps = k.jump_probability
         keep, jump = 1.0 - eps, eps / self._n_free
         _fused_update_serial(src, k.x_base, k.x_weights, k.y_base, k.y_weights, k.theta_base,
-                             k.theta_weights, keep, jump, free, words, factors, True, out, margs,
-                             *self._scratch.arrays(1))
+                             k.theta_weights, keep, jump, free, words, factors, True, active, w.floor,
+                             out_active, out, margs, *self._scratch.arrays(1))
         cx0, cx1 = box.x0 - src_box.x0, box.x1 - src_box.x0
         cy0, cy1 = box.y0 - src_box.y0, box.y1 - src_box.y0
         kept_in, total_in, evid_in = (float(v) for v in margs[:, cx0:cx1, cy0:cy1].sum(axis=(1, 2)))
-        n_out = self._n_free - self._free_cells(box) * g.ntheta
+        n_out = self._n_free - self._free_cells(box) * int(out_active.sum())
         floor_pred = keep * w.floor + jump
-        floor_post = floor_pred * self._mean_likelihood_outside(factors, box)
+        floor_post = floor_pred * self._mean_likelihood_outside(factors, box, out_active)
         total = total_in + floor_pred * n_out
         evid = evid_in + floor_post * n_out
         evidence = evid / total if total > 0 else 0.0
@@ -722,14 +731,15 @@ class _NumbaBelief:
             return None
         cover = _Box(cover.x0 + box.x0, cover.x1 + box.x0, cover.y0 + box.y0, cover.y1 + box.y0)
         values = out[:, cx0:cx1, cy0:cy1]
+        values[~out_active] = floor_post * free[cx0:cx1, cy0:cy1]
         values *= 1.0 / evid
         self._win = _Window(box, values, floor_post / evid, cover)
         return _Sums(False, evidence, 1.0 - (kept_in + w.floor * n_out))
 
-    def _mean_likelihood_outside(self, factors: np.ndarray, box: _Box) -> float:
-        """The reading's mean likelihood over the sample cells outside ``box``."""
+    def _mean_likelihood_outside(self, factors: np.ndarray, box: _Box, slices: np.ndarray) -> float:
+        """The reading's mean likelihood over the sample cells outside ``box`` and its ``slices``."""
         outside = ~((self._sample_x >= box.x0) & (self._sample_x < box.x1)
-                    & (self._sample_y >= box.y0) & (self._sample_y < box.y1))
+                    & (self._sample_y >= box.y0) & (self._sample_y < box.y1) & slices[self._sample_t])
         if not outside.any():
             return 0.0
         bins = self._sample_bins[outside]
@@ -790,18 +800,16 @@ def _cover_box(marg: np.ndarray, leave_out: float, block: int) -> _Box | None:
 
 class _Scratch:
     """The fused kernel's scratch, per chunk of rows: the xy-moved rows of every heading slice
-    for the current x row, an x-moved row, a theta sum row, a likelihood row and the row's sum
-    over headings; allocated once."""
+    for the current x row, an x-moved row, a theta sum row and a likelihood row; allocated once."""
 
     def __init__(self, chunks: int, ntheta: int, ny: int):
         self.moved = np.zeros((chunks, ntheta, ny))
         self.xrow = np.zeros((chunks, ny))
         self.acc = np.zeros((chunks, ny))
         self.prow = np.zeros((chunks, ny))
-        self.msum = np.zeros((chunks, ny))
 
     def arrays(self, chunks: int) -> tuple[np.ndarray, ...]:
-        return self.moved[:chunks], self.xrow[:chunks], self.acc[:chunks], self.prow[:chunks], self.msum[:chunks]
+        return self.moved[:chunks], self.xrow[:chunks], self.acc[:chunks], self.prow[:chunks]
 
 
 class _KernelTimer:
@@ -832,16 +840,20 @@ class _KernelTimer:
 
 
 def _fused_update(buf, x_base, x_weights, y_base, y_weights, t_base, t_weights, keep, jump,
-                  freef, words, factors, use_factors, out, margs, moved, xrow, acc, prow, msum):
+                  freef, words, factors, use_factors, src_active, floor, out_active, out, margs,
+                  moved, xrow, acc, prow):
     """One predict (x, y, then theta kernels; mask; jump mixing) times the reading's likelihood.
 
     buf, out: (nt, nx, ny) float64; x/y kernels per source slice; freef (nx, ny) 0/1; words
-    (nt, nx, ny, nw) uint64, a cell's bins eight to a word; factors (8 nw, 256). Writes out =
-    (keep*t + jump*free) * prod factors (or without the factors), t the moved belief masked,
-    and the (x, y) marginals margs[0] = sum_theta t, margs[1] = sum_theta (keep*t + jump*free),
-    margs[2] = sum_theta out. The rows of x are split into chunks, one per scratch row of
-    moved (chunks, nt, ny), xrow, acc, prow and msum (chunks, ny); for each x row, the xy-moved rows of
-    every heading slice are made once, in cache, and the theta kernel reads them there.
+    (nt, nx, ny, nw) uint64, a cell's bins eight to a word; factors (8 nw, 256). Writes out[k]
+    = (keep*t + jump*free) * prod factors (or without the factors), t the moved belief masked,
+    for the output slices k with out_active[k] (the others are left as they are), and the
+    (x, y) marginals over those slices: margs[0] = sum t, margs[1] = sum (keep*t + jump*free),
+    margs[2] = sum out. Source slices without src_active[s] are taken as ``floor`` in every
+    cell, moved or not (the selective update's floor). The rows of x are split into chunks,
+    one per scratch row of moved (chunks, nt, ny), xrow, acc and prow (chunks, ny); for each x
+    row, the xy-moved rows of every heading slice are made once, in cache, and the theta
+    kernel reads them there.
     """
     nt, nx, ny = buf.shape
     nw = words.shape[3]
@@ -849,6 +861,9 @@ def _fused_update(buf, x_base, x_weights, y_base, y_weights, t_base, t_weights, 
     ky = y_weights.shape[1]
     kt = t_weights.shape[0]
     nchunks = moved.shape[0]
+    n_out = 0
+    for k in range(nt):
+        n_out += out_active[k]
     for c in numba.prange(nchunks):
         i0 = c * nx // nchunks
         i1 = (c + 1) * nx // nchunks
@@ -856,11 +871,13 @@ def _fused_update(buf, x_base, x_weights, y_base, y_weights, t_base, t_weights, 
         xr = xrow[c]
         ac = acc[c]
         pr = prow[c]
-        ms = msum[c]
         for ix in range(i0, i1):
-            for i in range(ny):
-                ms[i] = 0.0
             for s in range(nt):
+                dst = mv[s]
+                if not src_active[s]:
+                    for iy in range(ny):
+                        dst[iy] = floor
+                    continue
                 # x: mass at row i lands in row i + d, so this row takes row ix - d
                 first = True
                 for a in range(kx):
@@ -873,7 +890,6 @@ def _fused_update(buf, x_base, x_weights, y_base, y_weights, t_base, t_weights, 
                         first = False
                     else:
                         _axpy(xr, buf[s, src], w)
-                dst = mv[s]
                 for iy in range(ny):
                     dst[iy] = 0.0
                 if first:
@@ -887,18 +903,16 @@ def _fused_update(buf, x_base, x_weights, y_base, y_weights, t_base, t_weights, 
                     lo = max(0, d)
                     hi = ny + min(0, d)
                     _axpy(dst[lo:hi], xr[lo - d:hi - d], w)
-                _axpy(ms, dst, 1.0)
-            # sum over theta of t, the moved belief masked (the theta kernel sums to one), and
-            # of the prediction keep * t + jump * free
             fv = freef[ix]
             m0 = margs[0, ix]
             m1 = margs[1, ix]
             m2 = margs[2, ix]
             for iy in range(ny):
-                m0[iy] = ms[iy] * fv[iy]
-                m1[iy] = keep * m0[iy] + (jump * nt) * fv[iy]
+                m0[iy] = 0.0
                 m2[iy] = 0.0
             for k in range(nt):
+                if not out_active[k]:
+                    continue
                 # theta: mass at slice s lands in s + t_base + j
                 for j in range(kt):
                     if j == 0:
@@ -919,7 +933,10 @@ def _fused_update(buf, x_base, x_weights, y_base, y_weights, t_base, t_weights, 
                             p = ((f0[q & 255] * f1[(q >> 8) & 255]) * (f2[(q >> 16) & 255] * f3[(q >> 24) & 255])) * (
                                 (f4[(q >> 32) & 255] * f5[(q >> 40) & 255]) * (f6[(q >> 48) & 255] * f7[q >> 56]))
                             pr[iy] = p if n == 0 else pr[iy] * p
-                _finish_row(out[k, ix], m2, ac, fv, pr, keep, jump, use_factors)
+                _finish_row(out[k, ix], m0, m2, ac, fv, pr, keep, jump, use_factors)
+            # the prediction's sum follows from t's: keep * t + jump * free on each slice
+            for iy in range(ny):
+                m1[iy] = keep * m0[iy] + (jump * n_out) * fv[iy]
 
 
 @numba.njit(fastmath={"contract"}, cache=True, inline="always")
@@ -937,19 +954,24 @@ def _scaled(dst, src, w):
 
 
 @numba.njit(fastmath={"contract"}, cache=True, inline="always")
-def _finish_row(ov, m2, ac, fv, pr, keep, jump, use_factors):
-    """ov = (keep * ac + jump) * free (* likelihood), tiny values flushed; m2 += ov."""
+def _finish_row(ov, m0, m2, ac, fv, pr, keep, jump, use_factors):
+    """ov = (keep * t + jump) * free (* likelihood), t = ac * free, tiny values flushed;
+    m0 += t, m2 += ov."""
     if use_factors:
         for iy in range(ov.shape[0]):
-            v = (keep * ac[iy] + jump) * fv[iy] * pr[iy]
+            t = ac[iy] * fv[iy]
+            v = (keep * t + jump * fv[iy]) * pr[iy]
             v = v if v >= 1e-300 else 0.0
             ov[iy] = v
+            m0[iy] += t
             m2[iy] += v
     else:
         for iy in range(ov.shape[0]):
-            v = (keep * ac[iy] + jump) * fv[iy]
+            t = ac[iy] * fv[iy]
+            v = keep * t + jump * fv[iy]
             v = v if v >= 1e-300 else 0.0
             ov[iy] = v
+            m0[iy] += t
             m2[iy] += v
 
 
