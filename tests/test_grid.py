@@ -93,3 +93,20 @@ def test_the_memory_a_filter_allocates_is_what_filter_bytes_says(rng):
     held = filter_bytes(grid.shape, 8) - bins.bins.nbytes - 8 * 2 ** 19
     assert current <= held + belief_bytes // 5  # (x, y) masks, scratch rows, the window
     assert peak <= held + belief_bytes // 4, f"peak {peak / 1e6:.1f} MB over {held / 1e6:.1f} MB held"
+
+
+def test_a_run_resolves_the_default_grid_and_refuses_one_too_large_for_memory(tmp_path):
+    from beliefbot.behaviors.runs import RunConfig, RunError, plan
+    from beliefbot.localization.grid import available_memory_bytes, describe_grid
+    from beliefbot.tools.floorplan import write_building_map
+    path = write_building_map(tmp_path / "floor.map", width_m=12.0, height_m=20.0, walls=2000)
+    checked = plan(RunConfig(robot=f"sim:{path}"))
+    assert checked.config.grid == (120, 200, 72)
+    assert plan(RunConfig(robot="sim:tutorial")).config.grid == (20, 20, 20)
+    line = describe_grid(checked.world, checked.config.grid, 8)
+    assert line.startswith("floor: grid 120x200x72 (1.7 M cells of 10.0 x 10.0 cm, 5.0 deg), filter memory ")
+    huge = (40_000, 40_000, 72)  # 115 G cells: no machine here holds its filter
+    assert available_memory_bytes() is not None
+    with pytest.raises(RunError, match=r"--grid 40000x40000x72: the filter would need [\d,]+ MB, more than the "
+                                       r"[\d,]+ MB this machine has available; choose a coarser grid"):
+        plan(RunConfig(robot=f"sim:{path}", grid=huge))
