@@ -14,8 +14,10 @@ rule given that the robot is somewhere it can be. Pr(o | s) is the product over 
 model's table at the cell's quantised expected range and the quantised reading.
 
 Two implementations of the same arithmetic: ``backend="numba"`` (the default: the predict is
-held until the next correct, and both run in one pass over memory) and ``backend="numpy"``,
-a plain reference written for clarity, which the tests hold the fast one to.
+held until the next correct, and both run in one pass over memory; on large grids, once the
+belief is concentrated, updates are selective, an approximation described at _NumbaBelief)
+and ``backend="numpy"``, a plain reference written for clarity, which the tests hold the fast
+one to.
 """
 
 from __future__ import annotations
@@ -34,7 +36,7 @@ from beliefbot.maps import Pose, wrap_angles
 
 from .errors import LocalizationError
 from .estimate import PoseEstimate, estimate_in_window, neighbourhood
-from .grid import PoseGrid, filter_bytes
+from .grid import PoseGrid
 from .motion import MotionKernels, MotionModel
 from .ranges import RangeBins, expected_range_bins
 from .sensor import LAB_SENSOR, SensorModel, quantize_ranges, reading_factors
@@ -54,7 +56,7 @@ DEGENERATE_EVIDENCE = 1e-150
 _FLUSH = 1e-300
 # grids smaller than this run single-threaded: starting threads costs more than it saves
 _PARALLEL_MIN_CELLS = 200_000
-# on larger grids the update is split into this many chunks of heading slices by default
+# on larger grids the update is split into this many chunks of x rows by default
 _AUTO_CHUNKS = 2
 # set_pose treats a zero spread as this (m, rad): the nearest cell takes everything
 _TINY_SPREAD = 1e-9
@@ -98,7 +100,7 @@ class GridFilter:
     motion, sensor: the models (the lab's by default: sigma 0.5 m Gaussian sonars). backend:
     "numba" or "numpy". selective: update only the cells holding the mass once the belief is
     concentrated (numba only; None: on grids of SELECTIVE_MIN_CELLS or more), see _NumbaBelief.
-    threads: for the numba backend, the number of chunks of heading slices an update is split
+    threads: for the numba backend, the number of chunks of x rows an update is split
     into, each on its own thread. The default (None) splits grids of 200 000 cells or more in
     two and runs the chunks on two threads or one after the other on one, whichever the last
     updates found faster: on a machine shared with other work, one thread is often quicker.

@@ -30,5 +30,5 @@ def test_bench_filter_on_a_map_file_prints_8_and_16_sonars_and_a_whole_run(capsy
     figures = json.loads(capsys.readouterr().out)
     assert figures["grid"] == "30x30x12"
     assert figures["s8_sonars"] == 8 and figures["s16_sonars"] == 16
-    assert figures["sixteen_over_eight"] == figures["s16_full_ms"] / figures["s8_full_ms"]
+    assert figures["sixteen_over_eight"] == figures["s16_full_ratio"] / figures["s8_full_ratio"]
     assert figures["run_steps"] == 3 and figures["run_peak_rss_mb"] > figures["s8_peak_rss_mb"] / 4

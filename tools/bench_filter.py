@@ -16,7 +16,7 @@ with its table from the cache (built on the first run). Each process times, in t
 Without --map: the tutorial world at 100 x 100 x 72 and 20 x 20 x 20. With ``--map PATH``
 (``--map building``: the synthetic 24 x 52 m floor of tools/floorplan.py) and ``--grid G``
 (default: about 10 cm and 5 degrees): that grid with the 8-sonar ring and the 16-sonar p3dx
-ring (sixteen_over_eight: the ratio of their full updates), and a whole ``beliefbot run`` on it
+ring (sixteen_over_eight: the ratio of their full updates, each over its own probe), and a whole ``beliefbot run`` on it
 (simulator included, ``--run-steps`` steps, no video): run_peak_rss_mb.
 """
 
@@ -205,7 +205,8 @@ def run(args) -> dict:
         for key, value in _in_fresh_process({"what": "filter", "world": world, "shape": shape, "sonars": sonars,
                                              "repeat": repeat}).items():
             figures[f"s{sonars}_{key}"] = value
-    figures["sixteen_over_eight"] = figures["s16_full_ms"] / figures["s8_full_ms"]
+    # each against its own probe: the two processes may see different loads
+    figures["sixteen_over_eight"] = figures["s16_full_ratio"] / figures["s8_full_ratio"]
     steps = getattr(args, "run_steps", None) or RUN_STEPS
     result = _in_fresh_process({"what": "run", "world": world, "shape": shape, "steps": steps})
     figures["run_steps"] = steps
