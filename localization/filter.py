@@ -447,7 +447,9 @@ class _NumbaBelief:
     map is one floor value, moved by the jump term and scaled by the reading's mean
     likelihood over a fixed sample of cells outside the box. When the floor holds more than
     SELECTIVE_FLOOR_MAX of the mass after a correct (the reading fits the box badly: a kidnap,
-    an ambiguous place), or the box outgrows its limit, that update is redone in full. In the
+    an ambiguous place), or the box outgrows its limit, that update is redone in full; and
+    every SELECTIVE_FULL_EVERY-th update is full anyway, so that another place that fits the
+    readings better shows up (the floor alone cannot grow a second mode). In the
     box, only the heading slices holding mass above the floor, and those the motion moves it
     into, are computed; the others are floor too.
     """
@@ -484,6 +486,7 @@ class _NumbaBelief:
         self._all_slices = np.ones(grid.ntheta, dtype=np.bool_)
         self.selective = selective
         self._win: _Window | None = None
+        self._since_full = 0
         #: updates done selectively and in full since construction
         self.selective_updates = 0
         self.full_updates = 0
@@ -544,12 +547,14 @@ class _NumbaBelief:
     def correct(self, factors: np.ndarray) -> _Sums:
         factors = self._padded(factors)
         kernels, self._pending = self._pending, None
-        if self._win is not None:
+        if self._win is not None and self._since_full < SELECTIVE_FULL_EVERY - 1:
             sums = self._selective_update(kernels or self._identity, factors)
             if sums is not None:
                 self.selective_updates += 1
+                self._since_full += 1
                 return sums
-            self._materialise()
+        self._materialise()
+        self._since_full = 0
         self.full_updates += 1
         if kernels is not None:
             kept, total, evid = self._run(kernels, factors, True)
@@ -752,10 +757,14 @@ class _NumbaBelief:
 #: selective updates: the mass left out of the window when it is made, the floor's largest
 #: share before a full update takes over, the window's largest share of the map's (x, y)
 #: cells, the mass a window's cover may leave out
-SELECTIVE_ENTER = 1e-4
+SELECTIVE_ENTER = 1e-6
 SELECTIVE_FLOOR_MAX = 2e-3
 SELECTIVE_MAX_AREA = 0.25
 SELECTIVE_COVER = 1e-6
+#: every this many updates one is full, even while the window holds the mass: a place outside
+#: it that explains the readings better (an ambiguous building's other room) grows there, and
+#: the window is not made again while that place holds more than SELECTIVE_ENTER
+SELECTIVE_FULL_EVERY = 4
 #: grids of at least this many cells update selectively by default
 SELECTIVE_MIN_CELLS = 1_000_000
 # cells whose likelihood stands for the floor's

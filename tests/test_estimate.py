@@ -93,16 +93,17 @@ def test_filter_estimate_is_within_the_mode_cell_after_set_pose():
 
 
 def test_filter_estimate_reads_the_same_window_in_full_and_selective_updates():
-    from beliefbot.localization import GridFilter
+    from beliefbot.localization import GaussianSensor, GridFilter
     from beliefbot.localization.ranges import expected_range_bins
     from beliefbot.maps import Pose
     g = PoseGrid(load_map("tutorial"), 100, 100, 36)
     table = expected_range_bins(g.map, g)
     for selective in (False, True):
-        f = GridFilter(g, table, selective=selective)
+        f = GridFilter(g, table, sensor=GaussianSensor(0.05), selective=selective)
         f.set_pose(Pose(1.2, 2.3, 3.1), (0.08, math.radians(8)))  # straddling +-pi
-        f.predict(Pose(0.05, 0.0, 0.05))
-        f.correct(table.bins[0, 24, 46] * (5.0 / 255))
+        for _ in range(2):
+            f.predict(Pose(0.05, 0.0, 0.05))
+            f.correct(table.bins[0, 24, 46] * (5.0 / 255))
         assert f.selective_active is selective
         want = estimate(f.belief, g, f.best_indices())
         got = f.estimate()

@@ -426,7 +426,7 @@ def test_selective_updates_stay_within_total_variation_001_of_full_ones_and_find
         assert tv <= 0.01, f"update {update}: total variation {tv:.4f} from the full update"
     impl = selective._impl
     # it was selective most of the time, and went back to full updates when the robot moved under it
-    assert impl.selective_updates > 0.6 * len(modes)
+    assert impl.selective_updates > 0.4 * len(modes)  # (one update in SELECTIVE_FULL_EVERY is full)
     kidnap_update = kidnap_step // 5
     after = [active for u, _, active in modes if kidnap_update <= u < kidnap_update + 3]
     assert not all(after), "no full update after the kidnap"
