@@ -254,6 +254,11 @@ class GridFilter:
         return estimate_in_window(self.grid, self._impl.values(ix, iy, it), ix, iy, it)
 
     @property
+    def selective_updates(self) -> int:
+        """How many updates so far were selective."""
+        return getattr(self._impl, "selective_updates", 0)
+
+    @property
     def selective_active(self) -> bool:
         """True while the belief is held as a window and updates are selective."""
         return getattr(self._impl, "_win", None) is not None

@@ -8,9 +8,10 @@ with its table from the cache (built on the first run). Each process times, in t
 - full_ms: a full predict + correct from the uniform belief (the default filter with selective
   updates off; on large grids two chunks per update run on one thread or two, whichever the
   last updates found faster), and full_ratio = full_ms / probe_ms;
-- tracking_ms: updates of a robot followed along a path once the belief has concentrated
-  (selective updates on), tracking_ratio, and selective_share, the share of those updates
-  done selectively;
+- tracking_ms: the selective updates of a robot followed along a path once the belief has
+  concentrated (median), tracking_ratio, tracking_mean_ratio (all of that run's updates, the
+  full one in every SELECTIVE_FULL_EVERY included, over the probes' total), and
+  selective_share, the share of the updates done selectively;
 - numpy_ms: the plain reference (small grids only), peak_rss_mb.
 
 Without --map: the tutorial world at 100 x 100 x 72 and 20 x 20 x 20. With ``--map PATH``
@@ -135,19 +136,22 @@ def measure(world_spec: str, shape: tuple[int, int, int], sonars: int, repeat: i
     del full
     tracker = GridFilter(grid, table, selective=True)
     tracker.set_pose(steps[0][1], (0.1, math.radians(5)))
-    tracked, spread = [], []
+    selective, full = [], []
     for n, (delta, pose) in enumerate(steps):
         reading = _reading(grid, table, pose, rng)
 
         def update(delta=delta, reading=reading):
             tracker.predict(delta)
             tracker.correct(reading)
+        done = tracker.selective_updates
         pair = _paired(grid.size, update, 1)
         if n >= warmup:
-            (tracked if tracker.selective_active else spread).append(pair[0])
-    tracking_ms, _, tracking_ratio = _medians(tracked or spread)
+            (selective if tracker.selective_updates > done else full).append(pair[0])
+    tracking_ms, _, tracking_ratio = _medians(selective or full)
+    every = selective + full
     figures.update({"tracking_ms": tracking_ms, "tracking_ratio": tracking_ratio,
-                    "selective_share": len(tracked) / (len(tracked) + len(spread)),
+                    "tracking_mean_ratio": float(sum(t for t, _ in every) / sum(p for _, p in every)),
+                    "selective_share": len(selective) / len(every),
                     "tracking_error_m": float(tracker.estimate().pose.distance_to(steps[-1][1]))})
     del tracker
     if grid.size <= NUMPY_MAX_CELLS:
