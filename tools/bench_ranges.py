@@ -45,7 +45,6 @@ _COMPILE_SNIPPET = """
 import json, time
 t0 = time.perf_counter()
 from beliefbot.localization import PoseGrid
-from beliefbot.localization.grid import default_shape
 from beliefbot.localization.ranges import build_expected_ranges
 from beliefbot.maps import load_map
 world = load_map("tutorial")
