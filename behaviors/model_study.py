@@ -24,6 +24,7 @@ import numpy as np
 
 from beliefbot.localization import BeamSensor, SensorModel
 from beliefbot.localization.calibration import fit_range_beam
+from beliefbot.localization.grid import default_shape
 from beliefbot.localization.sensor import LAB_SENSOR
 from beliefbot.maps import Pose, load_map
 from beliefbot.robot import read_log
@@ -43,13 +44,6 @@ RINGS = {
 DEFAULT_RING = "realistic"
 #: the label of the cross-calibrated model in the tables
 CALIBRATED = "calibrated (other logs)"
-
-
-def office_grid(resolution_m: float = 0.10, heading_deg: float = 5.0, world: str = "office") -> tuple[int, int, int]:
-    """Cells of about ``resolution_m`` and ``heading_deg`` over a world's bounds."""
-    xmin, ymin, xmax, ymax = load_map(world).bounds
-    return (max(1, round((xmax - xmin) / resolution_m)), max(1, round((ymax - ymin) / resolution_m)),
-            max(1, round(360.0 / heading_deg)))
 
 
 @dataclass(frozen=True)
@@ -82,7 +76,7 @@ def scenarios() -> dict[str, Scenario]:
     room = dict(grid=(20, 20, 20), steps=500, kidnap_at=250, converge_by=30, min_converged=1.0,
                 tracked_min=0.97, min_recovered=19 / 20, median_error_m=0.10, median_error_deg=5.0)
     return {"tutorial": Scenario("tutorial", **room), "shannon": Scenario("shannon", **room),
-            "office": Scenario("office", office_grid(), 800, None, converge_by=100, min_converged=16 / 20,
+            "office": Scenario("office", default_shape(load_map("office")), 800, None, converge_by=100, min_converged=16 / 20,
                                tracked_min=0.95, min_recovered=None, median_error_m=None, median_error_deg=None)}
 
 

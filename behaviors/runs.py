@@ -15,7 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from beliefbot.localization import GridFilter, MotionModel, PoseGrid, SensorModel, expected_ranges, render_frame
+from beliefbot.localization import GridFilter, MotionModel, PoseGrid, SensorModel, render_frame
+from beliefbot.localization.grid import available_memory_bytes, default_shape, filter_bytes
 from beliefbot.localization.mcl import MclConfig, ParticleFilter
 from beliefbot.localization.particles_render import render_particle_frame
 from beliefbot.localization.sensor import (LAB_SENSOR, BeamSensor, SensorModelError, sensor_model_from_dict,
@@ -66,7 +67,8 @@ class RunConfig:
 
     robot: str = "sim:tutorial"
     world: str | None = None
-    grid: tuple[int, int, int] = DEFAULT_GRID
+    #: None: the lab's 20 x 20 x 20 on the lab's rooms, cells of about 10 cm and 5 degrees elsewhere
+    grid: tuple[int, int, int] | None = None
     update_every: int = DEFAULT_UPDATE_EVERY
     steps: int = 500
     seed: int = 0
@@ -153,6 +155,13 @@ def plan(config: RunConfig) -> RunPlan:
     if config.sensor is None:
         config = replace(config, sensor=default_sensor(kind.n_sonars))
     config.sensor.check_sonars(kind.n_sonars, source=f"sensor model {config.sensor.model}")
+    shape = tuple(config.grid) if config.grid is not None else default_shape(world)
+    if config.filter == "grid":
+        need, have = filter_bytes(shape, kind.n_sonars), available_memory_bytes()
+        if have is not None and need > have:
+            raise RunError(f"--grid {'x'.join(map(str, shape))}: the filter would need {need / 1e6:,.0f} MB, more "
+                           f"than the {have / 1e6:,.0f} MB this machine has available; choose a coarser grid")
+    config = replace(config, grid=shape)
     return RunPlan(config, world, world_spec(name), sim_world, sim_query, _kidnap_step(config, sim_world),
                    kind, in_url is not None)
 
@@ -192,10 +201,7 @@ def make_filter(world: Map, grid_shape: tuple[int, int, int], sensor: SensorMode
     if kind == "mcl":
         return ParticleFilter(world, geometry, rng=filter_rng(seed), motion=motion, sensor=sensor, config=mcl)
     grid = PoseGrid(world, *grid_shape, geometry=geometry)
-    # the fused (numba) kernel takes at most 8 sonars: a bigger ring runs on the numpy backend
-    backend = "numba" if geometry.n_sonars <= 8 else "numpy"
-    return GridFilter(grid, expected_ranges(world, grid, geometry), motion=motion, sensor=sensor,
-                      backend=backend)
+    return GridFilter.for_grid(grid, motion=motion, sensor=sensor)
 
 
 def filter_rng(seed: int | None) -> np.random.Generator:

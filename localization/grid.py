@@ -10,6 +10,7 @@ import numpy as np
 from beliefbot.maps import PIONEER_3DX, Map, Pose, RobotGeometry
 
 from .errors import LocalizationError
+from .sensor import RANGE_BINS
 
 
 class PoseGrid:
@@ -72,3 +73,51 @@ class PoseGrid:
 
     def __repr__(self) -> str:
         return f"PoseGrid({self.map.name!r}, {self.nx}, {self.ny}, {self.ntheta})"
+
+
+#: the lab's grid, for the lab's rooms: maps no larger than LAB_ROOM_M either way
+LAB_GRID = (20, 20, 20)
+LAB_ROOM_M = 6.0
+#: cells of about this size on a map that is not one of the lab's rooms (``default_shape``)
+DEFAULT_CELL_M = 0.10
+DEFAULT_HEADING_BINS = 72
+
+
+def default_shape(map: Map, *, cell_m: float = DEFAULT_CELL_M,
+                  ntheta: int = DEFAULT_HEADING_BINS) -> tuple[int, int, int]:
+    """The grid for a map nobody chose one for: the lab's 20 x 20 x 20 on a room of at most
+    LAB_ROOM_M a side (the lab's rooms), else cells of about ``cell_m`` (10 cm) and ``ntheta``
+    heading bins (72: 5 degrees)."""
+    if max(map.width, map.height) <= LAB_ROOM_M:
+        return LAB_GRID
+    return (max(1, round(map.width / cell_m)), max(1, round(map.height / cell_m)), ntheta)
+
+
+def describe_grid(map: Map, shape: tuple[int, int, int], n_sonars: int) -> str:
+    """One line: the grid, its cell size and what a filter over it holds in memory."""
+    nx, ny, nt = shape
+    return (f"{map.name}: grid {nx}x{ny}x{nt} ({nx * ny * nt / 1e6:.1f} M cells of {100 * map.width / nx:.1f} x "
+            f"{100 * map.height / ny:.1f} cm, {360 / nt:.1f} deg), filter memory {filter_bytes(shape, n_sonars) / 1e6:,.0f} MB")
+
+
+def filter_bytes(shape: tuple[int, int, int], n_sonars: int) -> int:
+    """Bytes a fast GridFilter over ``shape`` holds: the range bins (one byte per sonar, the
+    ring padded to a multiple of eight), the belief and its one scratch buffer (float64 each),
+    three float64 (x, y) marginals, and the sensor model's log table (n_sonars x 256 x 256
+    float64). The process around it (Python, numpy, numba, the map) comes on top."""
+    nx, ny, nt = shape
+    cells = nx * ny * nt
+    return (cells * (-(-n_sonars // 8) * 8) + 2 * 8 * cells + 3 * 8 * nx * ny
+            + n_sonars * RANGE_BINS * RANGE_BINS * 8)
+
+
+def available_memory_bytes() -> int | None:
+    """The memory this machine can give a new process (MemAvailable), None where unknown."""
+    try:
+        with open("/proc/meminfo", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        return None
+    return None
