@@ -1,93 +1,50 @@
-"""The lab's questions as tables over seeds, run in parallel over processes.
+"""The lab's questions as built-in sweeps, and what a sweep's records say: tables and a report.
 
-resolution: grid 10, 20, 30 in the tutorial world; worlds: tutorial, shannon, empty at 20;
-sigma: the Gaussian sonar model's sigma; stationary: a robot that never moves, updated again
-and again; targets: the issue's acceptance figures (tutorial, 20 x 20 x 20, 20 seeds,
-converged by update 30 and recovered within 40 updates of a kidnapping).
+The experiments are the sweep files in behaviors/sweeps/ (resolution: grid 10, 20, 30 in the
+tutorial world; worlds: tutorial, shannon, empty at 20; sigma: the Gaussian sonar model's
+sigma; stationary: a robot that never moves, updated again and again; targets: the tutorial
+world at 20 x 20 x 20 over 20 seeds, converged by update 30 and recovered within 40 updates of
+a kidnapping), so ``beliefbot experiment NAME`` is ``beliefbot sweep`` of a file with a name.
 """
 
 from __future__ import annotations
 
 import math
-import multiprocessing
 import statistics
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass, replace
+from pathlib import Path
 
 import numpy as np
 
-from beliefbot.localization import GaussianSensor
+from beliefbot.maps.files import write_bytes_atomic, write_text_atomic
 
-from .runs import RunConfig, run
-from .scoring import RunSummary
+from .engines import LocalEngine
+from .runs import RunConfig
+from .sweep import (Record, Sweep, SweepFolder, SweepProgress, builtin_sweep, builtin_sweeps, fmt_value,
+                    markdown_table, run_config, run_sweep, runs_csv)
 
 #: "by update 30" and "within 40 updates" of the targets
 CONVERGE_BY = 30
 RECOVER_WITHIN = 40
 
-
-@dataclass(frozen=True)
-class Outcome:
-    """What one run of an experiment yields (small, so it crosses process boundaries cheaply)."""
-
-    label: str
-    seed: int
-    summary: RunSummary
-    #: per update: (error_m, error_rad, mass_near_truth, normalized_entropy)
-    trace: tuple[tuple[float, float, float, float], ...]
+EXPERIMENTS = tuple(builtin_sweeps())
 
 
-def _one(job: tuple[str, RunConfig]) -> Outcome:
-    label, config = job
-    result = run(config)
-    trace = tuple((u.quality.error_m, u.quality.error_rad, u.quality.mass_near_truth,
-                   u.quality.normalized_entropy) for u in result.updates)
-    return Outcome(label, config.seed, result.summary, trace)
+def experiment_sweep(name: str, *, seeds: Sequence[int] | None = None, steps: int | None = None) -> Sweep:
+    """The built-in sweep ``name``, over ``seeds`` and with ``steps`` per run if given."""
+    return builtin_sweep(name).with_overrides(seeds=seeds, steps=steps)
 
 
-def run_all(jobs: Sequence[tuple[str, RunConfig]], *, workers: int = 2,
-            progress: Callable[[Outcome], None] | None = None) -> list[Outcome]:
-    """Run every (label, config), ``workers`` at a time in fresh processes; results in job order."""
-    jobs = [(label, replace(config, video=False, progress=False)) for label, config in jobs]
-    if workers <= 1:
-        outcomes = []
-        for job in jobs:
-            outcomes.append(_one(job))
-            if progress:
-                progress(outcomes[-1])
-        return outcomes
-    # spawn, not fork: the parent may already run numba and OpenMP threads
-    with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-        outcomes = []
-        for outcome in pool.map(_one, jobs):
-            outcomes.append(outcome)
-            if progress:
-                progress(outcome)
-        return outcomes
+def conditions(name: str, *, steps: int | None = None) -> dict[str, RunConfig]:
+    """The runs an experiment compares, by label (seed 0)."""
+    sweep = experiment_sweep(name, steps=steps)
+    return {c.label: run_config(c.fields, 0, Path(sweep.base_dir)) for c in sweep.conditions}
 
 
-def _jobs(conditions: dict[str, RunConfig], seeds: Sequence[int]) -> list[tuple[str, RunConfig]]:
-    return [(label, replace(config, seed=seed)) for label, config in conditions.items() for seed in seeds]
-
-
-def conditions(name: str, *, steps: int = 500) -> dict[str, RunConfig]:
-    """The runs an experiment compares, by label."""
-    base = RunConfig(steps=steps)
-    if name == "resolution":
-        return {f"grid {k}": replace(base, grid=(k, k, k)) for k in (10, 20, 30)}
-    if name == "worlds":
-        return {w: replace(base, robot=f"sim:{w}") for w in ("tutorial", "shannon", "empty")}
-    if name == "sigma":
-        return {f"sigma {s:g} m": replace(base, sensor=GaussianSensor(sigma_m=s)) for s in (0.1, 0.25, 0.5, 1.0)}
-    if name == "stationary":
-        return {"stationary": replace(base, behavior="stay", update_every=1, kidnap_at=None, steps=min(steps, 40))}
-    if name == "targets":
-        return {"tutorial 20x20x20": base}
-    raise KeyError(name)
-
-
-EXPERIMENTS = ("resolution", "worlds", "sigma", "stationary", "targets")
+def experiment(name: str, *, seeds: Sequence[int], steps: int | None = None, workers: int = 2,
+               progress: Callable[[SweepProgress], None] | None = None) -> list[Record]:
+    """Run a built-in sweep in local processes, nothing stored; its records in sweep order."""
+    return run_sweep(experiment_sweep(name, seeds=seeds, steps=steps), LocalEngine(workers), progress=progress)
 
 
 def _median(values) -> float | None:
@@ -95,40 +52,99 @@ def _median(values) -> float | None:
     return statistics.median(values) if values else None
 
 
-def table(outcomes: Sequence[Outcome]) -> list[dict]:
+def _rate(hits: Sequence[bool]) -> float | None:
+    return sum(hits) / len(hits) if hits else None
+
+
+def converged_in_time(record: Record) -> bool:
+    s = record.summary
+    return s.converged_update is not None and s.converged_update <= CONVERGE_BY
+
+
+def recovered_in_time(record: Record) -> bool:
+    s = record.summary
+    return s.updates_to_recover is not None and s.updates_to_recover <= RECOVER_WITHIN
+
+
+def by_condition(records: Sequence[Record]) -> dict[str, list[Record]]:
+    """The records that ran to the end, by condition label, in sweep order."""
+    groups: dict[str, list[Record]] = {r.condition: [] for r in records}
+    for r in records:
+        if r.status == "ok":
+            groups[r.condition].append(r)
+    return groups
+
+
+def table(records: Sequence[Record]) -> list[dict]:
     """One row per condition: how often and how fast it localized, and how well it ended."""
     rows = []
-    for label in dict.fromkeys(o.label for o in outcomes):
-        group = [o for o in outcomes if o.label == label]
-        s = [o.summary for o in group]
-        kidnapped = [x for x in s if x.kidnap_update is not None]
-        tail = [o.trace[-10:] for o in group]
+    for label, group in by_condition(records).items():
+        s = [r.summary for r in group]
+        kidnapped = [r for r in group if r.summary.kidnap_update is not None]
+        tail = [[t["mass_near_truth"] for t in r.trace[-10:]] for r in group]
+        entropy = [[t["normalized_entropy"] for t in r.trace[-10:]] for r in group]
+        finals = [x for x in s if x.final_error_m is not None]
         rows.append({
             "condition": label,
             "runs": len(group),
-            "converged_by_30": sum(x.converged_update is not None and x.converged_update <= CONVERGE_BY
-                                   for x in s) / len(s),
+            "converged_by_30": _rate([converged_in_time(r) for r in group]),
             "median_converged_update": _median(x.converged_update for x in s),
-            "recovered_within_40": (sum(x.updates_to_recover is not None and x.updates_to_recover <= RECOVER_WITHIN
-                                        for x in kidnapped) / len(kidnapped)) if kidnapped else None,
-            "median_updates_to_recover": _median(x.updates_to_recover for x in kidnapped),
-            "final_error_m": statistics.mean(x.final_error_m for x in s),
-            "final_error_deg": math.degrees(statistics.mean(x.final_error_rad for x in s)),
-            "mass_near_truth_last10": float(np.mean([[t[2] for t in tr] for tr in tail])),
-            "entropy_last10": float(np.mean([[t[3] for t in tr] for tr in tail])),
+            "recovered_within_40": _rate([recovered_in_time(r) for r in kidnapped]),
+            "median_updates_to_recover": _median(r.summary.updates_to_recover for r in kidnapped),
+            "final_error_m": statistics.mean(x.final_error_m for x in finals) if finals else None,
+            "final_error_deg": math.degrees(statistics.mean(x.final_error_rad for x in finals)) if finals else None,
+            "mass_near_truth_last10": float(np.mean([v for t in tail for v in t])) if group else None,
+            "entropy_last10": float(np.mean([v for t in entropy for v in t])) if group else None,
+            "failed": sum(r.condition == label and r.status == "failed" for r in records),
         })
     return rows
 
 
-def stationary_trace(outcomes: Sequence[Outcome]) -> list[dict]:
-    """Per update, averaged over seeds: what repeated updates of a standing robot do."""
-    n = min(len(o.trace) for o in outcomes)
+def stationary_trace(records: Sequence[Record]) -> list[dict]:
+    """Per update, averaged over the runs that ran to the end: what repeated updates do."""
+    ok = [r for r in records if r.status == "ok"]
+    n = min((len(r.trace) for r in ok), default=0)
     return [{"update": k,
-             "error_m": float(np.mean([o.trace[k][0] for o in outcomes])),
-             "mass_near_truth": float(np.mean([o.trace[k][2] for o in outcomes])),
-             "normalized_entropy": float(np.mean([o.trace[k][3] for o in outcomes]))} for k in range(n)]
+             "error_m": float(np.mean([r.trace[k]["error_m"] for r in ok])),
+             "mass_near_truth": float(np.mean([r.trace[k]["mass_near_truth"] for r in ok])),
+             "normalized_entropy": float(np.mean([r.trace[k]["normalized_entropy"] for r in ok]))} for k in range(n)]
 
 
-def experiment(name: str, *, seeds: Sequence[int], steps: int = 500, workers: int = 2,
-               progress: Callable[[Outcome], None] | None = None) -> list[Outcome]:
-    return run_all(_jobs(conditions(name, steps=steps), seeds), workers=workers, progress=progress)
+def report_rows(sweep: Sweep, records: Sequence[Record]) -> list[dict]:
+    """The rows a sweep reports: per condition, or per update for a "trace" sweep."""
+    return stationary_trace(records) if sweep.report == "trace" else table(records)
+
+
+def write_report(folder: SweepFolder, sweep: Sweep, records: Sequence[Record], *, plots: bool = True) -> list[Path]:
+    """runs.csv, the figures in plots/ (unless ``plots`` is False) and summary.md; the figures' paths."""
+    write_text_atomic(folder.path / "runs.csv", runs_csv(records))
+    figures: list[Path] = []
+    if plots:
+        from .plots import sweep_figures  # matplotlib is imported only when pictures are asked for
+
+        (folder.path / "plots").mkdir(exist_ok=True)
+        for name, png in sweep_figures(records, folder.timings(), converge_by=CONVERGE_BY,
+                                       recover_within=RECOVER_WITHIN).items():
+            figures.append(folder.path / "plots" / f"{name}.png")
+            write_bytes_atomic(figures[-1], png)
+    write_text_atomic(folder.path / "summary.md", summary_markdown(sweep, records, figures, folder.path))
+    return figures
+
+
+def summary_markdown(sweep: Sweep, records: Sequence[Record], figures: Sequence[Path], root: Path) -> str:
+    failed = [r for r in records if r.status == "failed"]
+    lines = [f"# Sweep {sweep.name}", ""]
+    if sweep.description:
+        lines += [sweep.description, ""]
+    lines += [f"{len(records)} runs ({len(sweep.conditions)} conditions x {len(sweep.seeds)} seeds): "
+              f"{len(records) - len(failed)} ran to the end, {len(failed)} failed. One record per run in "
+              "`runs/`, all runs in `runs.csv`.", ""]
+    lines += [markdown_table(report_rows(sweep, records), fmt_value)]
+    if sweep.note:
+        lines += [sweep.note, ""]
+    if figures:
+        lines += ["## Figures", ""] + [f"![{p.stem}]({p.relative_to(root).as_posix()})" for p in figures] + [""]
+    if failed:
+        lines += ["## Failed runs", ""] + [f"- `{r.run_id}` ({r.condition}, seed {r.seed}): {r.error}"
+                                            for r in failed] + [""]
+    return "\n".join(lines)

@@ -1,16 +1,38 @@
+import json
 import math
 
-from beliefbot.behaviors.experiments import conditions, experiment, stationary_trace, table
+from beliefbot.behaviors.experiments import (EXPERIMENTS, conditions, experiment, experiment_sweep,
+                                             stationary_trace, table)
+from beliefbot.behaviors.runs import DEFAULT_GRID, RunConfig
 from beliefbot.behaviors.scoring import RunSummary
-from beliefbot.behaviors.experiments import Outcome
+from beliefbot.behaviors.sweep import Record
+from beliefbot.localization import GaussianSensor
 from beliefbot.tools.cli import main
 
 
-def test_parallel_runs_give_the_same_outcomes_as_serial_ones():
+def test_the_lab_s_experiments_are_built_in_sweeps_with_today_s_conditions():
+    assert set(EXPERIMENTS) == {"resolution", "worlds", "sigma", "stationary", "targets"}
+    res = conditions("resolution")
+    assert {k: c.grid for k, c in res.items()} == {"grid 10": (10, 10, 10), "grid 20": (20, 20, 20),
+                                                   "grid 30": (30, 30, 30)}
+    assert all(c.steps == 500 and c.robot == "sim:tutorial" and c.kidnap_at == "auto" for c in res.values())
+    assert {k: c.robot for k, c in conditions("worlds").items()} == {
+        "tutorial": "sim:tutorial", "shannon": "sim:shannon", "empty": "sim:empty"}
+    assert {k: c.sensor for k, c in conditions("sigma").items()} == {
+        f"sigma {s:g} m": GaussianSensor(sigma_m=s) for s in (0.1, 0.25, 0.5, 1.0)}
+    stay = conditions("stationary")["stationary"]
+    assert (stay.behavior, stay.update_every, stay.kidnap_at, stay.steps) == ("stay", 1, None, 40)
+    target = conditions("targets")["tutorial 20x20x20"]
+    assert target == RunConfig(robot="sim:tutorial", grid=DEFAULT_GRID, steps=500, video=False, progress=False)
+    assert experiment_sweep("targets").seeds == tuple(range(20))
+    assert experiment_sweep("worlds", seeds=[4], steps=30).jobs()[2].fields["steps"] == 30
+
+
+def test_parallel_runs_give_the_same_records_as_a_single_worker():
     serial = experiment("resolution", seeds=[0], steps=30, workers=1)
     parallel = experiment("resolution", seeds=[0], steps=30, workers=2)
-    assert [o.label for o in serial] == ["grid 10", "grid 20", "grid 30"]
-    assert serial == parallel  # seeded: a process of its own changes nothing
+    assert [r.condition for r in serial] == ["grid 10", "grid 20", "grid 30"]
+    assert [r.to_json() for r in serial] == [r.to_json() for r in parallel]  # seeded: a process changes nothing
 
 
 def summary(converged, recovered=None, kidnap=None, final=(0.1, 0.0)):
@@ -20,28 +42,48 @@ def summary(converged, recovered=None, kidnap=None, final=(0.1, 0.0)):
                       mean_error_m=0.2, degenerate_updates=0)
 
 
+def record(label, seed, s, mass=0.5, status="ok"):
+    trace = tuple({"error_m": 0.1, "error_rad": 0.0, "mass_near_truth": mass, "normalized_entropy": 0.2}
+                  for _ in range(12))
+    return Record(f"{label}-{seed}", label, 0, seed, {}, status, None if status == "ok" else "Boom",
+                  s if status == "ok" else None, trace if status == "ok" else ())
+
+
 def test_table_rows_by_hand():
-    trace = tuple((0.1, 0.0, 0.5, 0.2) for _ in range(12))
-    outcomes = [Outcome("a", 0, summary(3, 5, 25), trace), Outcome("a", 1, summary(31, 41, 25, (0.3, math.pi)), trace),
-                Outcome("b", 0, summary(None), trace)]
-    rows = table(outcomes)
-    a, b = rows
+    records = [record("a", 0, summary(3, 5, 25)), record("a", 1, summary(31, 41, 25, (0.3, math.pi)), mass=0.3),
+               record("a", 2, None, status="failed"), record("b", 0, summary(None))]
+    a, b = table(records)
     assert a["runs"] == 2 and a["converged_by_30"] == 0.5 and a["recovered_within_40"] == 0.5
-    assert a["median_converged_update"] == 17 and a["final_error_m"] == 0.2
-    assert a["final_error_deg"] == 90.0 and a["mass_near_truth_last10"] == 0.5
-    assert b["converged_by_30"] == 0.0 and b["recovered_within_40"] is None
+    assert a["median_converged_update"] == 17 and a["final_error_m"] == 0.2 and a["failed"] == 1
+    assert a["final_error_deg"] == 90.0 and math.isclose(a["mass_near_truth_last10"], 0.4)
+    assert b["converged_by_30"] == 0.0 and b["recovered_within_40"] is None and b["failed"] == 0
 
 
 def test_a_stationary_robot_sharpens_its_belief():
-    outcomes = experiment("stationary", seeds=[0, 1], steps=12, workers=1)
-    trace = stationary_trace(outcomes)
+    records = experiment("stationary", seeds=[0, 1], steps=12, workers=1)
+    trace = stationary_trace(records)
     assert len(trace) == 13
     entropy = [t["normalized_entropy"] for t in trace]
     assert entropy[-1] < entropy[1] < entropy[0]
-    assert conditions("stationary")["stationary"].update_every == 1
 
 
 def test_experiment_command_prints_a_table(capsys):
     assert main(["experiment", "worlds", "--seeds", "1", "--steps", "20", "--workers", "1"]) == 0
     out = capsys.readouterr().out
     assert "tutorial" in out and "shannon" in out and "empty" in out and "half turn" in out
+
+
+def test_experiment_command_stores_its_runs_like_a_sweep(tmp_path, capsys):
+    out = tmp_path / "out"
+    argv = ["experiment", "targets", "--seeds", "2", "--steps", "20", "--workers", "1", "--out", str(out), "--json"]
+    assert main(argv) == 0
+    rows = json.loads(capsys.readouterr().out)
+    assert [r["condition"] for r in rows] == ["tutorial 20x20x20"] and rows[0]["runs"] == 2
+    records = sorted(p.name for p in (out / "runs").glob("*.json"))
+    assert records == ["c000-s0000.json", "c000-s0001.json"]
+    assert {p.name for p in (out / "plots").glob("*.png")} == {"error.png", "rates.png", "update_time.png"}
+    summary_md = (out / "summary.md").read_text()
+    assert "| tutorial 20x20x20 | 2 |" in summary_md and "![rates](plots/rates.png)" in summary_md
+    # all there: a second time runs nothing and prints the same table
+    assert main(argv) == 0
+    assert json.loads(capsys.readouterr().out) == rows

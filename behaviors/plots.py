@@ -1,0 +1,179 @@
+"""Pictures of a sweep's records: figures a person reads at a glance, as PNG bytes.
+
+matplotlib draws them off-screen (its Agg canvas, through Figure objects: no pyplot state, no
+window); it is imported only here, so running a sweep does not need it loaded. Writing the PNG
+files is the caller's business.
+
+- ``error_figure``: the error of the best pose [m] and the mass near the truth against the
+  update, per condition the median over its runs and a band over the middle half of them
+  (25th to 75th percentile).
+- ``rates_figure``: per condition, the share of runs converged by update ``converge_by`` and
+  recovered within ``recover_within`` updates of the kidnapping, with 95% Wilson intervals.
+- ``update_time_figure``: wall time per filter update (the simulated steps between updates
+  included) against the grid's number of cells, from timings.jsonl (records hold no times).
+"""
+
+from __future__ import annotations
+
+import io
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from .runs import DEFAULT_GRID
+from .sweep import Record
+
+#: z of a two-sided 95% interval
+Z_95 = 1.959963984540054
+
+
+def wilson_interval(successes: int, trials: int, z: float = Z_95) -> tuple[float, float]:
+    """The Wilson score interval of a binomial proportion: every p whose score test at ``z``
+    does not reject ``successes`` out of ``trials``. (0, 1) for no trials."""
+    if trials == 0:
+        return 0.0, 1.0
+    p = successes / trials
+    denominator = 1.0 + z * z / trials
+    centre = (p + z * z / (2 * trials)) / denominator
+    half = z / denominator * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials))
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def _figure(width_in: float, height_in: float):
+    from matplotlib.figure import Figure
+
+    return Figure(figsize=(width_in, height_in), dpi=100, layout="constrained")
+
+
+def png_bytes(fig) -> bytes:
+    """The figure as PNG (no timestamp or software name in it, so the same figure is the same file)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    FigureCanvasAgg(fig)
+    out = io.BytesIO()
+    fig.savefig(out, format="png", metadata={"Software": None})
+    return out.getvalue()
+
+
+def _groups(records: Sequence[Record]) -> dict[str, list[Record]]:
+    groups: dict[str, list[Record]] = {r.condition: [] for r in records}
+    for r in records:
+        if r.status == "ok":
+            groups[r.condition].append(r)
+    return {k: v for k, v in groups.items() if v}
+
+
+def trace_bands(runs: Sequence[Record], key: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(update, 25th percentile, median, 75th percentile) of ``key`` over ``runs``, per update
+    index, over the runs that reached it; each ndarray (n_updates,) float64."""
+    n = max(len(r.trace) for r in runs)
+    values = np.full((len(runs), n), np.nan)
+    for i, r in enumerate(runs):
+        values[i, :len(r.trace)] = [t[key] for t in r.trace]
+    lo, mid, hi = np.nanpercentile(values, [25, 50, 75], axis=0)
+    return np.arange(n, dtype=np.float64), lo, mid, hi
+
+
+def error_figure(records: Sequence[Record]):
+    fig = _figure(8.0, 6.0)
+    ax_err, ax_mass = fig.subplots(2, 1, sharex=True)
+    for label, runs in _groups(records).items():
+        for ax, key in ((ax_err, "error_m"), (ax_mass, "mass_near_truth")):
+            if not all(t.get(key) is not None for r in runs for t in r.trace):
+                continue
+            x, lo, mid, hi = trace_bands(runs, key)
+            line, = ax.plot(x, mid, label=label, linewidth=1.5)
+            ax.fill_between(x, lo, hi, color=line.get_color(), alpha=0.2, linewidth=0)
+    kidnaps = [r.summary.kidnap_update for runs in _groups(records).values() for r in runs
+               if r.summary.kidnap_update is not None]
+    for ax in (ax_err, ax_mass):
+        if kidnaps:
+            ax.axvline(float(np.median(kidnaps)), color="grey", linestyle=":", linewidth=1)
+        ax.grid(True, alpha=0.3)
+    ax_err.set_ylabel("error of the best pose [m]")
+    ax_mass.set_ylabel("mass within 0.25 m, 15 deg")
+    ax_mass.set_xlabel("filter update" + (" (dotted: the kidnapping)" if kidnaps else ""))
+    ax_mass.set_ylim(0.0, 1.0)
+    ax_err.set_title("median per condition, band: middle half of the runs")
+    ax_err.legend(fontsize="small")
+    return fig
+
+
+def rates_figure(records: Sequence[Record], *, converge_by: int, recover_within: int):
+    groups = _groups(records)
+    fig = _figure(8.0, 1.8 + 0.5 * len(groups))
+    ax = fig.subplots()
+    labels = list(groups)
+    y = np.arange(len(labels), dtype=np.float64)
+    series = [(f"converged by update {converge_by}", -0.15,
+               lambda r: True, lambda s: s.converged_update is not None and s.converged_update <= converge_by),
+              (f"recovered within {recover_within} updates of the kidnapping", 0.15,
+               lambda r: r.summary.kidnap_update is not None,
+               lambda s: s.updates_to_recover is not None and s.updates_to_recover <= recover_within)]
+    for name, offset, counts, hit in series:
+        rows = []
+        for i, label in enumerate(labels):
+            runs = [r for r in groups[label] if counts(r)]
+            if runs:
+                k = sum(hit(r.summary) for r in runs)
+                lo, hi = wilson_interval(k, len(runs))
+                rows.append((y[i] + offset, k / len(runs), lo, hi, f"{k}/{len(runs)}"))
+        if rows:
+            ys, p, lo, hi, text = zip(*rows)
+            p, lo, hi = np.array(p), np.array(lo), np.array(hi)
+            bars = ax.errorbar(p, ys, xerr=[p - lo, hi - p], fmt="o", capsize=3, label=name)
+            for yy, pp, t in zip(ys, hi, text):
+                ax.annotate(t, (pp, yy), xytext=(4, -3), textcoords="offset points", fontsize="x-small",
+                            color=bars.lines[0].get_color())
+    ax.set_yticks(y, labels)
+    ax.invert_yaxis()
+    ax.set_xlim(0.0, 1.12)
+    ax.set_xlabel("share of runs (bars: 95% Wilson interval)")
+    ax.grid(True, axis="x", alpha=0.3)
+    fig.legend(fontsize="small", loc="outside upper center", ncols=2)
+    return fig
+
+
+def update_times(records: Sequence[Record], timings: Sequence[dict]) -> dict[str, list[tuple[int, float]]]:
+    """Per condition, (grid cells, wall seconds per update) of each run that ran to the end,
+    from its last completed attempt in ``timings``."""
+    last = {t["run"]: t for t in timings if t.get("status") == "ok" and t.get("updates")}
+    out: dict[str, list[tuple[int, float]]] = {}
+    for r in records:
+        t = last.get(r.run_id)
+        if r.status == "ok" and t is not None:
+            cells = int(np.prod(r.config.get("grid", DEFAULT_GRID)))
+            out.setdefault(r.condition, []).append((cells, t["wall_s"] / t["updates"]))
+    return out
+
+
+def update_time_figure(records: Sequence[Record], timings: Sequence[dict]):
+    fig = _figure(7.0, 4.5)
+    ax = fig.subplots()
+    for label, points in update_times(records, timings).items():
+        cells = np.array([c for c, _ in points], dtype=np.float64)
+        ms = np.array([s for _, s in points]) * 1e3
+        sizes = np.unique(cells)
+        line, = ax.plot(sizes, [np.median(ms[cells == c]) for c in sizes], marker="o", label=label)
+        ax.scatter(cells, ms, s=8, color=line.get_color(), alpha=0.35)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("grid cells (nx * ny * ntheta)")
+    ax.set_ylabel("wall time per update [ms]")
+    ax.set_title("per run (dots) and median per grid size; the steps between updates included")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize="small")
+    return fig
+
+
+def sweep_figures(records: Sequence[Record], timings: Sequence[dict], *, converge_by: int,
+                  recover_within: int) -> dict[str, bytes]:
+    """Every figure the records can fill, by file stem: error, rates, update_time."""
+    if not _groups(records):
+        return {}
+    figures = {"error": error_figure(records),
+               "rates": rates_figure(records, converge_by=converge_by, recover_within=recover_within)}
+    if update_times(records, timings):
+        figures["update_time"] = update_time_figure(records, timings)
+    return {name: png_bytes(fig) for name, fig in figures.items()}
