@@ -337,7 +337,7 @@ def _label(template: str | None, raw: dict, crossed: dict, where: str) -> str:
     except (KeyError, IndexError) as exc:
         raise SweepError(f"{where}: key 'label': {template!r} names {exc}, which this condition does not "
                          "set") from None
-    except ValueError as exc:
+    except (ValueError, TypeError) as exc:
         raise SweepError(f"{where}: key 'label': {template!r}: {exc}") from None
 
 
@@ -504,7 +504,7 @@ class SweepFolder:
 
     def open(self, sweep: Sweep, *, restart: bool = False) -> None:
         """Make the folder for ``sweep``, or take up an existing one of the same sweep. A folder
-        of another sweep is refused unless ``restart``, which removes its results first."""
+        of another sweep is refused unless ``restart``, which removes what it holds first."""
         marker = self.path / "sweep.json"
         if self.path.exists() and not self.path.is_dir():
             raise SweepError(f"--out {self.path}: exists and is not a folder")
@@ -513,11 +513,11 @@ class SweepFolder:
                              "choose another")
         if marker.exists():
             held = self._held(marker)
-            if held.get("digest") != sweep.digest():
-                if not restart:
-                    raise SweepError(f"--out {self.path}: holds the results of another sweep "
-                                     f"({self._difference(held, sweep)}); give --restart to discard them "
-                                     "and start over, or choose another folder")
+            if held.get("digest") != sweep.digest() and not restart:
+                raise SweepError(f"--out {self.path}: holds the results of another sweep "
+                                 f"({self._difference(held, sweep)}); give --restart to discard them "
+                                 "and start over, or choose another folder")
+            if restart:
                 self._clear()
         try:
             self.runs.mkdir(parents=True, exist_ok=True)

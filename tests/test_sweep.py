@@ -3,6 +3,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -197,6 +198,29 @@ def test_a_worker_killed_during_a_run_costs_that_run_which_is_retried(two_runs, 
     assert [(t["run"], t["status"]) for t in timings] == [(killed[0], "died"), (killed[0], "ok"),
                                                           (sweep.jobs()[1].run_id, "ok")]
     assert timings[0]["exitcode"] == -signal.SIGKILL
+
+
+def test_a_dask_worker_killed_during_a_run_costs_that_run_which_is_retried(two_runs):
+    sweep, texts = two_runs
+    killed = []
+    with DaskEngine(local_workers=1) as engine:
+        client = engine.client
+
+        def kill_the_busy_worker():
+            deadline = time.monotonic() + 60
+            while not killed and time.monotonic() < deadline:
+                busy = [w for w, keys in client.processing().items() if keys]
+                if busy:
+                    killed.append(client.run(os.getpid, workers=busy)[busy[0]])
+                    os.kill(killed[0], signal.SIGKILL)
+                time.sleep(0.02)
+
+        killer = threading.Thread(target=kill_the_busy_worker)
+        killer.start()
+        attempts = list(engine.run(sweep.jobs()[:1]))
+        killer.join()
+        assert killed and killed[0] not in client.run(os.getpid).values()  # the nanny started a new one
+    assert [a.record for a in attempts] == texts[:1]
 
 
 def test_a_worker_that_always_dies_fails_its_run_and_the_sweep_goes_on(two_runs):

@@ -36,7 +36,7 @@ def add_sweep_options(p: argparse.ArgumentParser, *, seeds_help: str, steps_help
     p.add_argument("--steps", type=positive_int, default=None, metavar="N", help=steps_help)
     p.add_argument("--out", default=None, metavar="DIR",
                    help="write a record per run, runs.csv, summary.md and plots/ here; run only what is missing")
-    p.add_argument("--restart", action="store_true", help="with --out: discard results of another sweep there")
+    p.add_argument("--restart", action="store_true", help="with --out: discard what the folder holds and start over")
     p.add_argument("--retry-failed", action="store_true", help="with --out: run failed runs again")
     p.add_argument("--no-plots", action="store_true", help="with --out: no figures")
     engines = p.add_mutually_exclusive_group()
