@@ -9,8 +9,8 @@ files is the caller's business.
   (25th to 75th percentile).
 - ``rates_figure``: per condition, the share of runs converged by update ``converge_by`` and
   recovered within ``recover_within`` updates of the kidnapping, with 95% Wilson intervals.
-- ``update_time_figure``: wall time per filter update (the simulated steps between updates
-  included) against the grid's number of cells, from timings.jsonl (records hold no times).
+- ``update_time_figure``: the filter's update time (predict + correct) against the grid's number
+  of cells, from timings.jsonl (records hold no times).
 """
 
 from __future__ import annotations
@@ -136,15 +136,15 @@ def rates_figure(records: Sequence[Record], *, converge_by: int, recover_within:
 
 
 def update_times(records: Sequence[Record], timings: Sequence[dict]) -> dict[str, list[tuple[int, float]]]:
-    """Per condition, (grid cells, wall seconds per update) of each run that ran to the end,
-    from its last completed attempt in ``timings``."""
-    last = {t["run"]: t for t in timings if t.get("status") == "ok" and t.get("updates")}
+    """Per condition, (grid cells, seconds per filter update) of each run that ran to the end,
+    from its last completed attempt in ``timings`` that timed its filter."""
+    last = {t["run"]: t for t in timings if t.get("status") == "ok" and t.get("filter_update_s") is not None}
     out: dict[str, list[tuple[int, float]]] = {}
     for r in records:
         t = last.get(r.run_id)
         if r.status == "ok" and t is not None:
             cells = int(np.prod(r.config.get("grid", DEFAULT_GRID)))
-            out.setdefault(r.condition, []).append((cells, t["wall_s"] / t["updates"]))
+            out.setdefault(r.condition, []).append((cells, t["filter_update_s"]))
     return out
 
 
@@ -157,11 +157,15 @@ def update_time_figure(records: Sequence[Record], timings: Sequence[dict]):
         sizes = np.unique(cells)
         line, = ax.plot(sizes, [np.median(ms[cells == c]) for c in sizes], marker="o", label=label)
         ax.scatter(cells, ms, s=8, color=line.get_color(), alpha=0.35)
+    from matplotlib.ticker import FormatStrFormatter
+
     ax.set_xscale("log")
     ax.set_yscale("log")
+    ax.yaxis.set_major_formatter(FormatStrFormatter("%g"))
+    ax.yaxis.set_minor_formatter(FormatStrFormatter("%g"))
     ax.set_xlabel("grid cells (nx * ny * ntheta)")
-    ax.set_ylabel("wall time per update [ms]")
-    ax.set_title("per run (dots) and median per grid size; the steps between updates included")
+    ax.set_ylabel("predict + correct [ms]")
+    ax.set_title("filter update time: each run's median (dots), their median", fontsize="medium")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize="small")
     return fig

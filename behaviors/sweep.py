@@ -38,7 +38,8 @@ estimate), so conditions that differ only in filter settings compare on the same
 A folder of results (``SweepFolder``) holds sweep.json (the sweep as run), runs/RUN.json (one
 record per run, written whole when the run ends), timings.jsonl (wall times and hosts: never
 in a record, so that records are the same bit for bit on any engine and any number of
-workers), runs.csv, summary.md and plots/.
+workers; with each run's filter update time, replayed over its own data once it is over),
+runs.csv, summary.md and plots/.
 """
 
 from __future__ import annotations
@@ -51,6 +52,7 @@ import json
 import math
 import os
 import socket
+import statistics
 import threading
 import time
 import tomllib
@@ -66,8 +68,9 @@ from beliefbot.maps import BeliefbotError, builtin_worlds
 from beliefbot.maps.files import OutputError, write_text_atomic
 from beliefbot.robot import open_robot
 
+from .brain import Update
 from .hooks import update_record
-from .runs import BEHAVIORS, STARTS, RunConfig, plan, run
+from .runs import BEHAVIORS, STARTS, RunConfig, make_filter, plan, run
 from .scoring import RunSummary
 
 RECORD_FORMAT = "beliefbot-sweep-record"
@@ -460,6 +463,10 @@ class Record:
         return cls(job.run_id, job.condition, job.condition_index, job.seed, job.fields, "failed", error, None, ())
 
 
+def _error_text(exc: BaseException) -> str:
+    return ": ".join(filter(None, (type(exc).__name__, str(exc))))
+
+
 @dataclass(frozen=True)
 class Attempt:
     """What an engine reports about one attempt at a job: the record's JSON text (None if the
@@ -468,6 +475,31 @@ class Attempt:
     job: Job
     record: str | None
     timing: dict
+
+
+#: how many of a run's updates are replayed to time the filter
+TIMED_UPDATES = 30
+
+
+def time_filter_updates(config: RunConfig, updates: Sequence[Update]) -> float | None:
+    """Median wall seconds of one predict + correct of the run's grid filter, replayed over the
+    run's own odometry deltas and readings (at most TIMED_UPDATES of them) once the run is over,
+    so that compiling kernels and loading tables are not in it and the simulation is not either.
+    None for a run of another filter or of fewer than two updates."""
+    if len(updates) < 2 or getattr(config, "filter", "grid") != "grid":
+        return None
+    p = plan(config)
+    with open_robot(config.robot) as robot:
+        geometry = robot.geometry
+    filt = make_filter(p.world, config.grid, config.sensor, config.motion, geometry)
+    filt.correct(updates[0].sonar)
+    seconds = []
+    for u in updates[1:1 + TIMED_UPDATES]:
+        t0 = time.perf_counter()
+        filt.predict(u.delta)
+        filt.correct(u.sonar)
+        seconds.append(time.perf_counter() - t0)
+    return statistics.median(seconds)
 
 
 # one run at a time per process: PyBullet clients and numba's thread pool are not meant for
@@ -480,16 +512,25 @@ def execute(job: Job) -> Attempt:
     with _RUN_LOCK:
         started = time.time()
         t0 = time.perf_counter()
+        filter_s = None
         try:
-            result = run(job.config())
+            config = job.config()
+            result = run(config)
             record = Record(job.run_id, job.condition, job.condition_index, job.seed, job.fields, "ok", None,
                             result.summary, tuple(update_record(u) for u in result.updates))
         # any error of the run's own (a bad model file, a simulator failure...) is its result
         except Exception as exc:
-            record = Record.failed(job, ": ".join(filter(None, (type(exc).__name__, str(exc)))))
+            record = Record.failed(job, _error_text(exc))
         wall_s = time.perf_counter() - t0
+        if record.status == "ok":
+            try:
+                filter_s = time_filter_updates(config, result.updates)
+            # the record stands whatever happens to its timing, which is only for the log
+            except Exception:
+                filter_s = None
     timing = {"run": job.run_id, "status": record.status, "host": socket.gethostname(), "pid": os.getpid(),
-              "started_unix_s": round(started, 3), "wall_s": round(wall_s, 6), "updates": len(record.trace)}
+              "started_unix_s": round(started, 3), "wall_s": round(wall_s, 6), "updates": len(record.trace),
+              "filter_update_s": filter_s}
     return Attempt(job, record.to_json(), timing)
 
 

@@ -78,10 +78,11 @@ def test_the_rates_figure_shows_each_share_with_its_wilson_interval():
 def test_update_times_come_from_each_run_s_last_completed_attempt():
     records = [record("g", 0, [1.0], grid=[10, 10, 10]), record("g", 1, [1.0], grid=[20, 20, 20]),
                record("x", 0, [1.0], status="failed")]
-    timings = [{"run": "g-0", "status": "died"}, {"run": "g-0", "status": "ok", "wall_s": 9.0, "updates": 3},
-               {"run": "g-0", "status": "ok", "wall_s": 2.0, "updates": 4},
-               {"run": "g-1", "status": "ok", "wall_s": 3.0, "updates": 2},
-               {"run": "x-0", "status": "failed", "wall_s": 1.0, "updates": 0}]
+    timings = [{"run": "g-0", "status": "died"}, {"run": "g-0", "status": "ok", "filter_update_s": 9.0},
+               {"run": "g-0", "status": "ok", "filter_update_s": 0.5},
+               {"run": "g-0", "status": "ok", "filter_update_s": None},
+               {"run": "g-1", "status": "ok", "filter_update_s": 1.5},
+               {"run": "x-0", "status": "failed", "filter_update_s": None}]
     assert update_times(records, timings) == {"g": [(1000, 0.5), (8000, 1.5)]}
     ax, = update_time_figure(records, timings).axes
     assert_allclose(ax.get_lines()[0].get_xydata(), [[1000, 500.0], [8000, 1500.0]])

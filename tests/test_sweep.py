@@ -198,6 +198,7 @@ def test_a_worker_killed_during_a_run_costs_that_run_which_is_retried(two_runs, 
     assert [(t["run"], t["status"]) for t in timings] == [(killed[0], "died"), (killed[0], "ok"),
                                                           (sweep.jobs()[1].run_id, "ok")]
     assert timings[0]["exitcode"] == -signal.SIGKILL
+    assert all(t["updates"] == 9 and 0 < t["filter_update_s"] < t["wall_s"] / 9 for t in timings[1:])
 
 
 def test_a_dask_worker_killed_during_a_run_costs_that_run_which_is_retried(two_runs):

@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import datetime
 import json
+import re
 import sys
 import uuid
 from contextlib import nullcontext
@@ -20,6 +21,17 @@ from beliefbot.behaviors.sweep import (Record, Sweep, SweepError, SweepFolder, c
                                       run_sweep)
 
 from .args import positive_int
+
+
+_ADDRESS = re.compile(r"[a-z]+://[^\s/]+:(\d+)")
+
+
+def scheduler_address(text: str) -> str:
+    """An argparse ``type=``: a Dask scheduler's address, PROTOCOL://HOST:PORT."""
+    match = _ADDRESS.fullmatch(text)
+    if not match or not 0 < int(match.group(1)) <= 65535:
+        raise argparse.ArgumentTypeError(f"'{text}': expected a scheduler address, tcp://HOST:PORT")
+    return text
 
 
 def add_parser(sub) -> None:
@@ -42,7 +54,7 @@ def add_sweep_options(p: argparse.ArgumentParser, *, seeds_help: str, steps_help
     engines = p.add_mutually_exclusive_group()
     engines.add_argument("--workers", type=positive_int, default=2, metavar="N",
                          help="local processes in parallel (default 2)")
-    engines.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
+    engines.add_argument("--scheduler", type=scheduler_address, default=None, metavar="tcp://HOST:PORT",
                          help="run on the Dask cluster of this scheduler (pip install beliefbot[cluster])")
     engines.add_argument("--dask-local", type=positive_int, default=None, metavar="N",
                          help="run on a Dask LocalCluster of N processes (pip install beliefbot[cluster])")
