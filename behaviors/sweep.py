@@ -139,10 +139,19 @@ class Sweep:
                 for c in self.conditions for s in self.seeds]
 
     def to_dict(self) -> dict:
-        """What decides the records (not where the file was): a folder's sweep.json."""
+        """What decides the records (not where the file was): a folder's sweep.json. Each
+        condition's settings hold the defaults too, so a folder made before a default changed
+        is not resumed as if nothing had."""
+        def settings(c: Condition) -> dict | str:
+            try:
+                return run_settings(run_config(c.fields, 0, Path(self.base_dir)), c.fields)
+            except BeliefbotError as exc:  # its runs will fail with this error; it is part of the sweep too
+                return str(exc)
+
         return {"format": FOLDER_FORMAT, "version": RECORD_VERSION, "name": self.name, "report": self.report,
                 "seeds": list(self.seeds),
-                "conditions": [{"label": c.label, "fields": c.fields} for c in self.conditions]}
+                "conditions": [{"label": c.label, "fields": c.fields, "settings": settings(c)}
+                               for c in self.conditions]}
 
     def digest(self) -> str:
         return hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True).encode()).hexdigest()
@@ -359,10 +368,11 @@ def _url_value(v) -> str:
     return repr(v) if isinstance(v, float) else str(v)
 
 
-def robot_url(fields_: dict, base_dir: Path) -> str:
-    """The sim: URL of a condition: its world, with its sonar preset or knobs, robot type and sim knobs."""
+def robot_url(fields_: dict, base_dir: Path | None) -> str:
+    """The sim: URL of a condition: its world, with its sonar preset or knobs, robot type and sim
+    knobs; a map file relative to ``base_dir`` (None: the world as written)."""
     world = fields_.get("world", "tutorial")
-    if world not in builtin_worlds() or (base_dir / world).exists():
+    if base_dir is not None and (world not in builtin_worlds() or (base_dir / world).exists()):
         world = _beside(world, base_dir)
     query: dict[str, str] = {}
 
@@ -404,6 +414,29 @@ def run_config(fields_: dict, seed: int, base_dir: Path) -> RunConfig:
     return RunConfig(**kwargs)
 
 
+#: RunConfig fields that do not change what a sweep's run computes (or are the job's own)
+_NOT_SETTINGS = ("seed", "video", "fps", "progress")
+
+
+def _jsonable(value):
+    if hasattr(value, "to_dict"):
+        return value.to_dict()
+    if isinstance(value, (tuple, list)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    return value if isinstance(value, (str, int, float, bool, type(None))) else repr(value)
+
+
+def run_settings(config: RunConfig, fields_: dict) -> dict:
+    """Every setting of a run but its seed, as JSON, the defaults it did not set included (so a
+    record says which sensor model it ran with even after a default changes); the world as the
+    sweep file names it, so that the same sweep gives the same records wherever it is run."""
+    out = {f.name: _jsonable(getattr(config, f.name)) for f in fields(RunConfig) if f.name not in _NOT_SETTINGS}
+    out["robot"] = robot_url(fields_, None)
+    return out
+
+
 def check_sweep(sweep: Sweep) -> None:
     """Check every condition as a run would (its map, models and options, its robot URL opened
     once) before anything runs; errors name the condition."""
@@ -429,7 +462,10 @@ class Record:
     condition: str
     condition_index: int
     seed: int
+    #: the condition's fields as the sweep file gives them
     config: dict
+    #: every setting of the run (run_settings), {} when it could not be made
+    settings: dict
     #: "ok" or "failed"
     status: str
     error: str | None
@@ -441,7 +477,7 @@ class Record:
     def to_json(self) -> str:
         body = {"format": RECORD_FORMAT, "version": RECORD_VERSION, "run": self.run_id,
                 "condition": self.condition, "condition_index": self.condition_index, "seed": self.seed,
-                "config": self.config, "status": self.status, "error": self.error,
+                "config": self.config, "settings": self.settings, "status": self.status, "error": self.error,
                 "summary": None if self.summary is None else self.summary.to_dict(),
                 "trace": list(self.trace)}
         return json.dumps(body) + "\n"
@@ -454,13 +490,14 @@ class Record:
                 raise ValueError(f"expected format {RECORD_FORMAT} version {RECORD_VERSION}")
             summary = None if body["summary"] is None else RunSummary(**body["summary"])
             return cls(body["run"], body["condition"], body["condition_index"], body["seed"], body["config"],
-                       body["status"], body["error"], summary, tuple(body["trace"]))
+                       body["settings"], body["status"], body["error"], summary, tuple(body["trace"]))
         except (ValueError, KeyError, TypeError, AttributeError) as exc:
             raise SweepError(f"{source}: not a sweep record ({exc})") from None
 
     @classmethod
-    def failed(cls, job: Job, error: str) -> Record:
-        return cls(job.run_id, job.condition, job.condition_index, job.seed, job.fields, "failed", error, None, ())
+    def failed(cls, job: Job, error: str, settings: dict | None = None) -> Record:
+        return cls(job.run_id, job.condition, job.condition_index, job.seed, job.fields, settings or {}, "failed",
+                   error, None, ())
 
 
 def _error_text(exc: BaseException) -> str:
@@ -513,14 +550,16 @@ def execute(job: Job) -> Attempt:
         started = time.time()
         t0 = time.perf_counter()
         filter_s = None
+        settings = None
         try:
             config = job.config()
+            settings = run_settings(config, job.fields)
             result = run(config)
-            record = Record(job.run_id, job.condition, job.condition_index, job.seed, job.fields, "ok", None,
-                            result.summary, tuple(update_record(u) for u in result.updates))
+            record = Record(job.run_id, job.condition, job.condition_index, job.seed, job.fields, settings, "ok",
+                            None, result.summary, tuple(update_record(u) for u in result.updates))
         # any error of the run's own (a bad model file, a simulator failure...) is its result
         except Exception as exc:
-            record = Record.failed(job, _error_text(exc))
+            record = Record.failed(job, _error_text(exc), settings)
         wall_s = time.perf_counter() - t0
         if record.status == "ok":
             try:

@@ -45,7 +45,7 @@ def summary(converged, recovered=None, kidnap=None, final=(0.1, 0.0)):
 def record(label, seed, s, mass=0.5, status="ok"):
     trace = tuple({"error_m": 0.1, "error_rad": 0.0, "mass_near_truth": mass, "normalized_entropy": 0.2}
                   for _ in range(12))
-    return Record(f"{label}-{seed}", label, 0, seed, {}, status, None if status == "ok" else "Boom",
+    return Record(f"{label}-{seed}", label, 0, seed, {}, {}, status, None if status == "ok" else "Boom",
                   s if status == "ok" else None, trace if status == "ok" else ())
 
 

@@ -15,7 +15,7 @@ def record(label, seed, errors, *, converged=None, kidnap=None, to_recover=None,
     trace = tuple({"update": i, "error_m": e, "mass_near_truth": 1.0 - e / 4} for i, e in enumerate(errors))
     summary = RunSummary(len(errors), converged, kidnap, None if to_recover is None else kidnap + to_recover,
                          to_recover, errors[-1], 0.0, float(np.mean(errors)), 0) if status == "ok" else None
-    return Record(f"{label}-{seed}", label, 0, seed, {} if grid is None else {"grid": grid}, status,
+    return Record(f"{label}-{seed}", label, 0, seed, {} if grid is None else {"grid": grid}, {}, status,
                   None if status == "ok" else "Boom", summary, trace if status == "ok" else ())
 
 

@@ -165,6 +165,11 @@ def test_records_hold_config_summary_and_trace_and_no_times(two_runs):
     assert [r.seed for r in records] == [0, 1] and all(r.status == "ok" for r in records)
     r = records[0]
     assert r.config == {"world": "tutorial", "grid": [8, 8, 8], "steps": 16, "update_every": 2}
+    # every setting, the defaults the file did not set included
+    defaults = RunConfig()
+    assert r.settings["robot"] == "sim:tutorial" and r.settings["grid"] == [8, 8, 8] and "seed" not in r.settings
+    assert r.settings["sensor"] == defaults.sensor.to_dict() and r.settings["motion"] == defaults.motion.to_dict()
+    assert (r.settings["kidnap_at"], r.settings["start"]) == (defaults.kidnap_at, defaults.start)
     # a settle update, then one every 2 steps
     assert len(r.trace) == 1 + 16 // 2 == r.summary.updates
     assert [t["step"] for t in r.trace] == [1, 3, 5, 7, 9, 11, 13, 15, 17]
@@ -276,6 +281,16 @@ def test_a_folder_of_another_sweep_is_refused_unless_restarted(tmp_path, capsys)
     assert "condition 's' changed" in err
     assert main(["sweep", str(path), "--out", str(out), "--workers", "1", "--no-plots", "--restart"]) == 0
     assert Record.from_json(record.read_text(), "r").config["steps"] == 5
+
+
+def test_a_folder_is_refused_when_a_model_file_the_sweep_names_has_changed(tmp_path):
+    (tmp_path / "model.json").write_text(json.dumps({"model": "gauss", "sigma_m": 0.3}))
+    sweep = sweep_of("seeds = 1\n[base]\nsensor = 'model.json'\n", tmp_path)
+    SweepFolder(tmp_path / "out").open(sweep)
+    SweepFolder(tmp_path / "out").open(sweep)  # the same sweep: taken up again
+    (tmp_path / "model.json").write_text(json.dumps({"model": "gauss", "sigma_m": 0.4}))
+    with pytest.raises(SweepError, match=r"another sweep \(condition 's' changed\)"):
+        SweepFolder(tmp_path / "out").open(sweep)
 
 
 def test_a_sweep_killed_midway_resumes_running_only_the_missing_runs(tmp_path):
