@@ -1,6 +1,6 @@
 """Where a sweep's runs execute: local worker processes, or a Dask cluster.
 
-An engine's ``run(jobs)`` yields an ``Attempt`` per attempt at a job, as each ends, in any
+An engine is a context manager (entered before use); its ``run(jobs)`` yields an ``Attempt`` per attempt at a job, as each ends, in any
 order: the record's JSON text, or None when the process running it died (the engine then
 retries the job, up to ``max_attempts`` in all, and after that reports it as a failed record).
 Records are made by ``sweep.execute`` in the worker, so they are the same whichever engine ran
@@ -56,6 +56,13 @@ class LocalEngine:
 
     def describe(self) -> str:
         return f"{self.workers} local process{'es' if self.workers > 1 else ''}"
+
+    # a context manager like DaskEngine, though its workers live only while run() does
+    def __enter__(self) -> LocalEngine:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        pass
 
     def run(self, jobs: Sequence[Job]) -> Iterator[Attempt]:
         queue = deque(jobs)

@@ -20,7 +20,7 @@ def add_parser(sub) -> None:
 def _run(args: argparse.Namespace) -> int:
     sweep = experiment_sweep(args.name)
     rows, records = run_and_report(sweep, args)
-    print_outcome(sweep, rows, records, args)
+    print_outcome(rows, records, args)
     if args.json:
         return 0
     if args.name == "targets" and rows:

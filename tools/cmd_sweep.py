@@ -8,10 +8,10 @@ from __future__ import annotations
 import argparse
 import datetime
 import json
+import logging
 import re
 import sys
 import uuid
-from contextlib import nullcontext
 
 from tqdm import tqdm
 
@@ -22,6 +22,8 @@ from beliefbot.behaviors.sweep import (Record, Sweep, SweepError, SweepFolder, c
 
 from .args import positive_int
 
+
+log = logging.getLogger(__name__)
 
 _ADDRESS = re.compile(r"[a-z]+://[^\s/]+:(\d+)")
 
@@ -67,15 +69,17 @@ def run_and_report(sweep: Sweep, args: argparse.Namespace) -> tuple[list[dict], 
     if (args.restart or args.retry_failed or args.no_plots) and args.out is None:
         raise SweepError("--restart, --retry-failed and --no-plots go with --out DIR")
     sweep = sweep.with_overrides(seeds=None if args.seeds is None else range(args.seeds), steps=args.steps)
-    check_sweep(sweep)
     if args.scheduler is not None or args.dask_local is not None:
         engine = DaskEngine(scheduler=args.scheduler, local_workers=args.dask_local)
     else:
         engine = LocalEngine(args.workers)
+    check_sweep(sweep)
     folder = None
     if args.out is not None:
         folder = SweepFolder(args.out)
         folder.open(sweep, restart=args.restart)
+    log.info("sweep %s: %d runs (%d conditions x %d seeds) on %s", sweep.name, len(sweep.jobs()),
+             len(sweep.conditions), len(sweep.seeds), engine.describe())
     session = datetime.datetime.now(datetime.UTC).strftime("%Y%m%dT%H%M%SZ-") + uuid.uuid4().hex[:6]
     bars: list[tqdm] = []
 
@@ -88,7 +92,7 @@ def run_and_report(sweep: Sweep, args: argparse.Namespace) -> tuple[list[dict], 
         bar.update(state.done - bar.n)
 
     try:
-        with engine if isinstance(engine, DaskEngine) else nullcontext():
+        with engine:
             records = run_sweep(sweep, engine, folder=folder, retry_failed=args.retry_failed, progress=show,
                                 session=session)
     finally:
@@ -111,7 +115,7 @@ def print_rows(rows: list[dict]) -> None:
         print("  ".join(r[k].ljust(widths[k]) for k in keys))
 
 
-def print_outcome(sweep: Sweep, rows: list[dict], records: list[Record], args: argparse.Namespace) -> None:
+def print_outcome(rows: list[dict], records: list[Record], args: argparse.Namespace) -> None:
     if args.json:
         json.dump(rows, sys.stdout)
         print()
@@ -129,7 +133,7 @@ def print_outcome(sweep: Sweep, rows: list[dict], records: list[Record], args: a
 def _run(args: argparse.Namespace) -> int:
     sweep = load_sweep(args.file)
     rows, records = run_and_report(sweep, args)
-    print_outcome(sweep, rows, records, args)
+    print_outcome(rows, records, args)
     if sweep.note and not args.json:
         print(f"\n{sweep.note}")
     return 0
