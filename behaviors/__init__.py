@@ -1,1 +1,1 @@
-"""Brains: avoid-and-wander, the fixed-time brain loop with localization, experiments."""
+"""Brains: avoid-and-wander, the fixed-time brain loop with localization, sweeps and experiments."""

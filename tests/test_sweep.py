@@ -318,3 +318,24 @@ def test_a_sweep_killed_midway_resumes_running_only_the_missing_runs(tmp_path):
     assert all((out / "runs" / name).read_bytes() == data for name, data in kept.items())
     assert len(list((out / "runs").glob("c*.json"))) == 6
     assert len((out / "runs.csv").read_text().splitlines()) == 7
+
+
+def test_conditions_that_differ_only_in_the_filter_see_the_same_robot_path(tmp_path):
+    sweep = sweep_of("""
+seeds = [3]
+[base]
+steps = 40
+update_every = 4
+[[conditions]]
+label = "coarse gauss"
+grid = 8
+sensor = { model = "gauss", sigma_m = 0.25 }
+[[conditions]]
+label = "fine beam"
+grid = 12
+sensor = "beam"
+""", tmp_path)
+    coarse, fine = run_sweep(sweep, LocalEngine(1))
+    assert [t["true_pose"] for t in coarse.trace] == [t["true_pose"] for t in fine.trace]
+    assert coarse.summary.kidnap_update == fine.summary.kidnap_update == 5
+    assert [t["best_pose"] for t in coarse.trace] != [t["best_pose"] for t in fine.trace]
