@@ -4,9 +4,9 @@ matplotlib draws them off-screen (its Agg canvas, through Figure objects: no pyp
 window); it is imported only here, so running a sweep does not need it loaded. Writing the PNG
 files is the caller's business.
 
-- ``error_figure``: the error of the best pose [m] and the mass near the truth against the
-  update, per condition the median over its runs and a band over the middle half of them
-  (25th to 75th percentile).
+- ``trace_figure``: a per-update figure (the error of the best pose [m], the mass near the
+  truth) against the update, a panel per condition: the median over its runs and a band over
+  the middle half of them (25th to 75th percentile).
 - ``rates_figure``: per condition, the share of runs converged by update ``converge_by`` and
   recovered within ``recover_within`` updates of the kidnapping, with 95% Wilson intervals.
 - ``update_time_figure``: the filter's update time (predict + correct) against the grid's number
@@ -75,28 +75,39 @@ def trace_bands(runs: Sequence[Record], key: str) -> tuple[np.ndarray, np.ndarra
     return np.arange(n, dtype=np.float64), lo, mid, hi
 
 
-def error_figure(records: Sequence[Record]):
-    fig = _figure(8.0, 6.0)
-    ax_err, ax_mass = fig.subplots(2, 1, sharex=True)
-    for label, runs in _groups(records).items():
-        for ax, key in ((ax_err, "error_m"), (ax_mass, "mass_near_truth")):
-            if not all(t.get(key) is not None for r in runs for t in r.trace):
-                continue
-            x, lo, mid, hi = trace_bands(runs, key)
-            line, = ax.plot(x, mid, label=label, linewidth=1.5)
-            ax.fill_between(x, lo, hi, color=line.get_color(), alpha=0.2, linewidth=0)
-    kidnaps = [r.summary.kidnap_update for runs in _groups(records).values() for r in runs
-               if r.summary.kidnap_update is not None]
-    for ax in (ax_err, ax_mass):
+def trace_figure(records: Sequence[Record], key: str, *, ylabel: str, log_scale: bool = False,
+                 ylim: tuple[float, float] | None = None):
+    """``key`` against the update: one panel per condition (three a row), its median (the line
+    labelled with the condition) and the band over the middle half of its runs, over the
+    other conditions' medians in grey for comparison; dotted, the kidnapping."""
+    groups = {label: runs for label, runs in _groups(records).items()
+              if all(t.get(key) is not None for r in runs for t in r.trace)}
+    ncols = min(3, max(1, len(groups)))
+    nrows = max(1, math.ceil(len(groups) / ncols))
+    fig = _figure(3.4 * ncols + 0.6, 2.6 * nrows + 0.5)
+    axes = fig.subplots(nrows, ncols, sharex=True, sharey=True, squeeze=False).ravel()
+    bands = {label: trace_bands(runs, key) for label, runs in groups.items()}
+    colours = [f"C{i % 10}" for i in range(len(groups))]
+    for ax, (label, (x, lo, mid, hi)), colour in zip(axes, bands.items(), colours):
+        for other, (ox, _, omid, _) in bands.items():
+            if other != label:
+                ax.plot(ox, omid, color="0.75", linewidth=0.8, label="_other")
+        ax.fill_between(x, lo, hi, color=colour, alpha=0.25, linewidth=0)
+        ax.plot(x, mid, color=colour, linewidth=1.6, label=label)
+        kidnaps = [r.summary.kidnap_update for r in groups[label] if r.summary.kidnap_update is not None]
         if kidnaps:
-            ax.axvline(float(np.median(kidnaps)), color="grey", linestyle=":", linewidth=1)
+            ax.axvline(float(np.median(kidnaps)), color="0.3", linestyle=":", linewidth=1)
+        ax.set_title(label, fontsize="medium")
         ax.grid(True, alpha=0.3)
-    ax_err.set_ylabel("error of the best pose [m]")
-    ax_mass.set_ylabel("mass within 0.25 m, 15 deg")
-    ax_mass.set_xlabel("filter update" + (" (dotted: the kidnapping)" if kidnaps else ""))
-    ax_mass.set_ylim(0.0, 1.0)
-    ax_err.set_title("median per condition, band: middle half of the runs")
-    ax_err.legend(fontsize="small")
+    for ax in axes[len(groups):]:
+        ax.set_visible(False)
+    if log_scale:
+        axes[0].set_yscale("log")
+    if ylim is not None:
+        axes[0].set_ylim(*ylim)
+    fig.supxlabel("filter update (dotted: the kidnapping)", fontsize="medium")
+    fig.supylabel(ylabel, fontsize="medium")
+    fig.suptitle("median and middle half of the runs; grey: the other conditions' medians", fontsize="medium")
     return fig
 
 
@@ -173,10 +184,12 @@ def update_time_figure(records: Sequence[Record], timings: Sequence[dict]):
 
 def sweep_figures(records: Sequence[Record], timings: Sequence[dict], *, converge_by: int,
                   recover_within: int) -> dict[str, bytes]:
-    """Every figure the records can fill, by file stem: error, rates, update_time."""
+    """Every figure the records can fill, by file stem: error, mass, rates, update_time."""
     if not _groups(records):
         return {}
-    figures = {"error": error_figure(records),
+    figures = {"error": trace_figure(records, "error_m", ylabel="error of the best pose [m]", log_scale=True),
+               "mass": trace_figure(records, "mass_near_truth", ylabel="mass within 0.25 m and 15 deg of the truth",
+                                    ylim=(0.0, 1.0)),
                "rates": rates_figure(records, converge_by=converge_by, recover_within=recover_within)}
     if update_times(records, timings):
         figures["update_time"] = update_time_figure(records, timings)

@@ -81,7 +81,7 @@ def test_experiment_command_stores_its_runs_like_a_sweep(tmp_path, capsys):
     assert [r["condition"] for r in rows] == ["tutorial 20x20x20"] and rows[0]["runs"] == 2
     records = sorted(p.name for p in (out / "runs").glob("*.json"))
     assert records == ["c000-s0000.json", "c000-s0001.json"]
-    assert {p.name for p in (out / "plots").glob("*.png")} == {"error.png", "rates.png", "update_time.png"}
+    assert {p.name for p in (out / "plots").glob("*.png")} == {"error.png", "mass.png", "rates.png", "update_time.png"}
     summary_md = (out / "summary.md").read_text()
     assert "| tutorial 20x20x20 | 2 |" in summary_md and "![rates](plots/rates.png)" in summary_md
     # all there: a second time runs nothing and prints the same table

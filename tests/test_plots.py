@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from beliefbot.behaviors.plots import (error_figure, png_bytes, rates_figure, sweep_figures, trace_bands,
+from beliefbot.behaviors.plots import (png_bytes, rates_figure, sweep_figures, trace_bands, trace_figure,
                                        update_time_figure, update_times, wilson_interval)
 from beliefbot.behaviors.scoring import RunSummary
 from beliefbot.behaviors.sweep import Record
@@ -44,19 +44,20 @@ def test_trace_bands_are_percentiles_over_the_runs_that_reached_each_update():
     assert_allclose([lo[2], hi[2]], [3.5, 4.5])
 
 
-def test_the_error_figure_draws_each_condition_s_median():
+def test_a_trace_figure_draws_each_condition_s_median_in_a_panel_of_its_own():
     records = [record("a", 0, [1.0, 0.5]), record("a", 1, [3.0, 0.1]), record("b", 0, [2.0, 2.0]),
                record("b", 1, [0.0], status="failed")]
-    fig = error_figure(records)
-    err_ax, mass_ax = fig.axes
-    lines = {line.get_label(): line.get_ydata() for line in err_ax.get_lines() if not line.get_label().startswith("_")}
-    assert set(lines) == {"a", "b"}
-    assert_allclose(lines["a"], [2.0, 0.3])
-    assert_allclose(lines["b"], [2.0, 2.0])
-    mass = [line.get_ydata() for line in mass_ax.get_lines()]
-    assert_allclose(mass[0], [0.5, 1 - 0.3 / 4])
+    fig = trace_figure(records, "error_m", ylabel="error [m]")
+    panels = [ax for ax in fig.axes if ax.get_visible()]
+    assert [ax.get_title() for ax in panels] == ["a", "b"]
+    for ax, own, other in zip(panels, ([2.0, 0.3], [2.0, 2.0]), ([2.0, 2.0], [2.0, 0.3])):
+        lines = {line.get_label(): line.get_ydata() for line in ax.get_lines()}
+        assert_allclose(lines[ax.get_title()], own)
+        assert_allclose(lines["_other"], other)
+    mass = trace_figure(records, "mass_near_truth", ylabel="mass", ylim=(0.0, 1.0))
+    assert_allclose(mass.axes[0].get_lines()[-1].get_ydata(), [0.5, 1 - 0.3 / 4])
     image = cv2.imdecode(np.frombuffer(png_bytes(fig), np.uint8), cv2.IMREAD_COLOR)
-    assert image.shape == (600, 800, 3)
+    assert image.shape == (310, 740, 3)  # two panels side by side, 100 dpi
 
 
 def test_the_rates_figure_shows_each_share_with_its_wilson_interval():
@@ -91,7 +92,7 @@ def test_update_times_come_from_each_run_s_last_completed_attempt():
 def test_sweep_figures_are_png_files_the_same_each_time():
     records = [record("a", s, [1.0, 0.2], converged=1) for s in range(3)]
     first = sweep_figures(records, [], converge_by=30, recover_within=40)
-    assert set(first) == {"error", "rates"}  # no timings, no update-time figure
+    assert set(first) == {"error", "mass", "rates"}  # no timings, no update-time figure
     assert first == sweep_figures(records, [], converge_by=30, recover_within=40)
     assert all(png.startswith(b"\x89PNG") for png in first.values())
     assert sweep_figures([record("a", 0, [1.0], status="failed")], [], converge_by=30, recover_within=40) == {}

@@ -339,3 +339,11 @@ sensor = "beam"
     assert [t["true_pose"] for t in coarse.trace] == [t["true_pose"] for t in fine.trace]
     assert coarse.summary.kidnap_update == fine.summary.kidnap_update == 5
     assert [t["best_pose"] for t in coarse.trace] != [t["best_pose"] for t in fine.trace]
+
+
+def test_the_readme_s_example_sweep_file_is_a_valid_sweep():
+    sweep = load_sweep(Path(__file__).parent.parent / "docs" / "sweep-rings.toml")
+    check_sweep(sweep)
+    assert [c.label for c in sweep.conditions] == [f"{ring} ring, grid {k}" for ring in ("gentle", "harsh")
+                                                   for k in (10, 20, 30)]
+    assert len(sweep.jobs()) == 48
