@@ -131,14 +131,19 @@ def write_report(folder: SweepFolder, sweep: Sweep, records: Sequence[Record], *
     return figures
 
 
+def _count(n: int, noun: str) -> str:
+    return f"{n} {noun}{'' if n == 1 else 's'}"
+
+
 def summary_markdown(sweep: Sweep, records: Sequence[Record], figures: Sequence[Path], root: Path) -> str:
     failed = [r for r in records if r.status == "failed"]
     lines = [f"# Sweep {sweep.name}", ""]
     if sweep.description:
         lines += [sweep.description, ""]
-    lines += [f"{len(records)} runs ({len(sweep.conditions)} conditions x {len(sweep.seeds)} seeds): "
-              f"{len(records) - len(failed)} ran to the end, {len(failed)} failed. One record per run in "
-              "`runs/`, all runs in `runs.csv`.", ""]
+    total = len(sweep.conditions) * len(sweep.seeds)
+    lines += [f"{len(records)} of {_count(total, 'run')} ({_count(len(sweep.conditions), 'condition')} x "
+              f"{_count(len(sweep.seeds), 'seed')}) recorded: {len(records) - len(failed)} ran to the end, "
+              f"{len(failed)} failed. One record per run in `runs/`, all of them in `runs.csv`.", ""]
     lines += [markdown_table(report_rows(sweep, records), fmt_value)]
     if sweep.note:
         lines += [sweep.note, ""]

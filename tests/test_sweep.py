@@ -264,6 +264,8 @@ sensor = "gone.json"
     # a failed run is a result: resuming does not run it again, unless asked to
     again = run_sweep(sweep, LocalEngine(1), folder=folder)
     assert again == records and len(folder.timings()) == 2
+    retried = run_sweep(sweep, LocalEngine(1), folder=folder, retry_failed=True)
+    assert retried == records and [t["run"] for t in folder.timings()[2:]] == [records[1].run_id]
 
 
 def test_a_folder_of_another_sweep_is_refused_unless_restarted(tmp_path, capsys):

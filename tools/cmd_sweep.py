@@ -78,8 +78,9 @@ def run_and_report(sweep: Sweep, args: argparse.Namespace) -> tuple[list[dict], 
     if args.out is not None:
         folder = SweepFolder(args.out)
         folder.open(sweep, restart=args.restart)
-    log.info("sweep %s: %d runs (%d conditions x %d seeds) on %s", sweep.name, len(sweep.jobs()),
-             len(sweep.conditions), len(sweep.seeds), engine.describe())
+    log.info("sweep %s: %d runs (%d condition%s x %d seed%s) on %s", sweep.name, len(sweep.jobs()),
+             len(sweep.conditions), "" if len(sweep.conditions) == 1 else "s", len(sweep.seeds),
+             "" if len(sweep.seeds) == 1 else "s", engine.describe())
     session = datetime.datetime.now(datetime.UTC).strftime("%Y%m%dT%H%M%SZ-") + uuid.uuid4().hex[:6]
     bars: list[tqdm] = []
 
@@ -95,6 +96,11 @@ def run_and_report(sweep: Sweep, args: argparse.Namespace) -> tuple[list[dict], 
         with engine:
             records = run_sweep(sweep, engine, folder=folder, retry_failed=args.retry_failed, progress=show,
                                 session=session)
+    except KeyboardInterrupt:
+        if folder is not None:  # what is done so far, tabled (the figures wait for the whole sweep)
+            held = folder.records()
+            write_report(folder, sweep, [held[j.run_id] for j in sweep.jobs() if j.run_id in held], plots=False)
+        raise
     finally:
         for bar in bars:
             bar.close()
