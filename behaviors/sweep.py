@@ -20,6 +20,10 @@ which fields every run shares, which to cross, and over which seeds::
     label = "stay"                 # an optional label; crossed with [cross] when both are given
     behavior = "stay"
 
+Conditions come in file order, [cross] keys varying last key fastest. A condition's fields are
+[base], then its [[conditions]] table, then its [cross] values; its label is its table's own
+(followed by its crossed values), else the top-level template, else its crossed values.
+
 Run fields: ``world`` (a built-in world or a map file), ``grid`` (K or [nx, ny, ntheta]),
 ``sensor`` ("gauss", "beam", a model file, or an inline table such as {model = "gauss",
 sigma_m = 0.25}), ``sonar`` (a simulator sonar preset by name, passed as the sim: URL's
