@@ -43,7 +43,8 @@ A folder of results (``SweepFolder``) holds sweep.json (the sweep as run), runs/
 record per run, written whole when the run ends), timings.jsonl (wall times and hosts: never
 in a record, so that records are the same bit for bit on any engine and any number of
 workers; with each run's filter update time, replayed over its own data once it is over),
-runs.csv, summary.md and plots/.
+runs.csv, summary.md, plots/, and on request logs/RUN/ (each run's log.jsonl and metrics.json,
+for ``beliefbot replay``).
 """
 
 from __future__ import annotations
@@ -55,13 +56,14 @@ import itertools
 import json
 import math
 import os
+import shutil
 import socket
 import statistics
 import threading
 import time
 import tomllib
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from importlib import resources
 from pathlib import Path
 from urllib.parse import urlencode
@@ -120,6 +122,8 @@ class Job:
     fields: dict
     #: the sweep file's folder, for relative map and model paths
     base_dir: str
+    #: where the run writes its log.jsonl and metrics.json (None: nowhere)
+    log_dir: str | None = None
 
     def config(self) -> RunConfig:
         return run_config(self.fields, self.seed, Path(self.base_dir))
@@ -558,7 +562,7 @@ def execute(job: Job) -> Attempt:
         try:
             config = job.config()
             settings = run_settings(config, job.fields)
-            result = run(config)
+            result = run(config, None if job.log_dir is None else Path(job.log_dir))
             record = Record(job.run_id, job.condition, job.condition_index, job.seed, job.fields, settings, "ok",
                             None, result.summary, tuple(update_record(u) for u in result.updates))
         # any error of the run's own (a bad model file, a simulator failure...) is its result
@@ -631,6 +635,7 @@ class SweepFolder:
         return "sweep.json differs"
 
     def _clear(self) -> None:
+        shutil.rmtree(self.path / "logs", ignore_errors=True)
         for path in [*self.runs.glob("*.json"), *self.runs.glob(".*.part"), *(self.path / "plots").glob("*.png"),
                      *(self.path / name for name in ("timings.jsonl", "runs.csv", "summary.md"))]:
             path.unlink(missing_ok=True)
@@ -686,12 +691,17 @@ class SweepProgress:
 
 
 def run_sweep(sweep: Sweep, engine, *, folder: SweepFolder | None = None, retry_failed: bool = False,
-              progress: Callable[[SweepProgress], None] | None = None,
+              keep_logs: bool = False, progress: Callable[[SweepProgress], None] | None = None,
               session: str | None = None) -> list[Record]:
     """Run what ``folder`` does not hold yet (everything without a folder) on ``engine``; every
     record in sweep order. Each record is written as its run ends; a job whose process died is
-    retried by the engine; ``retry_failed`` runs failed records again."""
+    retried by the engine; ``retry_failed`` runs failed records again; ``keep_logs`` has each
+    run record its log in the folder's logs/RUN/ (the workers must see the folder)."""
     jobs = sweep.jobs()
+    if keep_logs:
+        if folder is None:
+            raise SweepError("keeping the runs' logs needs a results folder (--out)")
+        jobs = [replace(j, log_dir=str((folder.path / "logs" / j.run_id).resolve())) for j in jobs]
     held = folder.records() if folder is not None else {}
     if retry_failed:
         held = {k: r for k, r in held.items() if r.status == "ok"}

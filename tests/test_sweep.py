@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from beliefbot.behaviors.engines import DaskEngine, LocalEngine
-from beliefbot.behaviors.runs import RunConfig
+from beliefbot.behaviors.runs import RunConfig, replay
 from beliefbot.behaviors.sweep import (Record, SweepError, SweepFolder, check_sweep, load_sweep,
                                        run_config, run_sweep)
 from beliefbot.localization import GaussianSensor
@@ -177,6 +177,18 @@ def test_records_hold_config_summary_and_trace_and_no_times(two_runs):
     body = json.loads(texts[0])
     assert not {"host", "pid", "wall_s", "time", "started"} & set(body)
     assert texts[0] != texts[1]  # two seeds, two runs
+
+
+def test_kept_logs_replay_to_the_records_and_change_nothing_in_them(two_runs, tmp_path):
+    sweep, texts = two_runs
+    folder = SweepFolder(tmp_path / "out")
+    folder.open(sweep)
+    records = run_sweep(sweep, LocalEngine(1), folder=folder, keep_logs=True)
+    assert [r.to_json() for r in records] == texts
+    for r in records:
+        replayed = replay(tmp_path / "out" / "logs" / r.run_id / "log.jsonl")
+        assert [u.best_pose.to_list() for u in replayed.updates] == [t["best_pose"] for t in r.trace]
+        assert replayed.summary == r.summary
 
 
 def test_a_dask_local_cluster_gives_the_local_engines_records_bit_for_bit(two_runs):

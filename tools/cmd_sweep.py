@@ -53,6 +53,8 @@ def add_sweep_options(p: argparse.ArgumentParser, *, seeds_help: str, steps_help
     p.add_argument("--restart", action="store_true", help="with --out: discard what the folder holds and start over")
     p.add_argument("--retry-failed", action="store_true", help="with --out: run failed runs again")
     p.add_argument("--no-plots", action="store_true", help="with --out: no figures")
+    p.add_argument("--keep-logs", action="store_true",
+                   help="with --out: keep each run's log.jsonl and metrics.json in DIR/logs/RUN/")
     engines = p.add_mutually_exclusive_group()
     engines.add_argument("--workers", type=positive_int, default=2, metavar="N",
                          help="local processes in parallel (default 2)")
@@ -66,8 +68,8 @@ def add_sweep_options(p: argparse.ArgumentParser, *, seeds_help: str, steps_help
 def run_and_report(sweep: Sweep, args: argparse.Namespace) -> tuple[list[dict], list[Record]]:
     """Check ``sweep``, run it on the engine the options name (into --out if given) with a progress
     bar, write the folder's tables and figures; the report's rows and every record."""
-    if (args.restart or args.retry_failed or args.no_plots) and args.out is None:
-        raise SweepError("--restart, --retry-failed and --no-plots go with --out DIR")
+    if (args.restart or args.retry_failed or args.no_plots or args.keep_logs) and args.out is None:
+        raise SweepError("--restart, --retry-failed, --no-plots and --keep-logs go with --out DIR")
     sweep = sweep.with_overrides(seeds=None if args.seeds is None else range(args.seeds), steps=args.steps)
     if args.scheduler is not None or args.dask_local is not None:
         engine = DaskEngine(scheduler=args.scheduler, local_workers=args.dask_local)
@@ -94,8 +96,8 @@ def run_and_report(sweep: Sweep, args: argparse.Namespace) -> tuple[list[dict], 
 
     try:
         with engine:
-            records = run_sweep(sweep, engine, folder=folder, retry_failed=args.retry_failed, progress=show,
-                                session=session)
+            records = run_sweep(sweep, engine, folder=folder, retry_failed=args.retry_failed,
+                                keep_logs=args.keep_logs, progress=show, session=session)
     except KeyboardInterrupt:
         if folder is not None:  # what is done so far, tabled (the figures wait for the whole sweep)
             held = folder.records()
