@@ -35,6 +35,12 @@ sigma_m = 0.25}), ``sonar`` (a simulator sonar preset by name, passed as the sim
 behaviors.runs.RunConfig (a filter kind, its size...) passed to it as written. Relative paths
 are read from the sweep file's folder.
 
+A condition with ``log`` (the path of a run log, ``{seed}`` standing for the seed, e.g. one that
+``--keep-logs`` kept) replays that log instead of simulating, as ``beliefbot replay`` does,
+with the ``grid``, ``sensor``, ``motion`` and ``update_every`` it gives (the log's own where it
+gives none); it takes no other field. Its table then comes from the logs, not from a new
+simulation.
+
 The same seed in the same world with the same ring and robot gives the same robot path and
 readings whatever the filter settings (the behavior and the kidnapping never look at the
 estimate), so conditions that differ only in filter settings compare on the same data.
@@ -76,7 +82,7 @@ from beliefbot.robot import open_robot
 
 from .brain import Update
 from .hooks import update_record
-from .runs import BEHAVIORS, STARTS, RunConfig, make_filter, plan, run
+from .runs import BEHAVIORS, STARTS, ReplaySettings, RunConfig, make_filter, plan, replay, run
 from .scoring import RunSummary
 
 RECORD_FORMAT = "beliefbot-sweep-record"
@@ -87,7 +93,9 @@ REPORTS = ("conditions", "trace")
 _TOP_KEYS = ("name", "description", "note", "report", "label", "seeds", "base", "cross", "conditions")
 #: fields a sweep converts itself; every other RunConfig field is passed through as written
 _OWN_FIELDS = ("world", "grid", "sensor", "sonar", "robot_type", "sim", "motion", "update_every", "steps",
-               "kidnap_at", "start", "behavior")
+               "kidnap_at", "start", "behavior", "log")
+#: the fields a replay of a log takes (the rest of a run comes from the log)
+_REPLAY_FIELDS = ("log", "grid", "sensor", "motion", "update_every")
 #: RunConfig fields a sweep does not take, and why
 _REFUSED = {"robot": "name the world, sonar, robot_type and sim knobs instead",
             "seed": "seeds are the sweep's top-level 'seeds'",
@@ -152,6 +160,8 @@ class Sweep:
         is not resumed as if nothing had."""
         def settings(c: Condition) -> dict | str:
             try:
+                if "log" in c.fields:
+                    return replay_settings(replay_plan(c.fields, self.seeds[0], Path(self.base_dir))[1], c.fields)
                 return run_settings(run_config(c.fields, 0, Path(self.base_dir)), c.fields)
             except BeliefbotError as exc:  # its runs will fail with this error; it is part of the sweep too
                 return str(exc)
@@ -252,6 +262,12 @@ def parse_sweep(text: str, *, source: str, default_name: str, base_dir: str) -> 
         for combo in itertools.product(*cross.values()):
             crossed = dict(zip(cross, combo))
             raw = {**base, **own, **crossed}
+            if "log" in raw:
+                extra = [k for k in raw if k not in _REPLAY_FIELDS]
+                if extra:
+                    raise SweepError(f"{where}: key '{extra[0]}' does not go with 'log': a replay takes its "
+                                     f"world, robot, path and steps from the log; it takes "
+                                     f"{', '.join(_REPLAY_FIELDS[1:])}")
             label = cond.get("label") or _label(texts["label"], raw, crossed, where)
             if cond.get("label") and crossed:
                 label = f"{label} {_auto_label(crossed)}"
@@ -308,6 +324,8 @@ def _field_problem(key: str, v) -> str | None:
     """What ``key`` expects, if ``v`` is not of that kind; None if it is."""
     if key in ("world", "robot_type"):
         return None if isinstance(v, str) and v else "a name"
+    if key == "log":
+        return None if isinstance(v, str) and v else "the path of a run log, {seed} standing for the seed"
     if key == "grid":
         ok = _is_int(v, 1) or (isinstance(v, list) and len(v) == 3 and all(_is_int(k, 1) for k in v))
         return None if ok else "K (a K x K x K grid) or [nx, ny, ntheta], positive integers"
@@ -422,6 +440,34 @@ def run_config(fields_: dict, seed: int, base_dir: Path) -> RunConfig:
     return RunConfig(**kwargs)
 
 
+def replay_plan(fields_: dict, seed: int, base_dir: Path) -> tuple[Path, ReplaySettings]:
+    """The log a replay condition names for ``seed``, and the filter settings it replays it with
+    (those it does not set come from the log's header)."""
+    try:
+        name = fields_["log"].format(seed=seed)
+    except (KeyError, IndexError, ValueError) as exc:
+        raise SweepError(f"key 'log': {fields_['log']!r}: {exc!r}; only {{seed}} may be named") from None
+    path = Path(name) if Path(name).is_absolute() else base_dir / name
+    if not path.is_file():
+        raise SweepError(f"key 'log': {path}: no such run log")
+    sensor = fields_.get("sensor")
+    if isinstance(sensor, dict):
+        sensor = sensor_model_from_dict(sensor, source="key 'sensor'")
+    elif sensor is not None:
+        sensor = sensor_model_from_spec(_beside(sensor, base_dir))
+    motion = fields_.get("motion")
+    return path, ReplaySettings(grid=None if "grid" not in fields_ else tuple(fields_["grid"]),
+                                update_every=fields_.get("update_every"), sensor=sensor,
+                                motion=None if motion is None else MotionModel.from_dict(motion, source="key 'motion'"))
+
+
+def replay_settings(settings: ReplaySettings, fields_: dict) -> dict:
+    """A replay condition's settings as JSON: the log as the sweep names it, and the filter
+    settings it gives (None: the log's own)."""
+    return {"log": fields_["log"], "grid": _jsonable(settings.grid), "update_every": settings.update_every,
+            "sensor": _jsonable(settings.sensor), "motion": _jsonable(settings.motion)}
+
+
 #: RunConfig fields that do not change what a sweep's run computes (or are the job's own)
 _NOT_SETTINGS = ("seed", "video", "fps", "progress")
 
@@ -451,6 +497,10 @@ def check_sweep(sweep: Sweep) -> None:
     opened: set[str] = set()
     for c in sweep.conditions:
         try:
+            if "log" in c.fields:
+                for seed in sweep.seeds:
+                    replay_plan(c.fields, seed, Path(sweep.base_dir))
+                continue
             config = run_config(c.fields, sweep.seeds[0], Path(sweep.base_dir))
             plan(config)
             if config.robot not in opened:
@@ -557,19 +607,23 @@ def execute(job: Job) -> Attempt:
     with _RUN_LOCK:
         started = time.time()
         t0 = time.perf_counter()
-        filter_s = None
-        settings = None
+        filter_s = config = settings = None
         try:
-            config = job.config()
-            settings = run_settings(config, job.fields)
-            result = run(config, None if job.log_dir is None else Path(job.log_dir))
+            if "log" in job.fields:
+                path, replaying = replay_plan(job.fields, job.seed, Path(job.base_dir))
+                settings = replay_settings(replaying, job.fields)
+                result = replay(path, replaying)
+            else:
+                config = job.config()
+                settings = run_settings(config, job.fields)
+                result = run(config, None if job.log_dir is None else Path(job.log_dir))
             record = Record(job.run_id, job.condition, job.condition_index, job.seed, job.fields, settings, "ok",
                             None, result.summary, tuple(update_record(u) for u in result.updates))
         # any error of the run's own (a bad model file, a simulator failure...) is its result
         except Exception as exc:
             record = Record.failed(job, _error_text(exc), settings)
         wall_s = time.perf_counter() - t0
-        if record.status == "ok":
+        if record.status == "ok" and config is not None:
             try:
                 filter_s = time_filter_updates(config, result.updates)
             # the record stands whatever happens to its timing, which is only for the log

@@ -122,6 +122,7 @@ def test_relative_map_and_model_files_are_read_beside_the_sweep_file(tmp_path):
     ("label = '{wrold}'\n[cross]\nworld = ['empty']", r"key 'label': '\{wrold\}' names 'wrold'"),
     ("[base]\nkidnap_at = 'never'", r"key 'kidnap_at': expected a step >= 1, \"auto\" or false"),
     ("[base\n", r"s.toml: not TOML"),
+    ("[base]\nlog = 'a.jsonl'\nsteps = 3", r"\[\[conditions\]\] 1: key 'steps' does not go with 'log'"),
 ])
 def test_a_malformed_sweep_file_names_the_bad_key(tmp_path, text, message):
     with pytest.raises(SweepError, match=message):
@@ -133,6 +134,9 @@ def test_a_malformed_sweep_file_names_the_bad_key(tmp_path, text, message):
     ("[base]\nsonar = { sigma_m = 0.03, beams = 3 }", r"condition 's': .*unknown parameter 'sonar_beams'"),
     ("[base]\nsensor = 'missing.json'", r"condition 's': .*missing.json"),
     ("[base]\nsteps = 10\nkidnap_at = 20", r"condition 's': .*kidnap-at 20: expected a step in 1..10"),
+    ("seeds = [0, 1]\n[base]\nlog = 'runs/s{seed}/log.jsonl'", r"condition 's': key 'log': .*runs/s0/log.jsonl: no "
+                                                              r"such run log"),
+    ("[base]\nlog = 'runs/{world}/log.jsonl'", r"condition 's': key 'log': .*only \{seed\} may be named"),
 ])
 def test_a_sweep_is_checked_as_its_runs_would_be_before_any_runs(tmp_path, text, message):
     with pytest.raises(SweepError, match=message):
@@ -179,16 +183,37 @@ def test_records_hold_config_summary_and_trace_and_no_times(two_runs):
     assert texts[0] != texts[1]  # two seeds, two runs
 
 
-def test_kept_logs_replay_to_the_records_and_change_nothing_in_them(two_runs, tmp_path):
+def test_kept_logs_replay_to_the_records_and_a_sweep_can_replay_them(two_runs, tmp_path):
     sweep, texts = two_runs
     folder = SweepFolder(tmp_path / "out")
     folder.open(sweep)
     records = run_sweep(sweep, LocalEngine(1), folder=folder, keep_logs=True)
-    assert [r.to_json() for r in records] == texts
+    assert [r.to_json() for r in records] == texts  # keeping the logs changes nothing in the records
     for r in records:
         replayed = replay(tmp_path / "out" / "logs" / r.run_id / "log.jsonl")
         assert [u.best_pose.to_list() for u in replayed.updates] == [t["best_pose"] for t in r.trace]
         assert replayed.summary == r.summary
+    replays = sweep_of("""
+seeds = 2
+[base]
+log = "out/logs/c000-s{seed:04d}/log.jsonl"
+[[conditions]]
+label = "as recorded"
+[[conditions]]
+label = "beam"
+sensor = "beam"
+grid = 10
+""", tmp_path, "replays.toml")
+    check_sweep(replays)
+    same_a, same_b, beam_a, beam_b = run_sweep(replays, LocalEngine(1))
+    for again, original in ((same_a, records[0]), (same_b, records[1])):
+        assert again.trace == original.trace and again.summary == original.summary
+        assert again.settings == {"log": "out/logs/c000-s{seed:04d}/log.jsonl", "grid": None, "update_every": None,
+                                  "sensor": None, "motion": None}
+    for again, original in ((beam_a, records[0]), (beam_b, records[1])):
+        assert [t["true_pose"] for t in again.trace] == [t["true_pose"] for t in original.trace]
+        assert [t["best_pose"] for t in again.trace] != [t["best_pose"] for t in original.trace]
+        assert again.settings["sensor"]["model"] == "beam" and again.settings["grid"] == [10, 10, 10]
 
 
 def test_a_dask_local_cluster_gives_the_local_engines_records_bit_for_bit(two_runs):
