@@ -132,9 +132,11 @@ def plan(config: RunConfig) -> RunPlan:
         raise RunError(f"--robot {config.robot}: to re-run the filter over a log, use `beliefbot replay LOG`")
     sim_world, sim_query = (split_query(rest) if scheme == "sim" else (None, {}))
     name = config.world or sim_world or "tutorial"
-    world = load_map(name)
+    # what the walls are made of, where the URL says (sim:office?surface=smooth): part of the map
+    surface = sim_query.get("surface")
+    world = load_map(name, surface=surface)
     if sim_world is not None and config.world is not None:
-        if load_map(sim_world).content_hash != world.content_hash:
+        if load_map(sim_world, surface=surface).content_hash != world.content_hash:
             raise RunError(f"--world {config.world} is not the simulated robot's world {sim_world!r}")
     if not (isinstance(config.seed, int) and config.seed >= 0):
         raise RunError(f"seed {config.seed!r}: expected an integer >= 0")
@@ -271,7 +273,8 @@ def run(config: RunConfig | RunPlan, out_dir: Path | None = None) -> RunResult:
                                       mcl=config.mcl)
             robot = stack.enter_context(RecordingRobot(
                 robot, out_dir / "log.jsonl", map_name=p.world.name, map_hash=p.world.content_hash,
-                url=config.robot, seed=config.seed, extra={**settings.to_header(), "kidnap_at": p.kidnap_at}))
+                url=config.robot, seed=config.seed,
+                extra={**settings.to_header(), "kidnap_at": p.kidnap_at, "surface": p.sim_query.get("surface")}))
         behavior = AvoidAndWander(rng=np.random.default_rng(seeds[0])) if config.behavior == "wander" else Stay()
         brain = Brain(robot, filt, behavior=behavior, update_every=config.update_every, hooks=hooks)
         brain.run(config.steps)
@@ -345,7 +348,8 @@ def log_world(log: RunLog, world: str | None = None) -> Map:
         if world is None:
             raise RunError(f"{log.path}: recorded in world {name!r}, which is neither built in nor found "
                            "(nor beside the log); give --world")
-    found = load_map(world)
+    # a run in a world whose surfaces its URL set records them (None: the map file's own)
+    found = load_map(world, surface=log.header.extra.get("surface"))
     if found.content_hash != log.header.map_hash:
         raise ReplayError(f"{log.path}: recorded in map '{log.header.map_name}' (hash {log.header.map_hash}), "
                           f"not in '{found.name}' (hash {found.content_hash})")

@@ -187,6 +187,18 @@ def test_a_run_in_a_world_file_replays_from_anywhere(tmp_path, monkeypatch, caps
     assert "update    2" in capsys.readouterr().out
 
 
+def test_a_run_in_a_painted_room_records_the_paint_and_replays(tmp_path, capsys):
+    from beliefbot.maps import load_map
+    assert main(["run", "--robot", "sim:tutorial?surface=smooth", "--steps", "10", "--no-video",
+                 "--out", str(tmp_path / "r")]) == 0
+    header = read_log(tmp_path / "r" / "log.jsonl").header
+    # the log names the room as the robot heard it: smooth walls, not the file's bubble wrap
+    assert header.map_hash == load_map("tutorial", surface="smooth").content_hash
+    assert header.map_hash != load_map("tutorial").content_hash
+    assert main(["replay", str(tmp_path / "r" / "log.jsonl")]) == 0
+    assert "update    2" in capsys.readouterr().out
+
+
 @pytest.mark.parametrize("field, value, message", [
     ("grid", [20, 0, 20], "field 'grid': expected \\[nx, ny, ntheta\\]"),
     ("update_every", "x", "field 'update_every': expected a positive integer"),
