@@ -20,9 +20,8 @@ import numpy as np
 from beliefbot.maps import Pose
 from beliefbot.maps.render import ORANGE, MapView, draw_robot, draw_walls
 
-from .estimate import PoseEstimate
 from .mcl import ParticleFilter
-from .render import (BLACK, ESTIMATE, LEVEL_COLORS, LEVEL_EDGES, TRUE_POSE, WALL, compose_frame, draw_estimate,
+from .render import (BLACK, ESTIMATE, LEVEL_COLORS, LEVEL_EDGES, TRUE_POSE, WALL, compose_frame, draw_marks,
                      panel_view)
 
 BLOCKED = (225, 225, 225)
@@ -72,15 +71,8 @@ def particles_panel(pf: ParticleFilter, *, previous_best: Pose | None = None, de
     img, view = _view(pf, width_px)
     order = np.argsort(pf.weights, kind="stable")
     draw_dots(img, view, pf.x[order], pf.y[order], pf.weights[order])
-    if previous_best is not None and delta is not None:
-        ends = np.array([[previous_best.x, previous_best.y], list(previous_best @ delta)[:2]])
-        a, e = (tuple(int(v) for v in p) for p in view.to_px(ends))
-        cv2.circle(img, a, 3, BLACK, -1, cv2.LINE_AA)
-        cv2.line(img, a, e, BLACK, 2, cv2.LINE_AA)
-    if true_pose is not None:
-        draw_robot(img, view, true_pose, pf.geometry.radius, color=TRUE_POSE)
-    draw_robot(img, view, pf.best_pose(), pf.geometry.radius, color=ORANGE)
-    draw_estimate(img, view, pf.estimate())
+    draw_marks(img, view, pf.geometry.radius, pf.best_pose(), previous_best=previous_best, delta=delta,
+               true_pose=true_pose, estimate=pf.estimate())
     return img
 
 

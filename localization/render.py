@@ -97,7 +97,8 @@ def belief_panel(grid: PoseGrid, belief: np.ndarray, *, previous_best: Pose | No
     """
     b = _check(grid, belief, "belief")
     img, view = _cells(grid, b.max(axis=2), width_px)
-    _draw_poses(img, view, grid, b, previous_best, delta, true_pose, estimate)
+    draw_marks(img, view, grid.geometry.radius, _best_pose(grid, b), previous_best=previous_best, delta=delta,
+               true_pose=true_pose, estimate=estimate)
     return img
 
 
@@ -124,7 +125,7 @@ def zoom_panel(grid: PoseGrid, belief: np.ndarray, centre: Pose, *, true_pose: P
     block = colors[np.clip(ix, 0, grid.nx - 1)[None, :], np.clip(iy, 0, grid.ny - 1)[:, None]]
     img[margin:margin + n, margin:margin + n] = np.where(inside[:, :, None], block, WHITE)
     draw_walls(img, view, grid.map, color=WALL)
-    _draw_poses(img, view, grid, b, None, None, true_pose, estimate)
+    draw_marks(img, view, grid.geometry.radius, _best_pose(grid, b), true_pose=true_pose, estimate=estimate)
     # walls and marks run on past the window: clear the margin, then frame the window
     inner = img[margin:margin + n, margin:margin + n].copy()
     img[:] = WHITE
@@ -133,16 +134,19 @@ def zoom_panel(grid: PoseGrid, belief: np.ndarray, centre: Pose, *, true_pose: P
     return img
 
 
-def _draw_poses(img: np.ndarray, view: MapView, grid: PoseGrid, b: np.ndarray, previous_best: Pose | None,
-                delta: Pose | None, true_pose: Pose | None, estimate: PoseEstimate | None) -> None:
+def draw_marks(img: np.ndarray, view: MapView, radius_m: float, best: Pose, *, previous_best: Pose | None = None,
+               delta: Pose | None = None, true_pose: Pose | None = None,
+               estimate: PoseEstimate | None = None) -> None:
+    """A belief panel's marks, in place: the odometry line from ``previous_best`` along ``delta``,
+    the true pose (cyan), the best pose (orange), the estimate in its ellipse (magenta)."""
     if previous_best is not None and delta is not None:
         ends = np.array([[previous_best.x, previous_best.y], list(previous_best @ delta)[:2]])
         a, e = (tuple(int(v) for v in p) for p in view.to_px(ends))
         cv2.circle(img, a, 3, BLACK, -1, cv2.LINE_AA)
         cv2.line(img, a, e, BLACK, 2, cv2.LINE_AA)
     if true_pose is not None:
-        draw_robot(img, view, true_pose, grid.geometry.radius, color=TRUE_POSE)
-    draw_robot(img, view, _best_pose(grid, b), grid.geometry.radius, color=ORANGE)
+        draw_robot(img, view, true_pose, radius_m, color=TRUE_POSE)
+    draw_robot(img, view, best, radius_m, color=ORANGE)
     if estimate is not None:
         draw_estimate(img, view, estimate)
 
