@@ -25,7 +25,7 @@ Conditions come in file order, [cross] keys varying last key fastest. A conditio
 (followed by its crossed values), else the top-level template, else its crossed values.
 
 Run fields: ``world`` (a built-in world or a map file), ``grid`` (K or [nx, ny, ntheta]),
-``sensor`` ("gauss", "beam", a model file, or an inline table such as {model = "gauss",
+``sensor`` ("lab", "gauss", "beam", "calibrated", a model file, or an inline table such as {model = "gauss",
 sigma_m = 0.25}), ``sonar`` (a simulator sonar preset by name, passed as the sim: URL's
 ``sonar=NAME``, or a table of SonarModel knobs, passed as ``sonar_KNOB=VALUE``), ``robot_type``
 (a robot type: RunConfig's ``robot_type`` where it has one, else the sim: URL's ``robot=``),
@@ -75,7 +75,7 @@ from pathlib import Path
 from urllib.parse import urlencode
 
 from beliefbot.localization import MotionModel
-from beliefbot.localization.sensor import sensor_model_from_dict, sensor_model_from_spec
+from beliefbot.localization.sensor import NAMED_MODELS, sensor_model_from_dict, sensor_model_from_spec
 from beliefbot.maps import BeliefbotError, builtin_worlds
 from beliefbot.maps.files import OutputError, write_text_atomic
 from beliefbot.robot import open_robot
@@ -385,7 +385,12 @@ def _beside(value: str, base_dir: Path) -> str:
     """A file named relative to the sweep file's folder, if there is one there; else as written
     (a built-in world's or a model's name)."""
     candidate = base_dir / value
-    return str(candidate) if not Path(value).is_absolute() and candidate.exists() else value
+    return str(candidate) if not Path(value).is_absolute() and candidate.is_file() else value
+
+
+def _sensor_spec(value: str, base_dir: Path) -> str:
+    """A sensor field: a named model (lab, gauss, beam, calibrated) as it is, else a model file."""
+    return value if value in NAMED_MODELS else _beside(value, base_dir)
 
 
 def _url_value(v) -> str:
@@ -430,7 +435,7 @@ def run_config(fields_: dict, seed: int, base_dir: Path) -> RunConfig:
             kwargs["grid"] = tuple(v)
         elif key == "sensor":
             kwargs["sensor"] = (sensor_model_from_dict(v, source="key 'sensor'") if isinstance(v, dict)
-                                else sensor_model_from_spec(_beside(v, base_dir)))
+                                else sensor_model_from_spec(_sensor_spec(v, base_dir)))
         elif key == "motion":
             kwargs["motion"] = MotionModel.from_dict(v, source="key 'motion'")
         elif key == "kidnap_at":
@@ -454,7 +459,7 @@ def replay_plan(fields_: dict, seed: int, base_dir: Path) -> tuple[Path, ReplayS
     if isinstance(sensor, dict):
         sensor = sensor_model_from_dict(sensor, source="key 'sensor'")
     elif sensor is not None:
-        sensor = sensor_model_from_spec(_beside(sensor, base_dir))
+        sensor = sensor_model_from_spec(_sensor_spec(sensor, base_dir))
     motion = fields_.get("motion")
     return path, ReplaySettings(grid=None if "grid" not in fields_ else tuple(fields_["grid"]),
                                 update_every=fields_.get("update_every"), sensor=sensor,

@@ -110,6 +110,13 @@ def test_relative_map_and_model_files_are_read_beside_the_sweep_file(tmp_path):
     assert config.sensor == GaussianSensor(sigma_m=0.3)
 
 
+def test_named_sensor_models_win_over_a_folder_of_that_name_beside_the_sweep(tmp_path):
+    from beliefbot.localization.sensor import LAB_SENSOR, sensor_model_from_spec
+    (tmp_path / "lab").mkdir()  # docs/ holds a lab/ folder of pictures beside the example sweep
+    assert run_config({"sensor": "lab"}, 0, tmp_path).sensor == LAB_SENSOR
+    assert run_config({"sensor": "calibrated"}, 0, tmp_path).sensor == sensor_model_from_spec("calibrated")
+
+
 @pytest.mark.parametrize("text, message", [
     ("seed = 3", r"s.toml: unknown key 'seed'; expected some of name"),
     ("[base]\ngrdi = 20", r"s.toml: \[base\]: unknown key 'grdi'; expected some of .*grid"),
