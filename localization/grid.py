@@ -96,7 +96,9 @@ def default_shape(map: Map, *, cell_m: float = DEFAULT_CELL_M,
 def describe_grid(map: Map, shape: tuple[int, int, int], n_sonars: int) -> str:
     """One line: the grid, its cell size and what a filter over it holds in memory."""
     nx, ny, nt = shape
-    return (f"{map.name}: grid {nx}x{ny}x{nt} ({nx * ny * nt / 1e6:.1f} M cells of {100 * map.width / nx:.1f} x "
+    cells = nx * ny * nt
+    count = f"{cells / 1e6:.1f} M cells" if cells >= 100_000 else f"{cells:,} cells"
+    return (f"{map.name}: grid {nx}x{ny}x{nt} ({count} of {100 * map.width / nx:.1f} x "
             f"{100 * map.height / ny:.1f} cm, {360 / nt:.1f} deg), filter memory {filter_bytes(shape, n_sonars) / 1e6:,.0f} MB")
 
 
