@@ -1,14 +1,21 @@
-"""State estimation: the generic discrete estimator, the pose grid and the grid Bayes filter.
+"""State estimation, in two parts.
+
+- ``discrete/``: the lab's generic discrete Bayes estimator, its grid world and the diagnosis
+  models (``beliefbot.localization.discrete``).
+- The rest: pose estimation for the robot: ``grid`` (the (x, y, theta) cells), ``ranges`` (the
+  expected-range table), ``motion`` and ``sensor`` (the models), ``filter`` (the grid Bayes
+  filter), ``mcl`` (the particle filter), ``estimate`` (the sub-cell estimate both report),
+  ``metrics``, ``calibration``, and the pictures (``render``, ``particles_render``, ``video``).
 
 Runs on recorded data alone: nothing here imports a robot driver or the simulator.
 """
 
 from .errors import LocalizationError
-from .estimator import EstimatorError, ImpossibleObservation, ModelError, StateEstimator, UnknownValueError
+from .discrete import (EstimatorError, GridWorldError, ImpossibleObservation, ModelError, StateEstimator,
+                       UnknownValueError, World, named_world)
 from .estimate import PoseEstimate
 from .filter import Correction, GridFilter, PoseSpread
 from .grid import PoseGrid
-from .gridworld import GridWorldError, World, named_world
 from .metrics import Quality, quality
 from .motion import MotionModel
 from .ranges import expected_ranges

@@ -3,7 +3,7 @@ import io
 import pytest
 from numpy.testing import assert_allclose
 
-from beliefbot.localization.diagnosis import (
+from beliefbot.localization.discrete.diagnosis import (
     COPIER, PATIENT_OBSERVATIONS, PATIENT_SCENARIOS, PATIENT_STATES, PATIENT_TRANSITION, Symptoms, copier,
     patient, run_scenario, symptoms_probability)
 

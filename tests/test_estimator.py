@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 from numpy.testing import assert_allclose
 
 from beliefbot.localization import LocalizationError
-from beliefbot.localization.estimator import (
+from beliefbot.localization.discrete.estimator import (
     EstimatorError, ImpossibleObservation, ModelError, StateEstimator, UnknownValueError)
 
 # The lab's copy machine, written out here from the reference rather than imported.

@@ -5,8 +5,8 @@ import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 
 from beliefbot.localization import StateEstimator
-from beliefbot.localization.estimator import ImpossibleObservation, ModelError, UnknownValueError
-from beliefbot.localization.gridworld import (
+from beliefbot.localization.discrete.estimator import ImpossibleObservation, ModelError, UnknownValueError
+from beliefbot.localization.discrete.gridworld import (
     ACTIONS, BLUE, COLOR_BGR, COLORS, GREEN, PERFECT_SENSOR, RED, RED_BLUE_INDISTINGUISHABLE,
     RED_BLUE_SWAPPED, WHITE, GridWorldError, World, east_wind_motion, named_world, noisy_motion,
     noisy_sensor, parse_moves, perfect_motion, render_world, torus_motion, w51na, w51ns, w51pp)

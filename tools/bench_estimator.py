@@ -6,7 +6,7 @@ import time
 
 import numpy as np
 
-from beliefbot.localization.gridworld import ACTIONS, COLORS, World, noisy_motion, noisy_sensor
+from beliefbot.localization.discrete.gridworld import ACTIONS, COLORS, World, noisy_motion, noisy_sensor
 
 
 def _loop_update(belief: list[float], T: list, O: list, a: int, o: int) -> list[float]:

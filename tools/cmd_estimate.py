@@ -7,7 +7,7 @@ import argparse
 from dataclasses import replace
 from functools import partial
 
-from beliefbot.localization.diagnosis import COPIER, PATIENT_SCENARIOS, PATIENT_STATES, patient, run_scenario
+from beliefbot.localization.discrete.diagnosis import COPIER, PATIENT_SCENARIOS, PATIENT_STATES, patient, run_scenario
 
 
 def add_parser(sub) -> None:

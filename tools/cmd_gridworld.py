@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 
-from beliefbot.localization.gridworld import NAMED_WORLDS, named_world, parse_moves
+from beliefbot.localization.discrete.gridworld import NAMED_WORLDS, named_world, parse_moves
 from beliefbot.localization.video import VideoWriter
 
 from beliefbot.maps.files import write_png

@@ -16,7 +16,7 @@ from typing import TextIO
 import cv2
 import numpy as np
 
-from .errors import LocalizationError
+from ..errors import LocalizationError
 from .estimator import StateEstimator, check_probability_rows
 
 COLORS = ("white", "black", "red", "green", "blue")

@@ -19,7 +19,7 @@ from typing import TextIO
 
 import numpy as np
 
-from .errors import LocalizationError
+from ..errors import LocalizationError
 
 log = logging.getLogger(__name__)
 
