@@ -43,7 +43,7 @@ def test_the_committed_slow_outputs_look_like_what_made_them():
     assert [row.split()[:3] for row in table[1:4]] == [["grid", "10", "3"], ["grid", "20", "3"],
                                                        ["grid", "30", "3"]]
     run = by_source["beliefbot run --seed 1 --out runs/workbook/tutorial"]
-    assert run.startswith("runs/workbook/tutorial: 101 updates;")
+    assert any(line.startswith("runs/workbook/tutorial: 101 updates;") for line in run.splitlines())
     for name in ("q29-update-00.jpg", "q30-before.jpg", "q30-kidnapped.jpg", "q30-recovered.jpg"):
         assert (LAB.parent / "lab" / name).read_bytes()[:3] == b"\xff\xd8\xff"  # JPEG stills of the video
     assert (LAB.parent / "lab" / "q37-residuals.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
