@@ -390,6 +390,6 @@ sensor = "beam"
 def test_the_readme_s_example_sweep_file_is_a_valid_sweep():
     sweep = load_sweep(Path(__file__).parent.parent / "docs" / "sweep-rings.toml")
     check_sweep(sweep)
-    assert [c.label for c in sweep.conditions] == [f"{ring} ring, grid {k}" for ring in ("gentle", "harsh")
-                                                   for k in (10, 20, 30)]
-    assert len(sweep.jobs()) == 48
+    rings = ("gentle ring, lab model", "realistic ring, lab model", "realistic ring, calibrated")
+    assert [c.label for c in sweep.conditions] == [f"{ring}, grid {k}" for ring in rings for k in (10, 20, 30)]
+    assert len(sweep.jobs()) == 9 * 8
