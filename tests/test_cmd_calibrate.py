@@ -67,10 +67,12 @@ def test_a_calibration_from_confident_estimates_lands_near_the_one_from_the_trut
     assert main(["calibrate", *realistic_logs, "--model", "beam", "--grid", "20", "--no-truth", "--out", str(blind)]) == 0
     assert "at confident estimates" in capsys.readouterr().out
     a, b = load_sensor_model(truth), load_sensor_model(blind)
-    # the mixture's hit weight and the hit noise within 20%. Not the rest: on the realistic ring
-    # the confident best cells explain their readings better than the true poses do, so the
-    # blind fit finds about half the short readings and a third of the bias, and its no-echo
-    # weight was 8% and 61% off on two pairs of seeds (issue 11's 20% target is not met there)
+    # the mixture's hit weight and the hit noise within 20%, as they were on three disjoint pairs
+    # of tutorial seeds (z_hit +15..17%, sigma_hit -2..+4%; in shannon sigma_hit was +13% and
+    # +24%). Not the rest: on the realistic ring the confident best cell is the true pose's cell
+    # only 25-39% of the time, and a neighbouring cell explains a short reading as a hit, so the
+    # blind fit finds about half the short readings and a fraction of the bias, and its no-echo
+    # weight (about 20 readings in 900) was -31..+61% off (issue 11's 20% target is not met)
     for name in ("z_hit", "sigma_hit_m"):
         assert getattr(b, name) == pytest.approx(getattr(a, name), rel=0.2), name
 
