@@ -32,7 +32,7 @@ class Update:
     """One filter update, as hooks see it.
 
     index counts updates from 0; step is the number of steps taken when it happened; delta is
-    the odometry since the previous update in the robot frame; sonar (8,) metres; estimate:
+    the odometry since the previous update in the robot frame; sonar (n_sonars,) metres; estimate:
     the filter's sub-cell pose estimate with its covariance; log_evidence: log Pr(reading |
     belief before it), natural log, over the quantised range bins (Correction.log_evidence).
     """

@@ -153,7 +153,7 @@ def fit_beam(expected: np.ndarray, observed: np.ndarray, max_range: float, *,
             bias = float((r_hit * (z - zs)).sum() / r_hit.sum())
             sigma = max(step / 2, math.sqrt(float((r_hit * (z - zs - bias) ** 2).sum() / r_hit.sum())))
         if r_short.sum() > 1e-9:
-            lam = _truncated_exponential_rate(z, zs, r_short, lam)
+            lam = _truncated_exponential_rate(z, zs, r_short)
         if abs(loglik - previous) <= tol * abs(loglik):
             break
         previous = loglik
@@ -165,7 +165,7 @@ def fit_beam(expected: np.ndarray, observed: np.ndarray, max_range: float, *,
     return BeamFit(model=model, iterations=it, log_likelihood=loglik)
 
 
-def _truncated_exponential_rate(z: np.ndarray, limit: np.ndarray, weight: np.ndarray, guess: float) -> float:
+def _truncated_exponential_rate(z: np.ndarray, limit: np.ndarray, weight: np.ndarray) -> float:
     """Weighted MLE of lambda for exponentials truncated to [0, limit_i] (bisection on the score).
 
     score(lam) = sum w (1/lam - z - limit / (exp(lam limit) - 1)) falls with lam; Probabilistic

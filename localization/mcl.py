@@ -42,7 +42,7 @@ from .estimate import NEIGHBOURHOOD_M, NEIGHBOURHOOD_RAD, PoseEstimate, weighted
 from .filter import DEGENERATE_EVIDENCE, LAB_MOTION, Correction, PoseSpread
 from .metrics import NEAR_M, NEAR_RAD, Quality, quality
 from .motion import MotionModel
-from .ranges import WallBuckets, _walk, ranges_at_poses
+from .ranges import WallBuckets, ranges_at_poses, walk_ray
 from .sensor import FACTOR_FLOOR, LAB_SENSOR, SensorModel, quantize_ranges, reading_factors
 
 BACKENDS = ("numba", "numpy")
@@ -204,7 +204,7 @@ def _cast_and_weigh(x, y, theta, sonars, walls, gx0, gy0, cell, gnx, gny, starts
             ox = x[p] + c * sonars[i, 0] - s * sonars[i, 1]
             oy = y[p] + s * sonars[i, 0] + c * sonars[i, 1]
             a = theta[p] + sonars[i, 2]
-            t = _walk(ox, oy, math.cos(a), math.sin(a), walls, gx0, gy0, cell, gnx, gny, starts, ids, rmax)
+            t = walk_ray(ox, oy, math.cos(a), math.sin(a), walls, gx0, gy0, cell, gnx, gny, starts, ids, rmax)
             r = min(max(t, rmin), rmax)
             q = np.uint8(np.rint(r / step))
             bins[p, i] = q

@@ -550,7 +550,7 @@ def _direct_kernel(xs, ys, offsets, directions, walls, it0, it1, rmin, rmax, out
 
 
 @numba.njit(fastmath={"contract", "nsz", "arcp"}, cache=True)
-def _walk(px, py, dx, dy, walls, gx0, gy0, cell, gnx, gny, starts, ids, rmax):
+def walk_ray(px, py, dx, dy, walls, gx0, gy0, cell, gnx, gny, starts, ids, rmax):
     """Distance along p + t d to the nearest wall, or rmax, visiting buckets in ray order (DDA)."""
     gx1, gy1 = gx0 + gnx * cell, gy0 + gny * cell
     tlo, thi = 0.0, rmax
@@ -609,7 +609,7 @@ def _bucket_kernel(xs, ys, offsets, directions, walls, gx0, gy0, cell, gnx, gny,
         ix = job % nx
         for iy in range(ny):
             for k in range(ns):
-                t = _walk(xs[ix] + offsets[it, k, 0], ys[iy] + offsets[it, k, 1],
+                t = walk_ray(xs[ix] + offsets[it, k, 0], ys[iy] + offsets[it, k, 1],
                           directions[it, k, 0], directions[it, k, 1], walls, gx0, gy0, cell,
                           gnx, gny, starts, ids, rmax)
                 out[ix, iy, it, k] = max(t, rmin)

@@ -23,7 +23,6 @@ ring (sixteen_over_eight: the ratio of their full updates, each over its own pro
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 import subprocess
@@ -37,20 +36,12 @@ import numpy as np
 from beliefbot.localization import GridFilter, PoseGrid
 from beliefbot.localization.grid import default_shape
 from beliefbot.localization.ranges import RangeBins, expected_range_bins
-from beliefbot.maps import PIONEER_3DX, Pose, load_map
+from beliefbot.maps import PIONEER_3DX, Pose, load_map, robot_type
 
 from .floorplan import resolve_map
 
-#: ARIA's p3dx.p SonarUnit 0-15 (x mm, y mm, heading deg), reference/robots.md: the front
-#: ring of the lab's robot and the rear ring
-P3DX_16_MM_DEG = (
-    (69, 136, 90), (114, 119, 50), (148, 78, 30), (166, 27, 10),
-    (166, -27, -10), (148, -78, -30), (114, -119, -50), (69, -136, -90),
-    (-157, -136, -90), (-203, -119, -130), (-237, -78, -150), (-255, -27, -170),
-    (-255, 27, 170), (-237, 78, 150), (-203, 119, 130), (-157, 136, 90),
-)
-P3DX_16 = dataclasses.replace(PIONEER_3DX, name="p3dx-16", sonars=tuple(
-    Pose(x / 1000.0, y / 1000.0, math.radians(h)) for x, y, h in P3DX_16_MM_DEG))
+#: the 16-sonar ring of the p3dx (front and rear), from maps' robot types
+P3DX_16 = robot_type("p3dx").geometry
 
 #: (name, world, grid shape) without --map
 CASES = (("100x100x72", "tutorial", (100, 100, 72)), ("20x20x20", "tutorial", (20, 20, 20)))
@@ -136,7 +127,7 @@ def measure(world_spec: str, shape: tuple[int, int, int], sonars: int, repeat: i
     del full
     tracker = GridFilter(grid, table, selective=True)
     tracker.set_pose(steps[0][1], (0.1, math.radians(5)))
-    selective, full = [], []
+    selective, full_updates = [], []
     for n, (delta, pose) in enumerate(steps):
         reading = _reading(grid, table, pose, rng)
 
@@ -146,9 +137,9 @@ def measure(world_spec: str, shape: tuple[int, int, int], sonars: int, repeat: i
         done = tracker.selective_updates
         pair = _paired(grid.size, update, 1)
         if n >= warmup:
-            (selective if tracker.selective_updates > done else full).append(pair[0])
-    tracking_ms, _, tracking_ratio = _medians(selective or full)
-    every = selective + full
+            (selective if tracker.selective_updates > done else full_updates).append(pair[0])
+    tracking_ms, _, tracking_ratio = _medians(selective or full_updates)
+    every = selective + full_updates
     figures.update({"tracking_ms": tracking_ms, "tracking_ratio": tracking_ratio,
                     "tracking_mean_ratio": float(sum(t for t, _ in every) / sum(p for _, p in every)),
                     "selective_share": len(selective) / len(every),

@@ -22,6 +22,8 @@ from beliefbot.behaviors.model_study import (CALIBRATION_SEEDS, DEFAULT_RING, RI
 from beliefbot.localization.sensor import CALIBRATED_FILE, save_sensor_model
 from beliefbot.behaviors.runs import DEFAULT_SENSOR_NAME, default_sensor
 
+from .tables import print_table
+
 NAMES = ("models", "targets", "calibration")
 WORLDS = ("tutorial", "shannon", "office")
 
@@ -41,7 +43,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "localization/ to ship it as --sensor-model calibrated)")
 
 
-def _fmt(value) -> str:
+def _fmt(key: str, value) -> str:
     if value is None:
         return "-"
     if isinstance(value, bool):
@@ -49,15 +51,6 @@ def _fmt(value) -> str:
     if isinstance(value, float):
         return f"{value:.3g}" if math.isfinite(value) else str(value)
     return str(value)
-
-
-def _print_rows(rows: list[dict]) -> None:
-    keys = list(rows[0])
-    shown = [{k: _fmt(r[k]) for k in keys} for r in rows]
-    widths = {k: max(len(k), *(len(r[k]) for r in shown)) for k in keys}
-    print("  ".join(k.ljust(widths[k]) for k in keys))
-    for r in shown:
-        print("  ".join(r[k].ljust(widths[k]) for k in keys))
 
 
 def run(args: argparse.Namespace) -> int:
@@ -100,10 +93,10 @@ def run(args: argparse.Namespace) -> int:
         return 0
     print(f"sonar ring: {args.ring} ({RINGS.get(args.ring, args.ring) or 'the simulator default'}); "
           f"logs in {folder}; {n_seeds} seeds per world")
-    _print_rows(rows)
+    print_table(rows, _fmt)
     if targets is not None:
         print()
-        _print_rows(targets)
+        print_table(targets, _fmt)
         met = sum(t["met"] for t in targets)
         print(f"\n{met} of {len(targets)} targets met by the default model ({DEFAULT_SENSOR_NAME})")
         twin = twin_pose_report(folder, seeds, ring=args.ring)

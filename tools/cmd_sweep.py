@@ -21,6 +21,7 @@ from beliefbot.behaviors.sweep import (Record, Sweep, SweepError, SweepFolder, c
                                       run_sweep)
 
 from .args import positive_int
+from .tables import print_table
 
 
 log = logging.getLogger(__name__)
@@ -115,12 +116,7 @@ def print_rows(rows: list[dict]) -> None:
     if not rows:
         print("no run ran to the end")
         return
-    keys = list(rows[0])
-    shown = [{k: fmt_value(k, r[k]) for k in keys} for r in rows]
-    widths = {k: max(len(k), *(len(r[k]) for r in shown)) for k in keys}
-    print("  ".join(k.ljust(widths[k]) for k in keys))
-    for r in shown:
-        print("  ".join(r[k].ljust(widths[k]) for k in keys))
+    print_table(rows, fmt_value)
 
 
 def print_outcome(rows: list[dict], records: list[Record], args: argparse.Namespace) -> None:

@@ -13,6 +13,8 @@ from beliefbot.behaviors.filter_study import CONDITIONS, load_replays, plot, stu
 from beliefbot.behaviors.model_study import DEFAULT_RING, RINGS
 from beliefbot.maps.files import write_text_atomic
 
+from .tables import print_table
+
 
 def add_options(parser: argparse.ArgumentParser) -> None:
     """The options only ``experiment filters`` takes (--ring, --logs and --worlds are shared
@@ -20,6 +22,14 @@ def add_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--plot", metavar="FILE.png", help="filters: also plot tracking error against CPU time")
     parser.add_argument("--tabulate", action="store_true",
                         help="filters: tabulate (and plot) the replays saved in --logs again, replaying nothing")
+
+
+def _fmt(key: str, value) -> str:
+    if value is None:
+        return "-"
+    if key in ("converged_by_30", "recovered_within_40", "lost_share"):
+        return f"{value:.0%}"
+    return f"{value:.3g}" if isinstance(value, float) else str(value)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -43,13 +53,7 @@ def run(args: argparse.Namespace) -> int:
         json.dump(rows, sys.stdout)
         print()
         return 0
-    keys = list(rows[0])
-    shown = [{k: ("-" if r[k] is None else f"{r[k]:.0%}" if k in ("converged_by_30", "recovered_within_40", "lost_share")
-                  else f"{r[k]:.3g}" if isinstance(r[k], float) else str(r[k])) for k in keys} for r in rows]
-    widths = {k: max(len(k), *(len(r[k]) for r in shown)) for k in keys}
-    print("  ".join(k.ljust(widths[k]) for k in keys))
-    for r in shown:
-        print("  ".join(r[k].ljust(widths[k]) for k in keys))
+    print_table(rows, _fmt)
     if args.plot:
         print(f"wrote {args.plot}")
     return 0
