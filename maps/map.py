@@ -7,6 +7,7 @@ import math
 from dataclasses import dataclass, field
 from functools import cached_property
 
+import numba
 import numpy as np
 
 from .errors import MapError
@@ -243,18 +244,7 @@ class Map:
         gx, gy = np.meshgrid(xs, ys, indexing="ij")
         pts = np.stack([gx.ravel(), gy.ravel()], axis=1)
         out = (~self.inside_bounds(pts) | self.inside_boxes(pts)).reshape(len(xs), len(ys))
-        r = float(radius) + _EPS
-        for x0, y0, x1, y1 in self.walls:
-            i0 = np.searchsorted(xs, min(x0, x1) - r, side="left")
-            i1 = np.searchsorted(xs, max(x0, x1) + r, side="right")
-            j0 = np.searchsorted(ys, min(y0, y1) - r, side="left")
-            j1 = np.searchsorted(ys, max(y0, y1) + r, side="right")
-            if i0 >= i1 or j0 >= j1:
-                continue
-            wx, wy = np.meshgrid(xs[i0:i1], ys[j0:j1], indexing="ij")
-            d = _segment_distance(np.stack([wx.ravel(), wy.ravel()], axis=1),
-                                  np.array([[x0, y0, x1, y1]]))[:, 0]
-            out[i0:i1, j0:j1] |= (d <= r).reshape(wx.shape)
+        _block_near_walls(xs, ys, np.ascontiguousarray(self.walls, dtype=np.float64), float(radius) + _EPS, out)
         return out
 
     def random_free_pose(self, rng: np.random.Generator, clearance_m: float, *,
@@ -325,6 +315,28 @@ def _segment_distance(points: np.ndarray, segments: np.ndarray) -> np.ndarray:
     t = np.clip((ap * ab).sum(-1) / denom, 0.0, 1.0)
     d = ap - t[..., None] * ab
     return np.sqrt((d * d).sum(-1))
+
+
+@numba.njit(cache=True)
+def _block_near_walls(xs, ys, walls, r, out):
+    """out[i, j] |= the point (xs[i], ys[j]) is within r of a wall; each wall (W, 4) is tested
+    only against the points of its bounding box grown by r. The arithmetic is
+    _segment_distance's, in the same order, so the answer is the same to the last bit."""
+    for w in range(walls.shape[0]):
+        x0, y0, x1, y1 = walls[w, 0], walls[w, 1], walls[w, 2], walls[w, 3]
+        i0 = np.searchsorted(xs, min(x0, x1) - r, side="left")
+        i1 = np.searchsorted(xs, max(x0, x1) + r, side="right")
+        j0 = np.searchsorted(ys, min(y0, y1) - r, side="left")
+        j1 = np.searchsorted(ys, max(y0, y1) + r, side="right")
+        abx, aby = x1 - x0, y1 - y0
+        denom = max(abx * abx + aby * aby, 1e-18)
+        for i in range(i0, i1):
+            for j in range(j0, j1):
+                apx, apy = xs[i] - x0, ys[j] - y0
+                t = min(max((apx * abx + apy * aby) / denom, 0.0), 1.0)
+                dx, dy = apx - t * abx, apy - t * aby
+                if math.sqrt(dx * dx + dy * dy) <= r:
+                    out[i, j] = True
 
 
 def _supercover(seg: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

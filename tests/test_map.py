@@ -118,3 +118,17 @@ def test_random_free_pose_keeps_its_distances(rng):
         assert p.distance_to(here) >= 2.0
     with pytest.raises(MapError, match="no free pose"):
         m.random_free_pose(rng, 3.0)
+
+
+def test_blocked_on_many_walls_matches_the_clearance_everywhere(rng):
+    # 150 random short walls (a scanned map's DATA lines): blocked iff clearance <= radius,
+    # the brute-force distance to every wall, on a lattice that does not line up with them
+    a = rng.uniform(0.0, [2.0, 1.0], (150, 2))
+    b = a + rng.normal(0.0, 0.05, (150, 2))
+    m = room(segments=np.hstack([a, b]))
+    xs, ys = np.linspace(-0.1, 2.1, 91), np.linspace(0.013, 0.987, 47)
+    gx, gy = np.meshgrid(xs, ys, indexing="ij")
+    clearance = m.clearance(np.stack([gx.ravel(), gy.ravel()], 1)).reshape(gx.shape)
+    blocked = m.blocked(xs, ys, 0.04)
+    np.testing.assert_array_equal(blocked, clearance <= 0.04 + 1e-9)
+    assert 0.2 < blocked.mean() < 0.95
