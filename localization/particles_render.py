@@ -21,8 +21,8 @@ from beliefbot.maps import Pose
 from beliefbot.maps.render import ORANGE, MapView, draw_robot, draw_walls
 
 from .mcl import ParticleFilter
-from .render import (BLACK, ESTIMATE, LEVEL_COLORS, LEVEL_EDGES, TRUE_POSE, WALL, compose_frame, draw_marks,
-                     panel_view)
+from .render import (BLACK, ESTIMATE, LEVEL_COLORS, LEVEL_EDGES, TRUE_POSE, WALL, ZOOM_TITLE, compose_frame,
+                     draw_marks, frame_window, panel_view, pixel_centres, wants_zoom, zoom_view)
 
 BLOCKED = (225, 225, 225)
 #: dots are squares of this side [px]
@@ -46,13 +46,34 @@ def _view(pf: ParticleFilter, width_px: int) -> tuple[np.ndarray, MapView]:
     return img, view
 
 
-def draw_dots(img: np.ndarray, view: MapView, x: np.ndarray, y: np.ndarray, values: np.ndarray) -> None:
-    """A dot per point (x, y) [m] (n,), colored by values (n,) >= 0 in decades below their max."""
+def zoom_panel(pf: ParticleFilter, *, true_pose: Pose | None = None, width_px: int = 400) -> np.ndarray:
+    """The particles panel of the square around the estimate (render.zoom_view), the dots
+    colored relative to the heaviest particle anywhere. Returns (W, W, 3) uint8 BGR."""
+    estimate = pf.estimate()
+    view = zoom_view(pf.map, estimate.pose, width_px=width_px)
+    img = view.blank()
+    xs, ys = pixel_centres(view)
+    gx, gy = np.meshgrid(xs, ys)
+    m, n = view.margin_px, len(xs)
+    img[m:m + n, m:m + n][~pf.free_space.contains(gx, gy)] = BLOCKED
+    draw_walls(img, view, pf.map, color=WALL)
+    order = np.argsort(pf.weights, kind="stable")
+    draw_dots(img, view, pf.x[order], pf.y[order], pf.weights[order], top=float(pf.weights.max()))
+    draw_marks(img, view, pf.geometry.radius, pf.best_pose(), true_pose=true_pose, estimate=estimate)
+    frame_window(img, view)
+    return img
+
+
+def draw_dots(img: np.ndarray, view: MapView, x: np.ndarray, y: np.ndarray, values: np.ndarray, *,
+              top: float | None = None) -> None:
+    """A dot per point (x, y) [m] (n,), colored by values (n,) >= 0 in decades below ``top``
+    (default: the largest value of a dot inside the image)."""
     h, w = img.shape[:2]
     px = view.to_px(np.stack([x, y], axis=1))
     inside = (px[:, 0] >= 0) & (px[:, 0] < w) & (px[:, 1] >= 0) & (px[:, 1] < h)
     v = np.asarray(values, dtype=np.float64)[inside]
-    top = float(v.max()) if len(v) else 0.0
+    if top is None:
+        top = float(v.max()) if len(v) else 0.0
     ratio = v / top if top > 0 else np.zeros_like(v)
     # the largest value per pixel, then each dot grown to DOT_PX by a max filter
     level_img = np.full((h, w), -1.0, dtype=np.float32)
@@ -94,7 +115,8 @@ def likelihood_panel(pf: ParticleFilter, *, width_px: int = 400) -> np.ndarray:
 def render_particle_frame(pf: ParticleFilter, *, update: int | None = None, step: int | None = None,
                           previous_best: Pose | None = None, delta: Pose | None = None,
                           true_pose: Pose | None = None, width_px: int = 400) -> np.ndarray:
-    """The particles and Pr(o|s) panels side by side under their titles, above a legend.
+    """The particles and Pr(o|s) panels side by side under their titles, above a legend; on a
+    building-sized map (render.wants_zoom) a third panel zooms in on the estimate.
 
     Returns (H, W, 3) uint8 BGR whose size depends only on the map and width_px.
     """
@@ -104,4 +126,8 @@ def render_particle_frame(pf: ParticleFilter, *, update: int | None = None, step
                          if value is not None)
     titles = [f"particles   {numbers}".rstrip(), f"Pr(o|s) of the {pf.n} particles weighed"]
     sizing = ["particles   update 000000   step 0000000", "Pr(o|s) of the 000000 particles weighed"]
+    if wants_zoom(pf.map):
+        panels.append(zoom_panel(pf, true_pose=true_pose, width_px=width_px))
+        titles.append(ZOOM_TITLE)
+        sizing.append(ZOOM_TITLE)
     return compose_frame(panels, titles, sizing=sizing, unoccupiable=BLOCKED, marks=PARTICLE_MARKS)

@@ -102,36 +102,64 @@ def belief_panel(grid: PoseGrid, belief: np.ndarray, *, previous_best: Pose | No
     return img
 
 
+def zoom_view(map: Map, centre: Pose, side_m: float = INSET_SIDE_M, width_px: int = 400,
+              margin_px: int = 10) -> MapView:
+    """The view of a zoomed panel: a square of ``side_m`` around ``centre``, kept inside the map,
+    ``width_px`` wide."""
+    xmin, ymin, xmax, ymax = map.bounds
+    half = side_m / 2
+    x0 = min(max(centre.x - half, xmin), max(xmin, xmax - side_m))
+    y0 = min(max(centre.y - half, ymin), max(ymin, ymax - side_m))
+    return MapView((x0, y0, x0 + side_m, y0 + side_m), (width_px - 2 * margin_px) / side_m, margin_px)
+
+
+def pixel_centres(view: MapView) -> tuple[np.ndarray, np.ndarray]:
+    """The world coordinates [m] of a view's pixel columns (x) and rows (y) inside its margin."""
+    xmin, _, xmax, ymax = view.bounds
+    n = int(round((xmax - xmin) * view.px_per_m))
+    steps = (np.arange(n) + 0.5) / view.px_per_m
+    return xmin + steps, ymax - steps
+
+
+def frame_window(img: np.ndarray, view: MapView) -> None:
+    """In place: clear the margin of a zoomed panel (walls and marks run on past the window)
+    and frame the window."""
+    m = view.margin_px
+    n = img.shape[1] - 2 * m
+    inner = img[m:m + n, m:m + n].copy()
+    img[:] = WHITE
+    img[m:m + n, m:m + n] = inner
+    cv2.rectangle(img, (m - 1, m - 1), (m + n, m + n), BLACK, 1)
+
+
 def zoom_panel(grid: PoseGrid, belief: np.ndarray, centre: Pose, *, true_pose: Pose | None = None,
                estimate: PoseEstimate | None = None, side_m: float = INSET_SIDE_M, width_px: int = 400) -> np.ndarray:
     """The belief panel of a square of ``side_m`` around ``centre`` (kept inside the map), with
     the same colors (relative to the whole belief's maximum) and marks. Returns (W, W, 3) uint8."""
     b = _check(grid, belief, "belief")
-    xmin, ymin, xmax, ymax = grid.map.bounds
-    half = side_m / 2
-    x0 = min(max(centre.x - half, xmin), max(xmin, xmax - side_m))
-    y0 = min(max(centre.y - half, ymin), max(ymin, ymax - side_m))
-    margin = 10
-    view = MapView((x0, y0, x0 + side_m, y0 + side_m), (width_px - 2 * margin) / side_m, margin)
+    view = zoom_view(grid.map, centre, side_m, width_px)
     img = view.blank()
     colors = level_colors(b.max(axis=2), grid.free)
     # each pixel takes the color of the cell under its centre
-    n = width_px - 2 * margin
-    xs = x0 + (np.arange(n) + 0.5) / view.px_per_m
-    ys = y0 + side_m - (np.arange(n) + 0.5) / view.px_per_m
-    ix = np.floor((xs - xmin) / grid.dx).astype(int)
-    iy = np.floor((ys - ymin) / grid.dy).astype(int)
+    xs, ys = pixel_centres(view)
+    ix = np.floor((xs - grid.map.bounds[0]) / grid.dx).astype(int)
+    iy = np.floor((ys - grid.map.bounds[1]) / grid.dy).astype(int)
     inside = ((ix >= 0) & (ix < grid.nx))[None, :] & ((iy >= 0) & (iy < grid.ny))[:, None]
     block = colors[np.clip(ix, 0, grid.nx - 1)[None, :], np.clip(iy, 0, grid.ny - 1)[:, None]]
-    img[margin:margin + n, margin:margin + n] = np.where(inside[:, :, None], block, WHITE)
+    m, n = view.margin_px, len(xs)
+    img[m:m + n, m:m + n] = np.where(inside[:, :, None], block, WHITE)
     draw_walls(img, view, grid.map, color=WALL)
     draw_marks(img, view, grid.geometry.radius, _best_pose(grid, b), true_pose=true_pose, estimate=estimate)
-    # walls and marks run on past the window: clear the margin, then frame the window
-    inner = img[margin:margin + n, margin:margin + n].copy()
-    img[:] = WHITE
-    img[margin:margin + n, margin:margin + n] = inner
-    cv2.rectangle(img, (margin - 1, margin - 1), (margin + n, margin + n), BLACK, 1)
+    frame_window(img, view)
     return img
+
+
+def wants_zoom(map: Map) -> bool:
+    """Whether a frame of ``map`` gets the zoomed panel: a side over INSET_ABOVE_M."""
+    return max(map.width, map.height) > INSET_ABOVE_M
+
+
+ZOOM_TITLE = f"the {INSET_SIDE_M:g} m around the estimate"
 
 
 def draw_marks(img: np.ndarray, view: MapView, radius_m: float, best: Pose, *, previous_best: Pose | None = None,
@@ -201,12 +229,12 @@ def render_frame(grid: PoseGrid, belief: np.ndarray, likelihood: np.ndarray, *, 
     titles = [f"belief   {numbers}".rstrip(), "Pr(o|s): how well each pose explains the reading"]
     # the title block is as tall as the longest title could need, whatever the numbers
     sizing = ["belief   update 000000   step 0000000", titles[1]]
-    if max(grid.map.width, grid.map.height) > INSET_ABOVE_M:
+    if wants_zoom(grid.map):
         centre = estimate.pose if estimate is not None else _best_pose(grid, _check(grid, belief, "belief"))
         panels.append(zoom_panel(grid, belief, centre, true_pose=true_pose, estimate=estimate,
                                  width_px=width_px))
-        titles.append(f"the {INSET_SIDE_M:g} m around the estimate")
-        sizing.append(titles[-1])
+        titles.append(ZOOM_TITLE)
+        sizing.append(ZOOM_TITLE)
     return compose_frame(panels, titles, sizing=sizing)
 
 

@@ -10,7 +10,7 @@ from beliefbot.localization.mcl import (MclConfig, ParticleFilter, adaptive_coun
                                         sample_motion)
 from beliefbot.localization.particles_render import render_particle_frame
 from beliefbot.localization.ranges import expected_ranges, ranges_at_poses
-from beliefbot.localization.render import render_frame
+from beliefbot.localization.render import panel_view, render_frame, zoom_view
 from beliefbot.localization.sensor import BeamSensor, quantize_ranges, reading_factors
 from beliefbot.maps import PIONEER_3DX, Pose, load_map
 from beliefbot.tools.cli import main
@@ -272,6 +272,29 @@ def test_the_particle_frame_has_the_grid_frames_size_and_draws_the_particles(rng
     assert not colors_near(wall) & levels
     # the particle in the room is the best: the orange robot stands on it
     assert (0, 140, 255) in colors_near(room)
+
+
+def test_a_building_particle_frame_zooms_in_on_the_estimate_as_the_grid_frame_does(rng):
+    office = load_map("office")
+    grid = PoseGrid(office, 32, 52, 8)
+    grid_frame = render_frame(grid, np.full(grid.shape, 1.0 / grid.size), np.ones(grid.shape))
+    pf = ParticleFilter(office, rng=rng, config=MclConfig(50, 50))
+    # a cloud of heavy particles 5 cm around (4, 5) and one light particle 1.5 m east of it
+    x = np.r_[4.0 + rng.normal(0, 0.05, 30), 5.5]
+    y = np.r_[5.0 + rng.normal(0, 0.05, 30), 5.0]
+    pf.set_particles(x, y, np.zeros(31), np.r_[np.ones(30), 1e-5])
+    frame = render_particle_frame(pf)
+    assert frame.shape == grid_frame.shape
+    w = panel_view(office, 400).size[0]
+    top = 30  # one title line
+    zoom = frame[top:top + 400, 2 * w + 20:]
+    est = pf.estimate().pose
+    view = zoom_view(office, est)
+    heavy, light = view.to_px(np.array([[4.0, 5.0], [5.5, 5.0]]))
+    # the estimate is the window's centre; the light particle is a purple dot 1.5 m to its right
+    assert tuple(heavy) == pytest.approx((200, 200), abs=3)
+    assert tuple(zoom[light[1], light[0]]) == (190, 110, 160)
+    assert light[0] - heavy[0] == pytest.approx(1.5 * 380 / 6, abs=2)
 
 
 def test_runs_render_either_filter(tmp_path):
