@@ -906,11 +906,13 @@ def _fused_update(buf, x_base, x_weights, y_base, y_weights, t_base, t_weights, 
                         first = False
                     else:
                         _axpy(xr, buf[s, src], w)
-                for iy in range(ny):
-                    dst[iy] = 0.0
                 if first:
+                    for iy in range(ny):
+                        dst[iy] = 0.0
                     continue
-                # y: within the row
+                # y: within the row; the first tap writes the row (zeros where it reads off
+                # the row's ends), the others add to it
+                first = True
                 for b in range(ky):
                     w = y_weights[s, b]
                     d = y_base[s] + b
@@ -918,7 +920,18 @@ def _fused_update(buf, x_base, x_weights, y_base, y_weights, t_base, t_weights, 
                         continue
                     lo = max(0, d)
                     hi = ny + min(0, d)
-                    _axpy(dst[lo:hi], xr[lo - d:hi - d], w)
+                    if first:
+                        for iy in range(lo):
+                            dst[iy] = 0.0
+                        for iy in range(hi, ny):
+                            dst[iy] = 0.0
+                        _scaled(dst[lo:hi], xr[lo - d:hi - d], w)
+                        first = False
+                    else:
+                        _axpy(dst[lo:hi], xr[lo - d:hi - d], w)
+                if first:
+                    for iy in range(ny):
+                        dst[iy] = 0.0
             fv = freef[ix]
             m0 = margs[0, ix]
             m1 = margs[1, ix]
@@ -929,12 +942,20 @@ def _fused_update(buf, x_base, x_weights, y_base, y_weights, t_base, t_weights, 
             for k in range(nt):
                 if not out_active[k]:
                     continue
-                # theta: mass at slice s lands in s + t_base + j
+                # theta: mass at slice s lands in s + t_base + j (taps of weight 0 skipped)
+                first = True
                 for j in range(kt):
-                    if j == 0:
-                        _scaled(ac, mv[(k - t_base) % nt], t_weights[0])
+                    w = t_weights[j]
+                    if w == 0.0:
+                        continue
+                    if first:
+                        _scaled(ac, mv[(k - t_base - j) % nt], w)
+                        first = False
                     else:
-                        _axpy(ac, mv[(k - t_base - j) % nt], t_weights[j])
+                        _axpy(ac, mv[(k - t_base - j) % nt], w)
+                if first:
+                    for iy in range(ny):
+                        ac[iy] = 0.0
                 # the likelihood, one word of eight sonars at a time
                 if use_factors:
                     for n in range(nw):
