@@ -159,13 +159,26 @@ def plan(config: RunConfig) -> RunPlan:
     config.sensor.check_sonars(kind.n_sonars, source=f"sensor model {config.sensor.model}")
     shape = tuple(config.grid) if config.grid is not None else default_shape(world)
     if config.filter == "grid":
-        need, have = filter_bytes(shape, kind.n_sonars), available_memory_bytes()
+        need, have = run_bytes(shape, kind.n_sonars, config.video), available_memory_bytes()
         if have is not None and need > have:
-            raise RunError(f"--grid {'x'.join(map(str, shape))}: the filter would need {need / 1e6:,.0f} MB, more "
+            raise RunError(f"--grid {'x'.join(map(str, shape))}: the run would need {need / 1e6:,.0f} MB, more "
                            f"than the {have / 1e6:,.0f} MB this machine has available; choose a coarser grid")
     config = replace(config, grid=shape)
     return RunPlan(config, world, world_spec(name), sim_world, sim_query, _kidnap_step(config, sim_world),
                    kind, in_url is not None)
+
+
+#: what a run's process holds beside the filter: Python, numpy, numba's kernels, PyBullet and
+#: the map (measured: 265 MB on the building floor's 9 M-cell grid with --no-video)
+RUN_PROCESS_BYTES = 300_000_000
+
+
+def run_bytes(shape: tuple[int, int, int], n_sonars: int, video: bool) -> int:
+    """Bytes a grid run needs: the filter (``filter_bytes``), the public copy of the belief
+    each update's figures read, with video the likelihood the frame draws, and the process
+    around them (RUN_PROCESS_BYTES)."""
+    cells = shape[0] * shape[1] * shape[2]
+    return filter_bytes(shape, n_sonars) + 8 * cells * (2 if video else 1) + RUN_PROCESS_BYTES
 
 
 def _kidnap_step(config: RunConfig, sim_world: str | None) -> int | None:

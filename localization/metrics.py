@@ -82,12 +82,24 @@ def quality(grid: PoseGrid, belief: np.ndarray, true_pose: Pose, *, near_m: floa
 
 
 def normalized_entropy(belief: np.ndarray, n_cells: int) -> float:
-    """-sum b log b / log(n_cells), for a belief over n_cells occupiable cells."""
+    """-sum b log b / log(n_cells), for a belief over n_cells occupiable cells.
+
+    Summed a slab of x rows at a time, so that a building-sized belief needs no belief-sized
+    temporaries."""
     if n_cells <= 1:
         return 0.0
     p = np.asarray(belief, dtype=np.float64)
-    # 0 log 0 = 0; taking log(1) there also keeps numpy's log off its slow path for zeros
-    return float(-(p * np.log(np.where(p > 0, p, 1.0))).sum() / math.log(n_cells))
+    rows = max(1, _ENTROPY_SLAB // max(1, p[0].size))
+    total = 0.0
+    for i in range(0, len(p), rows):
+        slab = p[i:i + rows]
+        # 0 log 0 = 0; taking log(1) there also keeps numpy's log off its slow path for zeros
+        total += float((slab * np.log(np.where(slab > 0, slab, 1.0))).sum())
+    return -total / math.log(n_cells)
+
+
+#: normalized_entropy's slabs hold about this many cells
+_ENTROPY_SLAB = 1 << 18
 
 
 def _sub_offsets(n: int) -> np.ndarray:

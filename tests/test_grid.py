@@ -107,6 +107,24 @@ def test_a_run_resolves_the_default_grid_and_refuses_one_too_large_for_memory(tm
     assert line.startswith("floor: grid 120x200x72 (1.7 M cells of 10.0 x 10.0 cm, 5.0 deg), filter memory ")
     huge = (40_000, 40_000, 72)  # 115 G cells: no machine here holds its filter
     assert available_memory_bytes() is not None
-    with pytest.raises(RunError, match=r"--grid 40000x40000x72: the filter would need [\d,]+ MB, more than the "
+    with pytest.raises(RunError, match=r"--grid 40000x40000x72: the run would need [\d,]+ MB, more than the "
                                        r"[\d,]+ MB this machine has available; choose a coarser grid"):
         plan(RunConfig(robot=f"sim:{path}", grid=huge))
+
+
+def test_a_run_counts_the_belief_copy_and_the_video_beside_the_filter(tmp_path):
+    from beliefbot.behaviors.runs import RUN_PROCESS_BYTES, RunConfig, RunError, plan, run_bytes
+    from beliefbot.localization.grid import available_memory_bytes, filter_bytes
+    shape = (100, 200, 72)
+    cells = 100 * 200 * 72
+    # a float64 copy of the belief per update; with video also the likelihood
+    assert run_bytes(shape, 8, False) == filter_bytes(shape, 8) + 8 * cells + RUN_PROCESS_BYTES
+    assert run_bytes(shape, 8, True) == filter_bytes(shape, 8) + 16 * cells + RUN_PROCESS_BYTES
+    # a grid whose filter (24 bytes a cell) fits in what is available but whose run with video
+    # (40 bytes a cell) does not is refused before anything is built
+    have = available_memory_bytes()
+    side = int(math.sqrt(have / 32 / 72))
+    big = (side, side, 72)
+    assert filter_bytes(big, 8) < have < run_bytes(big, 8, True)
+    with pytest.raises(RunError, match="the run would need"):
+        plan(RunConfig(robot="sim:tutorial", grid=big))

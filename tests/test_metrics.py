@@ -116,3 +116,14 @@ def test_the_estimate_error_is_not_quantised_to_the_cells():
     # a truth a quarter cell north: the estimate is off by exactly that
     q = quality(grid, b, Pose(truth.x, truth.y + grid.dy / 4, truth.theta))
     assert q.estimate_error_m == pytest.approx(grid.dy / 4)
+
+
+def test_the_entropy_of_a_belief_larger_than_a_slab_is_summed_whole(rng):
+    from beliefbot.localization.metrics import _ENTROPY_SLAB, normalized_entropy
+    b = rng.random((70, 64, 72)) ** 8  # several slabs, and zeros in some
+    b[3, :, :] = 0.0
+    b /= b.sum()
+    assert b.size > 4 * _ENTROPY_SLAB
+    nz = b[b > 0]
+    n = 2 * b.size
+    assert normalized_entropy(b, n) == pytest.approx(-(nz * np.log(nz)).sum() / math.log(n), rel=1e-12)
