@@ -123,7 +123,7 @@ def test_the_entropy_of_a_belief_larger_than_a_slab_is_summed_whole(rng):
     b = rng.random((70, 64, 72)) ** 8  # several slabs, and zeros in some
     b[3, :, :] = 0.0
     b /= b.sum()
-    assert b.size > 4 * _ENTROPY_SLAB
+    assert b.size > _ENTROPY_SLAB and 64 * 72 < _ENTROPY_SLAB  # more than one slab of whole rows
     nz = b[b > 0]
     n = 2 * b.size
     assert normalized_entropy(b, n) == pytest.approx(-(nz * np.log(nz)).sum() / math.log(n), rel=1e-12)
