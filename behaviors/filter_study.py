@@ -146,7 +146,8 @@ def replay_condition(log_path: Path, condition: FilterCondition) -> Replayed:
                     statistics.mean(counts) if counts else None)
 
 
-def _record_job(job):
+def record_job(job):
+    """record(*job), for a pool of processes."""
     return record(*job)
 
 
@@ -154,7 +155,8 @@ def _replay_job(job):
     return replay_condition(*job)
 
 
-def _map(fn, jobs: list, workers: int, progress: Callable[[], None] | None) -> list:
+def map_jobs(fn, jobs: list, workers: int, progress: Callable[[], None] | None) -> list:
+    """[fn(job) for job in jobs], in order, in ``workers`` spawned processes (in this one if 1)."""
     if workers <= 1:
         out = []
         for job in jobs:
@@ -181,8 +183,8 @@ def study(out_dir: Path, *, worlds: Sequence[str], seeds: Sequence[int], steps: 
     logs = [out_dir / f"{folder[w]}-seed{s}" / "log.jsonl" for w in worlds for s in seeds]
     todo = [(w, s, steps, out_dir / f"{folder[w]}-seed{s}", ring) for w in worlds for s in seeds
             if not (out_dir / f"{folder[w]}-seed{s}" / "log.jsonl").exists()]
-    _map(_record_job, todo, workers, progress)
-    results = _map(_replay_job, [(log, c) for log in logs for c in conditions], workers, progress)
+    map_jobs(record_job, todo, workers, progress)
+    results = map_jobs(_replay_job, [(log, c) for log in logs for c in conditions], workers, progress)
     write_text_atomic(out_dir / REPLAYS_FILE, json.dumps([asdict(r) for r in results]) + "\n")
     return results
 

@@ -6,12 +6,12 @@ import argparse
 
 from beliefbot.behaviors.experiments import EXPERIMENTS, experiment_sweep
 
-from . import cmd_model_study, experiment_filters
+from . import cmd_model_study, experiment_filters, experiment_selective
 from .cmd_sweep import add_sweep_options, print_outcome, run_and_report
 
 #: the studies computed from recorded logs (not sweeps): sensor models, the targets, the
-#: shipped calibration, and the grid against the particle filter
-LOG_STUDIES = cmd_model_study.NAMES + ("filters",)
+#: shipped calibration, the grid against the particle filter, selective against full updates
+LOG_STUDIES = cmd_model_study.NAMES + ("filters", "selective")
 
 
 def add_parser(sub) -> None:
@@ -19,7 +19,8 @@ def add_parser(sub) -> None:
     p = sub.add_parser("experiment", help="the lab's questions as built-in sweeps, and studies on recorded logs: "
                        + ", ".join(names))
     p.add_argument("name", choices=names, metavar="NAME",
-                   help=", ".join(names) + " (filters: grid against particles on the same logs)")
+                   help=", ".join(names) + " (filters: grid against particles on the same logs; selective: "
+                        "selective against full grid updates)")
     add_sweep_options(p, seeds_help="seeds 0..N-1 per condition (default 20 for targets and filters, 10 otherwise)",
                       steps_help="steps per run (default 500; stationary: 40; office in targets: 800)")
     cmd_model_study.add_arguments(p)
@@ -32,6 +33,8 @@ def _run(args: argparse.Namespace) -> int:
         return cmd_model_study.run(args)
     if args.name == "filters":
         return experiment_filters.run(args)
+    if args.name == "selective":
+        return experiment_selective.run(args)
     sweep = experiment_sweep(args.name)
     rows, records = run_and_report(sweep, args)
     print_outcome(rows, records, args)

@@ -31,13 +31,13 @@ WORLDS = ("tutorial", "shannon", "office")
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """The options of these two experiments (the others ignore them)."""
     p.add_argument("--ring", metavar="NAME|QUERY",
-                   help=f"models, targets, filters: the simulated sonar ring, {' or '.join(RINGS)} or a sim: "
+                   help=f"models, targets, filters, selective: the simulated sonar ring, {' or '.join(RINGS)} or a sim: "
                         f"query string (default {DEFAULT_RING})")
-    p.add_argument("--logs", metavar="DIR", help="models, targets, filters: where the simulated logs are kept "
-                   "(default runs/logs-RING; filters: runs/filters)")
+    p.add_argument("--logs", metavar="DIR", help="models, targets, filters, selective: where the simulated logs are kept "
+                   "(default runs/logs-RING; filters and selective: runs/filters)")
     p.add_argument("--worlds", metavar="W,W",
                    help=f"models, targets: worlds, comma-separated, of {', '.join(WORLDS)} (default all); "
-                        "filters: worlds by name or map file (default tutorial, shannon, office)")
+                        "filters, selective: worlds by name or map file (default tutorial, shannon, office)")
     p.add_argument("--model-out", metavar="FILE.json", default=CALIBRATED_FILE,
                    help=f"calibration: where to write the model (default {CALIBRATED_FILE}; copy it into "
                         "localization/ to ship it as --sensor-model calibrated)")

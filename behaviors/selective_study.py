@@ -1,0 +1,124 @@
+"""``experiment selective``: selective updates against full ones, side by side on the same logs.
+
+Selective updates (localization/filter.py, after Fox, Burgard and Thrun 1999) are an
+approximation: once all but 1e-6 of the belief sits in a window, the rest of the map is held
+as one floor value. This study measures what that costs and saves on recorded runs (the
+filter study's logs: the realistic ring by default, kidnapped halfway). Each log is replayed,
+on the brain's schedule, through two filters over the same grid (cells of 10 cm and 36
+heading bins, as the filter study's "grid 10 cm"), one with selective updates forced off and
+one with them on, and after every update the two beliefs are compared:
+
+    selective_share   the share of updates done selectively (the rest: the filter was not
+                      concentrated enough, fell back, or took its one full update in four)
+    worst_tv          the largest total variation between the two beliefs over the run,
+                      1/2 sum |b_full - b_selective| (the issue's bound: 0.01)
+    over_001          runs whose worst_tv is over 0.01
+    apart_m           the largest distance between the two filters' estimates over the run
+    cpu_ratio         the selective filter's process CPU time over the full one's, all updates
+"""
+
+from __future__ import annotations
+
+import json
+import statistics
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from beliefbot.localization import GridFilter, MotionModel, PoseGrid
+from beliefbot.localization.ranges import expected_range_bins
+from beliefbot.localization.sensor import LAB_SENSOR
+from beliefbot.maps.files import write_text_atomic
+from beliefbot.robot import read_log
+
+from .filter_study import REALISTIC_RING, FilterCondition, map_jobs, record_job
+from .runs import DEFAULT_UPDATE_EVERY, ReplaySettings, log_world
+
+#: the grid both filters run on: the filter study's 10 cm condition
+GRID = FilterCondition("grid 10 cm", "grid", None)
+#: the bound selective updates are held to
+TV_BOUND = 0.01
+#: the study's results, beside its logs
+RESULTS_FILE = "selective.json"
+
+
+@dataclass(frozen=True)
+class SelectiveReplay:
+    """One log replayed through a full and a selective filter."""
+
+    world: str
+    seed: int
+    updates: int
+    selective_updates: int
+    worst_tv: float
+    worst_tv_update: int
+    apart_m: float
+    cpu_full_s: float
+    cpu_selective_s: float
+
+
+def replay_pair(log_path: Path) -> SelectiveReplay:
+    """Replay one log through a full and a selective filter on GRID's grid, comparing them after
+    every update."""
+    log = read_log(log_path)
+    world = log_world(log)
+    settings = ReplaySettings.from_header(log.header.extra, str(log.path)).over(
+        ReplaySettings(update_every=DEFAULT_UPDATE_EVERY, sensor=LAB_SENSOR, motion=MotionModel()))
+    grid = PoseGrid(world, *GRID.grid_for(world), geometry=log.header.geometry)
+    bins = expected_range_bins(world, grid, grid.geometry, progress=False)
+    filters = {flag: GridFilter(grid, bins, motion=settings.motion, sensor=settings.sensor, selective=flag)
+               for flag in (False, True)}
+    cpu = {False: 0.0, True: 0.0}
+    worst, worst_at, apart = 0.0, 0, 0.0
+    previous = None
+    records = log.steps[::settings.update_every]
+    for k, rec in enumerate(records):
+        for flag, filt in filters.items():
+            t0 = time.process_time()
+            if previous is not None:
+                filt.predict(rec.odometry.relative_to(previous))
+            filt.correct(rec.sonar)
+            cpu[flag] += time.process_time() - t0
+        previous = rec.odometry
+        tv = 0.5 * float(np.abs(filters[False].belief - filters[True].belief).sum())
+        if tv > worst:
+            worst, worst_at = tv, k
+        apart = max(apart, filters[False].estimate().pose.distance_to(filters[True].estimate().pose))
+    return SelectiveReplay(world.name, int(log.header.seed or 0), len(records), filters[True].selective_updates,
+                           worst, worst_at, apart, cpu[False], cpu[True])
+
+
+def study(out_dir: Path, *, worlds: Sequence[str], seeds: Sequence[int], steps: int = 500,
+          ring: str = REALISTIC_RING, workers: int = 2,
+          progress: Callable[[], None] | None = None) -> list[SelectiveReplay]:
+    """Record a log per (world, seed) under out_dir (kept, reused if there), then replay each
+    through both filters. Results in (world, seed) order, also written to RESULTS_FILE."""
+    folder = {w: Path(w).stem for w in worlds}
+    runs = [(w, s, out_dir / f"{folder[w]}-seed{s}") for w in worlds for s in seeds]
+    map_jobs(record_job, [(w, s, steps, d, ring) for w, s, d in runs if not (d / "log.jsonl").exists()],
+         workers, progress)
+    results = map_jobs(replay_pair, [d / "log.jsonl" for _, _, d in runs], workers, progress)
+    write_text_atomic(out_dir / RESULTS_FILE, json.dumps([asdict(r) for r in results]) + "\n")
+    return results
+
+
+def table(results: Sequence[SelectiveReplay]) -> list[dict]:
+    """One row per world: the figures of the module's docstring over its runs."""
+    rows = []
+    for world in dict.fromkeys(r.world for r in results):
+        rs = [r for r in results if r.world == world]
+        shares = [r.selective_updates / r.updates for r in rs]
+        rows.append({
+            "world": world, "runs": len(rs),
+            "selective_share": statistics.median(shares),
+            "selective_share_min": min(shares), "selective_share_max": max(shares),
+            "worst_tv": max(r.worst_tv for r in rs),
+            "median_worst_tv": statistics.median(r.worst_tv for r in rs),
+            "over_001": sum(r.worst_tv > TV_BOUND for r in rs),
+            "apart_m": max(r.apart_m for r in rs),
+            "cpu_ratio": sum(r.cpu_selective_s for r in rs) / sum(r.cpu_full_s for r in rs),
+        })
+    return rows

@@ -1,0 +1,49 @@
+import json
+
+import numpy as np
+import pytest
+
+from beliefbot.behaviors.runs import ReplaySettings
+from beliefbot.behaviors.selective_study import RESULTS_FILE, SelectiveReplay, replay_pair, study, table
+from beliefbot.localization import GridFilter, PoseGrid
+from beliefbot.localization.ranges import expected_range_bins
+from beliefbot.maps import load_map
+from beliefbot.robot import read_log
+from beliefbot.tools.cli import main
+
+
+def test_the_table_by_hand():
+    rs = [SelectiveReplay("a", 0, 10, 5, 0.002, 3, 0.01, 2.0, 1.0),
+          SelectiveReplay("a", 1, 10, 1, 0.03, 7, 0.2, 2.0, 2.0),
+          SelectiveReplay("b", 0, 20, 0, 0.0, 0, 0.0, 1.0, 1.5)]
+    a, b = table(rs)
+    assert a == {"world": "a", "runs": 2, "selective_share": pytest.approx(0.3), "selective_share_min": 0.1,
+                 "selective_share_max": 0.5, "worst_tv": 0.03, "median_worst_tv": pytest.approx(0.016),
+                 "over_001": 1, "apart_m": 0.2, "cpu_ratio": pytest.approx(3.0 / 4.0)}
+    assert b["over_001"] == 0 and b["cpu_ratio"] == 1.5 and b["selective_share"] == 0.0
+
+
+def test_a_replayed_pair_is_the_two_filters_compared_update_by_update(tmp_path):
+    results = study(tmp_path, worlds=["tutorial"], seeds=[2], steps=60, workers=1)
+    assert json.loads((tmp_path / RESULTS_FILE).read_text())[0]["seed"] == 2
+    r = results[0]
+    # by hand: the same log through a full and a forced-selective filter, the largest TV
+    log = read_log(tmp_path / "tutorial-seed2" / "log.jsonl")
+    grid = PoseGrid(load_map("tutorial"), 50, 50, 36)  # 10 cm cells on the 5 m room, 36 headings
+    bins = expected_range_bins(grid.map, grid, grid.geometry, progress=False)
+    settings = ReplaySettings.from_header(log.header.extra, "log")
+    full, sel = (GridFilter(grid, bins, motion=settings.motion, sensor=settings.sensor, selective=f) for f in (False, True))
+    tvs, previous = [], None
+    for rec in log.steps[::5]:
+        for f in (full, sel):
+            if previous is not None:
+                f.predict(rec.odometry.relative_to(previous))
+            f.correct(rec.sonar)
+        previous = rec.odometry
+        tvs.append(0.5 * np.abs(full.belief - sel.belief).sum())
+    assert r.updates == len(tvs) == 13
+    assert r.worst_tv == pytest.approx(max(tvs), abs=1e-12) and r.worst_tv_update == int(np.argmax(tvs))
+    assert r.selective_updates == sel.selective_updates
+    # the command prints the table from the same logs (recorded above, not again)
+    assert main(["experiment", "selective", "--worlds", "tutorial", "--seeds", "1", "--logs", str(tmp_path),
+                 "--steps", "60", "--workers", "1", "--json"]) == 0
