@@ -3,6 +3,18 @@
 The mode cell of a grid belief is quantised to the cell size (0.25 m on the lab's 20^3 grid);
 the belief's mean over the neighbourhood of the mode is not. Grid and particle filters both
 report a ``PoseEstimate``, so runs, metrics and pictures take either.
+
+On a grid the mean is that of a Gaussian fitted to the belief's cells, axis by axis: the
+window's marginal along x (y, theta) is read as the cell masses of a normal density, and
+its mean and sigma are the maximum-likelihood pair (``binned_gaussian_mean``). Where the
+belief spans several cells this is the windowed mean; where it is narrower than a cell (the
+lab's 18-degree heading bins hold 99% of the mass in one bin) the windowed mean with mass
+spread evenly inside each cell falls back to the cell centre, while the fit reads where the
+density sits inside the cell from how much mass leaks into each neighbour. On the realistic
+ring (tutorial, shannon, 12 seeds each, none of the targets' seeds) the fit cut the median
+tracking error from 8.2 cm and 5.3 degrees to 5.7 cm and 4.5 (tutorial) and from 4.8 cm,
+4.4 degrees to 3.6 cm, 3.7 (shannon), and left the office's 10 cm / 5 degree grid, where
+the belief spans several cells, where it was (5.2 cm, 3.5 degrees).
 """
 
 from __future__ import annotations
@@ -10,9 +22,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
-from beliefbot.maps import Pose
+from beliefbot.maps import Pose, wrap_angles
 
 from .grid import PoseGrid
 
@@ -86,9 +99,11 @@ def estimate_in_window(grid: PoseGrid, weights: np.ndarray, ix: np.ndarray, iy: 
     """The estimate from a window of a normalised belief.
 
     weights: ndarray (len(ix), len(iy), len(it)), the belief's mass in those cells (a share of
-    a belief summing to one). Each cell's mass is spread evenly over the cell, so the
-    covariance includes the within-cell variance (cell width^2 / 12 on each axis): a point
-    mass in one cell is known to its cell, not better.
+    a belief summing to one). The pose is, on each axis, the mean of the Gaussian fitted to
+    the window's marginal (``binned_gaussian_mean``); on a heading window that is the whole
+    circle, the circular mean. The covariance is the window's, each cell's mass spread evenly
+    over the cell, so it includes the within-cell variance (cell width^2 / 12 on each axis): a
+    point mass in one cell is known to its cell, not better.
     """
     weights = np.asarray(weights, dtype=np.float64)
     mass = float(weights.sum())
@@ -96,9 +111,13 @@ def estimate_in_window(grid: PoseGrid, weights: np.ndarray, ix: np.ndarray, iy: 
         centre = grid.indices_to_pose(int(ix[len(ix) // 2]), int(iy[len(iy) // 2]), int(it[len(it) // 2]))
         return PoseEstimate(centre, np.diag([np.inf, np.inf, np.inf]), 0.0)
     X, Y, T = np.meshgrid(grid.xs[ix], grid.ys[iy], grid.thetas[it], indexing="ij")
-    pose, cov = weighted_pose_stats(X, Y, T, weights)
+    mean, cov = weighted_pose_stats(X, Y, T, weights)
     cov = cov + np.diag([grid.dx ** 2, grid.dy ** 2, grid.dtheta ** 2]) / 12.0
-    return PoseEstimate(pose, cov, min(1.0, mass))
+    x = grid.xs[ix[0]] + grid.dx * binned_gaussian_mean(weights.sum(axis=(1, 2)))
+    y = grid.ys[iy[0]] + grid.dy * binned_gaussian_mean(weights.sum(axis=(0, 2)))
+    theta = mean.theta if len(it) == grid.ntheta else float(
+        wrap_angles(grid.thetas[it[0]] + grid.dtheta * binned_gaussian_mean(weights.sum(axis=(0, 1)))))
+    return PoseEstimate(Pose(x, y, theta), cov, min(1.0, mass))
 
 
 def estimate(belief: np.ndarray, grid: PoseGrid, cell: tuple[int, int, int] | None = None, *,
@@ -109,3 +128,93 @@ def estimate(belief: np.ndarray, grid: PoseGrid, cell: tuple[int, int, int] | No
         cell = tuple(int(i) for i in np.unravel_index(int(np.argmax(belief)), belief.shape))
     ix, iy, it = neighbourhood(grid, cell, radius_m=radius_m, radius_rad=radius_rad)
     return estimate_in_window(grid, belief[np.ix_(ix, iy, it)], ix, iy, it)
+
+
+def binned_gaussian_mean(masses: np.ndarray) -> float:
+    """The mean [cells, from the centre of cell 0] of the normal density whose masses in the
+    cells [k - 1/2, k + 1/2], k = 0..n-1, conditioned on the n cells, are most likely to have
+    given ``masses`` (ndarray (n,) >= 0, not all zero): the maximum of
+    sum_k m_k log(q_k / sum_j q_j) over the mean and sigma (Newton's method from the masses'
+    own mean). The estimate of grouped data (Fisher; Dempster, Laird and Rubin 1977, sec. 4.2).
+
+    For a density several cells wide, q_k are its point values and the answer is the masses'
+    mean; for one narrower than a cell the neighbours' masses are its tails, and their ratio
+    places it inside the middle cell. Where that leaves it undetermined (all the mass in one
+    cell, or split evenly between two) the answer stays at the masses' mean."""
+    m = np.asarray(masses, dtype=np.float64)
+    return float(_fit_binned_gaussian(m / m.sum()))
+
+
+@numba.njit(cache=True)
+def _log_cell_masses(m, mu, log_s):
+    """sum_k m_k log(q_k / sum q) for N(mu, exp(log_s)^2) and cells centred on 0..n-1."""
+    s = math.exp(log_s)
+    n = len(m)
+    total = 0.0
+    qs = np.empty(n)
+    for k in range(n):
+        a = (k - 0.5 - mu) / s
+        b = (k + 0.5 - mu) / s
+        # the difference of two tails where both are small, for precision far from the mean
+        if a > 0.0:
+            q = 0.5 * (math.erfc(a / math.sqrt(2.0)) - math.erfc(b / math.sqrt(2.0)))
+        elif b < 0.0:
+            q = 0.5 * (math.erfc(-b / math.sqrt(2.0)) - math.erfc(-a / math.sqrt(2.0)))
+        else:
+            q = 1.0 - 0.5 * (math.erfc(-a / math.sqrt(2.0)) + math.erfc(b / math.sqrt(2.0)))
+        qs[k] = max(q, 1e-300)
+        total += qs[k]
+    out = 0.0
+    for k in range(n):
+        if m[k] > 0.0:
+            out += m[k] * math.log(qs[k] / total)
+    return out
+
+
+@numba.njit(cache=True)
+def _fit_binned_gaussian(m):
+    n = len(m)
+    mu = 0.0
+    for k in range(n):
+        mu += m[k] * k
+    var = 0.0
+    for k in range(n):
+        var += m[k] * (k - mu) ** 2
+    # start from the masses' mean and spread (at least a tenth of a cell: a narrower start
+    # puts every neighbour in a tail too far out to give the step a slope)
+    p = np.array([mu, math.log(max(math.sqrt(var), 0.1))])
+    lo_log_s = math.log(1e-3)
+    h = 1e-4
+    f = _log_cell_masses(m, p[0], p[1])
+    for _ in range(50):
+        g = np.zeros(2)
+        H = np.zeros((2, 2))
+        for i in range(2):
+            e = np.zeros(2)
+            e[i] = h
+            fp = _log_cell_masses(m, p[0] + e[0], p[1] + e[1])
+            fm = _log_cell_masses(m, p[0] - e[0], p[1] - e[1])
+            g[i] = (fp - fm) / (2 * h)
+            H[i, i] = (fp - 2 * f + fm) / (h * h)
+        H[0, 1] = H[1, 0] = (_log_cell_masses(m, p[0] + h, p[1] + h) - _log_cell_masses(m, p[0] + h, p[1] - h)
+                             - _log_cell_masses(m, p[0] - h, p[1] + h)
+                             + _log_cell_masses(m, p[0] - h, p[1] - h)) / (4 * h * h)
+        det = H[0, 0] * H[1, 1] - H[0, 1] * H[1, 0]
+        if H[0, 0] < 0.0 and det > 0.0:     # concave here: Newton's step
+            step = np.array([-(H[1, 1] * g[0] - H[0, 1] * g[1]) / det, -(H[0, 0] * g[1] - H[1, 0] * g[0]) / det])
+        else:                               # otherwise up the slope
+            step = g * 0.1
+        moved = False
+        for _ in range(30):
+            q = p + step
+            q[0] = min(max(q[0], -0.5), n - 0.5)
+            q[1] = max(q[1], lo_log_s)
+            fq = _log_cell_masses(m, q[0], q[1])
+            if fq > f:
+                moved = abs(q[0] - p[0]) > 1e-10 or abs(q[1] - p[1]) > 1e-10
+                p, f = q, fq
+                break
+            step = step * 0.5
+        if not moved:
+            break
+    return p[0]

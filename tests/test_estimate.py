@@ -1,13 +1,14 @@
 """The sub-cell estimate against hand-made beliefs."""
 
 import math
+from statistics import NormalDist
 
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
 from beliefbot.localization import PoseGrid
-from beliefbot.localization.estimate import estimate, weighted_pose_stats
+from beliefbot.localization.estimate import binned_gaussian_mean, estimate, weighted_pose_stats
 from beliefbot.maps import load_map
 
 
@@ -63,10 +64,45 @@ def test_two_modes_use_the_neighbourhood_of_the_larger():
     # the mode is the (15, 15, 10) cell, so its neighbourhood is used: mass 0.4
     assert_allclose(e.pose.to_list(), g.indices_to_pose(15, 15, 10).to_list(), atol=1e-12)
     assert_allclose(e.mass, 0.4)
-    # asked around the other mode, the other cells' mean
+    # asked around the other mode: all its mass in two cells side by side, so a density narrower
+    # than a cell straddling their shared edge, on the heavier cell's side of it
     e2 = estimate(b, g, (2, 2, 2))
-    assert_allclose(e2.pose.x, (0.35 * g.xs[2] + 0.25 * g.xs[3]) / 0.6)
+    edge = g.xs[2] + g.dx / 2
+    assert edge - 0.25 * g.dx < e2.pose.x < edge
     assert_allclose(e2.mass, 0.6)
+
+
+def test_a_heading_narrower_than_its_bin_is_placed_by_the_mass_its_neighbours_hold():
+    # 11% of the mass one bin down, 0.1% one bin up: by hand, the normal density with exactly
+    # these masses in the three bins (its tails beyond them are below 1e-8) has its edges at
+    # the quantiles, (-1/2 - mu) / s = Phi^-1(0.11) and (1/2 - mu) / s = Phi^-1(0.999), in bins
+    g = _grid(20)
+    b = np.zeros(g.shape)
+    b[10, 10, 4:7] = [0.11, 0.889, 0.001]
+    lo, hi = NormalDist().inv_cdf(0.11), NormalDist().inv_cdf(0.999)
+    s = 1.0 / (hi - lo)
+    mu = -0.5 - s * lo
+    e = estimate(b, g)
+    assert mu == pytest.approx(-0.216, abs=0.001)    # a fifth of a bin (3.9 deg) from its centre
+    assert e.pose.theta == pytest.approx(g.thetas[5] + mu * g.dtheta, abs=1e-6)
+    # nearly twice as far as the windowed mean with each bin's mass spread evenly over it
+    # (0.889 * 0 - 0.11 + 0.001 = -0.109 of a bin, 2.0 deg)
+    assert abs(e.pose.theta - g.thetas[5]) > 1.9 * 0.109 * g.dtheta
+    # the same along x
+    bx = np.zeros(g.shape)
+    bx[6:9, 10, 3] = [0.11, 0.889, 0.001]
+    assert estimate(bx, g).pose.x == pytest.approx(g.xs[7] + mu * g.dx, abs=1e-6)
+
+
+def test_binned_gaussian_mean_of_a_density_wider_than_the_cells_is_its_mean():
+    # the masses a normal density N(3.3, 1.5^2) puts in 11 cells centred on 0..10: its mean back
+    cdf = NormalDist(3.3, 1.5).cdf
+    masses = np.array([cdf(k + 0.5) - cdf(k - 0.5) for k in range(11)])
+    assert binned_gaussian_mean(masses) == pytest.approx(3.3, abs=1e-6)
+    # and for one narrower than a cell, inside the middle one
+    cdf = NormalDist(5.2, 0.3).cdf
+    masses = np.array([cdf(k + 0.5) - cdf(k - 0.5) for k in range(11)])
+    assert binned_gaussian_mean(masses) == pytest.approx(5.2, abs=1e-6)
 
 
 def test_weighted_pose_stats_against_numpy_cov():
