@@ -13,7 +13,7 @@ spread evenly inside each cell falls back to the cell centre, while the fit read
 density sits inside the cell from how much mass leaks into each neighbour. On the realistic
 ring (tutorial, shannon, 12 seeds each, none of the targets' seeds) the fit cut the median
 tracking error from 8.2 cm and 5.3 degrees to 5.7 cm and 4.5 (tutorial) and from 4.8 cm,
-4.4 degrees to 3.6 cm, 3.7 (shannon), and left the office's 10 cm / 5 degree grid, where
+4.4 degrees to 3.9 cm, 3.8 (shannon), and left the office's 10 cm / 5 degree grid, where
 the belief spans several cells, where it was (5.2 cm, 3.5 degrees).
 """
 
