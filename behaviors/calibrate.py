@@ -1,14 +1,20 @@
 """Sonar calibration from recorded runs: pair each reading with the nominal ranges where it was taken.
 
 Simulated runs know their true poses, so every step counts. Real runs do not: the filter is
-replayed over the log and the readings taken where its belief was confident (most of its mass
-within 0.25 m and 15 degrees of its best pose) are paired with that best pose.
+replayed over the log, updating at every step, and the readings taken where its belief was
+confident (most of its mass within 0.25 m and 15 degrees of its best pose) are paired with the
+cell the belief would hold most likely without that very reading: each sonar's reading with
+the mode of the posterior with that sonar's own factor taken out (prior times the other
+sonars' factors). Paired with the posterior's own mode instead, a short reading pulls the
+pose to the neighbouring cell that explains it as a hit (on the realistic ring that cell is
+the true pose's only a third of the time), and the fit finds half the short readings and a
+fraction of the bias.
 
 With ``grid`` given, the nominal ranges are those of the grid cell the pose falls in (its
 centre), which is what the filter compares a reading with: the model then learns the sonar as
 the filter on that grid sees it, the spread of the nominal range across a cell included. A true
-pose and a confident best cell then give the same pairs whenever the filter has the right cell,
-which is why a calibration from a real robot's logs can match one from the truth.
+pose and a confident cell then give the same pairs whenever the filter has the right cell,
+which is why a calibration from a real robot's logs can come near one from the truth.
 """
 
 from __future__ import annotations
@@ -20,9 +26,10 @@ import numpy as np
 
 from beliefbot.localization import PoseGrid, SensorModel
 from beliefbot.localization.calibration import fit_range_beam
+from beliefbot.localization.estimate import neighbourhood
 from beliefbot.localization.metrics import quality
-from beliefbot.localization.ranges import ranges_at_poses
-from beliefbot.localization.sensor import RangeBeamSensor
+from beliefbot.localization.ranges import expected_range_bins, ranges_at_poses
+from beliefbot.localization.sensor import RangeBeamSensor, quantize_ranges, reading_factors
 from beliefbot.maps import Map, Pose
 from beliefbot.robot import read_log
 
@@ -42,13 +49,40 @@ class Pairs:
     from_estimates: int
 
 
-class _Confidence(Hook):
-    def __init__(self):
-        self.confident: list[tuple[int, float]] = []
+class _LeaveOneSonarOut(Hook):
+    """At each confident update (at least ``min_confidence`` of the mass near the best pose),
+    the pose each sonar's reading is paired with: the centre of the most likely cell, near the
+    best one, of the belief divided by that sonar's own factor of the reading. ``chosen``:
+    (step, poses ndarray (n_sonars, 3) [m, m, rad]) per confident update."""
+
+    def __init__(self, world: Map, min_confidence: float):
+        self.world = world
+        self.min_confidence = min_confidence
+        self.chosen: list[tuple[int, np.ndarray]] = []
+        self._bins = self._log_lut = None
 
     def on_update(self, brain: Brain, update: Update) -> None:
-        near = quality(brain.filter.grid, brain.filter.belief, update.best_pose).mass_near_truth
-        self.confident.append((update.step, near))
+        f = brain.filter
+        g = f.grid
+        belief = f.belief
+        if quality(g, belief, update.best_pose).mass_near_truth < self.min_confidence:
+            return
+        geometry = g.geometry
+        n = geometry.n_sonars
+        if self._bins is None:
+            self._bins = expected_range_bins(self.world, g, geometry).bins
+            self._log_lut = f.sensor.log_lut(n, geometry.max_range)
+        factors, _ = reading_factors(self._log_lut, quantize_ranges(update.sonar, geometry.max_range))
+        ix, iy, it = neighbourhood(g, f.best_indices())
+        expected = self._bins[np.ix_(it, ix, iy)].transpose(1, 2, 0, 3)   # (wx, wy, wt, n_sonars)
+        own = factors[np.arange(n), expected]
+        window = belief[np.ix_(ix, iy, it)][..., None]
+        without = np.divide(window, own, out=np.zeros(own.shape), where=own > 0)
+        poses = np.empty((n, 3))
+        for k in range(n):
+            cx, cy, ct = np.unravel_index(int(np.argmax(without[..., k])), without.shape[:3])
+            poses[k] = g.indices_to_pose(int(ix[cx]), int(iy[cy]), int(it[ct])).to_list()
+        self.chosen.append((update.step, poses))
 
 
 def cell_centres(world: Map, poses: np.ndarray, grid_shape: tuple[int, int, int], geometry) -> np.ndarray:
@@ -65,7 +99,9 @@ def reading_pairs(logs: list[str | Path], *, world: str | None = None, min_confi
     grid: take the nominal ranges at the centre of the pose's cell of this grid (and replay logs
     without truth on it); use_truth False: ignore true poses even where the log has them (to
     check a calibration from estimates against one from the truth); sensor: the model the filter
-    replays logs without truth with (default: the log's)."""
+    replays logs without truth with (default: the log's). Logs without truth are replayed with
+    an update at every step, so every confident step's reading is paired (at the log's own
+    update rate, a few dozen readings would carry the no-echo weight)."""
     expected, observed = [], []
     from_truth = from_estimates = 0
     max_range = None
@@ -76,20 +112,25 @@ def reading_pairs(logs: list[str | Path], *, world: str | None = None, min_confi
             raise RunError(f"{path}: sonar max_range {geometry.max_range} differs from the other logs' {max_range}")
         max_range = geometry.max_range
         world_map = log_world(log, world)
+        n = geometry.n_sonars
         if use_truth and all(step.true_pose is not None for step in log.steps):
             poses = np.array([step.true_pose.to_list() for step in log.steps])
             readings = np.array([step.sonar for step in log.steps])
             from_truth += len(poses)
         else:
-            hook = _Confidence()
-            result = replay(log, ReplaySettings(world=world, grid=grid, sensor=sensor), hooks=[hook])
-            chosen = [(u, step) for u, (step, near) in zip(result.updates, hook.confident) if near >= min_confidence]
-            poses = np.array([u.best_pose.to_list() for u, _ in chosen]).reshape(-1, 3)
-            readings = np.array([log.steps[step - 1].sonar for _, step in chosen]).reshape(-1, geometry.n_sonars)
+            hook = _LeaveOneSonarOut(world_map, min_confidence)
+            replay(log, ReplaySettings(world=world, grid=grid, sensor=sensor, update_every=1), hooks=[hook])
+            poses = np.array([p for _, p in hook.chosen]).reshape(-1, n, 3)
+            readings = np.array([log.steps[step - 1].sonar for step, _ in hook.chosen]).reshape(-1, n)
             from_estimates += len(poses)
+        # poses: (N, 3), one per step, or (N, n_sonars, 3), one per reading
+        flat = poses.reshape(-1, 3)
         if grid is not None:
-            poses = cell_centres(world_map, poses, grid, geometry)
-        expected.append(ranges_at_poses(world_map, poses, geometry))
+            flat = cell_centres(world_map, flat, grid, geometry)
+        ranges = ranges_at_poses(world_map, flat, geometry)
+        if poses.ndim == 3:  # sonar k's nominal range at sonar k's pose
+            ranges = ranges.reshape(-1, n, n)[:, np.arange(n), np.arange(n)]
+        expected.append(ranges)
         observed.append(readings)
     e, o = np.concatenate(expected), np.concatenate(observed)
     if len(e) == 0:
@@ -98,15 +139,23 @@ def reading_pairs(logs: list[str | Path], *, world: str | None = None, min_confi
     return Pairs(e, o, float(max_range), from_truth, from_estimates)
 
 
+#: replay-and-fit rounds of a calibration without truth. From the beam model's zero bias the
+#: fitted hit bias moves a round at a time toward a fixed point (tutorial seeds 400-401: -71%,
+#: -31%, -10%, +4%, +9% of the truth's, +15% after 9 rounds; shannon 400-401: -58%, -26%, -14%,
+#: -9%, -5%, +1% after 9); the weights and sigma settle in two or three rounds
+ROUNDS = 5
+
+
 def calibrate_from_estimates(logs: list[str | Path], start: SensorModel, *, grid: tuple[int, int, int] | None,
-                             rounds: int = 2, world: str | None = None,
+                             rounds: int = ROUNDS, world: str | None = None,
                              min_confidence: float = 0.5) -> tuple[Pairs, RangeBeamSensor]:
     """A RangeBeamSensor from logs without true poses (a real robot's), true poses ignored.
 
     Round one replays the logs with ``start`` and pairs the readings of its confident updates
-    with their best cells; each further round replays with the model the previous one fitted
-    (a model closer to the sonar finds the right cell more often, and is confident in more
-    places). grid: the filter's grid (None: each log's own). Returns the last round's pairs and
+    with their cells (reading_pairs); each further round replays with the model the previous one
+    fitted (a model closer to the sonar finds the right cell more often, and is confident in more
+    places). A hit bias and an offset of the pose along the robot's heading explain the front
+    sonars' readings alike, so the bias moves to its value over rounds rather than in one. grid: the filter's grid (None: each log's own). Returns the last round's pairs and
     model."""
     model: SensorModel = start
     for _ in range(max(1, rounds)):

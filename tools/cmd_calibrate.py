@@ -6,7 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
-from beliefbot.behaviors.calibrate import calibrate_from_estimates, reading_pairs
+from beliefbot.behaviors.calibrate import ROUNDS, calibrate_from_estimates, reading_pairs
 from beliefbot.localization.calibration import (fit_beam, fit_gaussian, fit_range_beam, residual_histogram,
                                                 residual_stats)
 from beliefbot.localization.sensor import NAMED_MODELS, save_sensor_model, sensor_model_from_spec
@@ -27,8 +27,8 @@ def add_parser(sub) -> None:
     p.add_argument("--no-truth", action="store_true",
                    help="ignore true poses in the logs: calibrate from the filter's confident estimates, as "
                         "on a real robot, refitting and replaying --rounds times")
-    p.add_argument("--rounds", type=positive_int, default=2, metavar="N",
-                   help="--no-truth: replay-and-fit rounds (default 2)")
+    p.add_argument("--rounds", type=positive_int, default=ROUNDS, metavar="N",
+                   help=f"--no-truth: replay-and-fit rounds (default {ROUNDS})")
     p.add_argument("--sensor-model", default="beam", metavar="|".join(NAMED_MODELS) + "|FILE",
                    help="--no-truth: the model of the first replay (default beam)")
     p.add_argument("--robust", action="store_true", help="gauss: median and MAD instead of mean and sd")
