@@ -204,14 +204,16 @@ def _fit_binned_gaussian(m):
             step = np.array([-(H[1, 1] * g[0] - H[0, 1] * g[1]) / det, -(H[0, 0] * g[1] - H[1, 0] * g[0]) / det])
         else:                               # otherwise up the slope
             step = g * 0.1
+        if abs(step[0]) < 1e-9 and abs(step[1]) < 1e-6:
+            break
         moved = False
-        for _ in range(30):
+        for _ in range(20):
             q = p + step
             q[0] = min(max(q[0], -0.5), n - 0.5)
             q[1] = max(q[1], lo_log_s)
             fq = _log_cell_masses(m, q[0], q[1])
             if fq > f:
-                moved = abs(q[0] - p[0]) > 1e-10 or abs(q[1] - p[1]) > 1e-10
+                moved = True
                 p, f = q, fq
                 break
             step = step * 0.5
