@@ -248,8 +248,9 @@ class GridFilter:
         return self.grid.indices_to_pose(*self.best_indices())
 
     def estimate(self) -> PoseEstimate:
-        """The belief's mean and covariance over the neighbourhood of its mode (sub-cell); reads
-        only that neighbourhood of the belief."""
+        """The sub-cell pose near the belief's mode (on each axis the mean of a Gaussian fitted
+        to the neighbourhood's cell masses, localization.estimate), with the neighbourhood's
+        covariance and mass; reads only that neighbourhood of the belief."""
         ix, iy, it = neighbourhood(self.grid, self.best_indices())
         return estimate_in_window(self.grid, self._impl.values(ix, iy, it), ix, iy, it)
 

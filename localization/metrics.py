@@ -4,8 +4,8 @@ The figures are meant to compare across grid resolutions, so the belief is read 
 histogram filter's belief is, a density that is uniform inside each cell: the expected
 distance and the mass near the truth integrate over the cells' areas (and heading bins)
 instead of treating each cell as its centre point. The best pose is the centre of the most
-likely cell, as the filter reports it; the estimate is the belief's mean near that cell
-(localization.estimate), which is not quantised to the cells, and the figures that say how well
+likely cell, as the filter reports it; the estimate is the sub-cell pose fitted to the belief
+near that cell (localization.estimate), which is not quantised to the cells, and the figures that say how well
 a run localized (convergence, tracking error, recovery) score the estimate.
 """
 
@@ -39,7 +39,7 @@ class Quality:
     mass_near_truth: probability within NEAR_M (0.25 m) and NEAR_RAD (15 deg) of the truth.
     normalized_entropy: entropy / log(number of occupiable cells): 1 uniform, 0 one cell.
     estimate_error_m, estimate_error_rad: the same as error_m and error_rad for the sub-cell
-        estimate (the belief's mean near its best cell).
+        estimate (fitted to the belief near its best cell).
     """
 
     error_m: float
