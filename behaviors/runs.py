@@ -168,9 +168,11 @@ def plan(config: RunConfig) -> RunPlan:
                    kind, in_url is not None)
 
 
-#: what a run's process holds beside the filter: Python, numpy, numba's kernels, PyBullet and
-#: the map (measured: 265 MB on the building floor's 9 M-cell grid with --no-video)
-RUN_PROCESS_BYTES = 300_000_000
+#: what a run's process holds beside the filter and the belief copies, rounded up: Python,
+#: numpy, numba's kernels, PyBullet, the map, the video encoder (peak RSS of 30-step runs,
+#: 2026-12-16: the tutorial 211 MB, 230 with video; the 66,000-wall building at 9 M cells
+#: 625 MB against 295 MB of filter and belief copy, 744 MB with video against 367)
+RUN_PROCESS_BYTES = 400_000_000
 
 
 def run_bytes(shape: tuple[int, int, int], n_sonars: int, video: bool) -> int:

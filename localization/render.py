@@ -205,9 +205,12 @@ def likelihood_panel(grid: PoseGrid, likelihood: np.ndarray, *, width_px: int = 
 
     The orange robot stands at the most likely pose. Returns (H, W, 3) uint8 BGR.
     """
-    lik = _check(grid, likelihood, "likelihood") * grid.free[:, :, None]
-    img, view = _cells(grid, lik.max(axis=2), width_px)
-    draw_robot(img, view, _best_pose(grid, lik), grid.geometry.radius, color=ORANGE)
+    lik = _check(grid, likelihood, "likelihood")
+    best_xy = lik.max(axis=2) * grid.free  # unoccupiable cells left out, without a copy of lik
+    img, view = _cells(grid, best_xy, width_px)
+    ix, iy = np.unravel_index(int(np.argmax(best_xy)), best_xy.shape)
+    best = grid.indices_to_pose(int(ix), int(iy), int(np.argmax(lik[ix, iy])))
+    draw_robot(img, view, best, grid.geometry.radius, color=ORANGE)
     return img
 
 

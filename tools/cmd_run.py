@@ -8,7 +8,8 @@ import sys
 from pathlib import Path
 
 from beliefbot.behaviors.runs import (DEFAULT_GRID, DEFAULT_SENSOR_NAME, DEFAULT_UPDATE_EVERY, FILTERS, STARTS,
-                                      ReplaySettings, RunConfig, RunError, choose_out_dir, plan, replay, run)
+                                      ReplaySettings, RunConfig, RunError, choose_out_dir, plan, replay, run,
+                                      run_bytes)
 from beliefbot.localization import sensor_model_from_spec
 from beliefbot.localization.grid import describe_grid
 from beliefbot.localization.mcl import MclConfig
@@ -132,7 +133,9 @@ def _run(args: argparse.Namespace) -> int:
     out = choose_out_dir(args.out, f"{Path(args.world).stem if args.world else name}-seed{args.seed}")
     new_folders = _new_folders(out)
     if checked.config.filter == "grid":
-        print(describe_grid(checked.world, checked.config.grid, checked.robot_type.n_sonars), flush=True)
+        need = run_bytes(checked.config.grid, checked.robot_type.n_sonars, checked.config.video)
+        print(f"{describe_grid(checked.world, checked.config.grid, checked.robot_type.n_sonars)}, "
+              f"the run about {need / 1e6:,.0f} MB", flush=True)
     else:
         mcl = checked.config.mcl
         print(f"{checked.world.name}: mcl, {mcl.min_particles}-{mcl.max_particles} particles", flush=True)
