@@ -7,9 +7,13 @@ wall of ``map.walls``, clipped to [min_range, max_range] (max_range when nothing
 The structure that makes this fast: for one (theta, sonar) every cell casts in the same
 direction from the same offset, so a wall's ray parameter t and segment parameter u are affine
 in the cell's coordinates; the direct kernel evaluates them for a whole column of cells with a
-few multiply-adds per wall. Maps with many walls (rasters, ARIA DATA points) instead walk each
-ray through a uniform grid of wall buckets, testing only the walls near it. Both are compiled
-with numba and checked against ``expected_ranges_reference``, plain numpy.
+few multiply-adds per wall. Maps with many walls (rasters, ARIA DATA points, floors of tens of
+thousands of short LINES) instead sweep each such column over only the walls its rays can
+reach: the walls of the vertical strip the rays cross (``WallStrips``). A wall then hits the rays
+of an interval of cells, found in a few branch-free operations that numba vectorises, and only
+those few (cell, wall) pairs are tested by the exact ray-segment formula. Both kernels are
+checked against ``expected_ranges_reference``, plain numpy. ``walk_ray`` (one ray through a grid
+of wall buckets) serves callers that cast single rays, such as the particle filter.
 """
 
 from __future__ import annotations
@@ -40,10 +44,10 @@ from .sensor import quantize_ranges
 log = logging.getLogger(__name__)
 
 #: Bump when the table's numbers could change for the same inputs; old cache files then miss.
-ALGORITHM_VERSION = 1
+ALGORITHM_VERSION = 2
 
-#: Above this many walls the bucket walk beats testing every wall (see `beliefbot bench ranges`).
-BUCKET_WALLS = 256
+#: Above this many walls the strip sweep beats testing every wall (see `beliefbot bench ranges`).
+STRIP_WALLS = 256
 
 #: Slack on the segment parameter u in [0, 1], so a ray through a shared vertex hits a wall.
 _U_SLACK = 1e-9
@@ -53,8 +57,11 @@ _PARALLEL = 1e-12
 _WALLS_PER_BUCKET = 2.0
 _MAX_BUCKETS = 1 << 22
 _FAR = 1e300
+#: Strips are max_range / this wide: a column's rays then read at most two strips' width of
+#: walls beyond the ones they can reach.
+_STRIPS_PER_RANGE = 64
 
-METHODS = ("auto", "direct", "buckets")
+METHODS = ("auto", "direct", "strips")
 
 
 # -- public API ----------------------------------------------------------------------------
@@ -87,22 +94,28 @@ def build_expected_ranges(map: Map, grid: PoseGrid, geometry: RobotGeometry = PI
                           method: str = "auto", progress: bool | None = None) -> np.ndarray:
     """Compute the table without the cache; same result as ``expected_ranges``.
 
-    method: "direct" tests every wall for every ray, "buckets" walks a grid of wall buckets,
-    "auto" picks buckets above BUCKET_WALLS walls.
+    method: "direct" tests every wall for every ray, "strips" only the walls of the strip each
+    column of rays crosses, "auto" picks strips above STRIP_WALLS walls.
     """
     _check_inputs(map, grid, geometry)
     if method not in METHODS:
         raise LocalizationError(f"expected-range method '{method}': expected one of "
                                 f"{', '.join(METHODS)}")
     if method == "auto":
-        method = "buckets" if len(map.walls) > BUCKET_WALLS else "direct"
+        method = _auto_method(map)
     offsets, directions = sonar_offsets(grid, geometry)
     walls = np.ascontiguousarray(map.walls, dtype=np.float64)
     xs, ys = np.ascontiguousarray(grid.xs), np.ascontiguousarray(grid.ys)
     rmin, rmax = float(geometry.min_range), float(geometry.max_range)
     out = np.empty((*grid.shape, geometry.n_sonars), dtype=np.float32)
-    if method == "buckets":
-        buckets = WallBuckets.build(walls, map.bounds, rmax)
+    if method == "strips":
+        # a column's rays read the walls of a strip rmax |dx| wide: rays closer to the x axis than
+        # to y are swept on the grid mirrored about x = y (t and u do not change), through out.T
+        along_y = np.abs(directions[..., 1]) >= np.abs(directions[..., 0])
+        strips = WallStrips.build(walls, map.bounds, rmax)
+        mirrored = WallStrips.build(np.ascontiguousarray(walls[:, [1, 0, 3, 2]]),
+                                    tuple(map.bounds[i] for i in (1, 0, 3, 2)), rmax)
+        mirror = (np.ascontiguousarray(offsets[..., ::-1]), np.ascontiguousarray(directions[..., ::-1]))
     start = time.perf_counter()
     desc = f"expected ranges {map.name} {grid.nx}x{grid.ny}x{grid.ntheta}"
     with tqdm(total=grid.ntheta, desc=desc, unit="theta", leave=False,
@@ -115,9 +128,10 @@ def build_expected_ranges(map: Map, grid: PoseGrid, geometry: RobotGeometry = PI
             if method == "direct":
                 _direct_kernel(xs, ys, offsets, directions, walls, it0, it1, rmin, rmax, out)
             else:
-                _bucket_kernel(xs, ys, offsets, directions, walls, *buckets.origin, buckets.cell,
-                               *buckets.shape, buckets.starts, buckets.ids, it0, it1, rmin, rmax,
-                               out)
+                _strip_kernel(xs, ys, offsets, directions, *strips.kernel_args(), along_y, it0, it1,
+                              rmin, rmax, out)
+                _strip_kernel(ys, xs, *mirror, *mirrored.kernel_args(), ~along_y, it0, it1, rmin, rmax,
+                              out.transpose(1, 0, 2, 3))
             bar.update(it1 - it0)
     log.debug("expected ranges: %s %s by %s in %.3f s", map.name, grid.shape, method,
               time.perf_counter() - start)
@@ -174,13 +188,14 @@ def expected_range_bins(map: Map, grid: PoseGrid, geometry: RobotGeometry = PION
 
 def _build_pieces(map: Map, grid: PoseGrid, geometry: RobotGeometry, rows: int, progress: bool | None):
     """(ix0, table[ix0:ix0 + rows]) float32 pieces of the table, built in order."""
-    method = "buckets" if len(map.walls) > BUCKET_WALLS else "direct"
+    method = _auto_method(map)
     offsets, directions = sonar_offsets(grid, geometry)
     walls = np.ascontiguousarray(map.walls, dtype=np.float64)
     ys = np.ascontiguousarray(grid.ys)
     rmin, rmax = float(geometry.min_range), float(geometry.max_range)
-    if method == "buckets":
-        buckets = WallBuckets.build(walls, map.bounds, rmax)
+    if method == "strips":
+        strips = WallStrips.build(walls, map.bounds, rmax)
+        every = np.ones(directions.shape[:2], dtype=np.bool_)
     desc = f"expected ranges {map.name} {grid.nx}x{grid.ny}x{grid.ntheta}"
     with tqdm(total=grid.nx, desc=desc, unit="row", leave=False,
               disable=None if progress is None else not progress) as bar:
@@ -189,11 +204,15 @@ def _build_pieces(map: Map, grid: PoseGrid, geometry: RobotGeometry, rows: int, 
             out = np.empty((len(xs), grid.ny, grid.ntheta, geometry.n_sonars), dtype=np.float32)
             if method == "direct":
                 _direct_kernel(xs, ys, offsets, directions, walls, 0, grid.ntheta, rmin, rmax, out)
-            else:
-                _bucket_kernel(xs, ys, offsets, directions, walls, *buckets.origin, buckets.cell,
-                               *buckets.shape, buckets.starts, buckets.ids, 0, grid.ntheta, rmin, rmax, out)
+            else:  # few x columns: only sweeping along x reads few walls per ray
+                _strip_kernel(xs, ys, offsets, directions, *strips.kernel_args(), every, 0, grid.ntheta,
+                              rmin, rmax, out)
             bar.update(len(xs))
             yield ix0, out
+
+
+def _auto_method(map: Map) -> str:
+    return "strips" if len(map.walls) > STRIP_WALLS else "direct"
 
 
 def _read_cached_pieces(map: Map, grid: PoseGrid, geometry: RobotGeometry, rows: int, place) -> bool:
@@ -598,18 +617,167 @@ def walk_ray(px, py, dx, dy, walls, gx0, gy0, cell, gnx, gny, starts, ids, rmax)
                 return best
 
 
+# -- wall strips and the strip sweep -------------------------------------------------------
+
+
+#: The rows of ``WallStrips.walls``: a wall from (ax, ay) to (ax + ex, ay + ey); inv_ex = 1 / ex,
+#: or 0 with steep = 1 when |ex| < _STEEP (t barely depends on a cell's y then); parallel, the
+#: |cross(d, e)| at or below which the wall is parallel to a ray (as the reference decides).
+_STRIP_ROWS = ("ax", "ay", "ex", "ey", "inv_ex", "steep", "parallel")
+_STEEP = 1e-9
+
+
+@dataclass(frozen=True)
+class WallStrips:
+    """The walls sorted into vertical strips of equal width, for the strip sweep.
+
+    Strip s covers x in [x0 + s width, x0 + (s + 1) width); a wall belongs to every strip its
+    x-range (widened by the segment slack) meets. ``walls`` (7, W) float64, rows _STRIP_ROWS,
+    lists each wall once, under the first strip it meets: strip s's are walls[:, starts[s]:
+    starts[s + 1]]. ``extra`` (7, E) lists them again under each further strip they reach, in
+    extra[:, extra_starts[s]:extra_starts[s + 1]]. Rays whose hits can only lie in strips s0..s1
+    then need the walls of strips s0..s1 and the extras of s0: every wall they can hit, once.
+    ``widest``: the most walls one such column reads, for its scratch space.
+    """
+
+    x0: float
+    width: float
+    n: int
+    walls: np.ndarray
+    starts: np.ndarray
+    extra: np.ndarray
+    extra_starts: np.ndarray
+    widest: int
+
+    @classmethod
+    def build(cls, walls: np.ndarray, bounds: tuple[float, float, float, float],
+              max_range: float) -> WallStrips:
+        """Strips of max_range / _STRIPS_PER_RANGE over the map's bounds and every wall."""
+        xs = walls[:, 0::2]
+        x0 = min(bounds[0], float(xs.min(initial=np.inf)))
+        x1 = max(bounds[2], float(xs.max(initial=-np.inf)))
+        width = max_range / _STRIPS_PER_RANGE
+        n = max(1, math.ceil((x1 - x0) / width))
+        ex, ey = walls[:, 2] - walls[:, 0], walls[:, 3] - walls[:, 1]
+        pad = _U_SLACK * np.abs(ex) + 1e-9
+        first = np.clip(np.floor((xs.min(axis=1) - pad - x0) / width), 0, n - 1).astype(np.int64)
+        last = np.clip(np.floor((xs.max(axis=1) + pad - x0) / width), 0, n - 1).astype(np.int64)
+        steep = np.abs(ex) < _STEEP
+        rows = np.stack([walls[:, 0], walls[:, 1], ex, ey,
+                         np.divide(1.0, ex, out=np.zeros_like(ex), where=~steep), steep.astype(np.float64),
+                         _PARALLEL * (np.abs(ex) + np.abs(ey))])
+        order = np.argsort(first, kind="stable")
+        starts = np.searchsorted(first[order], np.arange(n + 1)).astype(np.int64)
+        # the extras: wall i again under strips first[i] + 1 .. last[i]
+        again = last - first
+        owner = np.repeat(np.arange(len(walls)), again)
+        strip = np.repeat(first + 1, again) + np.arange(len(owner)) - np.repeat(np.cumsum(again) - again, again)
+        order2 = np.argsort(strip, kind="stable")
+        extra_starts = np.searchsorted(strip[order2], np.arange(n + 1)).astype(np.int64)
+        # a column reads at most `reach` consecutive strips of walls (see _strip_kernel)
+        reach = min(n, math.ceil(max_range / width) + 2)
+        widest = max(int(np.max(starts[reach:] - starts[:-reach])), int(np.max(np.diff(extra_starts))), 1)
+        return cls(x0, width, n, np.ascontiguousarray(rows[:, order]), starts,
+                   np.ascontiguousarray(rows[:, owner[order2]]), extra_starts, widest)
+
+    def kernel_args(self) -> tuple:
+        return (self.x0, self.width, self.n, self.walls, self.starts, self.extra, self.extra_starts,
+                self.widest)
+
+
+@numba.njit(fastmath=True, cache=True)
+def _candidate_rows(walls, n0, n1, px, y0, inv_hy, ny, dx, dy, inv_dx, steep_ray, rmax, lo_out, hi_out):
+    """For walls[:, n0:n1] and the rays d from (px, y0 + j / inv_hy), j = 0 .. ny - 1: the j
+    interval [lo_out, hi_out] (floats, empty when lo > hi) whose rays may hit each wall.
+
+    Branch-free so that numba vectorises it; every bound is widened beyond its rounding error
+    (the exact test decides), and inv_dx, inv_ex are never infinite, so fastmath is safe.
+    With p = (px, y): u = (cu + y dx) / denom, t = (ct + y ex) / denom.
+    """
+    big = 1e300
+    for n in range(n0, n1):
+        ax, ay, ex, ey = walls[0, n], walls[1, n], walls[2, n], walls[3, n]
+        inv_ex, steep, parallel = walls[4, n], walls[5, n], walls[6, n]
+        denom = dx * ey - dy * ex
+        s = 1.0 if denom >= 0.0 else -1.0
+        ad = abs(denom)
+        qx = ax - px
+        cu = (qx * dy - ay * dx) * s
+        ct = (qx * ey - ay * ex) * s
+        err = (abs(qx) + abs(ay) + ad * (rmax + 1.0) + 1.0) * 1e-12
+        # u in [-slack, 1 + slack]: y dx s in [-slack ad - cu, (1 + slack) ad - cu]
+        a = (-_U_SLACK * ad - cu) * (inv_dx * s)
+        b = ((1.0 + _U_SLACK) * ad - cu) * (inv_dx * s)
+        m = err * abs(inv_dx) + 1e-9
+        ulo = -big if steep_ray else min(a, b) - m
+        uhi = big if steep_ray else max(a, b) + m
+        # t in [0, rmax]: y ex s in [-ct, rmax ad - ct]
+        a = -ct * (inv_ex * s)
+        b = (rmax * ad - ct) * (inv_ex * s)
+        m = err * abs(inv_ex) + 1e-9
+        tlo = -big if steep > 0.5 else min(a, b) - m
+        thi = big if steep > 0.5 else max(a, b) + m
+        lo = math.ceil(max((max(ulo, tlo) - y0) * inv_hy - 1e-6, -1.0))
+        hi = math.floor(min((min(uhi, thi) - y0) * inv_hy + 1e-6, float(ny)))
+        lo_out[n - n0] = lo
+        hi_out[n - n0] = hi if ad > parallel else lo - 1.0
+
+
+@numba.njit(cache=True)
+def _hit_rows(walls, n0, n1, px, oy, ys, dx, dy, lo, hi, pick, best):
+    """The exact ray-segment test (the reference's) for each wall and its candidate rays."""
+    ny = best.size
+    count = 0
+    for m in range(n1 - n0):  # the walls with candidates, without a branch per wall
+        pick[count] = m
+        count += lo[m] <= hi[m]
+    for c in range(count):
+        m = pick[c]
+        n = n0 + m
+        ax, ay, ex, ey = walls[0, n], walls[1, n], walls[2, n], walls[3, n]
+        denom = dx * ey - dy * ex
+        qx = ax - px
+        for j in range(max(int(lo[m]), 0), min(int(hi[m]), ny - 1) + 1):
+            qy = ay - (ys[j] + oy)
+            t = (qx * ey - qy * ex) / denom
+            u = (qx * dy - qy * dx) / denom
+            if t >= 0.0 and u >= -_U_SLACK and u <= 1.0 + _U_SLACK and t < best[j]:
+                best[j] = t
+
+
 @numba.njit(parallel=True, cache=True)
-def _bucket_kernel(xs, ys, offsets, directions, walls, gx0, gy0, cell, gnx, gny, starts, ids,
-                   it0, it1, rmin, rmax, out):
-    """Fill out[:, :, it0:it1, :] by walking each ray through the wall buckets."""
+def _strip_kernel(xs, ys, offsets, directions, x0, width, n_strips, walls, starts, extra, extra_starts,
+                  widest, use, it0, it1, rmin, rmax, out):
+    """Fill out[:, :, it, k] for it in [it0, it1) and the sonars k with use[it, k], one column of
+    rays at a time: one job per (theta, x column).
+
+    The rays of sonar k from column ix start at (px, ys[iy] + oy) and hit walls at x in
+    [px, px + rmax dx], so they need only the strips there. ys must be evenly spaced.
+    """
     nx, ny = xs.size, ys.size
     ns = offsets.shape[1]
+    inv_hy = (ny - 1) / (ys[ny - 1] - ys[0]) if ny > 1 else 1.0
     for job in numba.prange((it1 - it0) * nx):
         it = it0 + job // nx
         ix = job % nx
-        for iy in range(ny):
-            for k in range(ns):
-                t = walk_ray(xs[ix] + offsets[it, k, 0], ys[iy] + offsets[it, k, 1],
-                          directions[it, k, 0], directions[it, k, 1], walls, gx0, gy0, cell,
-                          gnx, gny, starts, ids, rmax)
-                out[ix, iy, it, k] = max(t, rmin)
+        best = np.empty(ny)
+        lo = np.empty(widest)
+        hi = np.empty(widest)
+        pick = np.empty(widest, dtype=np.int64)
+        for k in range(ns):
+            if not use[it, k]:
+                continue
+            px = xs[ix] + offsets[it, k, 0]
+            oy = offsets[it, k, 1]
+            dx, dy = directions[it, k, 0], directions[it, k, 1]
+            steep_ray = abs(dx) < _STEEP
+            inv_dx = 0.0 if steep_ray else 1.0 / dx
+            reach = rmax * dx
+            s0 = min(max(math.floor((px + min(reach, 0.0) - 1e-9 - x0) / width), 0), n_strips - 1)
+            s1 = min(max(math.floor((px + max(reach, 0.0) + 1e-9 - x0) / width), 0), n_strips - 1)
+            best[:] = rmax
+            for w, n0, n1 in ((walls, starts[s0], starts[s1 + 1]), (extra, extra_starts[s0], extra_starts[s0 + 1])):
+                _candidate_rows(w, n0, n1, px, ys[0] + oy, inv_hy, ny, dx, dy, inv_dx, steep_ray, rmax, lo, hi)
+                _hit_rows(w, n0, n1, px, oy, ys, dx, dy, lo, hi, pick, best)
+            for iy in range(ny):
+                out[ix, iy, it, k] = max(best[iy], rmin)

@@ -14,7 +14,7 @@ def test_bench_ranges_agrees_with_pybullet_on_a_small_grid(capsys, monkeypatch):
     assert figures["reference_max_abs_diff_m"] < 1e-5
     assert figures["large_map_walls"] > 10_000
     for key in ("numba_compile_s", "numba_first_call_cached_s", "fast_s_median", "pybullet_s",
-                "speedup_vs_pybullet", "large_map_buckets_s_median"):
+                "speedup_vs_pybullet", "large_map_strips_s_median"):
         assert figures[key] > 0
 
 

@@ -7,7 +7,7 @@ from numpy.testing import assert_allclose
 
 from beliefbot.localization import LocalizationError, PoseGrid, expected_ranges
 from beliefbot.localization import ranges
-from beliefbot.localization.ranges import (BUCKET_WALLS, WallBuckets, build_expected_ranges,
+from beliefbot.localization.ranges import (STRIP_WALLS, WallBuckets, WallStrips, build_expected_ranges,
                                            expected_ranges_reference, load_cached_ranges,
                                            ranges_cache_path, sonar_offsets)
 from beliefbot.maps import PIONEER_3DX, Map, Pose, RobotGeometry, load_map, map_from_raster
@@ -127,7 +127,7 @@ def test_table_is_float32_read_only_and_within_limits(tutorial):
 # -- the fast kernels against the numpy reference --------------------------------------------
 
 
-@pytest.mark.parametrize("method", ["direct", "buckets"])
+@pytest.mark.parametrize("method", ["direct", "strips"])
 def test_kernels_match_reference_on_random_maps(method):
     rng = np.random.default_rng(7)
     for _ in range(6):
@@ -139,7 +139,7 @@ def test_kernels_match_reference_on_random_maps(method):
         assert_allclose(got, want, atol=1e-5, rtol=0)
 
 
-@pytest.mark.parametrize("method", ["direct", "buckets", "auto"])
+@pytest.mark.parametrize("method", ["direct", "strips", "auto"])
 def test_kernels_match_reference_on_a_raster_map(method):
     world = _raster_map(np.random.default_rng(3))
     assert len(world.walls) > 50
@@ -149,14 +149,72 @@ def test_kernels_match_reference_on_a_raster_map(method):
     assert_allclose(got, want, atol=1e-5, rtol=0)
 
 
-def test_buckets_match_reference_on_a_map_with_thousands_of_walls():
+def test_strips_match_reference_on_a_map_with_thousands_of_walls():
     rng = np.random.default_rng(11)
     world = _raster_map(rng, shape=(200, 160), resolution=0.05, n_blobs=500)
-    assert len(world.walls) > 1500 > BUCKET_WALLS
+    assert len(world.walls) > 1500 > STRIP_WALLS
     grid = PoseGrid(world, 15, 12, 8)
     want = expected_ranges_reference(world, grid, PIONEER_3DX)
     got = build_expected_ranges(world, grid, method="auto", progress=False)
     assert_allclose(got, want, atol=1e-5, rtol=0)
+
+
+def _many_wall_map(rng, n_short=1500) -> Map:
+    """Random short walls (a third of them axis-aligned, a sixth starting on a 10 cm lattice),
+    a few long ones spanning many strips, and walls reaching outside the bounds."""
+    w, h = rng.uniform(3, 6, 2)
+    a = rng.uniform([0, 0], [w, h], (n_short, 2))
+    a[: n_short // 6] = np.round(a[: n_short // 6] * 10) / 10
+    angle = rng.uniform(-np.pi, np.pi, n_short)
+    angle[: n_short // 3] = rng.integers(0, 4, n_short // 3) * np.pi / 2  # axis-aligned
+    length = rng.uniform(0.005, 0.3, n_short)
+    short = np.concatenate([a, a + length[:, None] * np.stack([np.cos(angle), np.sin(angle)], 1)], 1)
+    long = np.concatenate([rng.uniform([-1, -1], [w + 1, h + 1], (12, 2)),
+                           rng.uniform([-1, -1], [w + 1, h + 1], (12, 2))], 1)
+    return Map(name="many", bounds=(0.0, 0.0, w, h), start=Pose(w / 2, h / 2),
+               segments=np.concatenate([short, long]))
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_strips_equal_the_reference_on_random_many_wall_maps(seed):
+    rng = np.random.default_rng(seed)
+    world = _many_wall_map(rng)
+    # the Pioneer's sonars on 12 headings cast along the axes; random mountings elsewhere
+    geometry = PIONEER_3DX if seed == 0 else _random_geometry(rng)
+    grid = PoseGrid(world, *(int(v) for v in rng.integers(20, 35, 2)), 12, geometry=geometry)
+    want = expected_ranges_reference(world, grid, geometry)
+    got = build_expected_ranges(world, grid, geometry, method="strips", progress=False)
+    # the same formula in float64, then float32: equal, or one float32 rounding step apart
+    assert np.all(np.abs(got - want) <= np.spacing(want))
+    assert np.mean(got == want) > 0.9999
+    assert np.any(want == np.float32(geometry.min_range)) and np.any(want < np.float32(geometry.max_range))
+
+
+def test_strips_read_every_wall_a_column_can_hit_once():
+    rng = np.random.default_rng(4)
+    walls = np.concatenate([rng.uniform(0, 10, (400, 4)), [[-2.0, 1.0, 12.0, 1.5], [3.0, 0.0, 3.0, 9.0]]])
+    strips = WallStrips.build(walls, (0.0, 0.0, 10.0, 10.0), 2.0)
+    ax, ex = strips.walls[0], strips.walls[2]
+    edges = strips.x0 + strips.width * np.arange(strips.n + 1)
+    lo_x, hi_x = walls[:, 0::2].min(axis=1), walls[:, 0::2].max(axis=1)
+    reach = math.ceil(2.0 / strips.width) + 2
+    for s0 in range(strips.n):
+        for s1 in range(s0, min(strips.n, s0 + reach)):
+            own = strips.walls[:, strips.starts[s0]:strips.starts[s1 + 1]]
+            extra = strips.extra[:, strips.extra_starts[s0]:strips.extra_starts[s0 + 1]]
+            assert max(own.shape[1], extra.shape[1]) <= strips.widest  # the kernel's scratch
+            read = np.concatenate([own, extra], axis=1)
+            keys = sorted(map(tuple, read[[0, 1, 2, 3]].T.round(12).tolist()))
+            assert len(keys) == len(set(keys))  # once each
+            # every wall whose x-range meets the strips' span (the edge strips stand in for
+            # everything beyond them) is read
+            left = -np.inf if s0 == 0 else edges[s0]
+            right = np.inf if s1 == strips.n - 1 else edges[s1 + 1]
+            meets = (hi_x >= left) & (lo_x <= right)
+            want = sorted(map(tuple, np.concatenate([walls[meets, :2], walls[meets, 2:] - walls[meets, :2]], 1)
+                              .round(12).tolist()))
+            assert set(want) <= set(keys)
+    assert len(ax) == len(walls) and np.all(np.isfinite(ex))
 
 
 def test_kernels_match_reference_on_the_tutorial_and_an_aria_map(tutorial):
@@ -168,7 +226,7 @@ def test_kernels_match_reference_on_the_tutorial_and_an_aria_map(tutorial):
     for world, shape in ((tutorial, (20, 20, 36)), (triangle, (12, 12, 8))):
         grid = PoseGrid(world, *shape)
         want = expected_ranges_reference(world, grid, PIONEER_3DX)
-        for method in ("direct", "buckets"):
+        for method in ("direct", "strips"):
             got = build_expected_ranges(world, grid, PIONEER_3DX, method=method, progress=False)
             assert_allclose(got, want, atol=1e-5, rtol=0)
 
@@ -294,7 +352,7 @@ def test_bad_inputs_are_refused(tutorial):
         build_expected_ranges(tutorial, PoseGrid(tutorial, 3), method="fast")
 
 
-@pytest.mark.parametrize("method", ["direct", "buckets"])
+@pytest.mark.parametrize("method", ["direct", "strips"])
 def test_progress_bar_only_when_asked_and_same_table_in_chunks(tutorial, capsys, method):
     grid = PoseGrid(tutorial, 5, 4, 30)
     quiet = build_expected_ranges(tutorial, grid, method=method, progress=False)

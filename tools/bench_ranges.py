@@ -4,7 +4,7 @@ The tutorial world on a 100 x 100 x 72 grid (5.76 million rays): the numba table
 --repeat builds, cache off), PyBullet's rayTestBatch over the simulator's scene of the same
 map (sim.world.build_world, one run), and how often the two agree within 2 cm on rays from
 free cells. Also: numba's cold compile time (in a subprocess with an empty numba cache) and
-its first call here (loaded from numba's cache), the plain numpy reference, the bucket walk
+its first call here (loaded from numba's cache), the plain numpy reference, the strip sweep
 on a large synthetic ARIA map, and the memory-bandwidth probe (an in-place multiply of a
 float64 array of the grid's size).
 
@@ -51,9 +51,9 @@ world = load_map("tutorial")
 t1 = time.perf_counter()
 build_expected_ranges(world, PoseGrid(world, 2), method="direct", progress=False)
 t2 = time.perf_counter()
-build_expected_ranges(world, PoseGrid(world, 2), method="buckets", progress=False)
+build_expected_ranges(world, PoseGrid(world, 2), method="strips", progress=False)
 t3 = time.perf_counter()
-print(json.dumps({"import_s": t1 - t0, "direct_s": t2 - t1, "buckets_s": t3 - t2}))
+print(json.dumps({"import_s": t1 - t0, "direct_s": t2 - t1, "strips_s": t3 - t2}))
 """
 
 
@@ -186,7 +186,7 @@ def run(args) -> dict:
 
     return {
         "grid": "x".join(map(str, SHAPE)), "rays": int(table.size), "walls": len(world.walls),
-        "numba_compile_s": compile_s["direct_s"] + compile_s["buckets_s"],
+        "numba_compile_s": compile_s["direct_s"] + compile_s["strips_s"],
         "numba_compile_direct_s": compile_s["direct_s"],
         "numba_first_call_cached_s": first_call_s,
         "fast_s_median": fast_s,
@@ -203,5 +203,5 @@ def run(args) -> dict:
         "error_p99_m_free": float(np.percentile(error, 99)),
         "error_max_m_free": float(error.max()),
         "large_map_walls": len(large.walls),
-        "large_map_buckets_s_median": large_s,
+        "large_map_strips_s_median": large_s,
     }
