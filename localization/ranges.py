@@ -686,41 +686,38 @@ class WallStrips:
 
 
 @numba.njit(fastmath=True, cache=True)
-def _candidate_rows(walls, n0, n1, px, y0, inv_hy, ny, dx, dy, inv_dx, steep_ray, rmax, lo_out, hi_out):
+def _candidate_rows(walls, n0, n1, px, y0, inv_hy, ny, dx, dy, inv_dx, steep_ray, rmax, err, lo_out, hi_out):
     """For walls[:, n0:n1] and the rays d from (px, y0 + j / inv_hy), j = 0 .. ny - 1: the j
     interval [lo_out, hi_out] (floats, empty when lo > hi) whose rays may hit each wall.
 
-    Branch-free so that numba vectorises it; every bound is widened beyond its rounding error
-    (the exact test decides), and inv_dx, inv_ex are never infinite, so fastmath is safe.
-    With p = (px, y): u = (cu + y dx) / denom, t = (ct + y ex) / denom.
+    Branch-free so that numba vectorises it. With p = (px, y), u = (cu + y dx) / denom and
+    t = (ct + y ex) / denom, so u in [-slack, 1 + slack] and t in [0, rmax] are intervals of y;
+    each is widened by more than its rounding error, at most err / |divisor| (the exact test
+    decides), and is all y when its divisor is (nearly) 0. inv_dx and inv_ex are never
+    infinite, so fastmath is safe.
     """
     big = 1e300
     for n in range(n0, n1):
         ax, ay, ex, ey = walls[0, n], walls[1, n], walls[2, n], walls[3, n]
         inv_ex, steep, parallel = walls[4, n], walls[5, n], walls[6, n]
         denom = dx * ey - dy * ex
-        s = 1.0 if denom >= 0.0 else -1.0
-        ad = abs(denom)
         qx = ax - px
-        cu = (qx * dy - ay * dx) * s
-        ct = (qx * ey - ay * ex) * s
-        err = (abs(qx) + abs(ay) + ad * (rmax + 1.0) + 1.0) * 1e-12
-        # u in [-slack, 1 + slack]: y dx s in [-slack ad - cu, (1 + slack) ad - cu]
-        a = (-_U_SLACK * ad - cu) * (inv_dx * s)
-        b = ((1.0 + _U_SLACK) * ad - cu) * (inv_dx * s)
+        cu = qx * dy - ay * dx
+        ct = qx * ey - ay * ex
+        a = (-_U_SLACK * denom - cu) * inv_dx
+        b = ((1.0 + _U_SLACK) * denom - cu) * inv_dx
         m = err * abs(inv_dx) + 1e-9
         ulo = -big if steep_ray else min(a, b) - m
         uhi = big if steep_ray else max(a, b) + m
-        # t in [0, rmax]: y ex s in [-ct, rmax ad - ct]
-        a = -ct * (inv_ex * s)
-        b = (rmax * ad - ct) * (inv_ex * s)
+        a = -ct * inv_ex
+        b = (rmax * denom - ct) * inv_ex
         m = err * abs(inv_ex) + 1e-9
         tlo = -big if steep > 0.5 else min(a, b) - m
         thi = big if steep > 0.5 else max(a, b) + m
         lo = math.ceil(max((max(ulo, tlo) - y0) * inv_hy - 1e-6, -1.0))
         hi = math.floor(min((min(uhi, thi) - y0) * inv_hy + 1e-6, float(ny)))
         lo_out[n - n0] = lo
-        hi_out[n - n0] = hi if ad > parallel else lo - 1.0
+        hi_out[n - n0] = hi if abs(denom) > parallel else lo - 1.0
 
 
 @numba.njit(cache=True)
@@ -757,6 +754,12 @@ def _strip_kernel(xs, ys, offsets, directions, x0, width, n_strips, walls, start
     nx, ny = xs.size, ys.size
     ns = offsets.shape[1]
     inv_hy = (ny - 1) / (ys[ny - 1] - ys[0]) if ny > 1 else 1.0
+    # 1e-12 times a bound on the terms of the interval ends (cu, ct, denom (1 + slack), denom
+    # rmax, with coordinates, offsets and wall extents at most `size`): far above their
+    # rounding error, a few 1e-16 of it
+    size = max(np.abs(walls[0:4]).max() if walls.shape[1] else 0.0, np.abs(xs).max(), np.abs(ys).max(),
+               np.abs(offsets).max())
+    err = 1e-12 * (8.0 + 4.0 * rmax) * (size + 1.0)
     for job in numba.prange((it1 - it0) * nx):
         it = it0 + job // nx
         ix = job % nx
@@ -777,7 +780,7 @@ def _strip_kernel(xs, ys, offsets, directions, x0, width, n_strips, walls, start
             s1 = min(max(math.floor((px + max(reach, 0.0) + 1e-9 - x0) / width), 0), n_strips - 1)
             best[:] = rmax
             for w, n0, n1 in ((walls, starts[s0], starts[s1 + 1]), (extra, extra_starts[s0], extra_starts[s0 + 1])):
-                _candidate_rows(w, n0, n1, px, ys[0] + oy, inv_hy, ny, dx, dy, inv_dx, steep_ray, rmax, lo, hi)
+                _candidate_rows(w, n0, n1, px, ys[0] + oy, inv_hy, ny, dx, dy, inv_dx, steep_ray, rmax, err, lo, hi)
                 _hit_rows(w, n0, n1, px, oy, ys, dx, dy, lo, hi, pick, best)
             for iy in range(ny):
                 out[ix, iy, it, k] = max(best[iy], rmin)
