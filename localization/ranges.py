@@ -620,10 +620,7 @@ def walk_ray(px, py, dx, dy, walls, gx0, gy0, cell, gnx, gny, starts, ids, rmax)
 # -- wall strips and the strip sweep -------------------------------------------------------
 
 
-#: The rows of ``WallStrips.walls``: a wall from (ax, ay) to (ax + ex, ay + ey); inv_ex = 1 / ex,
-#: or 0 with steep = 1 when |ex| < _STEEP (t barely depends on a cell's y then); parallel, the
-#: |cross(d, e)| at or below which the wall is parallel to a ray (as the reference decides).
-_STRIP_ROWS = ("ax", "ay", "ex", "ey", "inv_ex", "steep", "parallel")
+#: A ray (or wall) with |dx| (|ex|) below this is steep: t or u barely depends on a cell's y.
 _STEEP = 1e-9
 
 
@@ -632,8 +629,10 @@ class WallStrips:
     """The walls sorted into vertical strips of equal width, for the strip sweep.
 
     Strip s covers x in [x0 + s width, x0 + (s + 1) width); a wall belongs to every strip its
-    x-range (widened by the segment slack) meets. ``walls`` (7, W) float64, rows _STRIP_ROWS,
-    lists each wall once, under the first strip it meets: strip s's are walls[:, starts[s]:
+    x-range (widened by the segment slack) meets. ``walls`` (7, W) float64, rows ax, ay, ex, ey
+    (the wall from (ax, ay) to (ax + ex, ay + ey)), 1 / ex (0 when steep), steep (1.0 when
+    |ex| < _STEEP) and the |cross(d, e)| at or below which a ray is parallel to it (as the
+    reference decides), lists each wall once, under the first strip it meets: strip s's are walls[:, starts[s]:
     starts[s + 1]]. ``extra`` (7, E) lists them again under each further strip they reach, in
     extra[:, extra_starts[s]:extra_starts[s + 1]]. Rays whose hits can only lie in strips s0..s1
     then need the walls of strips s0..s1 and the extras of s0: every wall they can hit, once.

@@ -424,3 +424,17 @@ def test_range_bins_rebuild_a_cache_file_that_is_cut_short(cache, tutorial, capl
     assert "rebuilding unreadable cache" in caplog.text
     np.testing.assert_array_equal(again, first)
     assert load_cached_ranges(tutorial, grid) is not None  # written whole again
+
+
+def test_range_bins_of_a_many_wall_map_are_the_quantised_table(cache, monkeypatch):
+    from beliefbot.localization.ranges import expected_range_bins
+    from beliefbot.localization.sensor import quantize_ranges
+    world = _many_wall_map(np.random.default_rng(6))
+    assert len(world.walls) > STRIP_WALLS
+    grid = PoseGrid(world, 17, 23, 12)
+    monkeypatch.setattr(ranges, "_PIECE_ENTRIES", 1)  # one x row a piece: the sweep over few columns
+    bins = expected_range_bins(world, grid).bins
+    table = build_expected_ranges(world, grid, progress=False)
+    np.testing.assert_array_equal(bins, quantize_ranges(table, PIONEER_3DX.max_range).transpose(2, 0, 1, 3))
+    assert_allclose(load_cached_ranges(world, grid), table, rtol=0, atol=0)
+    assert np.all(np.abs(table - expected_ranges_reference(world, grid)) <= np.spacing(table))
