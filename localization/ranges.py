@@ -25,6 +25,7 @@ import logging
 import math
 import os
 import re
+import shutil
 import tempfile
 import time
 from dataclasses import dataclass
@@ -101,39 +102,16 @@ def build_expected_ranges(map: Map, grid: PoseGrid, geometry: RobotGeometry = PI
     if method not in METHODS:
         raise LocalizationError(f"expected-range method '{method}': expected one of "
                                 f"{', '.join(METHODS)}")
-    if method == "auto":
-        method = _auto_method(map)
-    offsets, directions = sonar_offsets(grid, geometry)
-    walls = np.ascontiguousarray(map.walls, dtype=np.float64)
-    xs, ys = np.ascontiguousarray(grid.xs), np.ascontiguousarray(grid.ys)
-    rmin, rmax = float(geometry.min_range), float(geometry.max_range)
+    sweep = _Sweep.prepare(map, grid, geometry, _auto_method(map) if method == "auto" else method)
     out = np.empty((*grid.shape, geometry.n_sonars), dtype=np.float32)
-    if method == "strips":
-        # a column's rays read the walls of a strip rmax |dx| wide: rays closer to the x axis than
-        # to y are swept on the grid mirrored about x = y (t and u do not change), through out.T
-        along_y = np.abs(directions[..., 1]) >= np.abs(directions[..., 0])
-        strips = WallStrips.build(walls, map.bounds, rmax)
-        mirrored = WallStrips.build(np.ascontiguousarray(walls[:, [1, 0, 3, 2]]),
-                                    tuple(map.bounds[i] for i in (1, 0, 3, 2)), rmax)
-        mirror = (np.ascontiguousarray(offsets[..., ::-1]), np.ascontiguousarray(directions[..., ::-1]))
     start = time.perf_counter()
-    desc = f"expected ranges {map.name} {grid.nx}x{grid.ny}x{grid.ntheta}"
-    with tqdm(total=grid.ntheta, desc=desc, unit="theta", leave=False,
-              disable=None if progress is None else not progress) as bar:
+    with _bar(map, grid, progress) as bar:
         # Each call is one parallel region that waits for its slowest thread; on a shared
         # machine a region per chunk costs more than the work, so split only for a bar.
-        chunks = np.array_split(np.arange(grid.ntheta), 1 if bar.disable else min(grid.ntheta, 24))
-        for chunk in chunks:
-            it0, it1 = int(chunk[0]), int(chunk[-1]) + 1
-            if method == "direct":
-                _direct_kernel(xs, ys, offsets, directions, walls, it0, it1, rmin, rmax, out)
-            else:
-                _strip_kernel(xs, ys, offsets, directions, *strips.kernel_args(), along_y, it0, it1,
-                              rmin, rmax, out)
-                _strip_kernel(ys, xs, *mirror, *mirrored.kernel_args(), ~along_y, it0, it1, rmin, rmax,
-                              out.transpose(1, 0, 2, 3))
+        for it0, it1 in _chunks(grid.ntheta, grid.ntheta if bar.disable else -(-grid.ntheta // 24)):
+            sweep.fill(it0, it1, out[:, :, it0:it1])
             bar.update(it1 - it0)
-    log.debug("expected ranges: %s %s by %s in %.3f s", map.name, grid.shape, method,
+    log.debug("expected ranges: %s %s by %s in %.3f s", map.name, grid.shape, sweep.method,
               time.perf_counter() - start)
     out.setflags(write=False)
     return out
@@ -149,66 +127,134 @@ class RangeBins:
     max_range: float
 
 
-#: the table is built and read in pieces of about this many float32 entries (x rows at a time)
-_PIECE_ENTRIES = 1 << 20
+#: the bins are built a few heading bins at a time, through a float32 piece of about this many
+#: entries (and the float32 cache is read a few x rows at a time)
+_PIECE_ENTRIES = 1 << 21
 
 
 def expected_range_bins(map: Map, grid: PoseGrid, geometry: RobotGeometry = PIONEER_3DX, *,
                         cache: bool = True, progress: bool | None = None) -> RangeBins:
     """The table quantised for the filter, never holding the float32 table whole.
 
-    The same bins as quantising ``expected_ranges``; with ``cache`` the float32 table is read
-    from (or written to) the same cache file, a few x rows at a time.
+    The same bins as quantising ``expected_ranges``. With ``cache``, they are read from their
+    own cache file (``bins_cache_path``: uint8, a quarter of the float32 table's), else made
+    from the float32 table's cache file if there is one (a few x rows at a time), else built
+    (a few heading bins at a time) and stored in their cache file.
     """
     _check_inputs(map, grid, geometry)
     n_sonars = geometry.n_sonars
-    bins = np.empty((grid.ntheta, grid.nx, grid.ny, n_sonars), dtype=np.uint8)
     rmax = float(geometry.max_range)
+    shape = (grid.ntheta, grid.nx, grid.ny, n_sonars)
+    bins_path = bins_cache_path(map, grid, geometry)
+    if cache:
+        bins = _read_cached_bins(bins_path, shape)
+        if bins is not None:
+            return RangeBins(bins, rmax)
+    bins = np.empty(shape, dtype=np.uint8)
     rows = max(1, _PIECE_ENTRIES // (grid.ny * grid.ntheta * n_sonars))
 
     def place(ix0: int, piece: np.ndarray) -> None:
         bins[:, ix0:ix0 + len(piece)] = quantize_ranges(piece, rmax).transpose(2, 0, 1, 3)
 
-    if cache and _read_cached_pieces(map, grid, geometry, rows, place):
-        return RangeBins(bins, rmax)
-    path = ranges_cache_path(map, grid, geometry)
-    writer = _CacheWriter(path, (*grid.shape, n_sonars)) if cache else None
-    try:
-        for ix0, piece in _build_pieces(map, grid, geometry, rows, progress):
-            place(ix0, piece)
-            if writer is not None:
-                writer.write(piece)
-        if writer is not None:
+    if not (cache and _read_cached_pieces(map, grid, geometry, rows, place)):
+        sweep = _Sweep.prepare(map, grid, geometry, _auto_method(map))
+        piece = np.empty((grid.nx, grid.ny, max(1, _PIECE_ENTRIES // (grid.nx * grid.ny * n_sonars)), n_sonars),
+                         dtype=np.float32)
+        with _bar(map, grid, progress) as bar:
+            for it0, it1 in _chunks(grid.ntheta, piece.shape[2]):
+                out = piece[:, :, :it1 - it0]
+                sweep.fill(it0, it1, out)
+                bins[it0:it1] = quantize_ranges(out, rmax).transpose(2, 0, 1, 3)
+                bar.update(it1 - it0)
+    if cache:
+        writer = _CacheWriter(bins_path, shape, np.uint8)
+        try:
+            writer.write(bins)
             writer.commit()
-    finally:
-        if writer is not None:
+        finally:
             writer.discard()
     return RangeBins(bins, rmax)
 
 
-def _build_pieces(map: Map, grid: PoseGrid, geometry: RobotGeometry, rows: int, progress: bool | None):
-    """(ix0, table[ix0:ix0 + rows]) float32 pieces of the table, built in order."""
-    method = _auto_method(map)
-    offsets, directions = sonar_offsets(grid, geometry)
-    walls = np.ascontiguousarray(map.walls, dtype=np.float64)
-    ys = np.ascontiguousarray(grid.ys)
-    rmin, rmax = float(geometry.min_range), float(geometry.max_range)
-    if method == "strips":
-        strips = WallStrips.build(walls, map.bounds, rmax)
-        every = np.ones(directions.shape[:2], dtype=np.bool_)
-    desc = f"expected ranges {map.name} {grid.nx}x{grid.ny}x{grid.ntheta}"
-    with tqdm(total=grid.nx, desc=desc, unit="row", leave=False,
-              disable=None if progress is None else not progress) as bar:
-        for ix0 in range(0, grid.nx, rows):
-            xs = np.ascontiguousarray(grid.xs[ix0:ix0 + rows])
-            out = np.empty((len(xs), grid.ny, grid.ntheta, geometry.n_sonars), dtype=np.float32)
-            if method == "direct":
-                _direct_kernel(xs, ys, offsets, directions, walls, 0, grid.ntheta, rmin, rmax, out)
-            else:  # few x columns: only sweeping along x reads few walls per ray
-                _strip_kernel(xs, ys, offsets, directions, *strips.kernel_args(), every, 0, grid.ntheta,
-                              rmin, rmax, out)
-            bar.update(len(xs))
-            yield ix0, out
+def bins_cache_path(map: Map, grid: PoseGrid, geometry: RobotGeometry = PIONEER_3DX) -> Path:
+    """The cache file of the filter's range bins: beside the float32 table's, the same key."""
+    path = ranges_cache_path(map, grid, geometry)
+    return path.with_name(f"{path.stem}-bins.npy")
+
+
+def _read_cached_bins(path: Path, shape: tuple[int, ...]) -> np.ndarray | None:
+    """The cached bins, or None when missing, unreadable or not what was expected (logged)."""
+    if not path.is_file():
+        return None
+    try:
+        bins = np.load(path, allow_pickle=False)
+    except (OSError, ValueError, EOFError) as exc:
+        log.warning("expected ranges: rebuilding unreadable cache %s (%s)", path, exc)
+        return None
+    if bins.dtype != np.uint8 or bins.shape != shape:
+        log.warning("expected ranges: rebuilding cache %s: it holds %s %s, expected uint8 %s",
+                    path, bins.dtype, bins.shape, shape)
+        return None
+    return bins
+
+
+@dataclass(frozen=True, eq=False)
+class _Sweep:
+    """The table's kernels set up for one map, grid and ring (the wall strips built once):
+    ``fill`` computes any run of heading bins."""
+
+    method: str
+    xs: np.ndarray
+    ys: np.ndarray
+    offsets: np.ndarray
+    directions: np.ndarray
+    walls: np.ndarray
+    rmin: float
+    rmax: float
+    strips: WallStrips | None = None
+    mirrored: WallStrips | None = None
+    along_y: np.ndarray | None = None
+
+    @classmethod
+    def prepare(cls, map: Map, grid: PoseGrid, geometry: RobotGeometry, method: str) -> _Sweep:
+        offsets, directions = sonar_offsets(grid, geometry)
+        walls = np.ascontiguousarray(map.walls, dtype=np.float64)
+        common = dict(method=method, xs=np.ascontiguousarray(grid.xs), ys=np.ascontiguousarray(grid.ys),
+                      offsets=offsets, directions=directions, walls=walls, rmin=float(geometry.min_range),
+                      rmax=float(geometry.max_range))
+        if method == "direct":
+            return cls(**common)
+        # a column's rays read the walls of a strip rmax |dx| wide: rays closer to the x axis than
+        # to y are swept on the grid mirrored about x = y (t and u do not change), through out.T
+        return cls(**common, strips=WallStrips.build(walls, map.bounds, common["rmax"]),
+                   mirrored=WallStrips.build(np.ascontiguousarray(walls[:, [1, 0, 3, 2]]),
+                                             tuple(map.bounds[i] for i in (1, 0, 3, 2)), common["rmax"]),
+                   along_y=np.abs(directions[..., 1]) >= np.abs(directions[..., 0]))
+
+    def fill(self, it0: int, it1: int, out: np.ndarray) -> None:
+        """out[:, :, j, k] = the table's entries of heading bin it0 + j, sonar k; out (nx, ny,
+        it1 - it0, n_sonars) float32, any strides."""
+        offsets, directions = self.offsets[it0:it1], self.directions[it0:it1]
+        n = it1 - it0
+        if self.method == "direct":
+            _direct_kernel(self.xs, self.ys, offsets, directions, self.walls, 0, n, self.rmin, self.rmax, out)
+            return
+        along_y = np.ascontiguousarray(self.along_y[it0:it1])
+        _strip_kernel(self.xs, self.ys, offsets, directions, *self.strips.kernel_args(), along_y, 0, n,
+                      self.rmin, self.rmax, out)
+        _strip_kernel(self.ys, self.xs, np.ascontiguousarray(offsets[..., ::-1]),
+                      np.ascontiguousarray(directions[..., ::-1]), *self.mirrored.kernel_args(), ~along_y, 0, n,
+                      self.rmin, self.rmax, out.transpose(1, 0, 2, 3))
+
+
+def _chunks(n: int, size: int) -> list[tuple[int, int]]:
+    """[(start, stop)] of runs of at most ``size`` covering range(n)."""
+    return [(i, min(n, i + size)) for i in range(0, n, max(1, size))]
+
+
+def _bar(map: Map, grid: PoseGrid, progress: bool | None) -> tqdm:
+    return tqdm(total=grid.ntheta, desc=f"expected ranges {map.name} {grid.nx}x{grid.ny}x{grid.ntheta}",
+                unit="theta", leave=False, disable=None if progress is None else not progress)
 
 
 def _auto_method(map: Map) -> str:
@@ -251,13 +297,23 @@ def _read_cached_pieces(map: Map, grid: PoseGrid, geometry: RobotGeometry, rows:
 
 
 class _CacheWriter:
-    """A .npy cache file written piece by piece beside its place, renamed over it when whole."""
+    """A .npy cache file written piece by piece beside its place, renamed over it when whole.
 
-    def __init__(self, path: Path, shape: tuple[int, ...]):
+    A cache that cannot be written (no folder, no room for it, a failing write) is logged and
+    skipped: the table is still returned, only not kept."""
+
+    def __init__(self, path: Path, shape: tuple[int, ...], dtype=np.float32):
         self._path = path
+        self._dtype = np.dtype(dtype)
         self._file = None
+        size = math.prod(shape) * self._dtype.itemsize
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
+            free = shutil.disk_usage(path.parent).free
+            if free < size + _DISK_SPARE:
+                log.warning("expected ranges: not caching %s: it takes %.0f MB and %s has %.0f MB free",
+                            path.name, size / 1e6, path.parent, free / 1e6)
+                return
             fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".part")
         except OSError as exc:
             log.warning("expected ranges: cannot write the cache %s (%s); set BELIEFBOT_CACHE to a "
@@ -265,12 +321,17 @@ class _CacheWriter:
             return
         self._tmp = Path(tmp)
         self._file = os.fdopen(fd, "wb")
-        np.lib.format.write_array_header_1_0(self._file, {"descr": np.dtype(np.float32).str,
+        np.lib.format.write_array_header_1_0(self._file, {"descr": self._dtype.str,
                                                           "fortran_order": False, "shape": shape})
 
     def write(self, piece: np.ndarray) -> None:
-        if self._file is not None:
-            self._file.write(np.ascontiguousarray(piece, dtype=np.float32).data)
+        if self._file is None:
+            return
+        try:
+            self._file.write(np.ascontiguousarray(piece, dtype=self._dtype).data)
+        except OSError as exc:
+            log.warning("expected ranges: cannot write the cache %s (%s)", self._path, exc.strerror)
+            self.discard()
 
     def commit(self) -> None:
         if self._file is None:
@@ -282,6 +343,7 @@ class _CacheWriter:
             os.replace(self._tmp, self._path)
         except OSError as exc:
             log.warning("expected ranges: cannot write the cache %s (%s)", self._path, exc.strerror)
+            self._tmp.unlink(missing_ok=True)
         self._file = None
 
     def discard(self) -> None:
@@ -289,6 +351,10 @@ class _CacheWriter:
             self._file.close()
             self._tmp.unlink(missing_ok=True)
             self._file = None
+
+
+#: a cache file is written only if the disk keeps this much free beside it
+_DISK_SPARE = 1 << 30
 
 
 def expected_ranges_reference(map: Map, grid: PoseGrid,

@@ -3,10 +3,10 @@ import re
 
 import numpy as np
 import pytest
-from numpy.testing import assert_allclose
 
 from beliefbot.localization import PoseGrid
-from beliefbot.localization.ranges import expected_ranges_reference, ranges_cache_path
+from beliefbot.localization.ranges import bins_cache_path, build_expected_ranges, expected_ranges_reference
+from beliefbot.localization.sensor import quantize_ranges
 from beliefbot.maps import load_map
 from beliefbot.tools.args import parse_grid
 from beliefbot.tools.cli import main
@@ -36,9 +36,13 @@ def test_precompute_writes_the_table_then_finds_it(cache, capsys):
     out = capsys.readouterr().out
     world = load_map("tutorial")
     grid = PoseGrid(world, 6, 5, 4)
-    path = ranges_cache_path(world, grid)
+    path = bins_cache_path(world, grid)
     assert "tutorial 6x5x4: 960 rays" in out and str(path) in out
-    assert_allclose(np.load(path), expected_ranges_reference(world, grid), atol=1e-5, rtol=0)
+    # the table's bins, heading-major; the reference's within one bin (float32 rounding at an edge)
+    bins = np.load(path)
+    np.testing.assert_array_equal(bins, quantize_ranges(build_expected_ranges(world, grid), 5.0).transpose(2, 0, 1, 3))
+    reference = quantize_ranges(expected_ranges_reference(world, grid), 5.0).transpose(2, 0, 1, 3)
+    assert np.abs(bins.astype(int) - reference).max() <= 1
     assert main(["precompute", "--world", "tutorial", "--grid", "6x5x4"]) == 0
     assert capsys.readouterr().out == f"tutorial 6x5x4: already cached in {path}\n"
 

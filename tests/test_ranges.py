@@ -7,7 +7,7 @@ from numpy.testing import assert_allclose
 
 from beliefbot.localization import LocalizationError, PoseGrid, expected_ranges
 from beliefbot.localization import ranges
-from beliefbot.localization.ranges import (STRIP_WALLS, WallBuckets, WallStrips, build_expected_ranges,
+from beliefbot.localization.ranges import (STRIP_WALLS, WallBuckets, WallStrips, bins_cache_path, build_expected_ranges,
                                            expected_ranges_reference, load_cached_ranges,
                                            ranges_cache_path, sonar_offsets)
 from beliefbot.maps import PIONEER_3DX, Map, Pose, RobotGeometry, load_map, map_from_raster
@@ -391,7 +391,7 @@ def test_range_bins_are_the_quantised_table_built_or_read_back(cache, tutorial, 
     from beliefbot.localization.ranges import RangeBins, expected_range_bins
     from beliefbot.localization.sensor import quantize_ranges
     from beliefbot.tools.bench_filter import P3DX_16
-    # pieces of one x row at a time, so that the cache is written and read in many pieces
+    # pieces of one heading bin (and one x row) at a time
     monkeypatch.setattr(ranges, "_PIECE_ENTRIES", 1)
     for geometry in (PIONEER_3DX, P3DX_16):
         grid = PoseGrid(tutorial, 9, 7, 6, geometry=geometry)
@@ -402,28 +402,59 @@ def test_range_bins_are_the_quantised_table_built_or_read_back(cache, tutorial, 
         # float32 rounding may move a range across a bin edge by one bin, no more
         got = built.bins.transpose(1, 2, 0, 3).astype(int)
         assert np.abs(got - want).max() <= 1 and np.mean(got == want) > 0.99
-        # the cache file it wrote is the float32 table, whole
-        assert_allclose(load_cached_ranges(tutorial, grid, geometry), build_expected_ranges(tutorial, grid, geometry),
-                        rtol=0, atol=0)
-
-        def no_build(*args, **kwargs):
-            raise AssertionError("rebuilt although cached")
+        # exactly the float32 table, quantised
+        table = build_expected_ranges(tutorial, grid, geometry)
+        np.testing.assert_array_equal(built.bins, quantize_ranges(table, geometry.max_range).transpose(2, 0, 1, 3))
+        # the cache file it wrote holds the bins, whole; the float32 table is not written
+        np.testing.assert_array_equal(np.load(bins_cache_path(tutorial, grid, geometry)), built.bins)
+        assert not ranges_cache_path(tutorial, grid, geometry).exists()
         with monkeypatch.context() as m:
-            m.setattr(ranges, "_build_pieces", no_build)
+            m.setattr(ranges._Sweep, "prepare", no_build)
             np.testing.assert_array_equal(expected_range_bins(tutorial, grid, geometry).bins, built.bins)
+
+
+def no_build(*args, **kwargs):
+    raise AssertionError("rebuilt although cached")
+
+
+def test_range_bins_are_made_from_a_cached_float32_table_and_then_kept(cache, tutorial, monkeypatch):
+    from beliefbot.localization.ranges import expected_range_bins
+    from beliefbot.localization.sensor import quantize_ranges
+    monkeypatch.setattr(ranges, "_PIECE_ENTRIES", 1)  # read one x row at a time
+    grid = PoseGrid(tutorial, 9, 7, 6)
+    table = expected_ranges(tutorial, grid)  # a tool's call: the float32 table, cached
+    with monkeypatch.context() as m:
+        m.setattr(ranges._Sweep, "prepare", no_build)
+        bins = expected_range_bins(tutorial, grid).bins
+    np.testing.assert_array_equal(bins, quantize_ranges(table, PIONEER_3DX.max_range).transpose(2, 0, 1, 3))
+    np.testing.assert_array_equal(np.load(bins_cache_path(tutorial, grid)), bins)
+
+
+def test_a_cache_the_disk_has_no_room_for_is_logged_and_skipped(cache, tutorial, monkeypatch, caplog):
+    from collections import namedtuple
+
+    from beliefbot.localization.ranges import expected_range_bins
+    usage = namedtuple("usage", "total used free")
+    monkeypatch.setattr(ranges.shutil, "disk_usage", lambda path: usage(10 ** 9, 10 ** 9 - 10 ** 6, 10 ** 6))
+    grid = PoseGrid(tutorial, 9, 7, 6)
+    with caplog.at_level(logging.WARNING):
+        bins = expected_range_bins(tutorial, grid).bins
+    assert "not caching" in caplog.text and "MB free" in caplog.text
+    assert not bins_cache_path(tutorial, grid).exists() and not list(cache.rglob("*.part"))
+    assert bins.shape == (6, 9, 7, 8)
 
 
 def test_range_bins_rebuild_a_cache_file_that_is_cut_short(cache, tutorial, caplog):
     from beliefbot.localization.ranges import expected_range_bins
     grid = PoseGrid(tutorial, 9, 7, 6)
     first = expected_range_bins(tutorial, grid).bins
-    path = ranges_cache_path(tutorial, grid)
+    path = bins_cache_path(tutorial, grid)
     path.write_bytes(path.read_bytes()[:-100])
     with caplog.at_level(logging.WARNING):
         again = expected_range_bins(tutorial, grid).bins
     assert "rebuilding unreadable cache" in caplog.text
     np.testing.assert_array_equal(again, first)
-    assert load_cached_ranges(tutorial, grid) is not None  # written whole again
+    np.testing.assert_array_equal(np.load(path), first)  # written whole again
 
 
 def test_range_bins_of_a_many_wall_map_are_the_quantised_table(cache, monkeypatch):
@@ -432,9 +463,9 @@ def test_range_bins_of_a_many_wall_map_are_the_quantised_table(cache, monkeypatc
     world = _many_wall_map(np.random.default_rng(6))
     assert len(world.walls) > STRIP_WALLS
     grid = PoseGrid(world, 17, 23, 12)
-    monkeypatch.setattr(ranges, "_PIECE_ENTRIES", 1)  # one x row a piece: the sweep over few columns
+    monkeypatch.setattr(ranges, "_PIECE_ENTRIES", 1)  # one heading bin a piece
     bins = expected_range_bins(world, grid).bins
     table = build_expected_ranges(world, grid, progress=False)
     np.testing.assert_array_equal(bins, quantize_ranges(table, PIONEER_3DX.max_range).transpose(2, 0, 1, 3))
-    assert_allclose(load_cached_ranges(world, grid), table, rtol=0, atol=0)
+    np.testing.assert_array_equal(np.load(bins_cache_path(world, grid)), bins)
     assert np.all(np.abs(table - expected_ranges_reference(world, grid)) <= np.spacing(table))

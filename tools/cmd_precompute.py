@@ -1,4 +1,4 @@
-"""``beliefbot precompute --world W --grid G``: build a world's expected-range table, cached."""
+"""``beliefbot precompute --world W --grid G``: build the filter's range bins of a world and grid, cached."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import argparse
 import time
 
 from beliefbot.localization import PoseGrid
-from beliefbot.localization.ranges import expected_range_bins, load_cached_ranges, ranges_cache_path
+from beliefbot.localization.ranges import bins_cache_path, expected_range_bins
 from beliefbot.maps import PIONEER_3DX, load_map
 from beliefbot.maps.files import OutputError
 
@@ -15,7 +15,7 @@ from .args import parse_grid
 
 def add_parser(sub) -> None:
     parser = sub.add_parser("precompute", help="build the expected-range table of a world and "
-                            "grid into the cache")
+                            "grid into the cache, as the filter keeps it (range bins)")
     parser.add_argument("--world", required=True, metavar="NAME|PATH",
                         help="a built-in world or a .toml/.yaml/.map file")
     parser.add_argument("--grid", required=True, type=parse_grid, metavar="G",
@@ -27,17 +27,17 @@ def _run(args: argparse.Namespace) -> int:
     world = load_map(args.world)
     grid = PoseGrid(world, *args.grid)
     what = f"{world.name} {grid.nx}x{grid.ny}x{grid.ntheta}"
-    if load_cached_ranges(world, grid, PIONEER_3DX) is not None:
-        print(f"{what}: already cached in {ranges_cache_path(world, grid, PIONEER_3DX)}")
+    path = bins_cache_path(world, grid, PIONEER_3DX)
+    if path.is_file():
+        print(f"{what}: already cached in {path}")
         return 0
-    path = ranges_cache_path(world, grid, PIONEER_3DX)
     try:  # before building anything
         path.parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise OutputError(f"cannot write the cache {path.parent} ({exc.strerror}); set BELIEFBOT_CACHE "
                           "to a writable folder") from None
     start = time.perf_counter()
-    # built and written a few rows at a time: a building's table never sits whole in memory
+    # built a few heading bins at a time: a building's float32 table never sits whole in memory
     expected_range_bins(world, grid, PIONEER_3DX, cache=True)
     seconds = time.perf_counter() - start
     if not path.is_file():
