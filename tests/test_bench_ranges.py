@@ -28,4 +28,5 @@ def test_bench_ranges_on_a_map_file_samples_pybullet_and_scales_it(capsys, tmp_p
     assert f["pybullet_sampled_rays"] == 3000
     assert f["pybullet_s_scaled"] == f["pybullet_s_sampled"] * f["rays"] / 3000
     assert f["agree_2cm_fraction_free"] >= 0.99 and f["free_rays_sampled"] > 1000
-    assert f["probe_ms"] > 0 and f["speedup_vs_pybullet"] > 0
+    assert f["probe_ms"] > 0 and f["speedup_vs_pybullet"] > 0 and f["bins_s_median"] > 0
+    assert f["bins_over_fast"] == f["bins_s_median"] / f["fast_s_median"]

@@ -9,8 +9,10 @@ on a large synthetic ARIA map, and the memory-bandwidth probe (an in-place multi
 float64 array of the grid's size).
 
 With ``--map PATH`` (``--map building``: the synthetic 24 x 52 m floor of 66,000 walls) and
-``--grid G`` (default about 10 cm and 5 degrees): that table against the probe, and PyBullet
-over SAMPLED_RAYS of its rays chosen at random, its time scaled to all of them."""
+``--grid G`` (default about 10 cm and 5 degrees): that table (median of at least 3 builds)
+against the probe, the filter's range bins built the filter's way (bins_s_median: a few
+heading bins at a time, quantised, no cache), and PyBullet over SAMPLED_RAYS of its rays chosen
+at random, its time scaled to all of them."""
 
 from __future__ import annotations
 
@@ -27,7 +29,7 @@ from beliefbot.sim.bullet import p
 
 from beliefbot.localization import PoseGrid
 from beliefbot.localization.grid import default_shape
-from beliefbot.localization.ranges import (build_expected_ranges, expected_ranges_reference,
+from beliefbot.localization.ranges import (build_expected_ranges, expected_range_bins, expected_ranges_reference,
                                            sonar_offsets)
 from beliefbot.maps import PIONEER_3DX, Map, load_aria_map, load_map
 from beliefbot.sim.sonar import SonarModel
@@ -140,6 +142,11 @@ def _on_map(args, repeat: int) -> dict:
     grid = PoseGrid(world, *shape)
     build_expected_ranges(world, PoseGrid(world, 2), PIONEER_3DX, progress=False)  # loaded or compiled
     table, fast_s = _median_build_s(world, grid, repeat)
+    bins_s = []
+    for _ in range(repeat):  # the filter's way: bins a few heading bins at a time, no cache
+        t0 = time.perf_counter()
+        expected_range_bins(world, grid, PIONEER_3DX, cache=False, progress=False)
+        bins_s.append(time.perf_counter() - t0)
     probe_s = _probe_s(grid.size)
     rng = np.random.default_rng(0)
     index = np.sort(rng.choice(table.size, size=min(SAMPLED_RAYS, table.size), replace=False))
@@ -151,6 +158,7 @@ def _on_map(args, repeat: int) -> dict:
     return {
         "map": world.name, "walls": len(world.walls), "grid": "x".join(map(str, shape)), "rays": int(table.size),
         "fast_s_median": fast_s, "fast_mrays_per_s": table.size / fast_s / 1e6,
+        "bins_s_median": float(np.median(bins_s)), "bins_over_fast": float(np.median(bins_s)) / fast_s,
         "probe_ms": probe_s * 1e3, "fast_over_probe": fast_s / probe_s,
         "pybullet_sampled_rays": len(index), "pybullet_s_sampled": bullet_s, "pybullet_s_scaled": bullet_all_s,
         "speedup_vs_pybullet": bullet_all_s / fast_s,
@@ -162,7 +170,7 @@ def _on_map(args, repeat: int) -> dict:
 def run(args) -> dict:
     repeat = args.repeat or 5
     if getattr(args, "map", None):
-        return _on_map(args, max(1, repeat // 2))
+        return _on_map(args, max(3, repeat // 2))
     compile_s = _cold_compile_s()
     world = load_map("tutorial")
     grid = PoseGrid(world, *SHAPE)
