@@ -40,7 +40,7 @@ from beliefbot.maps.files import OutputError, write_bytes_atomic
 
 from .errors import LocalizationError
 from .grid import PoseGrid
-from .sensor import quantize_ranges
+from .sensor import quantize_ranges, range_step
 
 log = logging.getLogger(__name__)
 
@@ -129,7 +129,7 @@ class RangeBins:
 
 #: the bins are built a few heading bins at a time, through a float32 piece of about this many
 #: entries (and the float32 cache is read a few x rows at a time)
-_PIECE_ENTRIES = 1 << 21
+_PIECE_ENTRIES = 1 << 22
 
 
 def expected_range_bins(map: Map, grid: PoseGrid, geometry: RobotGeometry = PIONEER_3DX, *,
@@ -164,7 +164,7 @@ def expected_range_bins(map: Map, grid: PoseGrid, geometry: RobotGeometry = PION
             for it0, it1 in _chunks(grid.ntheta, piece.shape[2]):
                 out = piece[:, :, :it1 - it0]
                 sweep.fill(it0, it1, out)
-                bins[it0:it1] = quantize_ranges(out, rmax).transpose(2, 0, 1, 3)
+                _quantise_into(out, range_step(rmax), rmax, bins[it0:it1])
                 bar.update(it1 - it0)
     if cache:
         writer = _CacheWriter(bins_path, shape, np.uint8)
@@ -245,6 +245,19 @@ class _Sweep:
         _strip_kernel(self.ys, self.xs, np.ascontiguousarray(offsets[..., ::-1]),
                       np.ascontiguousarray(directions[..., ::-1]), *self.mirrored.kernel_args(), ~along_y, 0, n,
                       self.rmin, self.rmax, out.transpose(1, 0, 2, 3))
+
+
+@numba.njit(parallel=True, cache=True)
+def _quantise_into(piece, step, rmax, bins):
+    """bins[j, ix, iy, k] = sensor.quantize_ranges(piece[ix, iy, j, k], rmax), the same
+    arithmetic (clip in float64, divide by the step, round half to even) in one parallel pass."""
+    nx, ny, nt, ns = piece.shape
+    for ix in numba.prange(nx):
+        for iy in range(ny):
+            for j in range(nt):
+                for k in range(ns):
+                    r = min(max(np.float64(piece[ix, iy, j, k]), 0.0), rmax)
+                    bins[j, ix, iy, k] = np.uint8(np.rint(r / step))
 
 
 def _chunks(n: int, size: int) -> list[tuple[int, int]]:
