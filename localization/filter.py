@@ -751,13 +751,24 @@ class _NumbaBelief:
 
     def _mean_likelihood_outside(self, factors: np.ndarray, box: _Box, slices: np.ndarray) -> float:
         """The reading's mean likelihood over the sample cells outside ``box`` and its ``slices``."""
-        outside = ~((self._sample_x >= box.x0) & (self._sample_x < box.x1)
-                    & (self._sample_y >= box.y0) & (self._sample_y < box.y1) & slices[self._sample_t])
-        if not outside.any():
-            return 0.0
-        bins = self._sample_bins[outside]
-        p = factors[np.arange(self._n_sonars)[None, :], bins].prod(axis=1)
-        return float(p.mean())
+        return _sample_mean_likelihood(self._sample_x, self._sample_y, self._sample_t, self._sample_bins, factors,
+                                       box.x0, box.x1, box.y0, box.y1, slices)
+
+
+@numba.njit(cache=True)
+def _sample_mean_likelihood(sx, sy, st, bins, factors, x0, x1, y0, y1, slices):
+    """The mean over the sample cells (sx, sy, st), bins (n, n_sonars), that are not inside
+    [x0, x1) x [y0, y1) on one of the ``slices``, of prod_k factors[k, bins[i, k]]; 0 if none."""
+    total, count = 0.0, 0
+    for i in range(sx.shape[0]):
+        if x0 <= sx[i] < x1 and y0 <= sy[i] < y1 and slices[st[i]]:
+            continue
+        p = 1.0
+        for k in range(bins.shape[1]):
+            p *= factors[k, bins[i, k]]
+        total += p
+        count += 1
+    return total / count if count else 0.0
 
 
 #: selective updates: the mass left out of the window when it is made, the floor's largest
