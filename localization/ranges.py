@@ -184,12 +184,8 @@ def bins_cache_path(map: Map, grid: PoseGrid, geometry: RobotGeometry = PIONEER_
 
 def _read_cached_bins(path: Path, shape: tuple[int, ...]) -> np.ndarray | None:
     """The cached bins, or None when missing, unreadable or not what was expected (logged)."""
-    if not path.is_file():
-        return None
-    try:
-        bins = np.load(path, allow_pickle=False)
-    except (OSError, ValueError, EOFError) as exc:
-        log.warning("expected ranges: rebuilding unreadable cache %s (%s)", path, exc)
+    bins = _load_cache_file(path)
+    if bins is None:
         return None
     if bins.dtype != np.uint8 or bins.shape != shape:
         log.warning("expected ranges: rebuilding cache %s: it holds %s %s, expected uint8 %s",
@@ -477,16 +473,23 @@ def _check_inputs(map: Map, grid: PoseGrid, geometry: RobotGeometry) -> None:
         raise LocalizationError(f"geometry {geometry.name}: has no sonars")
 
 
+def _load_cache_file(path: Path) -> np.ndarray | None:
+    """A cache file's array, or None when there is none or it cannot be read (logged)."""
+    if not path.is_file():
+        return None
+    try:
+        return np.load(path, allow_pickle=False)
+    except (OSError, ValueError, EOFError) as exc:
+        log.warning("expected ranges: rebuilding unreadable cache %s (%s)", path, exc)
+        return None
+
+
 def load_cached_ranges(map: Map, grid: PoseGrid,
                        geometry: RobotGeometry = PIONEER_3DX) -> np.ndarray | None:
     """The cached table (read-only), or None when missing, unreadable or not what was expected."""
     path = ranges_cache_path(map, grid, geometry)
-    if not path.is_file():
-        return None
-    try:
-        table = np.load(path, allow_pickle=False)
-    except (OSError, ValueError, EOFError) as exc:
-        log.warning("expected ranges: rebuilding unreadable cache %s (%s)", path, exc)
+    table = _load_cache_file(path)
+    if table is None:
         return None
     shape = (*grid.shape, geometry.n_sonars)
     lo, hi = np.float32(geometry.min_range), np.float32(geometry.max_range)  # as stored

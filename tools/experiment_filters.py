@@ -32,11 +32,15 @@ def _fmt(key: str, value) -> str:
     return f"{value:.3g}" if isinstance(value, float) else str(value)
 
 
+def study_options(args: argparse.Namespace, seeds: int) -> tuple[list[int], Path, str, list[str]]:
+    """The seeds (0..N-1, default ``seeds``), logs folder, sim ring query and worlds of a study
+    over the filter study's logs (``experiment filters`` and ``selective``)."""
+    return (list(range(args.seeds or seeds)), Path(args.logs or "runs/filters"),
+            RINGS.get(args.ring or DEFAULT_RING, args.ring), args.worlds.split(",") if args.worlds else study_worlds())
+
+
 def run(args: argparse.Namespace) -> int:
-    seeds = list(range(args.seeds or 20))
-    logs = Path(args.logs or "runs/filters")
-    ring = RINGS.get(args.ring or DEFAULT_RING, args.ring)
-    worlds = args.worlds.split(",") if args.worlds else study_worlds()
+    seeds, logs, ring, worlds = study_options(args, 20)
     total = len(worlds) * len(seeds) * (1 + len(CONDITIONS))
     if args.tabulate:
         results = load_replays(logs)

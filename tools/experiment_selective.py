@@ -5,14 +5,13 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from pathlib import Path
 
 from tqdm import tqdm
 
-from beliefbot.behaviors.filter_study import study_worlds
-from beliefbot.behaviors.model_study import DEFAULT_RING, RINGS
+from beliefbot.behaviors.model_study import DEFAULT_RING
 from beliefbot.behaviors.selective_study import GRID, TV_BOUND, study, table
 
+from .experiment_filters import study_options
 from .tables import print_table
 
 
@@ -23,10 +22,7 @@ def _fmt(key: str, value) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    seeds = list(range(args.seeds or 10))
-    logs = Path(args.logs or "runs/filters")
-    ring = RINGS.get(args.ring or DEFAULT_RING, args.ring)
-    worlds = args.worlds.split(",") if args.worlds else study_worlds()
+    seeds, logs, ring, worlds = study_options(args, 10)
     with tqdm(total=2 * len(worlds) * len(seeds), desc="experiment selective", unit="job", disable=None,
               leave=False) as bar:
         results = study(logs, worlds=worlds, seeds=seeds, steps=args.steps or 500, ring=ring, workers=args.workers,
