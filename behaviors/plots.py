@@ -37,7 +37,8 @@ def wilson_interval(successes: int, trials: int, z: float = Z_95) -> tuple[float
     denominator = 1.0 + z * z / trials
     centre = (p + z * z / (2 * trials)) / denominator
     half = z / denominator * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials))
-    return max(0.0, centre - half), min(1.0, centre + half)
+    # the interval holds p; at 0 and 1 rounding can leave it a hair outside (10 of 10: 1 - 1e-16)
+    return min(max(0.0, centre - half), p), max(min(1.0, centre + half), p)
 
 
 def _figure(width_in: float, height_in: float):

@@ -96,3 +96,17 @@ def test_sweep_figures_are_png_files_the_same_each_time():
     assert first == sweep_figures(records, [], converge_by=30, recover_within=40)
     assert all(png.startswith(b"\x89PNG") for png in first.values())
     assert sweep_figures([record("a", 0, [1.0], status="failed")], [], converge_by=30, recover_within=40) == {}
+
+
+@pytest.mark.parametrize("n", range(1, 41))
+def test_all_or_none_of_the_runs_give_an_interval_that_holds_the_share_exactly(n):
+    # rounding left 10 of 10 at 0.9999999999999999 and 0 of 7 at 2.8e-17, and matplotlib refuses
+    # an error bar of negative length
+    assert wilson_interval(n, n)[1] == 1.0 and wilson_interval(0, n)[0] == 0.0
+
+
+def test_the_rates_figure_of_ten_runs_that_all_converged():
+    records = [record("a", s, [0.1], converged=2, kidnap=1, to_recover=3) for s in range(10)]
+    fig = rates_figure(records, converge_by=30, recover_within=40)
+    converge, _ = fig.axes[0].containers
+    assert_allclose(converge.lines[0].get_xdata(), [1.0])
