@@ -158,8 +158,8 @@ def expected_range_bins(map: Map, grid: PoseGrid, geometry: RobotGeometry = PION
 
     if not (cache and _read_cached_pieces(map, grid, geometry, rows, place)):
         sweep = _Sweep.prepare(map, grid, geometry, _auto_method(map))
-        piece = np.empty((grid.nx, grid.ny, max(1, _PIECE_ENTRIES // (grid.nx * grid.ny * n_sonars)), n_sonars),
-                         dtype=np.float32)
+        thetas = min(grid.ntheta, max(1, _PIECE_ENTRIES // (grid.nx * grid.ny * n_sonars)))
+        piece = np.empty((grid.nx, grid.ny, thetas, n_sonars), dtype=np.float32)
         with _bar(map, grid, progress) as bar:
             for it0, it1 in _chunks(grid.ntheta, piece.shape[2]):
                 out = piece[:, :, :it1 - it0]
