@@ -155,8 +155,8 @@ def calibrate_from_estimates(logs: list[str | Path], start: SensorModel, *, grid
     with their cells (reading_pairs); each further round replays with the model the previous one
     fitted (a model closer to the sonar finds the right cell more often, and is confident in more
     places). A hit bias and an offset of the pose along the robot's heading explain the front
-    sonars' readings alike, so the bias moves to its value over rounds rather than in one. grid: the filter's grid (None: each log's own). Returns the last round's pairs and
-    model."""
+    sonars' readings alike, so the bias moves to its value over rounds rather than in one.
+    grid: the filter's grid (None: each log's own). Returns the last round's pairs and model."""
     model: SensorModel = start
     for _ in range(max(1, rounds)):
         pairs = reading_pairs(logs, world=world, min_confidence=min_confidence, grid=grid, use_truth=False,

@@ -109,12 +109,17 @@ def record(world: str, seed: int, steps: int, out_dir: Path, ring: str = REALIST
     return out_dir / "log.jsonl"
 
 
+def log_settings(log) -> ReplaySettings:
+    """The filter settings a log was recorded with (its header's), the defaults where it is silent."""
+    return ReplaySettings.from_header(log.header.extra, str(log.path)).over(
+        ReplaySettings(update_every=DEFAULT_UPDATE_EVERY, sensor=LAB_SENSOR, motion=MotionModel()))
+
+
 def replay_condition(log_path: Path, condition: FilterCondition) -> Replayed:
     """Replay ``condition``'s filter over a log, timing each update and tracing the first's memory."""
     log = read_log(log_path)
     world = log_world(log)
-    settings = ReplaySettings.from_header(log.header.extra, str(log.path)).over(
-        ReplaySettings(update_every=DEFAULT_UPDATE_EVERY, sensor=LAB_SENSOR, motion=MotionModel()))
+    settings = log_settings(log)
     update_every = settings.update_every
     records = log.steps[::update_every]  # the records the brain's updates read
     tracemalloc.start()

@@ -28,14 +28,13 @@ from pathlib import Path
 
 import numpy as np
 
-from beliefbot.localization import GridFilter, MotionModel, PoseGrid
+from beliefbot.localization import GridFilter, PoseGrid
 from beliefbot.localization.ranges import expected_range_bins
-from beliefbot.localization.sensor import LAB_SENSOR
 from beliefbot.maps.files import write_text_atomic
 from beliefbot.robot import read_log
 
-from .filter_study import REALISTIC_RING, FilterCondition, map_jobs, record_job
-from .runs import DEFAULT_UPDATE_EVERY, ReplaySettings, log_world
+from .filter_study import REALISTIC_RING, FilterCondition, log_settings, map_jobs, record_job
+from .runs import log_world
 
 #: the grid both filters run on: the filter study's 10 cm condition
 GRID = FilterCondition("grid 10 cm", "grid", None)
@@ -65,8 +64,7 @@ def replay_pair(log_path: Path) -> SelectiveReplay:
     every update."""
     log = read_log(log_path)
     world = log_world(log)
-    settings = ReplaySettings.from_header(log.header.extra, str(log.path)).over(
-        ReplaySettings(update_every=DEFAULT_UPDATE_EVERY, sensor=LAB_SENSOR, motion=MotionModel()))
+    settings = log_settings(log)
     grid = PoseGrid(world, *GRID.grid_for(world), geometry=log.header.geometry)
     bins = expected_range_bins(world, grid, grid.geometry, progress=False)
     filters = {flag: GridFilter(grid, bins, motion=settings.motion, sensor=settings.sensor, selective=flag)

@@ -20,6 +20,7 @@ import numpy as np
 from beliefbot.maps import Pose
 from beliefbot.maps.render import ORANGE, MapView, draw_robot, draw_walls
 
+from .estimate import PoseEstimate
 from .mcl import ParticleFilter
 from .render import (BLACK, ESTIMATE, LEVEL_COLORS, LEVEL_EDGES, TRUE_POSE, WALL, ZOOM_TITLE, compose_frame,
                      draw_marks, frame_window, panel_view, pixel_centres, wants_zoom, zoom_view)
@@ -46,10 +47,12 @@ def _view(pf: ParticleFilter, width_px: int) -> tuple[np.ndarray, MapView]:
     return img, view
 
 
-def zoom_panel(pf: ParticleFilter, *, true_pose: Pose | None = None, width_px: int = 400) -> np.ndarray:
-    """The particles panel of the square around the estimate (render.zoom_view), the dots
-    colored relative to the heaviest particle anywhere. Returns (W, W, 3) uint8 BGR."""
-    estimate = pf.estimate()
+def zoom_panel(pf: ParticleFilter, *, true_pose: Pose | None = None, estimate: PoseEstimate | None = None,
+               width_px: int = 400) -> np.ndarray:
+    """The particles panel of the square around the estimate (render.zoom_view; default
+    ``pf.estimate()``), the dots colored relative to the heaviest particle anywhere. Returns
+    (W, W, 3) uint8 BGR."""
+    estimate = pf.estimate() if estimate is None else estimate
     view = zoom_view(pf.map, estimate.pose, width_px=width_px)
     img = view.blank()
     xs, ys = pixel_centres(view)
@@ -87,13 +90,15 @@ def draw_dots(img: np.ndarray, view: MapView, x: np.ndarray, y: np.ndarray, valu
 
 
 def particles_panel(pf: ParticleFilter, *, previous_best: Pose | None = None, delta: Pose | None = None,
-                    true_pose: Pose | None = None, width_px: int = 400) -> np.ndarray:
-    """The particles by weight, the estimate and its ellipse. Returns (H, W, 3) uint8 BGR."""
+                    true_pose: Pose | None = None, estimate: PoseEstimate | None = None,
+                    width_px: int = 400) -> np.ndarray:
+    """The particles by weight, the estimate (default ``pf.estimate()``) and its ellipse.
+    Returns (H, W, 3) uint8 BGR."""
     img, view = _view(pf, width_px)
     order = np.argsort(pf.weights, kind="stable")
     draw_dots(img, view, pf.x[order], pf.y[order], pf.weights[order])
     draw_marks(img, view, pf.geometry.radius, pf.best_pose(), previous_best=previous_best, delta=delta,
-               true_pose=true_pose, estimate=pf.estimate())
+               true_pose=true_pose, estimate=pf.estimate() if estimate is None else estimate)
     return img
 
 
@@ -120,14 +125,16 @@ def render_particle_frame(pf: ParticleFilter, *, update: int | None = None, step
 
     Returns (H, W, 3) uint8 BGR whose size depends only on the map and width_px.
     """
-    panels = [particles_panel(pf, previous_best=previous_best, delta=delta, true_pose=true_pose, width_px=width_px),
+    estimate = pf.estimate()
+    panels = [particles_panel(pf, previous_best=previous_best, delta=delta, true_pose=true_pose, estimate=estimate,
+                              width_px=width_px),
               likelihood_panel(pf, width_px=width_px)]
     numbers = "   ".join(f"{name} {value}" for name, value in (("update", update), ("step", step))
                          if value is not None)
     titles = [f"particles   {numbers}".rstrip(), f"Pr(o|s) of the {pf.n} particles weighed"]
     sizing = ["particles   update 000000   step 0000000", "Pr(o|s) of the 000000 particles weighed"]
     if wants_zoom(pf.map):
-        panels.append(zoom_panel(pf, true_pose=true_pose, width_px=width_px))
+        panels.append(zoom_panel(pf, true_pose=true_pose, estimate=estimate, width_px=width_px))
         titles.append(ZOOM_TITLE)
         sizing.append(ZOOM_TITLE)
     return compose_frame(panels, titles, sizing=sizing, unoccupiable=BLOCKED, marks=PARTICLE_MARKS)

@@ -7,7 +7,7 @@ import pytest
 from beliefbot.localization import PoseGrid
 from beliefbot.localization.ranges import bins_cache_path, build_expected_ranges, expected_ranges_reference
 from beliefbot.localization.sensor import quantize_ranges
-from beliefbot.maps import load_map
+from beliefbot.maps import PIONEER_3DX, load_map
 from beliefbot.tools.args import parse_grid
 from beliefbot.tools.cli import main
 
@@ -40,8 +40,8 @@ def test_precompute_writes_the_table_then_finds_it(cache, capsys):
     assert "tutorial 6x5x4: 960 rays" in out and str(path) in out
     # the table's bins, heading-major; the reference's within one bin (float32 rounding at an edge)
     bins = np.load(path)
-    np.testing.assert_array_equal(bins, quantize_ranges(build_expected_ranges(world, grid), 5.0).transpose(2, 0, 1, 3))
-    reference = quantize_ranges(expected_ranges_reference(world, grid), 5.0).transpose(2, 0, 1, 3)
+    np.testing.assert_array_equal(bins, quantize_ranges(build_expected_ranges(world, grid), PIONEER_3DX.max_range).transpose(2, 0, 1, 3))
+    reference = quantize_ranges(expected_ranges_reference(world, grid), PIONEER_3DX.max_range).transpose(2, 0, 1, 3)
     assert np.abs(bins.astype(int) - reference).max() <= 1
     assert main(["precompute", "--world", "tutorial", "--grid", "6x5x4"]) == 0
     assert capsys.readouterr().out == f"tutorial 6x5x4: already cached in {path}\n"

@@ -441,7 +441,7 @@ def test_a_cache_the_disk_has_no_room_for_is_logged_and_skipped(cache, tutorial,
         bins = expected_range_bins(tutorial, grid).bins
     assert "not caching" in caplog.text and "MB free" in caplog.text
     assert not bins_cache_path(tutorial, grid).exists() and not list(cache.rglob("*.part"))
-    assert bins.shape == (6, 9, 7, 8)
+    assert bins.shape == (6, 9, 7, PIONEER_3DX.n_sonars)
 
 
 def test_range_bins_rebuild_a_cache_file_that_is_cut_short(cache, tutorial, caplog):

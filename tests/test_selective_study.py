@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from beliefbot.behaviors.runs import ReplaySettings
-from beliefbot.behaviors.selective_study import RESULTS_FILE, SelectiveReplay, replay_pair, study, table
+from beliefbot.behaviors.selective_study import RESULTS_FILE, SelectiveReplay, study, table
 from beliefbot.localization import GridFilter, PoseGrid
 from beliefbot.localization.ranges import expected_range_bins
 from beliefbot.maps import load_map
