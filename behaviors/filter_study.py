@@ -115,6 +115,16 @@ def log_settings(log) -> ReplaySettings:
         ReplaySettings(update_every=DEFAULT_UPDATE_EVERY, sensor=LAB_SENSOR, motion=MotionModel()))
 
 
+def kidnap_update(log, updates: int, update_every: int) -> int | None:
+    """The first of a replay's ``updates`` (one per ``update_every`` steps) after the log's
+    kidnapping; None if it has none."""
+    at_step = log.header.extra.get("kidnap_at")
+    if not isinstance(at_step, int):
+        return None
+    # update k happens after step k * update_every + 1, as in runs.replay
+    return sum(1 for k in range(updates) if k * update_every + 1 <= at_step)
+
+
 def replay_condition(log_path: Path, condition: FilterCondition) -> Replayed:
     """Replay ``condition``'s filter over a log, timing each update and tracing the first's memory."""
     log = read_log(log_path)
@@ -142,11 +152,8 @@ def replay_condition(log_path: Path, condition: FilterCondition) -> Replayed:
         errors.append((estimate.pose.distance_to(rec.true_pose), estimate.pose.angle_to(rec.true_pose)))
         if condition.kind == "mcl":
             counts.append(filt.n)
-    at_step = log.header.extra.get("kidnap_at")
-    # update k happens after step k * update_every + 1, as in runs.replay
-    kidnap = None if not isinstance(at_step, int) else sum(1 for k in range(len(records))
-                                                            if k * update_every + 1 <= at_step)
-    return Replayed(world.name, int(log.header.seed or 0), condition.label, tuple(errors), kidnap,
+    return Replayed(world.name, int(log.header.seed or 0), condition.label, tuple(errors),
+                    kidnap_update(log, len(records), update_every),
                     1e3 * statistics.mean(cpu) if cpu else math.nan, memory / 2 ** 20,
                     statistics.mean(counts) if counts else None)
 

@@ -15,6 +15,17 @@ one with them on, and after every update the two beliefs are compared:
     over_001          runs whose worst_tv is over 0.01
     apart_m           the largest distance between the two filters' estimates over the run
     cpu_ratio         the selective filter's process CPU time over the full one's, all updates
+    tracked_full, tracked_selective
+                      each filter's share of tracked updates within 0.3 m and 30 deg of the
+                      truth (behaviors.scoring), over the runs that converged
+    recovered_full, recovered_selective
+                      runs whose kidnapped robot each filter found again within 40 updates
+    error_full_m, error_selective_m
+                      each filter's median tracking error over the runs' tracked updates
+
+The last three pairs say what the approximation costs against the truth, which the total
+variation alone does not: two filters can differ by much while a look-alike place grows in
+one a few updates before the other, and both be as right or as wrong.
 """
 
 from __future__ import annotations
@@ -33,8 +44,9 @@ from beliefbot.localization.ranges import expected_range_bins
 from beliefbot.maps.files import write_text_atomic
 from beliefbot.robot import read_log
 
-from .filter_study import REALISTIC_RING, FilterCondition, log_settings, map_jobs, record_job
+from .filter_study import REALISTIC_RING, FilterCondition, kidnap_update, log_settings, map_jobs, record_job
 from .runs import log_world
+from .scoring import RECOVER_WITHIN, summarize, tracking_updates
 
 #: the grid both filters run on: the filter study's 10 cm condition
 GRID = FilterCondition("grid 10 cm", "grid", None)
@@ -57,6 +69,12 @@ class SelectiveReplay:
     apart_m: float
     cpu_full_s: float
     cpu_selective_s: float
+    tracked_full: float | None = None
+    tracked_selective: float | None = None
+    recovered_full: bool | None = None
+    recovered_selective: bool | None = None
+    tracking_errors_full: tuple[float, ...] = ()
+    tracking_errors_selective: tuple[float, ...] = ()
 
 
 def replay_pair(log_path: Path) -> SelectiveReplay:
@@ -70,6 +88,7 @@ def replay_pair(log_path: Path) -> SelectiveReplay:
     filters = {flag: GridFilter(grid, bins, motion=settings.motion, sensor=settings.sensor, selective=flag)
                for flag in (False, True)}
     cpu = {False: 0.0, True: 0.0}
+    errors = {False: [], True: []}
     worst, worst_at, apart = 0.0, 0, 0.0
     previous = None
     records = log.steps[::settings.update_every]
@@ -84,9 +103,25 @@ def replay_pair(log_path: Path) -> SelectiveReplay:
         tv = 0.5 * float(np.abs(filters[False].belief - filters[True].belief).sum())
         if tv > worst:
             worst, worst_at = tv, k
-        apart = max(apart, filters[False].estimate().pose.distance_to(filters[True].estimate().pose))
+        poses = {flag: filt.estimate().pose for flag, filt in filters.items()}
+        apart = max(apart, poses[False].distance_to(poses[True]))
+        for flag, pose in poses.items():
+            errors[flag].append((pose.distance_to(rec.true_pose), pose.angle_to(rec.true_pose)))
+    kidnap = kidnap_update(log, len(records), settings.update_every)
+    scores = {flag: _against_truth(errors[flag], kidnap) for flag in filters}
     return SelectiveReplay(world.name, int(log.header.seed or 0), len(records), filters[True].selective_updates,
-                           worst, worst_at, apart, cpu[False], cpu[True])
+                           worst, worst_at, apart, cpu[False], cpu[True],
+                           *(score[0] for score in scores.values()), *(score[1] for score in scores.values()),
+                           *(score[2] for score in scores.values()))
+
+
+def _against_truth(errors: list[tuple[float, float]], kidnap: int | None) -> tuple:
+    """(share of tracked updates within tolerance, kidnapped robot found again within
+    RECOVER_WITHIN updates, the tracked updates' position errors) of one filter's replay."""
+    s = summarize(errors, kidnap_update=kidnap)
+    tracked = [errors[i][0] for i in tracking_updates(s.updates, s.converged_update, kidnap)]
+    found = None if kidnap is None else s.updates_to_recover is not None and s.updates_to_recover <= RECOVER_WITHIN
+    return s.tracked_fraction, found, tuple(tracked)
 
 
 def study(out_dir: Path, *, worlds: Sequence[str], seeds: Sequence[int], steps: int = 500,
@@ -101,6 +136,21 @@ def study(out_dir: Path, *, worlds: Sequence[str], seeds: Sequence[int], steps: 
     results = map_jobs(replay_pair, [d / "log.jsonl" for _, _, d in runs], workers, progress)
     write_text_atomic(out_dir / RESULTS_FILE, json.dumps([asdict(r) for r in results]) + "\n")
     return results
+
+
+def _truth_columns(rs: Sequence[SelectiveReplay]) -> dict:
+    """Both filters' figures against the truth over a world's runs (the docstring's last three pairs)."""
+    out = {}
+    for which in ("full", "selective"):
+        tracked = [t for t in (getattr(r, f"tracked_{which}") for r in rs) if t is not None]
+        out[f"tracked_{which}"] = statistics.mean(tracked) if tracked else None
+    for which in ("full", "selective"):
+        found = [f for f in (getattr(r, f"recovered_{which}") for r in rs) if f is not None]
+        out[f"recovered_{which}"] = sum(found) if found else None
+    for which in ("full", "selective"):
+        errors = [e for r in rs for e in getattr(r, f"tracking_errors_{which}")]
+        out[f"error_{which}_m"] = statistics.median(errors) if errors else None
+    return out
 
 
 def table(results: Sequence[SelectiveReplay]) -> list[dict]:
@@ -118,5 +168,6 @@ def table(results: Sequence[SelectiveReplay]) -> list[dict]:
             "over_001": sum(r.worst_tv > TV_BOUND for r in rs),
             "apart_m": max(r.apart_m for r in rs),
             "cpu_ratio": sum(r.cpu_selective_s for r in rs) / sum(r.cpu_full_s for r in rs),
+            **_truth_columns(rs),
         })
     return rows

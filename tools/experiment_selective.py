@@ -16,7 +16,7 @@ from .tables import print_table
 
 
 def _fmt(key: str, value) -> str:
-    if key.startswith("selective_share"):
+    if key.startswith(("selective_share", "tracked_")) and value is not None:
         return f"{value:.0%}"
     return f"{value:.3g}" if isinstance(value, float) else str(value)
 
