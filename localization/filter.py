@@ -698,8 +698,8 @@ class _NumbaBelief:
             return None
         # the slices the active ones move mass into; the others stay at the floor
         out_active = np.zeros(g.ntheta, dtype=np.bool_)
-        for j in np.flatnonzero(k.theta_weights):
-            out_active[(np.flatnonzero(active) + k.theta_base + j) % g.ntheta] = True
+        taps = np.flatnonzero(k.theta_weights)
+        out_active[(np.flatnonzero(active)[:, None] + (k.theta_base + taps)[None, :]) % g.ntheta] = True
         (xlo, xhi), (ylo, yhi) = _reach(k.x_base, k.x_weights, active), _reach(k.y_base, k.y_weights, active)
         # the cells the covered mass can reach are computed exactly; to compute them the kernel
         # reads the cells they take mass from, where the belief is the window's or the floor
@@ -719,7 +719,7 @@ class _NumbaBelief:
         if ox < ex and oy < ey:
             src[:, ox - src_box.x0:ex - src_box.x0, oy - src_box.y0:ey - src_box.y0] = \
                 w.values[:, ox - w.box.x0:ex - w.box.x0, oy - w.box.y0:ey - w.box.y0]
-        words = np.ascontiguousarray(self._words[:, xs, ys])
+        words = self._words[:, xs, ys]
         out = np.empty_like(src)
         margs = np.zeros((3,) + free.shape)
         eps = k.jump_probability
@@ -791,20 +791,30 @@ _ENTER_BLOCK = 2
 _ENTER_MARGIN = 2
 
 
-def _reach(base: np.ndarray, weights: np.ndarray, slices: np.ndarray) -> tuple[int, int]:
+@numba.njit(cache=True)
+def _reach(base, weights, slices):
     """How far (cells, >= 0) per-slice 1-D kernels move mass of the chosen ``slices`` (bool
     (ntheta,)) towards lower and towards higher indices."""
     lo, hi = 0, 0
-    for s in np.flatnonzero(slices):
-        taps = np.flatnonzero(weights[s])
-        lo = max(lo, -(int(base[s]) + int(taps[0])))
-        hi = max(hi, int(base[s]) + int(taps[-1]))
+    for s in range(slices.shape[0]):
+        if not slices[s]:
+            continue
+        first, last = -1, -1
+        for j in range(weights.shape[1]):
+            if weights[s, j] != 0.0:
+                first = j if first < 0 else first
+                last = j
+        if first >= 0:
+            lo = max(lo, -(base[s] + first))
+            hi = max(hi, base[s] + last)
     return lo, hi
 
 
 def _cover_box(marg: np.ndarray, leave_out: float, block: int) -> _Box | None:
-    """The bounding box (in cells) of the fewest blocks of block x block cells of ``marg``
-    (nx, ny), mass per cell, that hold all but ``leave_out`` of its mass; None if it is empty."""
+    """The bounding box (in cells) of blocks of block x block cells of ``marg`` (nx, ny), mass
+    per cell, that hold all but at most ``leave_out`` of its mass: those whose mass is at least
+    a power of two, the largest at which the blocks below it hold at most ``leave_out`` (so at
+    most twice the fewest blocks' smallest mass); None if it is empty."""
     nx, ny = marg.shape
     if block > 1:
         bx, by = -(-nx // block), -(-ny // block)
@@ -813,17 +823,38 @@ def _cover_box(marg: np.ndarray, leave_out: float, block: int) -> _Box | None:
         coarse = padded.reshape(bx, block, by, block).sum(axis=(1, 3))
     else:
         coarse = marg
-    flat = coarse.ravel()
-    total = float(flat.sum())
-    if not total > 0.0:
+    coarse = np.ascontiguousarray(coarse)
+    found, x0, x1, y0, y1 = _cover_bounds(coarse, coarse.view(np.int64), leave_out)
+    if not found:
         return None
-    order = np.argsort(flat)[::-1]
-    held = np.cumsum(flat[order])
-    n = int(np.searchsorted(held, total - leave_out)) + 1
-    idx = order[:min(n, len(order))]
-    ix, iy = np.unravel_index(idx, coarse.shape)
-    return _Box(int(ix.min()) * block, min(nx, (int(ix.max()) + 1) * block),
-                int(iy.min()) * block, min(ny, (int(iy.max()) + 1) * block))
+    return _Box(x0 * block, min(nx, x1 * block), y0 * block, min(ny, y1 * block))
+
+
+@numba.njit(cache=True)
+def _cover_bounds(mass, bits, leave_out):
+    """_cover_box's blocks, one pass to sum the mass under each binary exponent (bits: mass's
+    float64 bits) and one to bound the blocks at or above the cut: (found, x0, x1, y0, y1)."""
+    per_exponent = np.zeros(2048)
+    nx, ny = mass.shape
+    top = -1
+    for i in range(nx):
+        for j in range(ny):
+            if mass[i, j] > 0.0:
+                e = (bits[i, j] >> 52) & 2047
+                per_exponent[e] += mass[i, j]
+                top = max(top, e)
+    if top < 0:
+        return False, 0, 0, 0, 0
+    cut, dropped = 0, 0.0
+    while cut < top and dropped + per_exponent[cut] <= leave_out:
+        dropped += per_exponent[cut]
+        cut += 1
+    x0, x1, y0, y1 = nx, 0, ny, 0
+    for i in range(nx):
+        for j in range(ny):
+            if mass[i, j] > 0.0 and ((bits[i, j] >> 52) & 2047) >= cut:
+                x0, x1, y0, y1 = min(x0, i), max(x1, i + 1), min(y0, j), max(y1, j + 1)
+    return True, x0, x1, y0, y1
 
 
 class _Scratch:

@@ -19,6 +19,7 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass, fields
 
+import numba
 import numpy as np
 
 from beliefbot.maps import Pose
@@ -142,27 +143,41 @@ def shift_kernels(shifts: np.ndarray, variance: float) -> tuple[np.ndarray, np.n
     wider one is a sampled Gaussian truncated at 3 sigma, whose variance is within a few
     percent of the target.
     """
-    shifts = np.asarray(shifts, dtype=np.float64)
+    return _shift_kernels(np.ascontiguousarray(shifts, dtype=np.float64).reshape(-1), float(variance))
+
+
+@numba.njit(cache=True)
+def _shift_kernels(shifts, variance):
+    """shift_kernels, compiled: an update makes three sets of them, and in numpy each took
+    30-40 us of a selective update's few hundred."""
+    n = shifts.shape[0]
     whole = np.floor(shifts)
     frac = shifts - whole
-    v = np.maximum(float(variance) - frac * (1.0 - frac), 0.0)
-    wide = v > _THREE_TAP_MAX_VARIANCE
+    v = np.maximum(variance - frac * (1.0 - frac), 0.0)
     radius = 1
-    if wide.any():
-        radius = max(1, math.ceil(_TRUNCATE_SIGMAS * math.sqrt(float(v.max()))))
-    offsets = np.arange(-radius, radius + 1, dtype=np.float64)
-    # the symmetric part g: (n, 2R+1), centred on column R
-    g = np.zeros((len(shifts), 2 * radius + 1))
-    g[:, radius - 1] = g[:, radius + 1] = v / 2.0
-    g[:, radius] = 1.0 - v
-    if wide.any():
-        vw = v[wide][:, None]
-        keep = np.abs(offsets)[None, :] <= np.ceil(_TRUNCATE_SIGMAS * np.sqrt(vw))
-        gw = np.where(keep, np.exp(-offsets[None, :] ** 2 / (2.0 * vw)), 0.0)
-        g[wide] = gw / gw.sum(axis=1, keepdims=True)
-    weights = np.zeros((len(shifts), 2 * radius + 2))
-    weights[:, :-1] += (1.0 - frac)[:, None] * g
-    weights[:, 1:] += frac[:, None] * g
+    if n and v.max() > _THREE_TAP_MAX_VARIANCE:
+        radius = max(1, math.ceil(_TRUNCATE_SIGMAS * math.sqrt(v.max())))
+    # the symmetric part g, centred on column radius
+    g = np.zeros((n, 2 * radius + 1))
+    for i in range(n):
+        if v[i] > _THREE_TAP_MAX_VARIANCE:
+            reach = math.ceil(_TRUNCATE_SIGMAS * math.sqrt(v[i]))
+            total = 0.0
+            for j in range(2 * radius + 1):
+                o = j - radius
+                if abs(o) <= reach:
+                    g[i, j] = math.exp(-o * o / (2.0 * v[i]))
+                    total += g[i, j]
+            for j in range(2 * radius + 1):
+                g[i, j] /= total
+        else:
+            g[i, radius - 1] = g[i, radius + 1] = v[i] / 2.0
+            g[i, radius] = 1.0 - v[i]
+    weights = np.zeros((n, 2 * radius + 2))
+    for i in range(n):
+        for j in range(2 * radius + 1):
+            weights[i, j] += (1.0 - frac[i]) * g[i, j]
+            weights[i, j + 1] += frac[i] * g[i, j]
     return whole.astype(np.int64) - radius, weights
 
 

@@ -63,11 +63,23 @@ def reading_factors(log_lut: np.ndarray, observed: np.ndarray) -> tuple[np.ndarr
     in [0, 1] (values below 1e-300 flushed to 0), and log_peak = sum_i log max_e Pr(o_i | e), so
     that log Pr(o | cell) = log_peak + sum_i log factors[i, e_i(cell)].
     """
-    columns = log_lut[np.arange(len(observed)), :, observed]  # (n_sonars, 256)
-    peaks = columns.max(axis=1)
-    factors = np.exp(columns - peaks[:, None])
-    factors[factors < FACTOR_FLOOR] = 0.0
-    return factors, float(peaks.sum())
+    factors = np.empty((len(observed), log_lut.shape[1]))
+    return factors, float(_factors_into(log_lut, np.asarray(observed), FACTOR_FLOOR, factors))
+
+
+@numba.njit(cache=True)
+def _factors_into(log_lut, observed, floor, out):
+    """reading_factors' arithmetic, compiled (in numpy it was a tenth of a selective update):
+    fills out and returns log_peak."""
+    log_peak = 0.0
+    for i in range(observed.shape[0]):
+        column = log_lut[i, :, observed[i]]
+        peak = column.max()
+        log_peak += peak
+        for e in range(column.shape[0]):
+            f = math.exp(column[e] - peak)
+            out[i, e] = f if f >= floor else 0.0
+    return log_peak
 
 
 class SensorModel(ABC):

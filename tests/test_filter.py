@@ -441,6 +441,30 @@ def test_selective_updates_stay_within_total_variation_001_of_full_ones_and_find
     assert all(e < 0.3 and ef < 0.3 for e, ef in end), end
 
 
+@pytest.mark.parametrize("block", [1, 2, 3])
+def test_a_cover_box_holds_all_but_the_mass_left_out_and_at_least_the_fewest_blocks_that_do(rng, block):
+    for trial in range(20):
+        marg = np.exp(rng.normal(0.0, 6.0, (23, 17))) * (rng.random((23, 17)) < 0.7)
+        marg /= marg.sum()
+        leave_out = 10.0 ** rng.uniform(-9, -1)
+        box = filter_module._cover_box(marg, leave_out, block)
+        inside = np.zeros(marg.shape, dtype=bool)
+        inside[box.x0:box.x1, box.y0:box.y1] = True
+        assert marg[~inside].sum() <= leave_out * (1 + 1e-12)
+        # brute force: the fewest blocks holding all but leave_out, largest first, lie in the box
+        bx, by = -(-23 // block), -(-17 // block)
+        coarse = np.zeros((bx * block, by * block))
+        coarse[:23, :17] = marg
+        coarse = coarse.reshape(bx, block, by, block).sum(axis=(1, 3))
+        order = np.argsort(coarse.ravel())[::-1]
+        n = int(np.searchsorted(np.cumsum(coarse.ravel()[order]), 1.0 - leave_out)) + 1
+        for i in order[:n]:
+            ix, iy = divmod(int(i), by)
+            assert box.x0 <= ix * block and min(23, (ix + 1) * block) <= box.x1
+            assert box.y0 <= iy * block and min(17, (iy + 1) * block) <= box.y1
+    assert filter_module._cover_box(np.zeros((4, 4)), 1e-6, 1) is None
+
+
 def test_selective_updates_of_a_concentrated_belief_touch_only_its_window(rng):
     grid = PoseGrid(TUTORIAL, 100, 100, 36)
     table = expected_range_bins(TUTORIAL, grid)
