@@ -3,7 +3,7 @@ import numpy as np
 
 from beliefbot.localization import PoseGrid
 from beliefbot.maps import load_aria_map
-from beliefbot.tools.floorplan import BUILDING_WALLS, main, write_building_map
+from beliefbot.tools.floorplan import BUILDING_WALLS, building_map_path, main, write_building_map
 
 
 def test_the_building_is_24_by_52_m_with_about_66000_walls_and_the_same_for_a_seed(tmp_path):
@@ -35,3 +35,14 @@ def test_the_command_writes_a_map_and_refuses_a_tiny_floor(tmp_path, capsys):
     assert main([str(tmp_path / "g.map"), "--width", "3"]) == 2
     assert "at least 8 m" in capsys.readouterr().err
     assert not (tmp_path / "g.map").exists()
+
+
+def test_the_default_building_is_written_once_into_the_cache_and_read_from_there(tmp_path, monkeypatch):
+    monkeypatch.setenv("BELIEFBOT_CACHE", str(tmp_path / "cache"))
+    path = building_map_path()
+    assert path.parent.parent == tmp_path / "cache" and path.name == "building.map"
+    assert path.read_bytes() == write_building_map(tmp_path / "fresh.map").read_bytes()
+    stamp = path.stat().st_mtime_ns
+    assert building_map_path() == path and path.stat().st_mtime_ns == stamp  # not written again
+    assert [p.name for p in path.parent.iterdir()] == ["building.map"]  # no partial file left
+    assert load_aria_map(path).name == "building"

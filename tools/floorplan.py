@@ -15,15 +15,20 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 import tempfile
 from pathlib import Path
 
 import numpy as np
 
+from beliefbot.localization.ranges import cache_dir
+
 #: the floor the benchmarks call "building": 24 x 52 m, about 66,000 walls
 BUILDING_SIZE_M = (24.0, 52.0)
 BUILDING_WALLS = 66_000
+#: part of the cached building's folder name: raise it when write_building_map draws another floor
+FLOORPLAN_VERSION = 1
 CORRIDOR_M = 2.0
 DOOR_M = 0.9
 ROOM_DEPTH_M = 4.0   # along a corridor
@@ -129,16 +134,21 @@ def write_building_map(path: str | Path, *, width_m: float = BUILDING_SIZE_M[0],
 
 
 def building_map_path() -> Path:
-    """The default building written once per process into a temporary folder (its name is
-    ``building``, so caches of its tables are shared across runs with the same content)."""
-    global _BUILDING
-    if _BUILDING is None or not _BUILDING.exists():
-        folder = Path(tempfile.mkdtemp(prefix="beliefbot-building-"))
-        _BUILDING = write_building_map(folder / "building.map")
-    return _BUILDING
-
-
-_BUILDING: Path | None = None
+    """The default building, written once into the cache folder (``ranges.cache_dir``) and
+    read from there by every later process; in a temporary folder if the cache folder cannot
+    be written. Its name is ``building`` either way, so its tables' caches are shared."""
+    folder = cache_dir() / f"building-{BUILDING_SIZE_M[0]:g}x{BUILDING_SIZE_M[1]:g}-{BUILDING_WALLS}-v{FLOORPLAN_VERSION}"
+    path = folder / "building.map"
+    if path.exists():
+        return path
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        partial = folder / f"building.map.{os.getpid()}.partial"
+        write_building_map(partial)
+        os.replace(partial, path)
+        return path
+    except OSError:
+        return write_building_map(Path(tempfile.mkdtemp(prefix="beliefbot-building-")) / "building.map")
 
 
 def resolve_map(spec: str) -> str:
