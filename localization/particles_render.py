@@ -23,7 +23,7 @@ from beliefbot.maps.render import ORANGE, MapView, draw_robot, draw_walls
 from .estimate import PoseEstimate
 from .mcl import ParticleFilter
 from .render import (BLACK, ESTIMATE, LEVEL_COLORS, LEVEL_EDGES, TRUE_POSE, WALL, ZOOM_TITLE, compose_frame,
-                     draw_marks, frame_window, panel_view, pixel_centres, wants_zoom, zoom_view)
+                     draw_marks, frame_window, panel_view, panel_walls, pixel_centres, wants_zoom, zoom_view)
 
 BLOCKED = (225, 225, 225)
 #: dots are squares of this side [px]
@@ -43,7 +43,7 @@ def _view(pf: ParticleFilter, width_px: int) -> tuple[np.ndarray, MapView]:
     blocked = np.ascontiguousarray((~fs.free).T[::-1]).astype(np.uint8)
     mask = cv2.resize(blocked, (c1 - c0, r1 - r0), interpolation=cv2.INTER_NEAREST).astype(bool)
     img[r0:r1, c0:c1][mask] = BLOCKED
-    draw_walls(img, view, pf.map, color=WALL)
+    panel_walls(view, pf.map).on(img, WALL)
     return img, view
 
 

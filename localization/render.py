@@ -30,7 +30,7 @@ import numpy as np
 import math
 
 from beliefbot.maps import Map, Pose
-from beliefbot.maps.render import ORANGE, MapView, draw_robot, draw_walls
+from beliefbot.maps.render import ORANGE, MapView, WallLayer, draw_robot, draw_walls
 
 from .errors import LocalizationError
 from .estimate import PoseEstimate
@@ -60,6 +60,23 @@ MAX_ASPECT = 2.0
 INSET_ABOVE_M = 12.0
 #: the zoomed panel's side [m]
 INSET_SIDE_M = 6.0
+
+
+def panel_walls(view: MapView, map: Map) -> WallLayer:
+    """The walls of ``map`` in a panel's ``view``, drawn once for every frame of a run: a
+    building's 66,000 walls cost a tenth of a second to draw, twice a frame. The last few
+    (map, view) pairs are kept."""
+    key = (id(map), view)
+    kept = _WALL_LAYERS.get(key)
+    if kept is None or kept[0] is not map:  # the map is held, so its id is not reused while kept
+        while len(_WALL_LAYERS) >= _KEEP_WALL_LAYERS:
+            _WALL_LAYERS.pop(next(iter(_WALL_LAYERS)))
+        kept = _WALL_LAYERS[key] = (map, WallLayer.draw(view, map))
+    return kept[1]
+
+
+_WALL_LAYERS: dict[tuple[int, MapView], tuple[Map, WallLayer]] = {}
+_KEEP_WALL_LAYERS = 4
 
 
 def panel_view(map: Map, width_px: int, margin_px: int = 10) -> MapView:
@@ -301,7 +318,7 @@ def _cells(grid: PoseGrid, values: np.ndarray, width_px: int) -> tuple[np.ndarra
     # rows of the image run north to south: transpose to (ny, nx) and flip
     squares = np.ascontiguousarray(colors.transpose(1, 0, 2)[::-1])
     img[r0:r1, c0:c1] = cv2.resize(squares, (c1 - c0, r1 - r0), interpolation=cv2.INTER_NEAREST)
-    draw_walls(img, view, grid.map, color=WALL)
+    panel_walls(view, grid.map).on(img, WALL)
     return img, view
 
 

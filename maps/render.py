@@ -71,6 +71,33 @@ def draw_walls(img: np.ndarray, view: MapView, map: Map, color=WALL, thickness: 
     cv2.polylines(img, list(ends[seen]), False, color, thickness, cv2.LINE_AA)
 
 
+@dataclass(frozen=True, eq=False)
+class WallLayer:
+    """The walls of a map in one view drawn once, to be laid on many images (the frames of a
+    run): the pixels draw_walls touches, ``rows`` and ``cols``, and how much of each it covers,
+    ``alpha`` (n, 1) in (0, 1] (the anti-aliased edges less than 1). Laying it blends the color
+    in as OpenCV's anti-aliased drawing does, to within a few levels where edges overlap
+    (OpenCV rounds after each line, the layer once)."""
+
+    rows: np.ndarray
+    cols: np.ndarray
+    alpha: np.ndarray
+
+    @classmethod
+    def draw(cls, view: MapView, map: Map, thickness: int = 2) -> WallLayer:
+        w, h = view.size
+        cover = np.zeros((h, w, 3), dtype=np.uint8)
+        draw_walls(cover, view, map, color=WHITE, thickness=thickness)
+        rows, cols = np.nonzero(cover[:, :, 0])
+        return cls(rows, cols, (cover[rows, cols, :1] / np.float32(255.0)).astype(np.float32))
+
+    def on(self, img: np.ndarray, color=WALL) -> None:
+        """Lay the walls on ``img`` (the view's size) in ``color``, in place."""
+        px = img[self.rows, self.cols].astype(np.float32)
+        px += (np.asarray(color, dtype=np.float32) - px) * self.alpha
+        img[self.rows, self.cols] = np.rint(px).astype(np.uint8)
+
+
 def draw_robot(img: np.ndarray, view: MapView, pose: Pose, radius_m: float, color=ORANGE,
                thickness: int = 2) -> None:
     """Draw a robot as a circle with a nose line pointing along its heading, in place."""
