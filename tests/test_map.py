@@ -132,3 +132,21 @@ def test_blocked_on_many_walls_matches_the_clearance_everywhere(rng):
     blocked = m.blocked(xs, ys, 0.04)
     np.testing.assert_array_equal(blocked, clearance <= 0.04 + 1e-9)
     assert 0.2 < blocked.mean() < 0.95
+
+
+def test_clearance_is_the_distance_to_the_nearest_wall_by_brute_force(rng):
+    # the nearest of: each wall's ends, and its foot of the perpendicular where that lies on it
+    a = rng.uniform(0.0, [2.0, 1.0], (300, 2))
+    b = a + rng.normal(0.0, 0.2, (300, 2))
+    m = room(segments=np.hstack([a, b]))
+    pts = rng.uniform([0.01, 0.01], [1.99, 0.99], (400, 2))
+    walls = m.walls
+    best = np.full(len(pts), np.inf)
+    for x0, y0, x1, y1 in walls:
+        e = np.array([x1 - x0, y1 - y0])
+        ends = np.minimum(np.hypot(pts[:, 0] - x0, pts[:, 1] - y0), np.hypot(pts[:, 0] - x1, pts[:, 1] - y1))
+        s = ((pts - [x0, y0]) @ e) / (e @ e)
+        perp = np.abs((pts[:, 0] - x0) * e[1] - (pts[:, 1] - y0) * e[0]) / np.hypot(*e)
+        best = np.minimum(best, np.where((s >= 0) & (s <= 1), np.minimum(perp, ends), ends))
+    inside = ~m.inside_boxes(pts)
+    np.testing.assert_allclose(m.clearance(pts)[inside], best[inside], rtol=0, atol=1e-12)
