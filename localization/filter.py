@@ -916,6 +916,7 @@ def _fused_update(buf, x_base, x_weights, y_base, y_weights, t_base, t_weights, 
     """
     nt, nx, ny = buf.shape
     nw = words.shape[3]
+    flat = factors.ravel()
     kx = x_weights.shape[1]
     ky = y_weights.shape[1]
     kt = t_weights.shape[0]
@@ -1000,23 +1001,33 @@ def _fused_update(buf, x_base, x_weights, y_base, y_weights, t_base, t_weights, 
                     for iy in range(ny):
                         ac[iy] = 0.0
                 # the likelihood, one word of eight sonars at a time
+                # (blocked cells too: their bins are valid indices, and _finish_row zeroes them;
+                # a branch to skip them cost a tenth of the look-ups), from the factors as one
+                # flat table, sonar i's 256 at 256 i, so that the loop keeps one base pointer
                 if use_factors:
                     for n in range(nw):
-                        f0, f1, f2, f3 = factors[8 * n], factors[8 * n + 1], factors[8 * n + 2], factors[8 * n + 3]
-                        f4, f5, f6, f7 = factors[8 * n + 4], factors[8 * n + 5], factors[8 * n + 6], factors[8 * n + 7]
                         qv = words[k, ix, :, n]
-                        for iy in range(ny):
-                            if fv[iy] == 0.0:  # blocked: no need to look anything up
-                                pr[iy] = 0.0
-                                continue
-                            q = qv[iy]
-                            p = ((f0[q & 255] * f1[(q >> 8) & 255]) * (f2[(q >> 16) & 255] * f3[(q >> 24) & 255])) * (
-                                (f4[(q >> 32) & 255] * f5[(q >> 40) & 255]) * (f6[(q >> 48) & 255] * f7[q >> 56]))
-                            pr[iy] = p if n == 0 else pr[iy] * p
+                        o = 2048 * n
+                        if n == 0:
+                            for iy in range(ny):
+                                pr[iy] = _word_likelihood(flat, o, qv[iy])
+                        else:
+                            for iy in range(ny):
+                                pr[iy] *= _word_likelihood(flat, o, qv[iy])
                 _finish_row(out[k, ix], m0, m2, ac, fv, pr, keep, jump, use_factors)
             # the prediction's sum follows from t's: keep * t + jump * free on each slice
             for iy in range(ny):
                 m1[iy] = keep * m0[iy] + (jump * n_out) * fv[iy]
+
+
+@numba.njit(fastmath={"contract"}, cache=True, inline="always")
+def _word_likelihood(flat, o, q):
+    """The product of the factors of the eight sonars whose bins are the bytes of q, sonar j's
+    factors at flat[o + 256 j:]."""
+    return ((flat[o + (q & 255)] * flat[o + 256 + ((q >> 8) & 255)])
+            * (flat[o + 512 + ((q >> 16) & 255)] * flat[o + 768 + ((q >> 24) & 255)])) * (
+        (flat[o + 1024 + ((q >> 32) & 255)] * flat[o + 1280 + ((q >> 40) & 255)])
+        * (flat[o + 1536 + ((q >> 48) & 255)] * flat[o + 1792 + (q >> 56)]))
 
 
 @numba.njit(fastmath={"contract"}, cache=True, inline="always")
