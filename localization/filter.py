@@ -859,11 +859,12 @@ def _cover_bounds(mass, bits, leave_out):
 
 class _Scratch:
     """The fused kernel's scratch, per chunk of rows: the xy-moved rows of every heading slice
-    for the current x row, an x-moved row, a theta sum row and a likelihood row; allocated once."""
+    for the current x row, an x-moved row (with a row of zeros either side, for the y taps to
+    read past its ends), a theta sum row and a likelihood row; allocated once."""
 
     def __init__(self, chunks: int, ntheta: int, ny: int):
         self.moved = np.zeros((chunks, ntheta, ny))
-        self.xrow = np.zeros((chunks, ny))
+        self.xrow = np.zeros((chunks, 3 * ny))
         self.acc = np.zeros((chunks, ny))
         self.prow = np.zeros((chunks, ny))
 
@@ -910,9 +911,10 @@ def _fused_update(buf, x_base, x_weights, y_base, y_weights, t_base, t_weights, 
     (x, y) marginals over those slices: margs[0] = sum t, margs[1] = sum (keep*t + jump*free),
     margs[2] = sum out. Source slices without src_active[s] are taken as ``floor`` in every
     cell, moved or not (the selective update's floor). The rows of x are split into chunks,
-    one per scratch row of moved (chunks, nt, ny), xrow, acc and prow (chunks, ny); for each x
-    row, the xy-moved rows of every heading slice are made once, in cache, and the theta
-    kernel reads them there.
+    one per scratch row of moved (chunks, nt, ny), xrow (chunks, 3 ny), acc and prow (chunks,
+    ny), rows at least ny long (the filter's, for a selective update's smaller box); for each
+    x row, the xy-moved rows of every heading slice are made once, in cache, and the theta
+    kernel reads them there. Each axis's taps are summed four to a pass (_tap_sum).
     """
     nt, nx, ny = buf.shape
     nw = words.shape[3]
@@ -927,55 +929,53 @@ def _fused_update(buf, x_base, x_weights, y_base, y_weights, t_base, t_weights, 
     for c in numba.prange(nchunks):
         i0 = c * nx // nchunks
         i1 = (c + 1) * nx // nchunks
-        mv = moved[c]
-        xr = xrow[c]
-        ac = acc[c]
-        pr = prow[c]
+        mv = moved[c]  # rows as long as the filter's, of which this call uses ny
+        row = mv.shape[1]
+        mv_flat = mv.reshape(nt * row)
+        # the x-moved row in the middle third, zeros either side: the y taps read it shifted
+        xr = xrow[c, :3 * ny]
+        xr[:] = 0.0
+        xr_row = xr[ny:2 * ny]
+        ac = acc[c, :ny]
+        pr = prow[c, :ny]
+        starts = np.empty(max(kx, ky, kt), dtype=np.int64)
+        taps = np.empty(max(kx, ky, kt))
         for ix in range(i0, i1):
             for s in range(nt):
-                dst = mv[s]
+                dst = mv[s, :ny]
                 if not src_active[s]:
                     for iy in range(ny):
                         dst[iy] = floor
                     continue
                 # x: mass at row i lands in row i + d, so this row takes row ix - d
-                first = True
+                n = 0
                 for a in range(kx):
                     w = x_weights[s, a]
                     src = ix - x_base[s] - a
-                    if w == 0.0 or src < 0 or src >= nx:
-                        continue
-                    if first:
-                        _scaled(xr, buf[s, src], w)
-                        first = False
-                    else:
-                        _axpy(xr, buf[s, src], w)
-                if first:
+                    if w != 0.0 and 0 <= src < nx:
+                        starts[n] = src * ny
+                        taps[n] = w
+                        n += 1
+                if n == 0:
                     for iy in range(ny):
                         dst[iy] = 0.0
                     continue
-                # y: within the row; the first tap writes the row (zeros where it reads off
-                # the row's ends), the others add to it
-                first = True
+                _tap_sum(xr_row, buf[s].reshape(nx * ny), starts, taps, n)
+                # y: within the row, mass at iy lands in iy + d; what moves off the row's
+                # ends is read from the zeros beside it
+                n = 0
                 for b in range(ky):
                     w = y_weights[s, b]
                     d = y_base[s] + b
-                    if w == 0.0 or d >= ny or d <= -ny:
-                        continue
-                    lo = max(0, d)
-                    hi = ny + min(0, d)
-                    if first:
-                        for iy in range(lo):
-                            dst[iy] = 0.0
-                        for iy in range(hi, ny):
-                            dst[iy] = 0.0
-                        _scaled(dst[lo:hi], xr[lo - d:hi - d], w)
-                        first = False
-                    else:
-                        _axpy(dst[lo:hi], xr[lo - d:hi - d], w)
-                if first:
+                    if w != 0.0 and -ny < d < ny:
+                        starts[n] = ny - d
+                        taps[n] = w
+                        n += 1
+                if n == 0:
                     for iy in range(ny):
                         dst[iy] = 0.0
+                    continue
+                _tap_sum(dst, xr, starts, taps, n)
             fv = freef[ix]
             m0 = margs[0, ix]
             m1 = margs[1, ix]
@@ -987,19 +987,18 @@ def _fused_update(buf, x_base, x_weights, y_base, y_weights, t_base, t_weights, 
                 if not out_active[k]:
                     continue
                 # theta: mass at slice s lands in s + t_base + j (taps of weight 0 skipped)
-                first = True
+                n = 0
                 for j in range(kt):
                     w = t_weights[j]
-                    if w == 0.0:
-                        continue
-                    if first:
-                        _scaled(ac, mv[(k - t_base - j) % nt], w)
-                        first = False
-                    else:
-                        _axpy(ac, mv[(k - t_base - j) % nt], w)
-                if first:
+                    if w != 0.0:
+                        starts[n] = ((k - t_base - j) % nt) * row
+                        taps[n] = w
+                        n += 1
+                if n == 0:
                     for iy in range(ny):
                         ac[iy] = 0.0
+                else:
+                    _tap_sum(ac, mv_flat, starts, taps, n)
                 # the likelihood, one word of eight sonars at a time
                 # (blocked cells too: their bins are valid indices, and _finish_row zeroes them;
                 # a branch to skip them cost a tenth of the look-ups), from the factors as one
@@ -1031,17 +1030,48 @@ def _word_likelihood(flat, o, q):
 
 
 @numba.njit(fastmath={"contract"}, cache=True, inline="always")
-def _axpy(dst, src, w):
-    """dst += w * src (one row; a function of its own so that LLVM vectorises it)."""
-    for i in range(dst.shape[0]):
-        dst[i] += w * src[i]
-
-
-@numba.njit(fastmath={"contract"}, cache=True, inline="always")
-def _scaled(dst, src, w):
-    """dst = w * src."""
-    for i in range(dst.shape[0]):
-        dst[i] = w * src[i]
+def _tap_sum(dst, src, starts, w, n):
+    """dst = sum over t < n (n >= 1) of w[t] * src[starts[t]:starts[t] + len(dst)], src 1-D:
+    the taps four at a time, one pass over dst for each four rather than one for each tap."""
+    m = dst.shape[0]
+    for t in range(0, n, 4):
+        a = src[starts[t]:starts[t] + m]
+        wa = w[t]
+        left = n - t
+        if left >= 4:
+            b, c, d = src[starts[t + 1]:starts[t + 1] + m], src[starts[t + 2]:starts[t + 2] + m], \
+                src[starts[t + 3]:starts[t + 3] + m]
+            wb, wc, wd = w[t + 1], w[t + 2], w[t + 3]
+            if t == 0:
+                for i in range(m):
+                    dst[i] = (wa * a[i] + wb * b[i]) + (wc * c[i] + wd * d[i])
+            else:
+                for i in range(m):
+                    dst[i] += (wa * a[i] + wb * b[i]) + (wc * c[i] + wd * d[i])
+        elif left == 3:
+            b, c = src[starts[t + 1]:starts[t + 1] + m], src[starts[t + 2]:starts[t + 2] + m]
+            wb, wc = w[t + 1], w[t + 2]
+            if t == 0:
+                for i in range(m):
+                    dst[i] = (wa * a[i] + wb * b[i]) + wc * c[i]
+            else:
+                for i in range(m):
+                    dst[i] += (wa * a[i] + wb * b[i]) + wc * c[i]
+        elif left == 2:
+            b = src[starts[t + 1]:starts[t + 1] + m]
+            wb = w[t + 1]
+            if t == 0:
+                for i in range(m):
+                    dst[i] = wa * a[i] + wb * b[i]
+            else:
+                for i in range(m):
+                    dst[i] += wa * a[i] + wb * b[i]
+        elif t == 0:
+            for i in range(m):
+                dst[i] = wa * a[i]
+        else:
+            for i in range(m):
+                dst[i] += wa * a[i]
 
 
 @numba.njit(fastmath={"contract"}, cache=True, inline="always")
