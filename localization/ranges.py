@@ -795,8 +795,8 @@ def _candidate_rows(walls, n0, n1, px, y0, inv_hy, ny, dx, dy, inv_dx, steep_ray
         m = err * abs(inv_ex) + 1e-9
         tlo = -big if steep > 0.5 else min(a, b) - m
         thi = big if steep > 0.5 else max(a, b) + m
-        lo = math.ceil(max((max(ulo, tlo) - y0) * inv_hy - 1e-6, -1.0))
-        hi = math.floor(min((min(uhi, thi) - y0) * inv_hy + 1e-6, float(ny)))
+        lo = np.ceil(max((max(ulo, tlo) - y0) * inv_hy - 1e-6, -1.0))
+        hi = np.floor(min((min(uhi, thi) - y0) * inv_hy + 1e-6, float(ny)))
         lo_out[n - n0] = lo
         hi_out[n - n0] = hi if abs(denom) > parallel else lo - 1.0
 
@@ -823,17 +823,58 @@ def _hit_rows(walls, n0, n1, px, oy, ys, dx, dy, lo, hi, pick, best):
                 best[j] = t
 
 
+@numba.njit(fastmath=True, cache=True)
+def _shadow_rows(walls, n0, n1, dx, dy, slope, y0, inv_hy, margin, lo_out, hi_out):
+    """For walls[:, n0:n1] and rays along d (not steep): the interval of rows, at a column x = 0,
+    whose rays pass within the segment slack of each wall; a column at px shifts it by
+    px slope inv_hy rows (``_shifted_rows``); slope = dy / dx. Empty (lo > hi) for a wall the
+    ray is parallel to.
+
+    The ray from (px, y) meets the wall's line at u = (cu + y dx) / denom, so u in [-slack,
+    1 + slack] is y between where the rays through the slack-widened end points start:
+    end_y - (end_x - px) dy / dx. ``margin`` [m] bounds the rounding of the exact test's u
+    mapped to y (err / |dx|, as in ``_candidate_rows``); this formula's own is far smaller.
+    """
+    big = 1e300
+    for n in range(n0, n1):
+        ax, ay, ex, ey, parallel = walls[0, n], walls[1, n], walls[2, n], walls[3, n], walls[6, n]
+        ya = (ay - _U_SLACK * ey) - (ax - _U_SLACK * ex) * slope
+        yb = (ay + (1.0 + _U_SLACK) * ey) - (ax + (1.0 + _U_SLACK) * ex) * slope
+        lo = (min(ya, yb) - margin - y0) * inv_hy
+        hi = (max(ya, yb) + margin - y0) * inv_hy
+        crosses = abs(dx * ey - dy * ex) > parallel
+        lo_out[n - n0] = lo if crosses else big
+        hi_out[n - n0] = hi if crosses else -big
+
+
+@numba.njit(fastmath=True, cache=True)
+def _shifted_rows(lo0, hi0, m0, m1, shift, ny, lo_out, hi_out):
+    """lo_out, hi_out[m - m0] = the row interval [lo0, hi0][m] shifted by ``shift`` rows,
+    rounded inwards to whole rows within [-1, ny] (floats, empty when lo > hi)."""
+    for m in range(m0, m1):
+        lo_out[m - m0] = np.ceil(max(lo0[m] + shift - 1e-6, -1.0))
+        hi_out[m - m0] = np.floor(min(hi0[m] + shift + 1e-6, float(ny)))
+
+
+#: Columns of rays that share one pass of ``_shadow_rows`` over their walls.
+_BLOCK_COLUMNS = 16
+
+
 @numba.njit(parallel=True, cache=True)
 def _strip_kernel(xs, ys, offsets, directions, x0, width, n_strips, walls, starts, extra, extra_starts,
                   widest, use, it0, it1, rmin, rmax, out):
     """Fill out[:, :, it, k] for it in [it0, it1) and the sonars k with use[it, k], one column of
-    rays at a time: one job per (theta, x column).
+    rays at a time: one job per (theta, sonar, block of _BLOCK_COLUMNS x columns).
 
     The rays of sonar k from column ix start at (px, ys[iy] + oy) and hit walls at x in
-    [px, px + rmax dx], so they need only the strips there. ys must be evenly spaced.
+    [px, px + rmax dx], so they need only the strips there. A wall's rows depend on px only
+    by a shift, so a job finds them once for the walls of its block's strips and shifts them
+    per column. Steep rays (all x = px) and each column's extra walls take ``_candidate_rows``,
+    which also bounds t. ys must be evenly spaced.
     """
     nx, ny = xs.size, ys.size
     ns = offsets.shape[1]
+    n_blocks = (nx + _BLOCK_COLUMNS - 1) // _BLOCK_COLUMNS
     inv_hy = (ny - 1) / (ys[ny - 1] - ys[0]) if ny > 1 else 1.0
     # 1e-12 times a bound on the terms of the interval ends (cu, ct, denom (1 + slack), denom
     # rmax, with coordinates, offsets and wall extents at most `size`): far above their
@@ -841,27 +882,47 @@ def _strip_kernel(xs, ys, offsets, directions, x0, width, n_strips, walls, start
     size = max(np.abs(walls[0:4]).max() if walls.shape[1] else 0.0, np.abs(xs).max(), np.abs(ys).max(),
                np.abs(offsets).max())
     err = 1e-12 * (8.0 + 4.0 * rmax) * (size + 1.0)
-    for job in numba.prange((it1 - it0) * nx):
-        it = it0 + job // nx
-        ix = job % nx
+    for job in numba.prange((it1 - it0) * ns * n_blocks):
+        it = it0 + job // (ns * n_blocks)
+        k = job // n_blocks % ns
+        if not use[it, k]:
+            continue
+        c0 = job % n_blocks * _BLOCK_COLUMNS
+        c1 = min(nx, c0 + _BLOCK_COLUMNS)
+        ox, oy = offsets[it, k, 0], offsets[it, k, 1]
+        dx, dy = directions[it, k, 0], directions[it, k, 1]
+        y0 = ys[0] + oy
+        steep_ray = abs(dx) < _STEEP
+        inv_dx = 0.0 if steep_ray else 1.0 / dx
+        slope = dy * inv_dx
+        reach = rmax * dx
+        first = np.empty(c1 - c0, dtype=np.int64)
+        last = np.empty(c1 - c0, dtype=np.int64)
+        for c in range(c0, c1):
+            px = xs[c] + ox
+            first[c - c0] = min(max(math.floor((px + min(reach, 0.0) - 1e-9 - x0) / width), 0), n_strips - 1)
+            last[c - c0] = min(max(math.floor((px + max(reach, 0.0) + 1e-9 - x0) / width), 0), n_strips - 1)
+        b0, b1 = starts[first.min()], starts[last.max() + 1]
+        lo0 = np.empty(0 if steep_ray else b1 - b0)
+        hi0 = np.empty(lo0.size)
+        if not steep_ray:
+            _shadow_rows(walls, b0, b1, dx, dy, slope, y0, inv_hy, err * abs(inv_dx) + 1e-9, lo0, hi0)
         best = np.empty(ny)
         lo = np.empty(widest)
         hi = np.empty(widest)
         pick = np.empty(widest, dtype=np.int64)
-        for k in range(ns):
-            if not use[it, k]:
-                continue
-            px = xs[ix] + offsets[it, k, 0]
-            oy = offsets[it, k, 1]
-            dx, dy = directions[it, k, 0], directions[it, k, 1]
-            steep_ray = abs(dx) < _STEEP
-            inv_dx = 0.0 if steep_ray else 1.0 / dx
-            reach = rmax * dx
-            s0 = min(max(math.floor((px + min(reach, 0.0) - 1e-9 - x0) / width), 0), n_strips - 1)
-            s1 = min(max(math.floor((px + max(reach, 0.0) + 1e-9 - x0) / width), 0), n_strips - 1)
+        for c in range(c0, c1):
+            px = xs[c] + ox
+            s0, s1 = first[c - c0], last[c - c0]
             best[:] = rmax
-            for w, n0, n1 in ((walls, starts[s0], starts[s1 + 1]), (extra, extra_starts[s0], extra_starts[s0 + 1])):
-                _candidate_rows(w, n0, n1, px, ys[0] + oy, inv_hy, ny, dx, dy, inv_dx, steep_ray, rmax, err, lo, hi)
-                _hit_rows(w, n0, n1, px, oy, ys, dx, dy, lo, hi, pick, best)
+            n0, n1 = starts[s0], starts[s1 + 1]
+            if steep_ray:
+                _candidate_rows(walls, n0, n1, px, y0, inv_hy, ny, dx, dy, inv_dx, steep_ray, rmax, err, lo, hi)
+            else:
+                _shifted_rows(lo0, hi0, n0 - b0, n1 - b0, px * slope * inv_hy, ny, lo, hi)
+            _hit_rows(walls, n0, n1, px, oy, ys, dx, dy, lo, hi, pick, best)
+            n0, n1 = extra_starts[s0], extra_starts[s0 + 1]
+            _candidate_rows(extra, n0, n1, px, y0, inv_hy, ny, dx, dy, inv_dx, steep_ray, rmax, err, lo, hi)
+            _hit_rows(extra, n0, n1, px, oy, ys, dx, dy, lo, hi, pick, best)
             for iy in range(ny):
-                out[ix, iy, it, k] = max(best[iy], rmin)
+                out[c, iy, it, k] = max(best[iy], rmin)
