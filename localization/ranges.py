@@ -767,15 +767,17 @@ class WallStrips:
 
 
 @numba.njit(fastmath=True, cache=True)
-def _candidate_rows(walls, n0, n1, px, y0, inv_hy, ny, dx, dy, inv_dx, steep_ray, rmax, err, lo_out, hi_out):
+def _candidate_rows(walls, n0, n1, px, y0, inv_hy, ny, dx, dy, inv_dx, steep_ray, rmax, err, x_margin,
+                    lo_out, hi_out):
     """For walls[:, n0:n1] and the rays d from (px, y0 + j / inv_hy), j = 0 .. ny - 1: the j
     interval [lo_out, hi_out] (floats, empty when lo > hi) whose rays may hit each wall.
 
     Branch-free so that numba vectorises it. With p = (px, y), u = (cu + y dx) / denom and
     t = (ct + y ex) / denom, so u in [-slack, 1 + slack] and t in [0, rmax] are intervals of y;
     each is widened by more than its rounding error, at most err / |divisor| (the exact test
-    decides), and is all y when its divisor is (nearly) 0. inv_dx and inv_ex are never
-    infinite, so fastmath is safe.
+    decides), and is all y when its divisor is (nearly) 0. A steep ray stays within
+    x_margin [m] of x = px wherever it can hit, so it can hit only walls whose x-range comes
+    that close to px. inv_dx and inv_ex are never infinite, so fastmath is safe.
     """
     big = 1e300
     for n in range(n0, n1):
@@ -797,8 +799,9 @@ def _candidate_rows(walls, n0, n1, px, y0, inv_hy, ny, dx, dy, inv_dx, steep_ray
         thi = big if steep > 0.5 else max(a, b) + m
         lo = np.ceil(max((max(ulo, tlo) - y0) * inv_hy - 1e-6, -1.0))
         hi = np.floor(min((min(uhi, thi) - y0) * inv_hy + 1e-6, float(ny)))
+        near = (px >= min(ax, ax + ex) - x_margin) & (px <= max(ax, ax + ex) + x_margin)
         lo_out[n - n0] = lo
-        hi_out[n - n0] = hi if abs(denom) > parallel else lo - 1.0
+        hi_out[n - n0] = hi if (abs(denom) > parallel) & (near | (not steep_ray)) else lo - 1.0
 
 
 @numba.njit(cache=True)
@@ -882,6 +885,10 @@ def _strip_kernel(xs, ys, offsets, directions, x0, width, n_strips, walls, start
     size = max(np.abs(walls[0:4]).max() if walls.shape[1] else 0.0, np.abs(xs).max(), np.abs(ys).max(),
                np.abs(offsets).max())
     err = 1e-12 * (8.0 + 4.0 * rmax) * (size + 1.0)
+    # where a steep ray (|dx| < _STEEP) can hit, as far from x = px as the computed u lets the
+    # point hit be from the segment (within err, the slack 1e-9 |e|), plus |dx / dy| times
+    # the hit's distance in y from the origin (at most 2 size)
+    x_margin = err + 8e-9 * (size + 1.0)
     for job in numba.prange((it1 - it0) * ns * n_blocks):
         it = it0 + job // (ns * n_blocks)
         k = job // n_blocks % ns
@@ -917,12 +924,14 @@ def _strip_kernel(xs, ys, offsets, directions, x0, width, n_strips, walls, start
             best[:] = rmax
             n0, n1 = starts[s0], starts[s1 + 1]
             if steep_ray:
-                _candidate_rows(walls, n0, n1, px, y0, inv_hy, ny, dx, dy, inv_dx, steep_ray, rmax, err, lo, hi)
+                _candidate_rows(walls, n0, n1, px, y0, inv_hy, ny, dx, dy, inv_dx, steep_ray, rmax, err, x_margin,
+                                lo, hi)
             else:
                 _shifted_rows(lo0, hi0, n0 - b0, n1 - b0, px * slope * inv_hy, ny, lo, hi)
             _hit_rows(walls, n0, n1, px, oy, ys, dx, dy, lo, hi, pick, best)
             n0, n1 = extra_starts[s0], extra_starts[s0 + 1]
-            _candidate_rows(extra, n0, n1, px, y0, inv_hy, ny, dx, dy, inv_dx, steep_ray, rmax, err, lo, hi)
+            _candidate_rows(extra, n0, n1, px, y0, inv_hy, ny, dx, dy, inv_dx, steep_ray, rmax, err, x_margin,
+                            lo, hi)
             _hit_rows(extra, n0, n1, px, oy, ys, dx, dy, lo, hi, pick, best)
             for iy in range(ny):
                 out[c, iy, it, k] = max(best[iy], rmin)
