@@ -190,6 +190,41 @@ def test_strips_equal_the_reference_on_random_many_wall_maps(seed):
     assert np.any(want == np.float32(geometry.min_range)) and np.any(want < np.float32(geometry.max_range))
 
 
+def test_strips_equal_the_reference_on_rays_grazing_wall_ends():
+    """A wall whose end point lies on one of the table's rays, or beside it by 1e-12 to 1e-6 m
+    (inside or outside the segment slack), alone in a room so that no other wall hides it; rays
+    along y (|dx| < 1e-15) and others: the sweep's choice of which rows may hit a wall must keep
+    every one the exact test hits."""
+    rng = np.random.default_rng(8)
+    room = dict(name="grazing", bounds=(0.0, 0.0, 3.0, 2.0), start=Pose(1.5, 1.0))
+    shape = (7, 5, 8)
+    grid = PoseGrid(Map(**room), *shape)
+    offsets, directions = sonar_offsets(grid, PIONEER_3DX)
+    rays = np.argwhere(np.ones((*shape, PIONEER_3DX.n_sonars), dtype=bool))
+    steep = np.abs(directions[rays[:, 2], rays[:, 3], 0]) < 1e-9
+    rays = np.concatenate([rng.permutation(rays[steep])[:40], rng.permutation(rays[~steep])[:60]])
+    ix, iy, it, k = rays.T
+    d = directions[it, k]
+    on_ray = (np.stack([grid.xs[ix], grid.ys[iy]], axis=1) + offsets[it, k]
+              + rng.uniform(0.2, 4.0, (len(rays), 1)) * d)
+    beside = np.array([0.0, 1e-12, -1e-12, 1e-10, -1e-10, 1e-6, -1e-6])
+    ends = on_ray[:, None, :] + beside[None, :, None] * np.stack([-d[:, 1], d[:, 0]], axis=1)[:, None, :]
+    ends = ends.reshape(-1, 2)
+    angle = rng.uniform(-np.pi, np.pi, len(ends))
+    angle[::2] = rng.integers(0, 4, len(angle[::2])) * np.pi / 2  # half of them axis-aligned
+    far = ends + rng.uniform(0.01, 0.2, (len(ends), 1)) * np.stack([np.cos(angle), np.sin(angle)], axis=1)
+    hits = 0
+    for wall in np.concatenate([ends, far], axis=1):
+        world = Map(**room, segments=wall[None, :])
+        grid = PoseGrid(world, *shape)
+        want = expected_ranges_reference(world, grid, PIONEER_3DX)
+        got = build_expected_ranges(world, grid, PIONEER_3DX, method="strips", progress=False)
+        assert np.all(np.abs(got - want) <= np.spacing(want))
+        assert np.all((got < PIONEER_3DX.max_range) == (want < PIONEER_3DX.max_range))
+        hits += np.count_nonzero(want < PIONEER_3DX.max_range)
+    assert hits > 0
+
+
 def test_strips_read_every_wall_a_column_can_hit_once():
     rng = np.random.default_rng(4)
     walls = np.concatenate([rng.uniform(0, 10, (400, 4)), [[-2.0, 1.0, 12.0, 1.5], [3.0, 0.0, 3.0, 9.0]]])
