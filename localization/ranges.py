@@ -867,13 +867,14 @@ _BLOCK_COLUMNS = 16
 def _strip_kernel(xs, ys, offsets, directions, x0, width, n_strips, walls, starts, extra, extra_starts,
                   widest, use, it0, it1, rmin, rmax, out):
     """Fill out[:, :, it, k] for it in [it0, it1) and the sonars k with use[it, k], one column of
-    rays at a time: one job per (theta, sonar, block of _BLOCK_COLUMNS x columns).
+    rays at a time: one job per (theta, block of _BLOCK_COLUMNS x columns), all its sonars, so
+    that out[ix, iy, it, :] is written at once.
 
     The rays of sonar k from column ix start at (px, ys[iy] + oy) and hit walls at x in
     [px, px + rmax dx], so they need only the strips there. A wall's rows depend on px only
-    by a shift, so a job finds them once for the walls of its block's strips and shifts them
-    per column. Steep rays (all x = px) and each column's extra walls take ``_candidate_rows``,
-    which also bounds t. ys must be evenly spaced.
+    by a shift, so a job finds them once per sonar for the walls of its block's strips and
+    shifts them per column. Steep rays (all x = px) and each column's extra walls take
+    ``_candidate_rows``, which also bounds t. ys must be evenly spaced.
     """
     nx, ny = xs.size, ys.size
     ns = offsets.shape[1]
@@ -889,49 +890,60 @@ def _strip_kernel(xs, ys, offsets, directions, x0, width, n_strips, walls, start
     # point hit be from the segment (within err, the slack 1e-9 |e|), plus |dx / dy| times
     # the hit's distance in y from the origin (at most 2 size)
     x_margin = err + 8e-9 * (size + 1.0)
-    for job in numba.prange((it1 - it0) * ns * n_blocks):
-        it = it0 + job // (ns * n_blocks)
-        k = job // n_blocks % ns
-        if not use[it, k]:
-            continue
+    for job in numba.prange((it1 - it0) * n_blocks):
+        it = it0 + job // n_blocks
         c0 = job % n_blocks * _BLOCK_COLUMNS
         c1 = min(nx, c0 + _BLOCK_COLUMNS)
-        ox, oy = offsets[it, k, 0], offsets[it, k, 1]
-        dx, dy = directions[it, k, 0], directions[it, k, 1]
-        y0 = ys[0] + oy
-        steep_ray = abs(dx) < _STEEP
-        inv_dx = 0.0 if steep_ray else 1.0 / dx
-        slope = dy * inv_dx
-        reach = rmax * dx
-        first = np.empty(c1 - c0, dtype=np.int64)
-        last = np.empty(c1 - c0, dtype=np.int64)
-        for c in range(c0, c1):
-            px = xs[c] + ox
-            first[c - c0] = min(max(math.floor((px + min(reach, 0.0) - 1e-9 - x0) / width), 0), n_strips - 1)
-            last[c - c0] = min(max(math.floor((px + max(reach, 0.0) + 1e-9 - x0) / width), 0), n_strips - 1)
-        b0, b1 = starts[first.min()], starts[last.max() + 1]
-        lo0 = np.empty(0 if steep_ray else b1 - b0)
-        hi0 = np.empty(lo0.size)
-        if not steep_ray:
-            _shadow_rows(walls, b0, b1, dx, dy, slope, y0, inv_hy, err * abs(inv_dx) + 1e-9, lo0, hi0)
-        best = np.empty(ny)
+        # per sonar: each column's strips, and the rows of the walls of the block's strips
+        first = np.zeros((ns, c1 - c0), dtype=np.int64)
+        last = np.zeros((ns, c1 - c0), dtype=np.int64)
+        shadows = np.zeros(ns + 1, dtype=np.int64)  # sonar k's rows: lo0, hi0[shadows[k]:shadows[k + 1]]
+        for k in range(ns):
+            reach = rmax * directions[it, k, 0]
+            for c in range(c0, c1):
+                px = xs[c] + offsets[it, k, 0]
+                first[k, c - c0] = min(max(math.floor((px + min(reach, 0.0) - 1e-9 - x0) / width), 0), n_strips - 1)
+                last[k, c - c0] = min(max(math.floor((px + max(reach, 0.0) + 1e-9 - x0) / width), 0), n_strips - 1)
+            shaded = use[it, k] and abs(directions[it, k, 0]) >= _STEEP
+            shadows[k + 1] = shadows[k] + (starts[last[k].max() + 1] - starts[first[k].min()] if shaded else 0)
+        lo0 = np.empty(shadows[ns])
+        hi0 = np.empty(shadows[ns])
+        for k in range(ns):
+            if shadows[k + 1] > shadows[k]:
+                dx, dy = directions[it, k, 0], directions[it, k, 1]
+                b0 = starts[first[k].min()]
+                _shadow_rows(walls, b0, b0 + shadows[k + 1] - shadows[k], dx, dy, dy / dx, ys[0] + offsets[it, k, 1],
+                             inv_hy, err / abs(dx) + 1e-9, lo0[shadows[k]:], hi0[shadows[k]:])
+        best = np.empty((ns, ny))
         lo = np.empty(widest)
         hi = np.empty(widest)
         pick = np.empty(widest, dtype=np.int64)
         for c in range(c0, c1):
-            px = xs[c] + ox
-            s0, s1 = first[c - c0], last[c - c0]
-            best[:] = rmax
-            n0, n1 = starts[s0], starts[s1 + 1]
-            if steep_ray:
-                _candidate_rows(walls, n0, n1, px, y0, inv_hy, ny, dx, dy, inv_dx, steep_ray, rmax, err, x_margin,
+            for k in range(ns):
+                if not use[it, k]:
+                    continue
+                px = xs[c] + offsets[it, k, 0]
+                oy = offsets[it, k, 1]
+                dx, dy = directions[it, k, 0], directions[it, k, 1]
+                steep_ray = abs(dx) < _STEEP
+                inv_dx = 0.0 if steep_ray else 1.0 / dx
+                y0 = ys[0] + oy
+                s0, s1 = first[k, c - c0], last[k, c - c0]
+                row = best[k]
+                row[:] = rmax
+                n0, n1 = starts[s0], starts[s1 + 1]
+                if steep_ray:
+                    _candidate_rows(walls, n0, n1, px, y0, inv_hy, ny, dx, dy, inv_dx, steep_ray, rmax, err, x_margin,
+                                    lo, hi)
+                else:
+                    m0 = shadows[k] + n0 - starts[first[k].min()]
+                    _shifted_rows(lo0, hi0, m0, m0 + n1 - n0, px * (dy / dx) * inv_hy, ny, lo, hi)
+                _hit_rows(walls, n0, n1, px, oy, ys, dx, dy, lo, hi, pick, row)
+                n0, n1 = extra_starts[s0], extra_starts[s0 + 1]
+                _candidate_rows(extra, n0, n1, px, y0, inv_hy, ny, dx, dy, inv_dx, steep_ray, rmax, err, x_margin,
                                 lo, hi)
-            else:
-                _shifted_rows(lo0, hi0, n0 - b0, n1 - b0, px * slope * inv_hy, ny, lo, hi)
-            _hit_rows(walls, n0, n1, px, oy, ys, dx, dy, lo, hi, pick, best)
-            n0, n1 = extra_starts[s0], extra_starts[s0 + 1]
-            _candidate_rows(extra, n0, n1, px, y0, inv_hy, ny, dx, dy, inv_dx, steep_ray, rmax, err, x_margin,
-                            lo, hi)
-            _hit_rows(extra, n0, n1, px, oy, ys, dx, dy, lo, hi, pick, best)
+                _hit_rows(extra, n0, n1, px, oy, ys, dx, dy, lo, hi, pick, row)
             for iy in range(ny):
-                out[c, iy, it, k] = max(best[iy], rmin)
+                for k in range(ns):
+                    if use[it, k]:
+                        out[c, iy, it, k] = max(best[k, iy], rmin)
