@@ -822,8 +822,9 @@ def _hit_rows(walls, n0, n1, px, oy, ys, dx, dy, lo, hi, pick, best):
             qy = ay - (ys[j] + oy)
             t = (qx * ey - qy * ex) / denom
             u = (qx * dy - qy * dx) / denom
-            if t >= 0.0 and u >= -_U_SLACK and u <= 1.0 + _U_SLACK and t < best[j]:
-                best[j] = t
+            old = best[j]  # a select, not a branch: which rows hit is unpredictable
+            hit = (t >= 0.0) & (u >= -_U_SLACK) & (u <= 1.0 + _U_SLACK) & (t < old)
+            best[j] = t if hit else old
 
 
 @numba.njit(fastmath=True, cache=True)
