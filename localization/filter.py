@@ -1003,16 +1003,30 @@ def _fused_update(buf, x_base, x_weights, y_base, y_weights, t_base, t_weights, 
                 # (blocked cells too: their bins are valid indices, and _finish_row zeroes them;
                 # a branch to skip them cost a tenth of the look-ups), from the factors as one
                 # flat table, sonar i's 256 at 256 i, so that the loop keeps one base pointer
-                if use_factors:
-                    for n in range(nw):
-                        qv = words[k, ix, :, n]
-                        o = 2048 * n
-                        if n == 0:
+                # words two to a pass where there are two (a 16-sonar ring: one pass, not two;
+                # the ring of eight has its own loop, which LLVM compiles as tightly as alone)
+                if use_factors and nw == 1:
+                    qa = words[k, ix, :, 0]
+                    for iy in range(ny):
+                        pr[iy] = _word_likelihood(flat, 0, qa[iy])
+                elif use_factors:
+                    for n in range(0, nw, 2):
+                        qa = words[k, ix, :, n]
+                        oa = 2048 * n
+                        if n + 1 < nw:
+                            qb = words[k, ix, :, n + 1]
+                            if n == 0:
+                                for iy in range(ny):
+                                    pr[iy] = _word_likelihood(flat, oa, qa[iy]) * _word_likelihood(flat, oa + 2048, qb[iy])
+                            else:
+                                for iy in range(ny):
+                                    pr[iy] *= _word_likelihood(flat, oa, qa[iy]) * _word_likelihood(flat, oa + 2048, qb[iy])
+                        elif n == 0:
                             for iy in range(ny):
-                                pr[iy] = _word_likelihood(flat, o, qv[iy])
+                                pr[iy] = _word_likelihood(flat, oa, qa[iy])
                         else:
                             for iy in range(ny):
-                                pr[iy] *= _word_likelihood(flat, o, qv[iy])
+                                pr[iy] *= _word_likelihood(flat, oa, qa[iy])
                 _finish_row(out[k, ix], m0, m2, ac, fv, pr, keep, jump, use_factors)
             # the prediction's sum follows from t's: keep * t + jump * free on each slice
             for iy in range(ny):
