@@ -719,7 +719,7 @@ class _NumbaBelief:
         if ox < ex and oy < ey:
             src[:, ox - src_box.x0:ex - src_box.x0, oy - src_box.y0:ey - src_box.y0] = \
                 w.values[:, ox - w.box.x0:ex - w.box.x0, oy - w.box.y0:ey - w.box.y0]
-        words = self._words[:, xs, ys]
+        words = np.ascontiguousarray(self._words[:, xs, ys])
         out = np.empty_like(src)
         margs = np.zeros((3,) + free.shape)
         eps = k.jump_probability
