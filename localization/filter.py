@@ -999,12 +999,12 @@ def _fused_update(buf, x_base, x_weights, y_base, y_weights, t_base, t_weights, 
                         ac[iy] = 0.0
                 else:
                     _tap_sum(ac, mv_flat, starts, taps, n)
-                # the likelihood, one word of eight sonars at a time
-                # (blocked cells too: their bins are valid indices, and _finish_row zeroes them;
-                # a branch to skip them cost a tenth of the look-ups), from the factors as one
-                # flat table, sonar i's 256 at 256 i, so that the loop keeps one base pointer
-                # words two to a pass where there are two (a 16-sonar ring: one pass, not two;
-                # the ring of eight has its own loop, which LLVM compiles as tightly as alone)
+                # the likelihood: a cell's bins as words of eight sonars, looked up in one flat
+                # factor table (sonar i's 256 at 256 i: one base pointer), two words to a pass
+                # where there are two (a 16-sonar ring), the ring of eight in a loop of its own
+                # (compiled as tightly as when it was the only one); blocked cells too: their
+                # bins are valid indices and _finish_row zeroes them (a branch to skip them cost
+                # a tenth of the look-ups)
                 if use_factors and nw == 1:
                     qa = words[k, ix, :, 0]
                     for iy in range(ny):
