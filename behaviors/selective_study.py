@@ -108,11 +108,10 @@ def replay_pair(log_path: Path) -> SelectiveReplay:
         for flag, pose in poses.items():
             errors[flag].append((pose.distance_to(rec.true_pose), pose.angle_to(rec.true_pose)))
     kidnap = kidnap_update(log, len(records), settings.update_every)
-    scores = {flag: _against_truth(errors[flag], kidnap) for flag in filters}
+    full, sel = (_against_truth(errors[flag], kidnap) for flag in (False, True))
     return SelectiveReplay(world.name, int(log.header.seed or 0), len(records), filters[True].selective_updates,
                            worst, worst_at, apart, cpu[False], cpu[True],
-                           *(score[0] for score in scores.values()), *(score[1] for score in scores.values()),
-                           *(score[2] for score in scores.values()))
+                           full[0], sel[0], full[1], sel[1], full[2], sel[2])
 
 
 def _against_truth(errors: list[tuple[float, float]], kidnap: int | None) -> tuple:
