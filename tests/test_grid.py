@@ -73,9 +73,14 @@ def test_the_memory_a_filter_allocates_is_what_filter_bytes_says(rng):
     grid.free  # the mask is the grid's, made once
     belief_bytes = grid.size * 8
     # load the kernels (numba's compiler allocates too) and the sensor's table first
-    small = GridFilter(PoseGrid(world, 6, 6, 4), RangeBins(bins.bins[:4, :6, :6].copy(), 5.0), selective=True)
-    small.predict(Pose(0.1, 0.0, 0.1))
-    small.correct(np.full(8, 2.0))
+    # (the serial kernel and the parallel one, which the large filter may pick: a kernel
+    # compiled while traced would count)
+    for threads in (None, 2):
+        small = GridFilter(PoseGrid(world, 6, 6, 4), RangeBins(bins.bins[:4, :6, :6].copy(), 5.0), selective=True,
+                           threads=threads)
+        small.predict(Pose(0.1, 0.0, 0.1))
+        small.correct(np.full(8, 2.0))
+        small.estimate()
     tracemalloc.start()
     try:
         f = GridFilter(grid, bins, selective=True)

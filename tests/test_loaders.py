@@ -278,3 +278,16 @@ def test_every_room_of_the_office_is_reachable_through_its_door():
     # one point in each of the nine offices is reached
     for x, y in [(3, 3), (3, 8), (3, 13), (1.5, 19.5), (3, 24), (12, 4), (12, 10), (13.5, 16), (12, 21)]:
         assert reached[int(x * 10), int(y * 10)], (x, y)
+
+
+def test_an_aria_map_is_parsed_once_while_its_file_is_unchanged(tmp_path):
+    path = tmp_path / "room.map"
+    lines = "LINES\n0 0 1000 0\n1000 0 1000 1000\nDATA\n"
+    path.write_text(f"2D-Map\nMinPos: 0 0\nMaxPos: 2000 2000\n{lines}")
+    first = load_map(path)
+    assert load_map(str(path)) is first  # kept: a Map is immutable
+    assert not first.walls.flags.writeable
+    assert load_map(path, surface="diffuse") is not first  # another surface is another map
+    path.write_text("2D-Map\nMinPos: 0 0\nMaxPos: 2000 2000\nLINES\n0 0 1000 0\n1000 0 1000 1000\n0 1000 500 1500\nDATA\n")
+    again = load_map(path)
+    assert again is not first and len(again.walls) == len(first.walls) + 1  # the file changed: read again
