@@ -69,7 +69,8 @@ def test_the_memory_a_filter_allocates_is_what_filter_bytes_says(rng):
     from beliefbot.localization.ranges import RangeBins
     world = load_map("tutorial")
     grid = PoseGrid(world, 120, 120, 72)
-    bins = RangeBins(rng.integers(0, 256, (72, 120, 120, 8), dtype=np.uint8), 5.0)
+    n = grid.geometry.n_sonars
+    bins = RangeBins(rng.integers(0, 256, (72, 120, 120, n), dtype=np.uint8), 5.0)
     grid.free  # the mask is the grid's, made once
     belief_bytes = grid.size * 8
     # load the kernels (numba's compiler allocates too) and the sensor's table first
@@ -79,23 +80,23 @@ def test_the_memory_a_filter_allocates_is_what_filter_bytes_says(rng):
         small = GridFilter(PoseGrid(world, 6, 6, 4), RangeBins(bins.bins[:4, :6, :6].copy(), 5.0), selective=True,
                            threads=threads)
         small.predict(Pose(0.1, 0.0, 0.1))
-        small.correct(np.full(8, 2.0))
+        small.correct(np.full(n, 2.0))
         small.estimate()
     tracemalloc.start()
     try:
         f = GridFilter(grid, bins, selective=True)
         f.set_pose(Pose(1.2, 2.4, 0.3), (0.05, 0.05))
         f.predict(Pose(0.1, 0.0, 0.1))
-        f.correct(np.full(8, 2.0))
+        f.correct(np.full(n, 2.0))
         f.reset_uniform()
         f.predict(Pose(0.1, 0.0, 0.1))
-        f.correct(np.full(8, 2.0))
+        f.correct(np.full(n, 2.0))
         f.estimate()
         current, peak = tracemalloc.get_traced_memory()
     finally:
         tracemalloc.stop()
     # the bins were given and the sensor's table was made before
-    held = filter_bytes(grid.shape, 8) - bins.bins.nbytes - 8 * 2 ** 19
+    held = filter_bytes(grid.shape, n) - bins.bins.nbytes - n * 2 ** 19  # 256 x 256 float64 per sonar
     assert current <= held + belief_bytes // 5  # (x, y) masks, scratch rows, the window
     assert peak <= held + belief_bytes // 4, f"peak {peak / 1e6:.1f} MB over {held / 1e6:.1f} MB held"
 
