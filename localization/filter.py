@@ -23,7 +23,6 @@ one to.
 from __future__ import annotations
 
 import math
-import os
 import time
 import types
 from collections import deque
@@ -40,15 +39,6 @@ from .grid import PoseGrid
 from .motion import MotionKernels, MotionModel
 from .ranges import RangeBins, expected_range_bins
 from .sensor import LAB_SENSOR, SensorModel, quantize_ranges, reading_factors
-
-# GNU OpenMP (numba's threading layer here) spins at the end of a parallel region. When the
-# scheduler puts its worker on the same core as the caller, the spin holds the worker off for
-# a time slice: an update then takes 8 ms instead of 2.3 (measured on the 2-core machine this
-# runs on). Waiting passively costs nothing measurable when the threads are on different cores
-# and turns the bad case into serial speed. The OpenMP runtime reads this when it starts, at
-# the first parallel numba call; this module is imported with the package, before any. A value
-# the user set is kept.
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 #: a correct whose evidence (relative to a perfect match everywhere) is below this is refused
 DEGENERATE_EVIDENCE = 1e-150

@@ -18,42 +18,33 @@ of wall buckets) serves callers that cast single rays, such as the particle filt
 
 from __future__ import annotations
 
-import hashlib
-import io
-import json
 import logging
 import math
-import os
-import re
-import shutil
-import tempfile
 import time
 from dataclasses import dataclass
-from pathlib import Path
 
 import numba
 import numpy as np
 from tqdm import tqdm
 
 from beliefbot.maps import PIONEER_3DX, Map, RobotGeometry, compose_poses
-from beliefbot.maps.files import OutputError, write_bytes_atomic
+from beliefbot.maps.files import OutputError
+from beliefbot.maps.rays import PARALLEL, U_SLACK, cast_rays
 
 from .errors import LocalizationError
 from .grid import PoseGrid
+from .range_cache import (CacheWriter, bins_cache_path, load_cached_bins, load_cached_ranges, read_cached_pieces,
+                          store_cached_ranges)
 from .sensor import quantize_ranges, range_step
 
 log = logging.getLogger(__name__)
 
-#: Bump when the table's numbers could change for the same inputs; old cache files then miss.
-ALGORITHM_VERSION = 2
-
 #: Above this many walls the strip sweep beats testing every wall (see `beliefbot bench ranges`).
 STRIP_WALLS = 256
 
-#: Slack on the segment parameter u in [0, 1], so a ray through a shared vertex hits a wall.
-_U_SLACK = 1e-9
-#: A ray is parallel to a wall when |cross(d, e)| <= this times |e| (d is a unit vector).
-_PARALLEL = 1e-12
+# The kernels' copy of maps.rays' tolerances (numba reads module globals as constants).
+_U_SLACK = U_SLACK
+_PARALLEL = PARALLEL
 #: Target mean number of walls per bucket, and the most buckets a grid may have.
 _WALLS_PER_BUCKET = 2.0
 _MAX_BUCKETS = 1 << 22
@@ -147,7 +138,7 @@ def expected_range_bins(map: Map, grid: PoseGrid, geometry: RobotGeometry = PION
     shape = (grid.ntheta, grid.nx, grid.ny, n_sonars)
     bins_path = bins_cache_path(map, grid, geometry)
     if cache:
-        bins = _read_cached_bins(bins_path, shape)
+        bins = load_cached_bins(bins_path, shape)
         if bins is not None:
             return RangeBins(bins, rmax)
     bins = np.empty(shape, dtype=np.uint8)
@@ -156,7 +147,7 @@ def expected_range_bins(map: Map, grid: PoseGrid, geometry: RobotGeometry = PION
     def place(ix0: int, piece: np.ndarray) -> None:
         bins[:, ix0:ix0 + len(piece)] = quantize_ranges(piece, rmax).transpose(2, 0, 1, 3)
 
-    if not (cache and _read_cached_pieces(map, grid, geometry, rows, place)):
+    if not (cache and read_cached_pieces(map, grid, geometry, rows, place)):
         sweep = _Sweep.prepare(map, grid, geometry, _auto_method(map))
         thetas = min(grid.ntheta, max(1, _PIECE_ENTRIES // (grid.nx * grid.ny * n_sonars)))
         piece = np.empty((grid.nx, grid.ny, thetas, n_sonars), dtype=np.float32)
@@ -167,31 +158,13 @@ def expected_range_bins(map: Map, grid: PoseGrid, geometry: RobotGeometry = PION
                 _quantise_into(out, range_step(rmax), rmax, bins[it0:it1])
                 bar.update(it1 - it0)
     if cache:
-        writer = _CacheWriter(bins_path, shape, np.uint8)
+        writer = CacheWriter(bins_path, shape, np.uint8)
         try:
             writer.write(bins)
             writer.commit()
         finally:
             writer.discard()
     return RangeBins(bins, rmax)
-
-
-def bins_cache_path(map: Map, grid: PoseGrid, geometry: RobotGeometry = PIONEER_3DX) -> Path:
-    """The cache file of the filter's range bins: beside the float32 table's, the same key."""
-    path = ranges_cache_path(map, grid, geometry)
-    return path.with_name(f"{path.stem}-bins.npy")
-
-
-def _read_cached_bins(path: Path, shape: tuple[int, ...]) -> np.ndarray | None:
-    """The cached bins, or None when missing, unreadable or not what was expected (logged)."""
-    bins = _load_cache_file(path)
-    if bins is None:
-        return None
-    if bins.dtype != np.uint8 or bins.shape != shape:
-        log.warning("expected ranges: rebuilding cache %s: it holds %s %s, expected uint8 %s",
-                    path, bins.dtype, bins.shape, shape)
-        return None
-    return bins
 
 
 @dataclass(frozen=True, eq=False)
@@ -270,102 +243,6 @@ def _auto_method(map: Map) -> str:
     return "strips" if len(map.walls) > STRIP_WALLS else "direct"
 
 
-def _read_cached_pieces(map: Map, grid: PoseGrid, geometry: RobotGeometry, rows: int, place) -> bool:
-    """Feed the cached table to ``place(ix0, piece)`` a few rows at a time; False (having fed
-    nothing usable) when the cache is missing or not what was expected."""
-    path = ranges_cache_path(map, grid, geometry)
-    if not path.is_file():
-        return False
-    shape = (*grid.shape, geometry.n_sonars)
-    lo, hi = np.float32(geometry.min_range), np.float32(geometry.max_range)
-    try:
-        with open(path, "rb") as f:
-            version = np.lib.format.read_magic(f)
-            read_header = (np.lib.format.read_array_header_1_0 if version == (1, 0)
-                           else np.lib.format.read_array_header_2_0)
-            header = read_header(f)
-            if header != (shape, False, np.dtype(np.float32)):
-                log.warning("expected ranges: rebuilding cache %s: it holds %s, expected float32 %s",
-                            path, header, shape)
-                return False
-            per_row = shape[1] * shape[2] * shape[3]
-            for ix0 in range(0, shape[0], rows):
-                n = min(rows, shape[0] - ix0)
-                piece = np.fromfile(f, dtype=np.float32, count=n * per_row)
-                if piece.size != n * per_row:
-                    raise ValueError("the file is shorter than its header says")
-                if not (np.all(piece >= lo) and np.all(piece <= hi)):
-                    log.warning("expected ranges: rebuilding cache %s: it holds values outside [%s, %s] m "
-                                "or NaN", path, geometry.min_range, geometry.max_range)
-                    return False
-                place(ix0, piece.reshape(n, *shape[1:]))
-    except (OSError, ValueError, EOFError) as exc:
-        log.warning("expected ranges: rebuilding unreadable cache %s (%s)", path, exc)
-        return False
-    return True
-
-
-class _CacheWriter:
-    """A .npy cache file written piece by piece beside its place, renamed over it when whole.
-
-    A cache that cannot be written (no folder, no room for it, a failing write) is logged and
-    skipped: the table is still returned, only not kept."""
-
-    def __init__(self, path: Path, shape: tuple[int, ...], dtype=np.float32):
-        self._path = path
-        self._dtype = np.dtype(dtype)
-        self._file = None
-        size = math.prod(shape) * self._dtype.itemsize
-        try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            free = shutil.disk_usage(path.parent).free
-            if free < size + _DISK_SPARE:
-                log.warning("expected ranges: not caching %s: it takes %.0f MB and %s has %.0f MB free",
-                            path.name, size / 1e6, path.parent, free / 1e6)
-                return
-            fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".part")
-        except OSError as exc:
-            log.warning("expected ranges: cannot write the cache %s (%s); set BELIEFBOT_CACHE to a "
-                        "writable folder", path.parent, exc.strerror)
-            return
-        self._tmp = Path(tmp)
-        self._file = os.fdopen(fd, "wb")
-        np.lib.format.write_array_header_1_0(self._file, {"descr": self._dtype.str,
-                                                          "fortran_order": False, "shape": shape})
-
-    def write(self, piece: np.ndarray) -> None:
-        if self._file is None:
-            return
-        try:
-            self._file.write(np.ascontiguousarray(piece, dtype=self._dtype).data)
-        except OSError as exc:
-            log.warning("expected ranges: cannot write the cache %s (%s)", self._path, exc.strerror)
-            self.discard()
-
-    def commit(self) -> None:
-        if self._file is None:
-            return
-        try:
-            self._file.flush()
-            os.fsync(self._file.fileno())
-            self._file.close()
-            os.replace(self._tmp, self._path)
-        except OSError as exc:
-            log.warning("expected ranges: cannot write the cache %s (%s)", self._path, exc.strerror)
-            self._tmp.unlink(missing_ok=True)
-        self._file = None
-
-    def discard(self) -> None:
-        if self._file is not None:
-            self._file.close()
-            self._tmp.unlink(missing_ok=True)
-            self._file = None
-
-
-#: a cache file is written only if the disk keeps this much free beside it
-_DISK_SPARE = 1 << 30
-
-
 def expected_ranges_reference(map: Map, grid: PoseGrid,
                               geometry: RobotGeometry = PIONEER_3DX) -> np.ndarray:
     """The same table by the textbook ray-segment formula in plain numpy (slow; for tests)."""
@@ -377,7 +254,7 @@ def expected_ranges_reference(map: Map, grid: PoseGrid,
     for it in range(grid.ntheta):
         for k in range(geometry.n_sonars):
             p = np.stack([cx.ravel() + offsets[it, k, 0], cy.ravel() + offsets[it, k, 1]], axis=1)
-            nearest = _cast_numpy(p, directions[it, k][None, :], walls)
+            nearest, _ = cast_rays(p, directions[it, k][None, :], walls)
             ranges = np.clip(nearest, geometry.min_range, geometry.max_range)
             out[:, :, it, k] = ranges.reshape(grid.nx, grid.ny)
     return out
@@ -393,27 +270,8 @@ def ranges_at_poses(map: Map, poses: np.ndarray, geometry: RobotGeometry = PIONE
     origins = sonars[:, 0:2]
     directions = np.stack([np.cos(sonars[:, 2]), np.sin(sonars[:, 2])], axis=1)
     walls = np.asarray(map.walls, dtype=np.float64)
-    out = np.empty(len(origins))
-    chunk = max(1, 4_000_000 // max(1, len(walls)))
-    for i in range(0, len(origins), chunk):
-        out[i:i + chunk] = _cast_numpy(origins[i:i + chunk], directions[i:i + chunk], walls)
+    out, _ = cast_rays(origins, directions, walls)
     return np.clip(out, geometry.min_range, geometry.max_range).reshape(-1, geometry.n_sonars)
-
-
-def _cast_numpy(p: np.ndarray, d: np.ndarray, walls: np.ndarray) -> np.ndarray:
-    """Distance from points p (M, 2) along unit directions d (M, 2) or (1, 2) to the nearest
-    wall (W, 4); inf where none is hit."""
-    a, e = walls[:, 0:2], walls[:, 2:4] - walls[:, 0:2]
-    dx, dy = d[:, 0:1], d[:, 1:2]
-    # p + t d = a + u e  =>  t = cross(a - p, e) / cross(d, e), u = cross(a - p, d) / same
-    denom = dx * e[None, :, 1] - dy * e[None, :, 0]
-    parallel = np.abs(denom) <= _PARALLEL * np.abs(e).sum(axis=1)[None, :]
-    denom = np.where(parallel, 1.0, denom)
-    ap = a[None, :, :] - p[:, None, :]
-    t = (ap[..., 0] * e[None, :, 1] - ap[..., 1] * e[None, :, 0]) / denom
-    u = (ap[..., 0] * dy - ap[..., 1] * dx) / denom
-    hit = ~parallel & (t >= 0.0) & (u >= -_U_SLACK) & (u <= 1.0 + _U_SLACK)
-    return np.where(hit, t, np.inf).min(axis=1, initial=np.inf)
 
 
 def sonar_offsets(grid: PoseGrid,
@@ -432,32 +290,6 @@ def sonar_offsets(grid: PoseGrid,
     return np.ascontiguousarray(offsets), np.ascontiguousarray(directions)
 
 
-def cache_dir() -> Path:
-    """Where caches live: $BELIEFBOT_CACHE, else ~/.cache/beliefbot."""
-    env = os.environ.get("BELIEFBOT_CACHE")
-    return Path(env).expanduser() if env else Path.home() / ".cache" / "beliefbot"
-
-
-def ranges_cache_path(map: Map, grid: PoseGrid, geometry: RobotGeometry = PIONEER_3DX) -> Path:
-    """The cache file for this table: named by the map and the grid, keyed by a hash.
-
-    The key covers the algorithm version, the map's content, the grid's cell centres and
-    heading bins, the sonar mountings and the range limits (not the robot's radius, which
-    only decides the free mask).
-    """
-    h = hashlib.sha256()
-    h.update(json.dumps({
-        "algorithm": ALGORITHM_VERSION, "map": map.content_hash, "shape": list(grid.shape),
-        "sonars": np.round(geometry.sonar_array(), 9).tolist(),
-        "min_range": float(geometry.min_range), "max_range": float(geometry.max_range),
-    }, sort_keys=True).encode())
-    for axis in (grid.xs, grid.ys, grid.thetas):
-        h.update(np.round(axis, 9).tobytes())
-    name = re.sub(r"[^A-Za-z0-9_.-]+", "_", map.name)[:40] or "map"
-    shape = "x".join(str(n) for n in grid.shape)
-    return cache_dir() / "expected-ranges" / f"{name}-{shape}-{h.hexdigest()[:20]}.npy"
-
-
 # -- checks and the cache files ------------------------------------------------------------
 
 
@@ -471,53 +303,6 @@ def _check_inputs(map: Map, grid: PoseGrid, geometry: RobotGeometry) -> None:
                                 "0 <= min_range < max_range, finite")
     if geometry.n_sonars == 0:
         raise LocalizationError(f"geometry {geometry.name}: has no sonars")
-
-
-def _load_cache_file(path: Path) -> np.ndarray | None:
-    """A cache file's array, or None when there is none or it cannot be read (logged)."""
-    if not path.is_file():
-        return None
-    try:
-        return np.load(path, allow_pickle=False)
-    except (OSError, ValueError, EOFError) as exc:
-        log.warning("expected ranges: rebuilding unreadable cache %s (%s)", path, exc)
-        return None
-
-
-def load_cached_ranges(map: Map, grid: PoseGrid,
-                       geometry: RobotGeometry = PIONEER_3DX) -> np.ndarray | None:
-    """The cached table (read-only), or None when missing, unreadable or not what was expected."""
-    path = ranges_cache_path(map, grid, geometry)
-    table = _load_cache_file(path)
-    if table is None:
-        return None
-    shape = (*grid.shape, geometry.n_sonars)
-    lo, hi = np.float32(geometry.min_range), np.float32(geometry.max_range)  # as stored
-    problem = None
-    if table.dtype != np.float32 or table.shape != shape:
-        problem = f"holds {table.dtype} {table.shape}, expected float32 {shape}"
-    elif not (np.all(table >= lo) and np.all(table <= hi)):
-        problem = f"holds values outside [{geometry.min_range}, {geometry.max_range}] m or NaN"
-    if problem:
-        log.warning("expected ranges: rebuilding cache %s: it %s", path, problem)
-        return None
-    table.setflags(write=False)
-    return table
-
-
-def store_cached_ranges(map: Map, grid: PoseGrid, geometry: RobotGeometry,
-                        table: np.ndarray) -> Path:
-    """Write ``table`` as .npy to its cache file, all or nothing; returns the path."""
-    path = ranges_cache_path(map, grid, geometry)
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise OutputError(f"cannot write the cache {path.parent} ({exc.strerror}); set "
-                          "BELIEFBOT_CACHE to a writable folder") from None
-    buffer = io.BytesIO()
-    np.save(buffer, np.asarray(table, dtype=np.float32), allow_pickle=False)
-    write_bytes_atomic(path, buffer.getvalue())
-    return path
 
 
 # -- wall buckets --------------------------------------------------------------------------

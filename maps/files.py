@@ -29,22 +29,57 @@ def write_bytes_atomic(path: str | Path, data: bytes) -> None:
     permissions a plain ``open(path, "w")`` would give it: an existing file's mode, else 0666
     less the umask (not mkstemp's 0600).
     """
-    path = Path(path)
-    if not path.parent.is_dir():
-        raise OutputError(f"{path}: folder {path.parent} does not exist")
-    fd, tmp = _create_beside(path)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except OSError as exc:
-        tmp.unlink(missing_ok=True)
-        raise OutputError(f"{path}: cannot write ({exc.strerror})") from None
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+    with AtomicFile(path) as f:
+        f.write(data)
+
+
+class AtomicFile:
+    """A file written piece by piece beside ``path`` and renamed over it, whole, on ``commit``.
+
+    ``with AtomicFile(path) as f: f.write(...)`` commits when the block ends normally and
+    discards the temporary file when it raises. Permissions as ``write_bytes_atomic``'s.
+    Errors are OutputError naming the path.
+    """
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+        if not self.path.parent.is_dir():
+            raise OutputError(f"{self.path}: folder {self.path.parent} does not exist")
+        fd, self._tmp = _create_beside(self.path)
+        self._file = os.fdopen(fd, "wb")
+
+    def write(self, data) -> None:
+        try:
+            self._file.write(data)
+        except OSError as exc:
+            self.discard()
+            raise OutputError(f"{self.path}: cannot write ({exc.strerror})") from None
+
+    def commit(self) -> None:
+        """Flush to disk and move the file into place."""
+        try:
+            self._file.flush()
+            os.fsync(self._file.fileno())
+            self._file.close()
+            os.replace(self._tmp, self.path)
+        except OSError as exc:
+            self.discard()
+            raise OutputError(f"{self.path}: cannot write ({exc.strerror})") from None
+
+    def discard(self) -> None:
+        """Drop the temporary file (nothing is moved into place); safe to call more than once."""
+        if not self._file.closed:
+            self._file.close()
+        self._tmp.unlink(missing_ok=True)
+
+    def __enter__(self) -> AtomicFile:
+        return self
+
+    def __exit__(self, kind, value, traceback) -> None:
+        if kind is None:
+            self.commit()
+        else:
+            self.discard()
 
 
 def _create_beside(path: Path) -> tuple[int, Path]:

@@ -39,6 +39,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from beliefbot.maps import SURFACES, Map, RobotGeometry, compose_poses
+from beliefbot.maps.rays import cast_rays
 
 from .bullet import p
 from .errors import SimError
@@ -220,11 +221,10 @@ class SonarRing:
         keep = np.hypot(walls[:, 2] - walls[:, 0], walls[:, 3] - walls[:, 1]) > 0.0
         self._numpy = int(keep.sum()) <= NUMPY_MAX_WALLS
         if self._numpy:
-            self._wall_start = walls[keep, 0:2]                          # (W, 2) metres
-            self._wall_span = walls[keep, 2:4] - walls[keep, 0:2]        # (W, 2) metres
-            length = np.hypot(self._wall_span[:, 0], self._wall_span[:, 1])
-            self._wall_normal = np.stack([-self._wall_span[:, 1], self._wall_span[:, 0]],
-                                         axis=1) / length[:, None]      # (W, 2) unit
+            self._walls = walls[keep]                                    # (W, 4) metres
+            span = self._walls[:, 2:4] - self._walls[:, 0:2]
+            length = np.hypot(span[:, 0], span[:, 1])
+            self._wall_normal = np.stack([-span[:, 1], span[:, 0]], axis=1) / length[:, None]  # (W, 2) unit
             #: per wall, the cosine of its critical angle
             self._cos_critical = np.array([_cos_critical(model, name)
                                            for name, k in zip(map.wall_surfaces, keep) if k])
@@ -338,19 +338,8 @@ class SonarRing:
         return self._cast_bullet(origin, direction, length)
 
     def _cast_numpy(self, origin, direction, length):
-        # origin + t d = a + u (b - a), solved for every ray and wall (raycast_reference's rule)
-        e = self._wall_span[None]                                        # (1, W, 2)
-        rel = self._wall_start[None] - origin[:, None]                   # (N, W, 2)
-        dx, dy = direction[:, 0:1], direction[:, 1:2]
-        den = dx * e[..., 1] - dy * e[..., 0]
-        ok = np.abs(den) > 1e-12
-        den = np.where(ok, den, 1.0)
-        t = (rel[..., 0] * e[..., 1] - rel[..., 1] * e[..., 0]) / den
-        u = (rel[..., 0] * dy - rel[..., 1] * dx) / den
-        on_wall = (u >= -1e-12) & (u <= 1 + 1e-12)
-        t = np.where(ok & on_wall & (t >= 0.0) & (t <= length[:, None]), t, np.inf)
-        wall = np.argmin(t, axis=1)
-        t = t[np.arange(len(t)), wall]
+        t, wall = cast_rays(origin, direction, self._walls, length)
+        wall = np.maximum(wall, 0)
         point = origin + np.where(np.isfinite(t), t, 0.0)[:, None] * direction
         return self._cos_critical[wall], t, point, self._wall_normal[wall]
 

@@ -3,6 +3,12 @@ import os
 import numpy as np
 import pytest
 
+from beliefbot.tools.cli import set_up_process
+
+
+# the test process sets itself up as the beliefbot command does (passive OpenMP waits)
+set_up_process()
+
 
 @pytest.fixture(autouse=True, scope="session")
 def _private_table_cache(tmp_path_factory):

@@ -1,25 +1,17 @@
-"""A slow, obvious ray caster over wall segments: the reference the simulator's rays must meet."""
+"""The tests' ray caster: the project's one ray-segment intersection (``maps.rays.cast_rays``),
+itself checked against hand geometry and an explicit loop in ``tests/test_rays.py``."""
 
 import numpy as np
+
+from beliefbot.maps.rays import cast_rays
 
 
 def cast(walls: np.ndarray, origins: np.ndarray, headings: np.ndarray,
          max_range: float) -> np.ndarray:
     """Distance along each ray to the nearest wall segment, or inf beyond max_range.
 
-    walls (W, 4); origins (N, 2) metres; headings (N,) radians. Loops over walls, solving the
-    2x2 system origin + t * dir = a + u * (b - a) for each.
+    walls (W, 4); origins (N, 2) metres; headings (N,) radians.
     """
-    out = np.full(len(origins), np.inf)
-    for i, ((ox, oy), th) in enumerate(zip(origins, headings, strict=True)):
-        dx, dy = np.cos(th), np.sin(th)
-        for ax, ay, bx, by in walls:
-            ex, ey = bx - ax, by - ay
-            den = dx * ey - dy * ex
-            if abs(den) < 1e-12:
-                continue
-            t = ((ax - ox) * ey - (ay - oy) * ex) / den
-            u = ((ax - ox) * dy - (ay - oy) * dx) / den
-            if t >= 0 and -1e-12 <= u <= 1 + 1e-12 and t <= max_range:
-                out[i] = min(out[i], t)
-    return out
+    headings = np.asarray(headings, dtype=np.float64)
+    directions = np.stack([np.cos(headings), np.sin(headings)], axis=1)
+    return cast_rays(origins, directions, walls, max_range)[0]

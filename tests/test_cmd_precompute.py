@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 from beliefbot.localization import PoseGrid
-from beliefbot.localization.ranges import bins_cache_path, build_expected_ranges, expected_ranges_reference
+from beliefbot.localization.range_cache import bins_cache_path
+from beliefbot.localization.ranges import build_expected_ranges, expected_ranges_reference
 from beliefbot.localization.sensor import quantize_ranges
 from beliefbot.maps import PIONEER_3DX, load_map
 from beliefbot.tools.args import parse_grid

@@ -1,15 +1,17 @@
 import logging
 import math
+import os
+import stat
 
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
 from beliefbot.localization import LocalizationError, PoseGrid, expected_ranges
-from beliefbot.localization import ranges
-from beliefbot.localization.ranges import (STRIP_WALLS, WallBuckets, WallStrips, bins_cache_path, build_expected_ranges,
-                                           expected_ranges_reference, load_cached_ranges,
-                                           ranges_cache_path, sonar_offsets)
+from beliefbot.localization import range_cache, ranges
+from beliefbot.localization.range_cache import bins_cache_path, load_cached_ranges, ranges_cache_path
+from beliefbot.localization.ranges import (STRIP_WALLS, WallBuckets, WallStrips, build_expected_ranges,
+                                           expected_ranges_reference, sonar_offsets)
 from beliefbot.maps import PIONEER_3DX, Map, Pose, RobotGeometry, load_map, map_from_raster
 
 
@@ -370,7 +372,7 @@ def test_an_unwritable_cache_is_logged_and_the_table_returned(tmp_path, monkeypa
 def test_cache_dir_defaults_to_home(monkeypatch, tmp_path):
     monkeypatch.delenv("BELIEFBOT_CACHE", raising=False)
     monkeypatch.setenv("HOME", str(tmp_path))
-    assert ranges.cache_dir() == tmp_path / ".cache" / "beliefbot"
+    assert range_cache.cache_dir() == tmp_path / ".cache" / "beliefbot"
 
 
 # -- inputs and progress ---------------------------------------------------------------------
@@ -470,7 +472,7 @@ def test_a_cache_the_disk_has_no_room_for_is_logged_and_skipped(cache, tutorial,
 
     from beliefbot.localization.ranges import expected_range_bins
     usage = namedtuple("usage", "total used free")
-    monkeypatch.setattr(ranges.shutil, "disk_usage", lambda path: usage(10 ** 9, 10 ** 9 - 10 ** 6, 10 ** 6))
+    monkeypatch.setattr(range_cache.shutil, "disk_usage", lambda path: usage(10 ** 9, 10 ** 9 - 10 ** 6, 10 ** 6))
     grid = PoseGrid(tutorial, 9, 7, 6)
     with caplog.at_level(logging.WARNING):
         bins = expected_range_bins(tutorial, grid).bins
@@ -504,3 +506,16 @@ def test_range_bins_of_a_many_wall_map_are_the_quantised_table(cache, monkeypatc
     np.testing.assert_array_equal(bins, quantize_ranges(table, PIONEER_3DX.max_range).transpose(2, 0, 1, 3))
     np.testing.assert_array_equal(np.load(bins_cache_path(world, grid)), bins)
     assert np.all(np.abs(table - expected_ranges_reference(world, grid)) <= np.spacing(table))
+
+
+def test_cache_files_get_a_plain_files_permissions(cache, tutorial):
+    from beliefbot.localization.ranges import expected_range_bins
+    grid = PoseGrid(tutorial, 5, 4, 3)
+    old = os.umask(0o022)
+    try:
+        expected_range_bins(tutorial, grid)
+        expected_ranges(tutorial, grid)
+    finally:
+        os.umask(old)
+    for path in (bins_cache_path(tutorial, grid), ranges_cache_path(tutorial, grid)):
+        assert stat.S_IMODE(path.stat().st_mode) == 0o644, path  # 0666 less the umask, not mkstemp's 0600

@@ -32,7 +32,21 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def set_up_process() -> None:
+    """What the command sets in its own process (a library import sets nothing).
+
+    GNU OpenMP (numba's threading layer here) spins at the end of a parallel region; when the
+    scheduler puts its worker on the same core as the caller, the spin holds the worker off for
+    a time slice, and a filter update takes several times as long. Waiting passively costs
+    nothing measurable when the threads are on different cores. The OpenMP runtime reads the
+    variable when it starts, at the first parallel kernel; a value the user set is kept, and
+    child processes (sweep workers) inherit it.
+    """
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+
 def main(argv: list[str] | None = None) -> int:
+    set_up_process()
     parser = build_parser()
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,

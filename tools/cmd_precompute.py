@@ -6,7 +6,8 @@ import argparse
 import time
 
 from beliefbot.localization import PoseGrid
-from beliefbot.localization.ranges import bins_cache_path, expected_range_bins
+from beliefbot.localization.range_cache import bins_cache_path
+from beliefbot.localization.ranges import expected_range_bins
 from beliefbot.maps import PIONEER_3DX, load_map
 from beliefbot.maps.files import OutputError
 

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from beliefbot.localization.ranges import cache_dir
+from beliefbot.localization.range_cache import cache_dir
 
 #: the floor the benchmarks call "building": 24 x 52 m, about 66,000 walls
 BUILDING_SIZE_M = (24.0, 52.0)
@@ -134,7 +134,7 @@ def write_building_map(path: str | Path, *, width_m: float = BUILDING_SIZE_M[0],
 
 
 def building_map_path() -> Path:
-    """The default building, written once into the cache folder (``ranges.cache_dir``) and
+    """The default building, written once into the cache folder (``range_cache.cache_dir``) and
     read from there by every later process; in a temporary folder if the cache folder cannot
     be written. Its name is ``building`` either way, so its tables' caches are shared."""
     folder = cache_dir() / f"building-{BUILDING_SIZE_M[0]:g}x{BUILDING_SIZE_M[1]:g}-{BUILDING_WALLS}-v{FLOORPLAN_VERSION}"
