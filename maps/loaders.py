@@ -13,7 +13,7 @@ from .errors import MapError
 from .geometry import PIONEER_3DX
 from .map import DEFAULT_SURFACE, SURFACES, Map, check_surface
 from .pose import Pose
-from .raster import boundary_edges, merge_cells_into_boxes
+from .raster import _runs, boundary_edges, merge_cells_into_boxes
 
 _TOML_FIELDS = ("name", "size", "start", "boxes", "segments", "surface")
 _INLINE_FIELDS = ("at", "surface")
@@ -174,23 +174,55 @@ def _check_start(world: Map, where: str) -> None:
 
 def map_from_raster(name: str, occupied: np.ndarray, origin: tuple[float, float], resolution: float,
                     start: Pose | None, source: str | None = None, *,
-                    surface: str = DEFAULT_SURFACE) -> Map:
+                    surface: str = DEFAULT_SURFACE, outline: bool = True,
+                    unknown: np.ndarray | None = None) -> Map:
     """A Map from an occupancy raster (nx, ny) [ix, iy]: merged boxes, boundary walls, every one
     of ``surface``.
 
-    Without a start pose, the free cell farthest from any obstacle is used, facing east.
+    ``outline``: walls along the raster's edge too (a room closed by its bounds); False: only
+    the borders of occupied cells are walls, so a ray leaving the raster through free cells
+    hears nothing. ``unknown`` (nx, ny) bool: cells nothing is known of, solid for the robot
+    (boxes, where no pose is allowed) but silent to a sonar; their border with the free cells
+    is a keep-out line. Without a start pose, the free cell farthest from any obstacle (or
+    unknown cell) is used, facing east.
     """
     ox, oy = origin
     nx, ny = occupied.shape
+    unknown = np.zeros_like(occupied, dtype=bool) if unknown is None else (np.asarray(unknown, dtype=bool)
+                                                                           & ~occupied)
+    solid = occupied | unknown
     boxes = np.array([(ox + i0 * resolution, oy + j0 * resolution, ox + i1 * resolution, oy + j1 * resolution)
-                      for i0, j0, i1, j1 in merge_cells_into_boxes(occupied)], dtype=np.float64).reshape(-1, 4)
+                      for i0, j0, i1, j1 in merge_cells_into_boxes(solid)], dtype=np.float64).reshape(-1, 4)
     xmax, ymax = ox + nx * resolution, oy + ny * resolution
-    outline = np.array([[ox, oy, xmax, oy], [xmax, oy, xmax, ymax], [xmax, ymax, ox, ymax], [ox, ymax, ox, oy]])
-    inner = np.array(boundary_edges(occupied), dtype=np.float64).reshape(-1, 4) * resolution + [ox, oy, ox, oy]
+    corners = np.array([[ox, oy, xmax, oy], [xmax, oy, xmax, ymax], [xmax, ymax, ox, ymax], [ox, ymax, ox, oy]])
+    shift = [ox, oy, ox, oy]
+    inner = np.array(boundary_edges(occupied), dtype=np.float64).reshape(-1, 4) * resolution + shift
+    # the border of the unknown cells with the free ones: the edges of (unknown) against (free)
+    # are those of the solid cells' border that are not occupied cells' border
+    keep_out = np.zeros((0, 4))
+    if unknown.any():
+        keep_out = np.array(_edges_between(unknown, ~solid), dtype=np.float64).reshape(-1, 4) * resolution + shift
     if start is None:
-        start = _roomiest_cell(occupied, origin, resolution)
+        start = _roomiest_cell(solid, origin, resolution)
     return Map(name=name, bounds=(ox, oy, xmax, ymax), start=start, boxes=boxes,
-               walls=np.concatenate([outline, inner]), source=source, surface=surface)
+               walls=np.concatenate([corners, inner]) if outline else inner, source=source, surface=surface,
+               keep_out=keep_out)
+
+
+def _edges_between(a: np.ndarray, b: np.ndarray) -> list[tuple[int, int, int, int]]:
+    """The cell borders with an ``a`` cell on one side and a ``b`` cell on the other, merged
+    into straight runs, in cell-corner units (as ``boundary_edges``)."""
+    nx, ny = a.shape
+    edges: list[tuple[int, int, int, int]] = []
+    for j in range(1, ny):
+        across = (a[:, j - 1] & b[:, j]) | (b[:, j - 1] & a[:, j])
+        starts, ends = _runs(across)
+        edges.extend((int(s), j, int(e), j) for s, e in zip(starts, ends))
+    for i in range(1, nx):
+        across = (a[i - 1, :] & b[i, :]) | (b[i - 1, :] & a[i, :])
+        starts, ends = _runs(across)
+        edges.extend((i, int(s), i, int(e)) for s, e in zip(starts, ends))
+    return edges
 
 
 def _roomiest_cell(occupied: np.ndarray, origin, resolution: float) -> Pose:
@@ -207,8 +239,11 @@ def _roomiest_cell(occupied: np.ndarray, origin, resolution: float) -> Pose:
 def load_map_server(path: str | Path, *, surface: str = DEFAULT_SURFACE) -> Map:
     """A ROS map_server map: the YAML (image, resolution, origin, thresholds, negate, mode).
 
-    Occupied and unknown cells are both solid (the robot may not be placed where nothing is
-    known). An optional ``start: [x, y, theta]`` key, ignored by ROS, sets the start pose.
+    Occupied cells are walls. Unknown cells (between free_thresh and occupied_thresh) are
+    where the robot may not go (solid boxes for the filter, keep-out lines along their border
+    for the wanderer) but not walls: a map leaves unknown what its sensor never saw, open
+    doorways and the space past its range among it, so a sonar's ray goes on through them; the
+    image's edge is no wall either. An optional ``start: [x, y, theta]`` key, ignored by ROS, sets the start pose.
     An occupancy image says nothing of what the walls are made of: all are ``surface``.
     """
     import cv2
@@ -255,13 +290,17 @@ def load_map_server(path: str | Path, *, surface: str = DEFAULT_SURFACE) -> Map:
     if value.ndim == 3:
         value = value[..., :3].mean(axis=2)
     occupancy = value if negate else 1.0 - value
+    def cells(mask: np.ndarray) -> np.ndarray:
+        return np.ascontiguousarray(mask[::-1].T)  # image rows run top-down; [ix, iy] runs up
+
     free = occupancy < free_thresh
-    occupied = np.ascontiguousarray((~free)[::-1].T)  # image rows run top-down; [ix, iy] runs up
+    occupied = cells(occupancy > occupied_thresh)
+    unknown = cells(~free) & ~occupied
     start = None
     if "start" in meta:
         start = Pose(*_numbers(meta["start"], 3, f"{path}: field 'start'"))
     world = map_from_raster(str(meta.get("name", path.stem)), occupied, (ox, oy), float(resolution),
-                            start, source=str(path), surface=surface)
+                            start, source=str(path), surface=surface, outline=False, unknown=unknown)
     if start is not None:
         _check_start(world, f"{path}: field 'start'")
     return world
@@ -274,7 +313,12 @@ def load_aria_map(path: str | Path, *, resolution_m: float | None = None,
                   surface: str = DEFAULT_SURFACE) -> Map:
     """An ARIA .map: LINES become walls, DATA points occupied cells, RobotHome the start.
 
-    DATA points are rasterised at the header's Resolution (millimetres; 100 mm if absent)
+    The walls are only those the map draws: nothing closes its bounds, so a doorway the map
+    leaves open is open to a sonar and to the simulated robot alike. ``Cairn: ForbiddenLine X
+    Y TH "DESC" ICON "NAME" X1 Y1 X2 Y2`` lines and ``ForbiddenArea`` rectangles (corners X1 Y1,
+    X2 Y2, turned by TH degrees about X Y) are keep-out lines (a ForbiddenArea its four edges,
+    and a keep-out area): no sonar hears them, the wanderer avoids them (ARIA feeds them to
+    obstacle avoidance as virtual readings, ArForbiddenRangeDevice). DATA points are rasterised at the header's Resolution (millimetres; 100 mm if absent)
     unless ``resolution_m`` is given. Coordinates are millimetres and headings degrees. A map
     says nothing of what its walls are made of: all are ``surface``.
     """
@@ -289,6 +333,8 @@ def load_aria_map(path: str | Path, *, resolution_m: float | None = None,
         raise MapError(f"{path}: not an ARIA map; expected the first line '2D-Map'")
     header: dict[str, str] = {}
     home = None
+    forbidden_lines: list[list[float]] = []
+    forbidden_areas: list[np.ndarray] = []
     section = None
     line_rows: list[str] = []
     data_start = None
@@ -312,6 +358,16 @@ def load_aria_map(path: str | Path, *, resolution_m: float | None = None,
                     home = Pose(float(parts[1]) / 1000, float(parts[2]) / 1000, math.radians(float(parts[3])))
                 except (IndexError, ValueError):
                     raise MapError(f"{path}: line {number}: expected 'Cairn: RobotHome X Y TH ...'") from None
+            elif key == "Cairn" and rest.split()[:1] in (["ForbiddenLine"], ["ForbiddenArea"]):
+                kind, at, corners = _forbidden(rest, path, number)
+                if kind == "ForbiddenLine":
+                    forbidden_lines.append(list(corners.ravel()))
+                else:
+                    (x1, y1), (x2, y2) = corners
+                    square = np.array([[x1, y1], [x2, y1], [x2, y2], [x1, y2]])
+                    c, s_ = math.cos(at.theta), math.sin(at.theta)
+                    turned = (square - [at.x, at.y]) @ np.array([[c, s_], [-s_, c]]) + [at.x, at.y]
+                    forbidden_areas.append(turned)
             else:
                 header.setdefault(key, rest.strip())
     segments = np.zeros((0, 4))
@@ -364,17 +420,36 @@ def load_aria_map(path: str | Path, *, resolution_m: float | None = None,
         iy = ((points[:, 1] - ymin) / resolution_m).astype(np.int64)
         occupied[ix, iy] = True
         raster = map_from_raster(path.stem, occupied, (xmin, ymin), resolution_m, home or Pose(
-            (xmin + xmax) / 2, (ymin + ymax) / 2, 0.0))
-        world = Map(name=path.stem, bounds=raster.bounds, start=raster.start, boxes=raster.boxes,
-                    segments=segments, walls=np.concatenate([raster.walls, segments]), source=str(path),
-                    surface=surface)
+            (xmin + xmax) / 2, (ymin + ymax) / 2, 0.0), outline=False)
+        bounds, boxes, walls = raster.bounds, raster.boxes, np.concatenate([raster.walls, segments])
     else:
-        world = Map(name=path.stem, bounds=(xmin, ymin, xmax, ymax),
-                    start=home or Pose((xmin + xmax) / 2, (ymin + ymax) / 2, 0.0),
-                    segments=segments, source=str(path), surface=surface)
+        bounds, boxes, walls = (xmin, ymin, xmax, ymax), np.zeros((0, 4)), segments
+    areas = np.array(forbidden_areas, dtype=np.float64).reshape(-1, 4, 2)
+    area_edges = np.concatenate([areas, np.roll(areas, -1, axis=1)], axis=2).reshape(-1, 4)
+    world = Map(name=path.stem, bounds=bounds,
+                start=home or Pose((bounds[0] + bounds[2]) / 2, (bounds[1] + bounds[3]) / 2, 0.0),
+                boxes=boxes, segments=segments, walls=walls, source=str(path), surface=surface,
+                keep_out=np.concatenate([np.array(forbidden_lines, dtype=np.float64).reshape(-1, 4), area_edges]),
+                keep_out_areas=areas)
     if not world.inside_bounds(np.array([[world.start.x, world.start.y]]))[0]:
         raise MapError(f"{path}: RobotHome ({world.start.x}, {world.start.y}) m is outside the map")
     return world
+
+
+def _forbidden(rest: str, path: Path, number: int) -> tuple[str, Pose, np.ndarray]:
+    """A ForbiddenLine or ForbiddenArea Cairn (the text after 'Cairn:'): its kind, its pose
+    (metres, radians) and its two corners, ndarray (2, 2) metres."""
+    import shlex
+
+    try:
+        parts = shlex.split(rest)
+        kind = parts[0]
+        x, y, th = (float(v) for v in parts[1:4])
+        corners = np.array([float(v) for v in parts[7:11]]).reshape(2, 2) / 1000.0
+    except (ValueError, IndexError):
+        raise MapError(f"{path}: line {number}: expected 'Cairn: {rest.split()[0]} X Y TH \"DESC\" ICON "
+                       "\"NAME\" X1 Y1 X2 Y2' (millimetres, degrees)") from None
+    return kind, Pose(x / 1000.0, y / 1000.0, math.radians(th)), corners
 
 
 def _is_numbers(text: str, count: int) -> bool:

@@ -126,6 +126,16 @@ class Map:
     wall_surfaces: one surface name per wall, aligned with ``walls``: derived from the above
       when the walls are (outline, then the boxes' edges, then the segments); given with
       explicit walls (None: all ``surface``).
+    keep_out: ndarray shape (K, 4), float64, lines the robot may not cross that no sonar hears
+      (ARIA's ForbiddenLines and the edges of its ForbiddenAreas, the border between a ROS
+      map's free and unknown cells): not walls, so neither the expected ranges nor the
+      simulator see them; the wanderer avoids them (``behaviors.wander.KeepOutRanges``), as it
+      avoids the bounds.
+    keep_out_areas: ndarray shape (A, 4, 2), float64, the corners (x, y) in order of each
+      forbidden area; ``allowed`` is False inside one.
+
+    The walls are what a sonar hears; where the robot may go is inside the bounds, outside the
+    boxes and the keep-out areas, and on its side of the keep-out lines.
     """
 
     name: str
@@ -139,6 +149,8 @@ class Map:
     box_surfaces: tuple[str, ...] | None = None
     segment_surfaces: tuple[str, ...] | None = None
     wall_surfaces: tuple[str, ...] | None = None
+    keep_out: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
+    keep_out_areas: np.ndarray = field(default_factory=lambda: np.zeros((0, 4, 2)))
 
     def __post_init__(self) -> None:
         xmin, ymin, xmax, ymax = (float(v) for v in self.bounds)
@@ -168,7 +180,13 @@ class Map:
         else:
             walls = _as_rects(self.walls, f"{self.name}: walls")
             wall_surfaces = _surfaces(self.wall_surfaces, len(walls), default, f"{what}: wall surfaces")
-        for arr in (boxes, segments, walls):
+        keep_out = _as_rects(self.keep_out, f"{self.name}: keep_out")
+        areas = np.asarray(self.keep_out_areas, dtype=np.float64).reshape(-1, 4, 2)
+        if not np.all(np.isfinite(areas)):
+            raise MapError(f"{self.name}: keep_out_areas: coordinates must be finite")
+        object.__setattr__(self, "keep_out", keep_out)
+        object.__setattr__(self, "keep_out_areas", areas)
+        for arr in (boxes, segments, walls, keep_out, areas):
             arr.setflags(write=False)
         object.__setattr__(self, "walls", walls)
         object.__setattr__(self, "box_surfaces", box_surfaces)
@@ -212,6 +230,24 @@ class Map:
             inside |= (p[:, 0] >= x0) & (p[:, 0] <= x1) & (p[:, 1] >= y0) & (p[:, 1] <= y1)
         return inside
 
+    def allowed(self, points: np.ndarray) -> np.ndarray:
+        """points shape (N, 2) metres -> bool (N,): where the robot may be, strictly inside the
+        bounds, outside every box and every keep-out area (the keep-out lines are crossed, not
+        stood in: ``keep_out_clearance`` measures them)."""
+        p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        ok = self.inside_bounds(p) & ~self.inside_boxes(p)
+        for corners in self.keep_out_areas:
+            ok &= ~_inside_polygon(p, corners)
+        return ok
+
+    def keep_out_clearance(self, points: np.ndarray) -> np.ndarray:
+        """Distance from each point to the nearest keep-out line, metres, shape (N,), float64
+        (inf without any)."""
+        p = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 2))
+        best = np.empty(len(p))
+        _nearest_wall(p, np.ascontiguousarray(self.keep_out, dtype=np.float64), best)
+        return best
+
     def clearance(self, points: np.ndarray) -> np.ndarray:
         """Distance from each point to the nearest wall, metres, shape (N,), float64.
 
@@ -249,7 +285,8 @@ class Map:
     def random_free_pose(self, rng: np.random.Generator, clearance_m: float, *,
                          away_from: Pose | None = None, min_distance_m: float = 0.0,
                          attempts: int = 10_000) -> Pose:
-        """A uniformly drawn pose whose position has at least ``clearance_m`` to every wall.
+        """A uniformly drawn pose whose position has at least ``clearance_m`` to every wall and
+        keep-out line, where the robot is ``allowed``.
 
         With ``away_from``, the position is also at least ``min_distance_m`` from it.
         """
@@ -257,6 +294,8 @@ class Map:
         for _ in range(attempts // 100):
             pts = np.stack([rng.uniform(xmin, xmax, 100), rng.uniform(ymin, ymax, 100)], axis=1)
             ok = self.can_hold(pts, clearance_m)
+            if len(self.keep_out) or len(self.keep_out_areas):
+                ok &= self.allowed(pts) & (self.keep_out_clearance(pts) > clearance_m)
             if away_from is not None:
                 ok &= np.hypot(pts[:, 0] - away_from.x, pts[:, 1] - away_from.y) >= min_distance_m
             if ok.any():
@@ -303,6 +342,19 @@ class Map:
         ys = self.bounds[1] + (np.arange(ny) + 0.5) * resolution
         return OccupancyGrid(self.blocked(xs, ys, radius), (self.bounds[0], self.bounds[1]),
                              float(resolution))
+
+
+def _inside_polygon(points: np.ndarray, corners: np.ndarray) -> np.ndarray:
+    """points (N, 2) -> bool (N,): inside the simple polygon ``corners`` (M, 2), by the
+    even-odd crossing rule."""
+    inside = np.zeros(len(points), dtype=bool)
+    x, y = points[:, 0], points[:, 1]
+    for (ax, ay), (bx, by) in zip(corners, np.roll(corners, -1, axis=0)):
+        crosses = (ay > y) != (by > y)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            at_x = ax + (y - ay) * (bx - ax) / (by - ay)
+        inside ^= crosses & (x < at_x)
+    return inside
 
 
 @numba.njit(cache=True)

@@ -15,7 +15,9 @@ def test_the_building_is_24_by_52_m_with_about_66000_walls_and_the_same_for_a_se
     assert world.bounds == (0.0, 0.0, 24.0, 52.0)
     assert abs(len(world.walls) - BUILDING_WALLS) < 0.05 * BUILDING_WALLS
     lengths = np.hypot(world.walls[:, 2] - world.walls[:, 0], world.walls[:, 3] - world.walls[:, 1])
-    assert np.sum(lengths >= 0.2) == 4  # cut into short pieces, as a scan converts them (but the outline)
+    # every wall cut into short pieces, as a scan converts them, the outer ones too: an ARIA
+    # map's walls are the lines it draws, nothing added along its bounds
+    assert np.all(lengths < 0.2)
 
 
 def test_its_rooms_open_onto_one_connected_floor(tmp_path):
