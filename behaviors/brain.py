@@ -48,6 +48,9 @@ class Update:
     degenerate: bool
     estimate: PoseEstimate | None = None
     log_evidence: float | None = None
+    #: the true pose was outside the map's bounds, where the grid cannot follow the robot (None:
+    #: no truth known)
+    off_map: bool | None = None
 
 
 class Hook:
@@ -67,11 +70,15 @@ class Brain:
     """Drives ``robot`` with ``behavior`` and keeps ``filter`` up to date.
 
     behavior None sends (0, 0) every step, which is what a replay needs (a replay serves what
-    was recorded whatever it is told).
+    was recorded whatever it is told). ``keep_out`` (a wander.KeepOutRanges): the behaviour is
+    given, per sonar, the nearer of the reading and the keep-out line's virtual range from the
+    believed pose (the last trusted estimate moved on by the odometry since), so it keeps off
+    forbidden lines and inside the map; until the filter's estimate is trusted it goes by its
+    sonars alone.
     """
 
     def __init__(self, robot: Robot, filter, *, behavior: Behavior | None, update_every: int = 5,
-                 hooks: Sequence[Hook] = ()):
+                 hooks: Sequence[Hook] = (), keep_out=None):
         if update_every < 1:
             raise ValueError("update_every must be at least 1")
         self.robot = robot
@@ -81,6 +88,7 @@ class Brain:
         self.hooks = list(hooks)
         self.updates: list[Update] = []
         self.steps_taken = 0
+        self.keep_out = keep_out
         self._last_odometry: Pose | None = None
 
     def _truth(self) -> Pose | None:
@@ -105,11 +113,34 @@ class Brain:
             best_pose=self.filter.best_pose(), previous_best=previous, true_pose=truth,
             quality=None if truth is None else filter_quality(self.filter, truth, estimate=estimate),
             degenerate=bool(self.filter.degenerate), estimate=estimate,
-            log_evidence=correction.log_evidence)
+            log_evidence=correction.log_evidence,
+            off_map=None if truth is None else not bool(self.filter_map.inside_bounds(
+                np.array([[truth.x, truth.y]]))[0]))
         self.updates.append(update)
         for hook in self.hooks:
             hook.on_update(self, update)
         return update
+
+    @property
+    def filter_map(self):
+        """The map the filter localizes in."""
+        return self.filter.grid.map if hasattr(self.filter, "grid") else self.filter.map
+
+    def believed_pose(self) -> Pose | None:
+        """The last update's estimate moved on by the odometry since, if the filter's estimate
+        is trusted (wander.trusted); None otherwise."""
+        from .wander import trusted
+
+        if not self.updates or not trusted(self.updates[-1].estimate):
+            return None
+        return self.updates[-1].estimate.pose @ self.robot.odometry().relative_to(self._last_odometry)
+
+    def _ranges_for_behavior(self) -> np.ndarray:
+        ranges = np.asarray(self.robot.sonar(), dtype=np.float64)
+        if self.keep_out is None:
+            return ranges
+        pose = self.believed_pose()
+        return ranges if pose is None else np.minimum(ranges, self.keep_out.ranges(pose))
 
     def _step(self, forward: float, rotate: float) -> None:
         for hook in self.hooks:
@@ -127,7 +158,7 @@ class Brain:
                 if self.behavior is None:
                     forward, rotate = 0.0, 0.0
                 else:
-                    forward, rotate = self.behavior.command(self.robot.sonar(), self.robot.stalled)
+                    forward, rotate = self.behavior.command(self._ranges_for_behavior(), self.robot.stalled)
                 self._step(forward, rotate)
                 if (self.steps_taken - 1) % self.update_every == 0:
                     self._update()

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -68,7 +69,8 @@ def update_record(update: Update) -> dict:
     if update.estimate is not None:
         record.update(update.estimate.to_dict())
     record.update({"true_pose": None if update.true_pose is None else update.true_pose.to_list(),
-                   "degenerate": update.degenerate, "log_evidence": update.log_evidence})
+                   "off_map": update.off_map, "degenerate": update.degenerate,
+                   "log_evidence": update.log_evidence})
     if update.quality is not None:
         record.update(update.quality.to_dict())
     return record
@@ -80,9 +82,11 @@ def run_summary(brain: Brain, kidnap_update: int | None = None, *,
     errors = [None if u.quality is None else (u.quality.estimate_error_m, u.quality.estimate_error_rad)
               for u in brain.updates]
     evidence = [u.log_evidence for u in brain.updates if u.log_evidence is not None]
-    return summarize(errors, kidnap_update=kidnap_update,
-                     degenerate_updates=sum(u.degenerate for u in brain.updates), log_evidence=evidence,
-                     ended_before_kidnap_step=ended_before_kidnap_step)
+    off = [u.index for u in brain.updates if u.off_map]
+    summary = summarize(errors, kidnap_update=kidnap_update,
+                        degenerate_updates=sum(u.degenerate for u in brain.updates), log_evidence=evidence,
+                        ended_before_kidnap_step=ended_before_kidnap_step)
+    return replace(summary, off_map_updates=len(off), first_off_map_update=off[0] if off else None)
 
 
 class MetricsHook(Hook):

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from beliefbot.localization import GridFilter, MotionModel, PoseGrid, SensorModel, render_frame
-from beliefbot.localization.grid import available_memory_bytes, default_shape, filter_bytes
+from beliefbot.localization.grid import available_memory_bytes, default_shape, describe_grid, filter_bytes
 from beliefbot.localization.mcl import MclConfig, ParticleFilter
 from beliefbot.localization.particles_render import render_particle_frame
 from beliefbot.localization.sensor import (LAB_SENSOR, BeamSensor, SensorModelError, sensor_model_from_dict,
@@ -25,11 +25,13 @@ from beliefbot.maps import (LAB_TYPE, PIONEER_3DX, BeliefbotError, Map, RobotTyp
                             robot_type)
 from beliefbot.robot import (LogError, RecordingRobot, ReplayError, ReplayRobot, RunLog, open_robot, read_log,
                              split_query, split_url)
+from beliefbot.robot.p2os import type_for
+from beliefbot.robot.pioneer import identify_serial_url
 
 from .brain import Brain, Hook, Update
 from .hooks import KidnapHook, MetricsHook, ProgressHook, VideoHook, run_summary
 from .scoring import RunSummary
-from .wander import AvoidAndWander, Stay
+from .wander import AvoidAndWander, KeepOutRanges, Stay
 
 #: the lab's grid: 20 x 20 x 20
 DEFAULT_GRID = (20, 20, 20)
@@ -85,7 +87,8 @@ class RunConfig:
     fps: float = 5.0
     progress: bool | None = None
     #: the robot type (a name or an ARIA .p file), whose sonars the filter hears; None: the one
-    #: the robot's URL names with robot=, else the lab's (p3dx-front, the front ring of 8)
+    #: the robot's URL names with robot=, else for a Pioneer (serial:, tcp:) the one it names
+    #: in SYNC2 (``identify_type``), else the lab's (p3dx-front, the front ring of 8)
     robot_type: str | None = None
     #: "grid" (GridFilter over ``grid``) or "mcl" (ParticleFilter with ``mcl``'s settings)
     filter: str = "grid"
@@ -107,6 +110,13 @@ class RunPlan:
     #: the robot type, and whether the robot's URL names it already
     robot_type: RobotType = robot_type(LAB_TYPE)
     type_in_url: bool = False
+    #: where the type came from, for the run's first line ("--robot-type", "the robot's SYNC2", ...)
+    type_source: str = "the lab's default"
+
+    def describe_ring(self) -> str:
+        """The robot type and the sonars the filter hears, in a few words."""
+        return (f"robot type {self.robot_type.name} ({self.type_source}): the filter hears "
+                f"{self.robot_type.n_sonars} sonars")
 
 
 @dataclass
@@ -125,8 +135,39 @@ def world_spec(name: str) -> str:
     return str(Path(name).resolve())
 
 
+#: the URL schemes of a Pioneer spoken to over P2OS, which names its type in its SYNC2 reply
+PIONEER_SCHEMES = ("serial", "tcp")
+
+
+def identify_type(url: str) -> tuple[RobotType, str]:
+    """The type of the Pioneer at ``url`` as its SYNC2 reply names it, and the names themselves
+    ("AMRISim Pioneer p3dx"): a sync alone, no OPEN (PioneerRobot.identify), so the robot is
+    never left open and idle while the filter is built for its ring; the run connects later."""
+    identity = identify_serial_url(url)
+    return type_for(identity.subclass), f"{identity.name} {identity.robot_class} {identity.subclass}"
+
+
+def run_grid(world: Map, grid: tuple[int, int, int] | None = None) -> tuple[int, int, int]:
+    """The grid of a run or a replay on ``world``: ``grid`` if one was chosen, else
+    ``default_shape`` (the lab's 20 x 20 x 20 on the lab's rooms, cells of about 10 cm and 5
+    degrees on anything larger)."""
+    return tuple(grid) if grid is not None else default_shape(world)
+
+
+def check_memory(shape: tuple[int, int, int], n_sonars: int, video: bool) -> None:
+    """RunError if a grid filter over ``shape`` would need more memory than the machine has."""
+    need, have = run_bytes(shape, n_sonars, video), available_memory_bytes()
+    if have is not None and need > have:
+        raise RunError(f"--grid {'x'.join(map(str, shape))}: the run would need {need / 1e6:,.0f} MB, more "
+                       f"than the {have / 1e6:,.0f} MB this machine has available; choose a coarser grid")
+
+
 def plan(config: RunConfig) -> RunPlan:
-    """Check every option of a run before anything is opened or written; one-line errors."""
+    """Check every option of a run before anything is opened or written; one-line errors.
+
+    A Pioneer URL that names no type (neither --robot-type nor robot=) is identified here: a
+    sync alone reads the type from SYNC2 and the link is closed (``identify_type``), after
+    every other option has been checked."""
     scheme, rest = split_url(config.robot)
     if scheme == "replay":
         raise RunError(f"--robot {config.robot}: to re-run the filter over a log, use `beliefbot replay LOG`")
@@ -153,19 +194,24 @@ def plan(config: RunConfig) -> RunPlan:
     in_url = split_query(rest)[1].get("robot")
     if in_url is not None and config.robot_type is not None and in_url != config.robot_type:
         raise RunError(f"--robot-type {config.robot_type} but the robot URL says robot={in_url}")
-    kind = robot_type(in_url or config.robot_type or LAB_TYPE)
+    kidnap_at = _kidnap_step(config, sim_world)
+    if in_url is not None or config.robot_type is not None:
+        kind = robot_type(in_url or config.robot_type)
+        source = "robot= in its URL" if in_url is not None else "--robot-type"
+    elif scheme in PIONEER_SCHEMES:
+        kind, names = identify_type(config.robot)
+        source = f"named by the robot's SYNC2: {names}"
+    else:
+        kind, source = robot_type(LAB_TYPE), "the lab's default"
     if config.sensor is None:
         config = replace(config, sensor=default_sensor(kind.n_sonars))
     config.sensor.check_sonars(kind.n_sonars, source=f"sensor model {config.sensor.model}")
-    shape = tuple(config.grid) if config.grid is not None else default_shape(world)
+    shape = run_grid(world, config.grid)
     if config.filter == "grid":
-        need, have = run_bytes(shape, kind.n_sonars, config.video), available_memory_bytes()
-        if have is not None and need > have:
-            raise RunError(f"--grid {'x'.join(map(str, shape))}: the run would need {need / 1e6:,.0f} MB, more "
-                           f"than the {have / 1e6:,.0f} MB this machine has available; choose a coarser grid")
+        check_memory(shape, kind.n_sonars, config.video)
     config = replace(config, grid=shape)
-    return RunPlan(config, world, world_spec(name), sim_world, sim_query, _kidnap_step(config, sim_world),
-                   kind, in_url is not None)
+    return RunPlan(config, world, world_spec(name), sim_world, sim_query, kidnap_at, kind, in_url is not None,
+                   source)
 
 
 #: what a run's process holds beside the filter and the belief copies, rounded up: Python,
@@ -212,13 +258,13 @@ def sim_options(p: RunPlan, rng: np.random.Generator) -> dict:
 
 def make_filter(world: Map, grid_shape: tuple[int, int, int], sensor: SensorModel, motion: MotionModel,
                 geometry, *, kind: str = "grid", mcl: MclConfig = MclConfig(),
-                seed: int | None = None) -> GridFilter | ParticleFilter:
-    """The run's filter: a GridFilter of grid_shape, or (kind "mcl") a ParticleFilter drawing
-    from ``filter_rng(seed)``."""
+                seed: int | None = None, progress: bool | None = None) -> GridFilter | ParticleFilter:
+    """The run's filter: a GridFilter of grid_shape (its table built with a bar on a terminal,
+    ``progress``), or (kind "mcl") a ParticleFilter drawing from ``filter_rng(seed)``."""
     if kind == "mcl":
         return ParticleFilter(world, geometry, rng=filter_rng(seed), motion=motion, sensor=sensor, config=mcl)
     grid = PoseGrid(world, *grid_shape, geometry=geometry)
-    return GridFilter.for_grid(grid, motion=motion, sensor=sensor)
+    return GridFilter.for_grid(grid, motion=motion, sensor=sensor, progress=progress)
 
 
 def filter_rng(seed: int | None) -> np.random.Generator:
@@ -255,16 +301,23 @@ def choose_out_dir(out: str | Path | None, default_name: str, root: str | Path =
 def run(config: RunConfig | RunPlan, out_dir: Path | None = None) -> RunResult:
     """Run the brain with localization; write the run's files into ``out_dir`` if given.
 
-    Nothing is written (and ``out_dir`` is not created) before the filter is built and the robot
-    is open, so a run refused or unable to connect leaves no trace.
+    The brain comes first: map, grid, table and filter are built for the plan's robot type
+    before the robot is opened, so a Pioneer is not left open and idle while its table is built;
+    it is opened when the brain can step. Nothing is written (and ``out_dir`` is not created)
+    before the filter is built and the robot is open, so a run refused or unable to connect
+    leaves no trace.
     """
     p = config if isinstance(config, RunPlan) else plan(config)
     config = p.config
     seeds = np.random.SeedSequence(config.seed).spawn(3)
+    filt = make_filter(p.world, config.grid, config.sensor, config.motion, p.robot_type.geometry,
+                       kind=config.filter, mcl=config.mcl, seed=config.seed, progress=config.progress)
     with ExitStack() as stack:  # the robot is stopped and closed whatever happens below
         robot = stack.enter_context(open_robot(config.robot, **sim_options(p, np.random.default_rng(seeds[2]))))
-        filt = make_filter(p.world, config.grid, config.sensor, config.motion, robot.geometry, kind=config.filter,
-                           mcl=config.mcl, seed=config.seed)
+        if not robot.geometry.same_as(p.robot_type.geometry):
+            raise RunError(f"{config.robot}: the robot's ring ({robot.geometry.name}, {robot.geometry.n_sonars} "
+                           f"sonars) is not the one the filter was built for ({p.robot_type.name}, "
+                           f"{p.robot_type.n_sonars} sonars); give --robot-type")
         hooks: list[Hook] = []
         if config.progress is not False:
             hooks.append(ProgressHook(config.steps, desc=f"run {p.world.name}"))
@@ -291,7 +344,8 @@ def run(config: RunConfig | RunPlan, out_dir: Path | None = None) -> RunResult:
                 url=config.robot, seed=config.seed,
                 extra={**settings.to_header(), "kidnap_at": p.kidnap_at, "surface": p.sim_query.get("surface")}))
         behavior = AvoidAndWander(rng=np.random.default_rng(seeds[0])) if config.behavior == "wander" else Stay()
-        brain = Brain(robot, filt, behavior=behavior, update_every=config.update_every, hooks=hooks)
+        brain = Brain(robot, filt, behavior=behavior, update_every=config.update_every, hooks=hooks,
+                      keep_out=KeepOutRanges(p.world, p.robot_type.geometry))
         brain.run(config.steps)
     return RunResult(brain.updates, run_summary(brain, kidnap.kidnap_update if kidnap else None), out_dir)
 
@@ -371,18 +425,50 @@ def log_world(log: RunLog, world: str | None = None) -> Map:
     return found
 
 
-def replay(log: str | Path | RunLog, settings: ReplaySettings = ReplaySettings(), *,
-           hooks: list[Hook] | None = None, video_path: Path | None = None, fps: float = 5.0) -> RunResult:
-    """Re-run the filter over a recorded run, through the same brain loop as the live run.
+@dataclass(frozen=True)
+class ReplayPlan:
+    """A replay resolved: the log, its map, and every filter setting (``settings.grid`` chosen
+    by ``run_grid`` where neither the caller nor the header gives one)."""
 
-    ``settings`` override what the log's header recorded.
-    """
+    log: RunLog
+    world: Map
+    settings: ReplaySettings
+
+    def describe(self, video: bool = False) -> str:
+        """The replay's first line: the grid and its memory as a run's, or the particles."""
+        n = self.log.header.geometry.n_sonars
+        if self.settings.filter == "mcl":
+            mcl = self.settings.mcl
+            return f"{self.world.name}: mcl, {mcl.min_particles}-{mcl.max_particles} particles, {n} sonars"
+        return (f"{describe_grid(self.world, self.settings.grid, n)}, the replay about "
+                f"{run_bytes(self.settings.grid, n, video) / 1e6:,.0f} MB, {n} sonars")
+
+
+def plan_replay(log: str | Path | RunLog, settings: ReplaySettings = ReplaySettings(), *,
+                video: bool = False) -> ReplayPlan:
+    """A replay's log, map and settings: ``settings`` over what the log's header recorded, the
+    grid as a run on that map would choose it; a grid the machine cannot hold is refused."""
     log = log if isinstance(log, RunLog) else read_log(log)
     recorded = ReplaySettings.from_header(log.header.extra, str(log.path))
     chosen = settings.over(recorded).over(ReplaySettings(
-        grid=DEFAULT_GRID, update_every=DEFAULT_UPDATE_EVERY, sensor=LAB_SENSOR, motion=MotionModel(),
+        update_every=DEFAULT_UPDATE_EVERY, sensor=LAB_SENSOR, motion=MotionModel(),
         filter="grid", mcl=MclConfig()))
     world = log_world(log, settings.world)
+    chosen = replace(chosen, grid=run_grid(world, chosen.grid))
+    if chosen.filter == "grid":
+        check_memory(chosen.grid, log.header.geometry.n_sonars, video)
+    return ReplayPlan(log, world, chosen)
+
+
+def replay(log: str | Path | RunLog | ReplayPlan, settings: ReplaySettings = ReplaySettings(), *,
+           hooks: list[Hook] | None = None, video_path: Path | None = None, fps: float = 5.0) -> RunResult:
+    """Re-run the filter over a recorded run, through the same brain loop as the live run.
+
+    ``settings`` override what the log's header recorded (see ``plan_replay``; a ReplayPlan is
+    replayed as it is).
+    """
+    p = log if isinstance(log, ReplayPlan) else plan_replay(log, settings, video=video_path is not None)
+    log, world, chosen = p.log, p.world, p.settings
     robot = ReplayRobot(log, map=world)
     if robot.steps_left == 0:
         raise RunError(f"{log.path}: the log holds no steps to replay")

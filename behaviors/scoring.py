@@ -40,6 +40,10 @@ class RunSummary:
     mean_log_evidence: float | None = None
     #: the step a kidnapping was planned before, when the run ended before reaching it
     ended_before_kidnap_step: int | None = None
+    #: updates at which the true pose was outside the map's bounds (where the grid cannot
+    #: follow the robot), and the first of them
+    off_map_updates: int = 0
+    first_off_map_update: int | None = None
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -64,6 +68,9 @@ class RunSummary:
                              f"{100 * self.median_tracking_error_m:.1f} cm, "
                              f"{math.degrees(self.median_tracking_error_rad):.1f} deg")
             parts.append(f"final error {self.final_error_m:.2f} m, {math.degrees(self.final_error_rad):.0f} deg")
+        if self.off_map_updates:
+            parts.append(f"the robot left the map at update {self.first_off_map_update} and was outside it at "
+                         f"{self.off_map_updates} updates, where the filter cannot follow it")
         if self.degenerate_updates:
             parts.append(f"{self.degenerate_updates} updates found the reading impossible everywhere")
         return "; ".join(parts)

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
+
+from beliefbot.maps import Map, Pose, RobotGeometry
 
 
 @dataclass(frozen=True)
@@ -81,3 +84,57 @@ class Stay:
 
     def command(self, ranges: np.ndarray, stalled: bool) -> tuple[float, float]:
         return 0.0, 0.0
+
+
+#: the filter's estimate is trusted for keep-out readings when it stands for at least this
+#: share of the belief, within these standard deviations [m], [rad]
+TRUST_MASS = 0.5
+TRUST_SIGMA_M = 0.25
+TRUST_SIGMA_RAD = math.radians(20.0)
+
+
+class KeepOutRanges:
+    """Virtual sonar readings of the lines the robot may not cross, as ARIA's forbidden range
+    device (ArForbiddenRangeDevice) gives obstacle avoidance: from a believed pose, each
+    sonar's distance along its axis to the nearest of the map's keep-out lines (forbidden
+    lines, forbidden areas' edges, a ROS map's unknown border) and of the map's bounds (the
+    mapped area, outside which the filter cannot follow the robot). No sonar hears these; the
+    wanderer takes, per sonar, the nearer of the real and the virtual reading.
+    """
+
+    def __init__(self, map: Map, geometry: RobotGeometry):
+        xmin, ymin, xmax, ymax = map.bounds
+        outline = np.array([[xmin, ymin, xmax, ymin], [xmax, ymin, xmax, ymax],
+                            [xmax, ymax, xmin, ymax], [xmin, ymax, xmin, ymin]])
+        #: every line: ndarray (L, 4), float64, [x0, y0, x1, y1] metres
+        self.lines = np.concatenate([np.asarray(map.keep_out, dtype=np.float64).reshape(-1, 4), outline])
+        self.geometry = geometry
+        self._mounts = geometry.sonar_array()
+
+    def ranges(self, pose: Pose) -> np.ndarray:
+        """ndarray (n_sonars,), float64 metres: along each sonar's axis from its mounting at
+        ``pose``, the distance to the nearest line, max_range where none is nearer."""
+        c, s = math.cos(pose.theta), math.sin(pose.theta)
+        mx, my, mth = self._mounts.T
+        ox, oy = pose.x + c * mx - s * my, pose.y + s * mx + c * my
+        dx, dy = np.cos(pose.theta + mth), np.sin(pose.theta + mth)
+        ax, ay = self.lines[:, 0], self.lines[:, 1]
+        ex, ey = self.lines[:, 2] - ax, self.lines[:, 3] - ay
+        # origin + t * d = a + u * e, for every (sonar, line): Cramer's rule
+        den = dx[:, None] * ey[None, :] - dy[:, None] * ex[None, :]
+        wx, wy = ax[None, :] - ox[:, None], ay[None, :] - oy[:, None]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = (wx * ey[None, :] - wy * ex[None, :]) / den
+            u = (wx * dy[:, None] - wy * dx[:, None]) / den
+        hit = (np.abs(den) > 1e-12) & (t >= 0.0) & (u >= 0.0) & (u <= 1.0)
+        nearest = np.where(hit, t, np.inf).min(axis=1)
+        return np.minimum(nearest, self.geometry.max_range)
+
+
+def trusted(estimate) -> bool:
+    """Whether a PoseEstimate is sure enough to place keep-out lines by (TRUST_*): before the
+    filter has found the robot, the wanderer goes by its sonars alone."""
+    if estimate is None:
+        return False
+    sx, sy, st = estimate.sigmas()
+    return estimate.mass >= TRUST_MASS and max(sx, sy) <= TRUST_SIGMA_M and st <= TRUST_SIGMA_RAD

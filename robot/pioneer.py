@@ -273,6 +273,20 @@ class PioneerRobot(Robot):
                  self.identity.robot_class, self.identity.subclass)
         return self
 
+    def identify(self) -> RobotIdentity:
+        """Sync only, to read the SYNC2 names (the robot's type among them), and close the
+        port: no OPEN, so the motors and sonars are never switched on and nothing is left
+        running; a later client syncs afresh. Raises P2OSError as connect() does."""
+        if self._closed or self._thread is not None:
+            raise P2OSError(f"{self.name}: identify() is for a robot not yet connected")
+        try:
+            self._port.timeout = READ_TIMEOUT_S
+            self._flush_input()
+            self.identity = self._sync()
+        finally:
+            self.close()
+        return self.identity
+
     def _take_type(self, identity: RobotIdentity) -> None:
         """Geometry and factors from the robot type, the one the robot names if none was given."""
         if self.robot_type is None and (self.geometry is None or self._factors is None):
@@ -490,6 +504,12 @@ class PioneerRobot(Robot):
                             "(are the sonars on?)") from None
 
 
+def identify_serial_url(url: str, **kwargs) -> RobotIdentity:
+    """The SYNC2 names of the robot a ``serial:`` or ``tcp:`` URL reaches (PioneerRobot.identify:
+    a sync, no OPEN), the link closed again. Options as for open_serial_url."""
+    return _robot_for_url(url, **kwargs).identify()
+
+
 def open_serial_url(url: str, **kwargs) -> PioneerRobot:
     """``serial:///dev/ttyUSB0[?baud=9600]`` or ``tcp://HOST[:PORT]`` -> a connected PioneerRobot.
 
@@ -502,6 +522,11 @@ def open_serial_url(url: str, **kwargs) -> PioneerRobot:
     URL such as ``loop://`` or ``spy:///dev/ttyUSB0``); ``tcp://`` maps to pyserial's
     ``socket://``, port 8101 by default. Keyword arguments go to PioneerRobot.
     """
+    return _robot_for_url(url, **kwargs).connect()   # on failure, connect() closes the robot and so the port
+
+
+def _robot_for_url(url: str, **kwargs) -> PioneerRobot:
+    """The PioneerRobot a Pioneer URL names, its port open, not yet connected."""
     scheme, rest = split_url(url)
     body, query = split_query(rest)
     body = body[2:] if body.startswith("//") else body
@@ -549,8 +574,7 @@ def open_serial_url(url: str, **kwargs) -> PioneerRobot:
     except (serial.SerialException, ValueError, OSError) as exc:
         raise P2OSError(f"cannot open {url}: {exc}") from None
     try:
-        robot = PioneerRobot(port, name=url, **kwargs)
+        return PioneerRobot(port, name=url, **kwargs)
     except BaseException:   # a bad keyword: the robot never took the port, so close it here
         port.close()
         raise
-    return robot.connect()   # on failure, connect() closes the robot and so the port

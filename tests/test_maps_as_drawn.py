@@ -129,3 +129,75 @@ def test_a_ros_maps_unknown_cells_are_no_walls_but_no_place_to_go(tmp_path):
     # the robot may not be in the unknown strip, and its border with the free cells keeps it out
     assert not world.allowed(np.array([[0.95, 0.5]]))[0] and world.allowed(np.array([[0.5, 0.5]]))[0]
     assert_allclose(world.keep_out, [[0.9, 0.0, 0.9, 1.0]])
+
+
+# a 5 x 4 m room, a shelf in its north-west corner and a pillar in the east (so that its
+# halves do not look alike), cut in two by a ForbiddenLine at x = 3 m; the robot starts in the
+# west part, facing west
+SPLIT_ROOM = """2D-Map
+LineMinPos: 0 0
+LineMaxPos: 5000 4000
+Cairn: RobotHome 1000 2000 180 "" ICON "Home"
+{forbidden}
+LINES
+0 0 5000 0
+5000 0 5000 4000
+5000 4000 0 4000
+0 4000 0 0
+0 3000 800 3000
+3900 500 4500 500
+4500 500 4500 1100
+4500 1100 3900 1100
+3900 1100 3900 500
+"""
+FORBIDDEN = 'Cairn: ForbiddenLine 3000 2000 0 "" ICON "line" 3000 0 3000 4000'
+
+
+def wander_xs(tmp_path, forbidden: str, seed: int) -> np.ndarray:
+    from beliefbot.behaviors.runs import RunConfig, run
+    from beliefbot.robot import read_log
+
+    folder = tmp_path / f"{seed}-{bool(forbidden)}"
+    folder.mkdir()
+    (folder / "room.map").write_text(SPLIT_ROOM.format(forbidden=forbidden))
+    run(RunConfig(robot=f"sim:{folder / 'room.map'}", steps=300, update_every=2, seed=seed, start="map",
+                  kidnap_at=None, video=False, progress=False), folder / "run")
+    return np.array([step.true_pose.x for step in read_log(folder / "run" / "log.jsonl").steps])
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_the_wanderer_does_not_cross_a_forbidden_line_it_cannot_hear(tmp_path, seed):
+    """The same seeded run with and without the ForbiddenLine: no sonar hears it either way
+    (the map's walls are the same), yet with it the robot stays in the west part once the
+    filter has found it, and without it the wanderer goes east of x = 3 m."""
+    with_line, without = wander_xs(tmp_path, FORBIDDEN, seed), wander_xs(tmp_path, "", seed)
+    assert with_line.max() < 3.0 - 0.2          # not even the robot's edge across it
+    assert without.max() > 3.0
+
+
+def test_a_robot_that_leaves_the_map_is_reported(tmp_path, room):
+    """A behaviour that drives straight out through the doorway (no keep-out readings): the
+    updates say when the true pose was off the map, and the summary says so."""
+    from beliefbot.behaviors.brain import Brain
+    from beliefbot.behaviors.hooks import run_summary
+    from beliefbot.behaviors.runs import make_filter
+    from beliefbot.localization import MotionModel
+    from beliefbot.localization.sensor import BeamSensor
+    from beliefbot.maps import PIONEER_3DX
+    from beliefbot.sim import SimRobot
+
+    class Straight:
+        def command(self, ranges, stalled):
+            return 0.3, 0.0
+
+    with SimRobot(room, seed=0, start=Pose(2.0, 1.0, -math.pi / 2)) as robot:
+        filt = make_filter(room, (16, 16, 8), BeamSensor(), MotionModel(), PIONEER_3DX)
+        brain = Brain(robot, filt, behavior=Straight(), update_every=2)
+        brain.run(14)    # 0.15 m a step: out through y = 0 after about 7 steps
+    flags = [u.off_map for u in brain.updates]
+    assert flags[0] is False and flags[-1] is True
+    first = flags.index(True)
+    assert all(flags[first:])
+    summary = run_summary(brain)
+    assert summary.first_off_map_update == first and summary.off_map_updates == len(flags) - first
+    assert f"the robot left the map at update {first}" in summary.describe()

@@ -8,8 +8,8 @@ import sys
 from pathlib import Path
 
 from beliefbot.behaviors.runs import (DEFAULT_GRID, DEFAULT_SENSOR_NAME, DEFAULT_UPDATE_EVERY, FILTERS, STARTS,
-                                      ReplaySettings, RunConfig, RunError, choose_out_dir, plan, replay, run,
-                                      run_bytes)
+                                      ReplaySettings, RunConfig, RunError, choose_out_dir, plan, plan_replay,
+                                      replay, run, run_bytes)
 from beliefbot.localization import sensor_model_from_spec
 from beliefbot.localization.grid import describe_grid
 from beliefbot.localization.mcl import MclConfig
@@ -25,7 +25,7 @@ def add_filter_options(parser: argparse.ArgumentParser, *, defaults: bool) -> No
                         "simulated robot's world, else tutorial)" if defaults else "(default: the log's)")
     parser.add_argument("--grid", type=parse_grid, metavar="G", help="K for K x K x K, or NXxNYxNT (default "
                         + (f"{DEFAULT_GRID[0]} on the lab's rooms, cells of about 10 cm and 5 degrees on larger maps)"
-                           if defaults else "the log's)"))
+                           if defaults else "the log's, else as `run` would choose on its map)"))
     parser.add_argument("--update-every", type=positive_int, default=DEFAULT_UPDATE_EVERY if defaults else None,
                         metavar="N", help="steps between filter updates (default "
                         + ("5)" if defaults else "the log's)"))
@@ -54,8 +54,8 @@ def add_parser(sub) -> None:
                    help="sim:WORLD (default sim:tutorial), serial:///dev/ttyUSB0, tcp://HOST:PORT")
     p.add_argument("--robot-type", default=None, metavar="NAME|FILE.p",
                    help=f"the robot's type, whose sonars the filter hears: {', '.join(robot_types())} "
-                        f"or an ARIA .p file (default {LAB_TYPE}, the lab's front ring of 8, unless "
-                        "the URL says robot=)")
+                        "or an ARIA .p file (default: the URL's robot=, else the type a Pioneer "
+                        f"(serial:, tcp:) names in its SYNC2 reply, else {LAB_TYPE}, the lab's front ring of 8)")
     add_filter_options(p, defaults=True)
     p.add_argument("--steps", type=positive_int, default=500, help="steps after the first (default 500)")
     p.add_argument("--seed", type=seed, default=0, help="seed of the simulation, the wanderer, the kidnapping")
@@ -135,10 +135,11 @@ def _run(args: argparse.Namespace) -> int:
     if checked.config.filter == "grid":
         need = run_bytes(checked.config.grid, checked.robot_type.n_sonars, checked.config.video)
         print(f"{describe_grid(checked.world, checked.config.grid, checked.robot_type.n_sonars)}, "
-              f"the run about {need / 1e6:,.0f} MB", flush=True)
+              f"the run about {need / 1e6:,.0f} MB; {checked.describe_ring()}", flush=True)
     else:
         mcl = checked.config.mcl
-        print(f"{checked.world.name}: mcl, {mcl.min_particles}-{mcl.max_particles} particles", flush=True)
+        print(f"{checked.world.name}: mcl, {mcl.min_particles}-{mcl.max_particles} particles; "
+              f"{checked.describe_ring()}", flush=True)
     try:
         result = run(checked, out)
     except KeyboardInterrupt:
@@ -162,7 +163,9 @@ def _replay(args: argparse.Namespace) -> int:
     settings = ReplaySettings(world=args.world, grid=args.grid, update_every=args.update_every,
                               sensor=_sensor(args, None), filter=args.filter, mcl=_mcl(args))
     video = Path(args.video) if args.video else None
-    result = replay(args.log, settings, video_path=video, fps=args.fps)
+    checked = plan_replay(args.log, settings, video=video is not None)
+    print(checked.describe(video=video is not None), flush=True)
+    result = replay(checked, video_path=video, fps=args.fps)
     for u in result.updates:
         line = f"update {u.index:4d}  step {u.step:5d}  best {u.best_pose}"
         if u.estimate is not None:
