@@ -345,7 +345,7 @@ def run(config: RunConfig | RunPlan, out_dir: Path | None = None) -> RunResult:
                 extra={**settings.to_header(), "kidnap_at": p.kidnap_at, "surface": p.sim_query.get("surface")}))
         behavior = AvoidAndWander(rng=np.random.default_rng(seeds[0])) if config.behavior == "wander" else Stay()
         brain = Brain(robot, filt, behavior=behavior, update_every=config.update_every, hooks=hooks,
-                      keep_out=KeepOutRanges(p.world, p.robot_type.geometry))
+                      keep_out=KeepOutRanges.for_map(p.world, p.robot_type.geometry))
         brain.run(config.steps)
     return RunResult(brain.updates, run_summary(brain, kidnap.kidnap_update if kidnap else None), out_dir)
 

@@ -98,14 +98,23 @@ class KeepOutRanges:
     device (ArForbiddenRangeDevice) gives obstacle avoidance: from a believed pose, each
     sonar's distance along its axis to the nearest of the map's keep-out lines (forbidden
     lines, forbidden areas' edges, a ROS map's unknown border) and of the map's bounds (the
-    mapped area, outside which the filter cannot follow the robot). No sonar hears these; the
-    wanderer takes, per sonar, the nearer of the real and the virtual reading.
+    mapped area, outside which the filter cannot follow the robot, unless walls close it). No
+    sonar hears these; the wanderer takes, per sonar, the nearer of the real and the virtual
+    reading. ``for_map`` gives None for a map with no such line, where the wanderer's path
+    then depends on its sonars alone, whatever the filter (conditions of a sweep that differ
+    only in the filter see the same robot path).
     """
+
+    @classmethod
+    def for_map(cls, map: Map, geometry: RobotGeometry) -> KeepOutRanges | None:
+        device = cls(map, geometry)
+        return device if len(device.lines) else None
 
     def __init__(self, map: Map, geometry: RobotGeometry):
         xmin, ymin, xmax, ymax = map.bounds
+        # bounds that walls close already need no virtual readings of their own
         outline = np.array([[xmin, ymin, xmax, ymin], [xmax, ymin, xmax, ymax],
-                            [xmax, ymax, xmin, ymax], [xmin, ymax, xmin, ymin]])
+                            [xmax, ymax, xmin, ymax], [xmin, ymax, xmin, ymin]])[:0 if map.bounds_walled else 4]
         #: every line: ndarray (L, 4), float64, [x0, y0, x1, y1] metres
         self.lines = np.concatenate([np.asarray(map.keep_out, dtype=np.float64).reshape(-1, 4), outline])
         self.geometry = geometry

@@ -230,6 +230,29 @@ class Map:
             inside |= (p[:, 0] >= x0) & (p[:, 0] <= x1) & (p[:, 1] >= y0) & (p[:, 1] <= y1)
         return inside
 
+    @cached_property
+    def bounds_walled(self) -> bool:
+        """Whether walls run the whole length of the four bounds edges (a TOML world's implied
+        outer walls, or a building that draws its own): the robot cannot leave the map then.
+        Walls on an edge's line, within 1 mm, count; gaps up to 1 mm between them are closed."""
+        xmin, ymin, xmax, ymax = self.bounds
+        w = self.walls
+        for axis, at, lo, hi in ((1, ymin, xmin, xmax), (1, ymax, xmin, xmax), (0, xmin, ymin, ymax),
+                                 (0, xmax, ymin, ymax)):
+            on = (np.abs(w[:, axis] - at) < 1e-3) & (np.abs(w[:, axis + 2] - at) < 1e-3)
+            other = 1 - axis
+            spans = np.stack([np.minimum(w[on, other], w[on, other + 2]),
+                              np.maximum(w[on, other], w[on, other + 2])], axis=1)
+            spans = spans[np.argsort(spans[:, 0], kind="stable")]
+            reach = lo
+            for a, b in spans:
+                if a > reach + 1e-3:
+                    break
+                reach = max(reach, b)
+            if reach < hi - 1e-3:
+                return False
+        return True
+
     def allowed(self, points: np.ndarray) -> np.ndarray:
         """points shape (N, 2) metres -> bool (N,): where the robot may be, strictly inside the
         bounds, outside every box and every keep-out area (the keep-out lines are crossed, not

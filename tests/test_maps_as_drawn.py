@@ -201,3 +201,19 @@ def test_a_robot_that_leaves_the_map_is_reported(tmp_path, room):
     summary = run_summary(brain)
     assert summary.first_off_map_update == first and summary.off_map_updates == len(flags) - first
     assert f"the robot left the map at update {first}" in summary.describe()
+
+
+def test_bounds_are_walled_where_walls_run_along_them_all_the_way(room, tmp_path):
+    from beliefbot.behaviors.wander import KeepOutRanges
+    from beliefbot.maps import PIONEER_3DX
+
+    assert load_map("tutorial").bounds_walled                  # a world's implied outer walls
+    assert not room.bounds_walled                              # the doorway in the bottom wall
+    closed = tmp_path / "closed.map"
+    closed.write_text(ROOM.replace("0 0 1500 0\n2500 0 4000 0", "0 0 1500 0\n1500 0 2500 0\n2500 0 4000 0"))
+    assert load_map(closed).bounds_walled                      # the same wall in pieces
+    # so the wanderer's virtual lines: the doorway's forbidden line, the square and the bounds;
+    # a closed world with nothing forbidden needs none
+    assert len(KeepOutRanges(room, PIONEER_3DX).lines) == 1 + 4 + 4
+    assert len(KeepOutRanges(load_map(closed), PIONEER_3DX).lines) == 1 + 4
+    assert KeepOutRanges.for_map(load_map("tutorial"), PIONEER_3DX) is None
