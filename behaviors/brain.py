@@ -21,6 +21,8 @@ from beliefbot.maps import Pose
 from beliefbot.maps.pose import IDENTITY
 from beliefbot.robot import NotSupported, Robot
 
+from .wander import KeepOutRanges, trusted
+
 
 class Behavior(Protocol):
     def command(self, ranges: np.ndarray, stalled: bool) -> tuple[float, float]:
@@ -78,7 +80,7 @@ class Brain:
     """
 
     def __init__(self, robot: Robot, filter, *, behavior: Behavior | None, update_every: int = 5,
-                 hooks: Sequence[Hook] = (), keep_out=None):
+                 hooks: Sequence[Hook] = (), keep_out: KeepOutRanges | None = None):
         if update_every < 1:
             raise ValueError("update_every must be at least 1")
         self.robot = robot
@@ -129,8 +131,6 @@ class Brain:
     def believed_pose(self) -> Pose | None:
         """The last update's estimate moved on by the odometry since, if the filter's estimate
         is trusted (wander.trusted); None otherwise."""
-        from .wander import trusted
-
         if not self.updates or not trusted(self.updates[-1].estimate):
             return None
         return self.updates[-1].estimate.pose @ self.robot.odometry().relative_to(self._last_odometry)
