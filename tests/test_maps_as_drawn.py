@@ -217,3 +217,29 @@ def test_bounds_are_walled_where_walls_run_along_them_all_the_way(room, tmp_path
     assert len(KeepOutRanges(room, PIONEER_3DX).lines) == 1 + 4 + 4
     assert len(KeepOutRanges(load_map(closed), PIONEER_3DX).lines) == 1 + 4
     assert KeepOutRanges.for_map(load_map("tutorial"), PIONEER_3DX) is None
+
+
+def test_the_strip_sweep_hears_an_open_map_as_the_direct_test_does(tmp_path):
+    """A map of many short walls and no outline (rays leave it through its open side): the
+    strip sweep, which many-walled maps use, against the test of every wall."""
+    from beliefbot.localization.ranges import STRIP_WALLS, build_expected_ranges
+    from beliefbot.maps import PIONEER_3DX
+
+    rng = np.random.default_rng(7)
+    n = 2 * STRIP_WALLS
+    x0, y0 = rng.uniform(0.0, 6.0, n), rng.uniform(0.0, 5.0, n)
+    # walls along three sides, cut into pieces; the east side open; clutter inside
+    pieces = np.linspace(0.0, 1.0, 41)
+    sides = [np.stack([a + pieces[:-1] * (b - a), c + pieces[:-1] * (d - c), a + pieces[1:] * (b - a),
+                       c + pieces[1:] * (d - c)], axis=1) for a, c, b, d in ((0, 0, 6, 0), (0, 5, 6, 5), (0, 0, 0, 5))]
+    clutter = np.stack([x0, y0, x0 + rng.uniform(-0.1, 0.1, n), y0 + rng.uniform(-0.1, 0.1, n)], axis=1)
+    text = "2D-Map\nLINES\n" + "\n".join(" ".join(str(int(round(v * 1000))) for v in row)
+                                         for row in np.concatenate([*sides, clutter])) + "\n"
+    (tmp_path / "open.map").write_text(text)
+    world = load_map(tmp_path / "open.map")
+    assert len(world.walls) > STRIP_WALLS and not world.bounds_walled
+    grid = PoseGrid(world, 12, 10, 8)
+    direct = build_expected_ranges(world, grid, PIONEER_3DX, method="direct", progress=False)
+    strips = build_expected_ranges(world, grid, PIONEER_3DX, method="strips", progress=False)
+    assert_allclose(strips, direct, atol=1e-5, rtol=0)
+    assert (direct == PIONEER_3DX.max_range).any()       # some rays do go out unheard
