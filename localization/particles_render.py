@@ -17,13 +17,14 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from beliefbot.maps import Pose
+from beliefbot.maps import Map, Pose
 from beliefbot.maps.render import ORANGE, MapView, draw_robot, draw_walls
 
 from .estimate import PoseEstimate
 from .mcl import ParticleFilter
-from .render import (BLACK, ESTIMATE, LEVEL_COLORS, LEVEL_EDGES, TRUE_POSE, WALL, ZOOM_TITLE, compose_frame,
-                     draw_marks, frame_window, panel_view, panel_walls, pixel_centres, wants_zoom, zoom_view)
+from .render import (BLACK, ESTIMATE, LEVEL_COLORS, LEVEL_EDGES, TRUE_POSE, WALL, ZOOM_TITLE, PanelTransform,
+                     compose_frame, draw_marks, frame_window, panel_transform, panel_view, panel_walls,
+                     pixel_centres, wants_zoom, zoom_view)
 
 BLOCKED = (225, 225, 225)
 #: dots are squares of this side [px]
@@ -117,6 +118,15 @@ def likelihood_panel(pf: ParticleFilter, *, width_px: int = 400) -> np.ndarray:
     return img
 
 
+#: the longest titles of a particle frame's panels (render.compose_frame's sizing)
+PARTICLE_SIZING = ("particles   update 000000   step 0000000", "Pr(o|s) of the 000000 particles weighed")
+
+
+def particles_panel_transform(map: Map, width_px: int = 400) -> PanelTransform:
+    """The world-to-pixel transform of a ``render_particle_frame`` frame's particles panel."""
+    return panel_transform(map, PARTICLE_SIZING, width_px)
+
+
 def render_particle_frame(pf: ParticleFilter, *, update: int | None = None, step: int | None = None,
                           previous_best: Pose | None = None, delta: Pose | None = None,
                           true_pose: Pose | None = None, width_px: int = 400) -> np.ndarray:
@@ -132,7 +142,7 @@ def render_particle_frame(pf: ParticleFilter, *, update: int | None = None, step
     numbers = "   ".join(f"{name} {value}" for name, value in (("update", update), ("step", step))
                          if value is not None)
     titles = [f"particles   {numbers}".rstrip(), f"Pr(o|s) of the {pf.n} particles weighed"]
-    sizing = ["particles   update 000000   step 0000000", "Pr(o|s) of the 000000 particles weighed"]
+    sizing = list(PARTICLE_SIZING)
     if wants_zoom(pf.map):
         panels.append(zoom_panel(pf, true_pose=true_pose, estimate=estimate, width_px=width_px))
         titles.append(ZOOM_TITLE)

@@ -24,10 +24,11 @@ times the width (a taller map is fitted to that height instead).
 
 from __future__ import annotations
 
+import math
+from dataclasses import dataclass
+
 import cv2
 import numpy as np
-
-import math
 
 from beliefbot.maps import Map, Pose
 from beliefbot.maps.render import ORANGE, MapView, WallLayer, draw_robot, draw_walls
@@ -246,9 +247,8 @@ def render_frame(grid: PoseGrid, belief: np.ndarray, likelihood: np.ndarray, *, 
               likelihood_panel(grid, likelihood, width_px=width_px)]
     numbers = "   ".join(f"{name} {value}" for name, value in (("update", update), ("step", step))
                          if value is not None)
-    titles = [f"belief   {numbers}".rstrip(), "Pr(o|s): how well each pose explains the reading"]
-    # the title block is as tall as the longest title could need, whatever the numbers
-    sizing = ["belief   update 000000   step 0000000", titles[1]]
+    titles = [f"belief   {numbers}".rstrip(), GRID_SIZING[1]]
+    sizing = list(GRID_SIZING)
     if wants_zoom(grid.map):
         centre = estimate.pose if estimate is not None else _best_pose(grid, _check(grid, belief, "belief"))
         panels.append(zoom_panel(grid, belief, centre, true_pose=true_pose, estimate=estimate,
@@ -256,6 +256,53 @@ def render_frame(grid: PoseGrid, belief: np.ndarray, likelihood: np.ndarray, *, 
         titles.append(ZOOM_TITLE)
         sizing.append(ZOOM_TITLE)
     return compose_frame(panels, titles, sizing=sizing)
+
+
+#: the longest titles of a grid frame's belief and Pr(o|s) panels: the title block is as tall
+#: as they need, whatever the numbers, so every frame of a run has one size
+GRID_SIZING = ("belief   update 000000   step 0000000", "Pr(o|s): how well each pose explains the reading")
+
+
+@dataclass(frozen=True)
+class PanelTransform:
+    """Where world points fall in a frame's first (belief) panel: pixel column
+    ``col0_px + px_per_m * x`` and row ``row0_px - px_per_m * y`` (x, y in metres, the
+    frame's top-left pixel's top-left corner at (0, 0), rows running down)."""
+
+    col0_px: float
+    row0_px: float
+    px_per_m: float
+
+    def to_px(self, points: np.ndarray) -> np.ndarray:
+        """points (N, 2) metres -> (N, 2) float64 (column, row) pixels, unrounded."""
+        p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        return np.stack([self.col0_px + self.px_per_m * p[:, 0], self.row0_px - self.px_per_m * p[:, 1]], axis=1)
+
+    def to_world(self, pixels: np.ndarray) -> np.ndarray:
+        """pixels (N, 2) (column, row) -> (N, 2) float64 metres; the inverse of to_px."""
+        q = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
+        return np.stack([(q[:, 0] - self.col0_px) / self.px_per_m, (self.row0_px - q[:, 1]) / self.px_per_m], axis=1)
+
+    def to_dict(self) -> dict:
+        return {"col0_px": self.col0_px, "row0_px": self.row0_px, "px_per_m": self.px_per_m}
+
+
+def panel_transform(map: Map, sizing: list[str] | tuple[str, ...], width_px: int = 400) -> PanelTransform:
+    """The world-to-pixel transform of the first panel of a frame that ``compose_frame`` lays
+    out from panels of ``panel_view(map, width_px)`` and titles ``sizing`` (as long as they can be)."""
+    view = panel_view(map, width_px)
+    widths = [width_px] * (len(sizing) + (1 if wants_zoom(map) else 0))
+    top = _title_px(list(sizing) + ([ZOOM_TITLE] if wants_zoom(map) else []), widths)
+    xmin, _, _, ymax = view.bounds
+    # MapView.to_px puts x at margin + (x - xmin) * k, rounded: the pixel whose centre is there
+    col0 = view.margin_px - xmin * view.px_per_m + 0.5
+    row0 = top + view.margin_px + ymax * view.px_per_m + 0.5
+    return PanelTransform(col0, row0, view.px_per_m)
+
+
+def belief_panel_transform(map: Map, width_px: int = 400) -> PanelTransform:
+    """The world-to-pixel transform of a ``render_frame`` frame's belief panel."""
+    return panel_transform(map, GRID_SIZING, width_px)
 
 
 #: the marks the legend's second row explains: (color, label, kind of swatch)
@@ -271,8 +318,7 @@ def compose_frame(panels: list[np.ndarray], titles: list[str], *, sizing: list[s
     Returns (H, W, 3) uint8 BGR."""
     sizing = sizing or titles
     widths = [p.shape[1] for p in panels]
-    lines = max(len(_wrap(t, w - 16)) for t, w in zip(sizing, widths))
-    title_px = 10 + _LINE_PX * lines
+    title_px = _title_px(sizing, widths)
     h = max(p.shape[0] for p in panels)
     frame = np.full((title_px + h + _LEGEND_PX, sum(widths) + _GAP_PX * (len(panels) - 1), 3), 255, dtype=np.uint8)
     x = 0
@@ -283,6 +329,11 @@ def compose_frame(panels: list[np.ndarray], titles: list[str], *, sizing: list[s
         x += panel.shape[1] + _GAP_PX
     _legend(frame, title_px + h + 8, unoccupiable, marks)
     return frame
+
+
+def _title_px(sizing: list[str], widths: list[int]) -> int:
+    """The height of the title block above panels ``widths`` wide titled at most ``sizing``."""
+    return 10 + _LINE_PX * max(len(_wrap(t, w - 16)) for t, w in zip(sizing, widths))
 
 
 def _wrap(text: str, width_px: int, scale: float = _TITLE_SCALE) -> list[str]:

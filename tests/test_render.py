@@ -4,7 +4,8 @@ import pytest
 from beliefbot.localization import LocalizationError, PoseGrid
 from beliefbot.localization.estimate import PoseEstimate
 from beliefbot.localization.render import (BLUE, ESTIMATE, GREEN, MAX_ASPECT, PURPLE, RED, TRUE_POSE, belief_panel,
-                                           ellipse_axes, level_colors, likelihood_panel, panel_view, render_frame)
+                                           belief_panel_transform, ellipse_axes, level_colors, likelihood_panel, panel_view,
+                                           render_frame)
 from beliefbot.localization.video import VideoWriter
 from beliefbot.maps import Map, Pose, load_map
 from beliefbot.maps.render import ORANGE, MapView
@@ -199,3 +200,27 @@ def test_a_building_gets_a_zoomed_panel_around_the_estimate():
     centre = (top + WIDTH / 2, WIDTH / 2)
     d = np.hypot(magenta[:, 0] - centre[0], magenta[:, 1] - centre[1])
     assert d.min() < 3 and d.max() == pytest.approx(0.4 * px_per_m, abs=3)
+
+
+@pytest.mark.parametrize("world", ["tutorial", "tall", "office"])
+def test_the_belief_panel_transform_puts_world_points_where_the_frame_draws_them(world):
+    # the estimate's dot is drawn by the renderer's own layout; the transform must find it
+    # from the map alone, on a wide room, a tall one and a building (three panels)
+    the_map = (Map("tall", (0.0, 0.0, 4.0, 7.0), Pose(1.0, 1.0, 0.0)) if world == "tall"
+               else load_map(world))
+    grid = PoseGrid(the_map, 16, 16, 4)
+    b = np.ones(grid.shape) / grid.size
+    transform = belief_panel_transform(the_map, WIDTH)
+    xmin, ymin, xmax, ymax = the_map.bounds
+    for fx, fy in ((0.3, 0.4), (0.8, 0.7), (0.5, 0.15)):
+        x, y = xmin + fx * (xmax - xmin), ymin + fy * (ymax - ymin)
+        est = PoseEstimate(Pose(x, y, 0.0), np.diag([1e-6, 1e-6, 1e-6]), 1.0)
+        frame = render_frame(grid, b, b, estimate=est, update=7, step=35, width_px=WIDTH)
+        col, row = transform.to_px(np.array([[x, y]]))[0]
+        # the dot: magenta pixels near the point, in the left panel only
+        magenta = np.argwhere(near_color(frame[:, :WIDTH], ESTIMATE, tol=30))
+        near = magenta[np.hypot(magenta[:, 1] + 0.5 - col, magenta[:, 0] + 0.5 - row) < 8]
+        assert len(near) >= 9
+        assert near[:, 1].mean() + 0.5 == pytest.approx(col, abs=1.0)
+        assert near[:, 0].mean() + 0.5 == pytest.approx(row, abs=1.0)
+        np.testing.assert_allclose(transform.to_world(np.array([[col, row]])), [[x, y]], atol=1e-9)
