@@ -27,7 +27,15 @@ install: $(STAMP)
 demo: $(STAMP)
 	$(BIN)/beliefbot run
 
-test: $(STAMP)
+# The pages' tests drive Debian's Chromium (Playwright's own browser download is not reachable
+# everywhere); installed here when missing, which needs root, as CI has.
+CHROMIUM := /usr/bin/chromium
+
+$(CHROMIUM):
+	@echo "installing Debian's chromium for the browser tests (apt-get, quiet)"
+	@apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null
+
+test: $(STAMP) $(CHROMIUM)
 	$(BIN)/python -m pytest -q
 
 docs: $(STAMP)

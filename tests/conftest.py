@@ -19,3 +19,7 @@ def _private_table_cache(tmp_path_factory):
 @pytest.fixture
 def rng():
     return np.random.default_rng(12345)
+
+
+# a real Chromium for the pages' tests (tests/browser.py)
+from browser import browser, page, page_errors  # noqa: E402,F401
