@@ -8,6 +8,7 @@ reproduces the live run's estimates.
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Protocol
@@ -81,7 +82,17 @@ class Brain:
         self.hooks = list(hooks)
         self.updates: list[Update] = []
         self.steps_taken = 0
+        #: why the run ended before its last step at someone's request (``stop``), else None
+        self.stopped_by: str | None = None
+        self._stop = threading.Event()
         self._last_odometry: Pose | None = None
+
+    def stop(self, reason: str) -> None:
+        """Ask the run to end before its next step (safe from any thread): the step under way
+        finishes, the hooks close as at a normal end, and ``stopped_by`` says ``reason``."""
+        if not self._stop.is_set():
+            self.stopped_by = reason
+            self._stop.set()
 
     def _truth(self) -> Pose | None:
         try:
@@ -124,6 +135,8 @@ class Brain:
             self._step(0.0, 0.0)
             self._update()
             for _ in range(n_steps):
+                if self._stop.is_set():
+                    break
                 if self.behavior is None:
                     forward, rotate = 0.0, 0.0
                 else:

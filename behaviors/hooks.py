@@ -88,24 +88,48 @@ def run_summary(brain: Brain, kidnap_update: int | None = None, *,
 class MetricsHook(Hook):
     """Writes metrics.json when the run ends: every update's figures and a summary."""
 
-    def __init__(self, path: str | Path, kidnap: KidnapHook | None = None, extra: dict | None = None):
+    def __init__(self, path: str | Path, kidnap: KidnapHook | None = None, extra: dict | None = None,
+                 hand_kidnaps: Callable[[], list[dict]] | None = None):
         self.path = Path(path)
         self.kidnap = kidnap
         self.extra = dict(extra or {})
+        #: kidnappings someone asked for during the run (the live page), each
+        #: {"before_step", "update", "pose"}: listed in the summary as "hand_kidnaps"
+        self.hand_kidnaps = hand_kidnaps
         self.summary: RunSummary | None = None
 
     def close(self, brain: Brain, error: BaseException | None) -> None:
         kidnap_update = self.kidnap.kidnap_update if self.kidnap else None
+        by_hand = self.hand_kidnaps() if self.hand_kidnaps else []
+        if kidnap_update is None and by_hand:
+            kidnap_update = by_hand[0]["update"]  # scored as the scripted kidnapping would be
         self.summary = run_summary(brain, kidnap_update)
+        stopped_by = (brain.stopped_by if error is None else
+                      ": ".join(filter(None, (type(error).__name__, str(error)))))
         body = {"updates": [update_record(u) for u in brain.updates],
                 "summary": {**self.summary.to_dict(), "steps": brain.steps_taken,
-                            "completed": error is None,
-                            "stopped_by": None if error is None else
-                            ": ".join(filter(None, (type(error).__name__, str(error)))),
-                            **self.extra}}
+                            "completed": error is None and brain.stopped_by is None,
+                            "stopped_by": stopped_by, **self.extra}}
         if self.kidnap and self.kidnap.kidnapped_to is not None:
             body["summary"]["kidnapped_to"] = self.kidnap.kidnapped_to.to_list()
+        if by_hand:
+            body["summary"]["hand_kidnaps"] = by_hand
         write_text_atomic(self.path, json.dumps(body, indent=1, allow_nan=False) + "\n")
+
+
+class FrameCache:
+    """``render(brain, update)`` once per update for every hook that shows the frame (the
+    video, the live page): called again with the same update, it returns the same image."""
+
+    def __init__(self, render: Callable[[Brain, Update], np.ndarray]):
+        self.render = render
+        self._update: Update | None = None
+        self._frame: np.ndarray | None = None
+
+    def __call__(self, brain: Brain, update: Update) -> np.ndarray:
+        if self._update is not update:
+            self._frame, self._update = self.render(brain, update), update
+        return self._frame
 
 
 class VideoHook(Hook):

@@ -27,6 +27,7 @@ from beliefbot.robot import (LogError, RecordingRobot, ReplayError, ReplayRobot,
                              split_query, split_url)
 
 from .brain import Brain, Hook, Update
+from .live import LiveHook
 from .hooks import KidnapHook, MetricsHook, ProgressHook, VideoHook, run_summary
 from .scoring import RunSummary
 from .wander import AvoidAndWander, Stay
@@ -116,6 +117,8 @@ class RunResult:
     updates: list[Update]
     summary: RunSummary
     out_dir: Path | None
+    #: why the run ended early at someone's request (Brain.stopped_by), else None
+    stopped_by: str | None = None
 
 
 def world_spec(name: str) -> str:
@@ -252,11 +255,12 @@ def choose_out_dir(out: str | Path | None, default_name: str, root: str | Path =
     return path
 
 
-def run(config: RunConfig | RunPlan, out_dir: Path | None = None) -> RunResult:
+def run(config: RunConfig | RunPlan, out_dir: Path | None = None, *, live: LiveHook | None = None) -> RunResult:
     """Run the brain with localization; write the run's files into ``out_dir`` if given.
 
     Nothing is written (and ``out_dir`` is not created) before the filter is built and the robot
-    is open, so a run refused or unable to connect leaves no trace.
+    is open, so a run refused or unable to connect leaves no trace. ``live``: a live view's hook
+    (its renderer, a FrameCache, then draws each frame once for it and the video).
     """
     p = config if isinstance(config, RunPlan) else plan(config)
     config = p.config
@@ -265,7 +269,8 @@ def run(config: RunConfig | RunPlan, out_dir: Path | None = None) -> RunResult:
         robot = stack.enter_context(open_robot(config.robot, **sim_options(p, np.random.default_rng(seeds[2]))))
         filt = make_filter(p.world, config.grid, config.sensor, config.motion, robot.geometry, kind=config.filter,
                            mcl=config.mcl, seed=config.seed)
-        hooks: list[Hook] = []
+        hooks: list[Hook] = [] if live is None else [live]
+        frames = frame_renderer if live is None else live.render
         if config.progress is not False:
             hooks.append(ProgressHook(config.steps, desc=f"run {p.world.name}"))
         kidnap = None
@@ -279,10 +284,10 @@ def run(config: RunConfig | RunPlan, out_dir: Path | None = None) -> RunResult:
             except OSError as exc:
                 raise RunError(f"{out_dir}: cannot create the run folder ({exc.strerror})") from None
             if config.video:
-                hooks.append(VideoHook(out_dir / "belief.mp4", out_dir / "belief.png", frame_renderer,
-                                       fps=config.fps))
+                hooks.append(VideoHook(out_dir / "belief.mp4", out_dir / "belief.png", frames, fps=config.fps))
             hooks.append(MetricsHook(out_dir / "metrics.json", kidnap,
-                                     extra={"world": p.world_spec, "seed": config.seed}))
+                                     extra={"world": p.world_spec, "seed": config.seed},
+                                     hand_kidnaps=None if live is None else live.kidnaps))
             settings = ReplaySettings(world=p.world_spec, grid=tuple(config.grid), update_every=config.update_every,
                                       sensor=config.sensor, motion=config.motion, filter=config.filter,
                                       mcl=config.mcl)
@@ -293,7 +298,10 @@ def run(config: RunConfig | RunPlan, out_dir: Path | None = None) -> RunResult:
         behavior = AvoidAndWander(rng=np.random.default_rng(seeds[0])) if config.behavior == "wander" else Stay()
         brain = Brain(robot, filt, behavior=behavior, update_every=config.update_every, hooks=hooks)
         brain.run(config.steps)
-    return RunResult(brain.updates, run_summary(brain, kidnap.kidnap_update if kidnap else None), out_dir)
+    kidnap_update = kidnap.kidnap_update if kidnap else None
+    if kidnap_update is None and live is not None and live.kidnaps():
+        kidnap_update = live.kidnaps()[0]["update"]
+    return RunResult(brain.updates, run_summary(brain, kidnap_update), out_dir, brain.stopped_by)
 
 
 @dataclass(frozen=True)

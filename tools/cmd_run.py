@@ -5,18 +5,25 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+from contextlib import ExitStack
 from pathlib import Path
 
 from beliefbot.behaviors.runs import (DEFAULT_GRID, DEFAULT_SENSOR_NAME, DEFAULT_UPDATE_EVERY, FILTERS, STARTS,
                                       ReplaySettings, RunConfig, RunError, choose_out_dir, plan, replay, run,
                                       run_bytes)
+from beliefbot.behaviors.hooks import FrameCache
+from beliefbot.behaviors.live import LiveHook, LiveSlot
+from beliefbot.behaviors.runs import frame_renderer
 from beliefbot.localization import sensor_model_from_spec
+from beliefbot.localization.particles_render import particles_panel_transform
+from beliefbot.localization.render import belief_panel_transform
 from beliefbot.localization.grid import describe_grid
 from beliefbot.localization.mcl import MclConfig
 from beliefbot.localization.sensor import NAMED_MODELS
 from beliefbot.maps import LAB_TYPE, robot_types
 
 from .args import parse_grid, positive_float, positive_int, seed
+from .live import LiveServer, parse_serve
 
 
 def add_filter_options(parser: argparse.ArgumentParser, *, defaults: bool) -> None:
@@ -69,6 +76,9 @@ def add_parser(sub) -> None:
     p.add_argument("--no-video", action="store_true", help="skip belief.mp4 and belief.png")
     p.add_argument("--fps", type=positive_float, default=5.0, help="video frames (updates) per second (default 5)")
     p.add_argument("--out", metavar="DIR", help="run folder (default runs/WORLD-seedS, numbered if taken)")
+    p.add_argument("--serve", type=parse_serve, metavar="[HOST:]PORT",
+                   help="serve a live view of the run at http://HOST:PORT/ (HOST default 127.0.0.1, PORT 0: "
+                        "any free one); its URL carries the token that Stop and kidnapping need")
     p.set_defaults(func=_run)
 
     r = sub.add_parser("replay", help="re-run the filter over a recorded run, printing each update")
@@ -133,14 +143,16 @@ def _run(args: argparse.Namespace) -> int:
     out = choose_out_dir(args.out, f"{Path(args.world).stem if args.world else name}-seed{args.seed}")
     new_folders = _new_folders(out)
     if checked.config.filter == "grid":
-        need = run_bytes(checked.config.grid, checked.robot_type.n_sonars, checked.config.video)
+        need = run_bytes(checked.config.grid, checked.robot_type.n_sonars, checked.config.video or bool(args.serve))
         print(f"{describe_grid(checked.world, checked.config.grid, checked.robot_type.n_sonars)}, "
               f"the run about {need / 1e6:,.0f} MB", flush=True)
     else:
         mcl = checked.config.mcl
         print(f"{checked.world.name}: mcl, {mcl.min_particles}-{mcl.max_particles} particles", flush=True)
     try:
-        result = run(checked, out)
+        with ExitStack() as stack:
+            live = _serve(stack, args.serve, checked) if args.serve else None
+            result = run(checked, out, live=live)
     except KeyboardInterrupt:
         _discard_if_nothing_ran(out, new_folders)
         if out.exists():
@@ -152,10 +164,24 @@ def _run(args: argparse.Namespace) -> int:
     except BaseException:
         _discard_if_nothing_ran(out, new_folders)
         raise
-    print(f"{out}: {result.summary.describe()}")
+    stopped = f"; {result.stopped_by}" if result.stopped_by else ""
+    print(f"{out}: {result.summary.describe()}{stopped}")
     files = ["log.jsonl", "metrics.json"] + ([] if args.no_video else ["belief.mp4", "belief.png"])
     print("wrote " + ", ".join(str(out / f) for f in files))
     return 0
+
+
+def _serve(stack: ExitStack, address: tuple[str, int], checked) -> LiveHook:
+    """Start the live view of the run ``checked`` plans (closed with ``stack``); print its URL."""
+    transform = (belief_panel_transform if checked.config.filter == "grid" else particles_panel_transform)(
+        checked.world)
+    slot = LiveSlot(steps_total=checked.config.steps + 1)
+    hook = LiveHook(slot, FrameCache(frame_renderer), map=checked.world,
+                    clearance_m=checked.robot_type.geometry.radius, can_kidnap=checked.sim_world is not None)
+    server = stack.enter_context(LiveServer(hook, slot, host=address[0], port=address[1], transform=transform,
+                                            world=checked.world))
+    print(f"live view: {server.url}", flush=True)
+    return hook
 
 
 def _replay(args: argparse.Namespace) -> int:
