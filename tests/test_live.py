@@ -185,3 +185,86 @@ def test_a_port_in_use_is_a_one_line_error(tmp_path, capsys):
     err = capsys.readouterr().err
     assert code == 2 and f"--serve 127.0.0.1:{port}: cannot listen" in err and "Traceback" not in err
     assert not (tmp_path / "r").exists()
+
+
+FINGERPRINT = """() => {
+  const img = document.getElementById('frame');
+  if (!img.complete || !img.naturalWidth) return null;
+  const canvas = document.createElement('canvas');
+  canvas.width = img.naturalWidth; canvas.height = img.naturalHeight;
+  const ctx = canvas.getContext('2d');
+  ctx.drawImage(img, 0, 0);
+  const data = ctx.getImageData(0, 0, canvas.width, canvas.height).data;
+  let h = 0;
+  for (let i = 0; i < data.length; i += 1) h = (h * 31 + data[i]) >>> 0;
+  return `${img.dataset.version}:${h}`;
+}"""
+
+
+def click_world(page, x, y):
+    """Click the frame's belief panel where world point (x, y) [m] is drawn, in CSS pixels:
+    the frame's own pixel from render's transform, scaled by the image's displayed size."""
+    col, row = belief_panel_transform(WORLD).to_px(np.array([[x, y]]))[0]
+    left, top, width, height, natural_w, natural_h = page.evaluate(
+        "(() => { const i = document.getElementById('frame'), r = i.getBoundingClientRect();"
+        " return [r.left + i.clientLeft, r.top + i.clientTop, i.clientWidth, i.clientHeight,"
+        " i.naturalWidth, i.naturalHeight]; })()")
+    page.mouse.click(left + col * width / natural_w, top + row * height / natural_h)
+
+
+def test_the_live_page_in_a_browser_frames_kidnap_clicks_token_and_stop(tmp_path, browser, page, page_errors):
+    out = tmp_path / "r"
+    run = LiveRun(out, "--steps", "100000", "--no-kidnap", "--seed", "5")
+    try:
+        # narrower than the frame: the image is shown scaled, and clicks must be scaled back
+        page.set_viewport_size({"width": 700, "height": 1000})
+        page.goto(run.page_url)
+        first = page.wait_for_function(f"({FINGERPRINT})()").json_value()
+        second = page.wait_for_function(
+            f"(first) => {{ const f = ({FINGERPRINT})(); return f !== null && f !== first && f; }}",
+            arg=first).json_value()
+        assert second.split(":")[1] != first.split(":")[1]  # two different pictures, not one re-sent
+        assert page.evaluate("document.getElementById('frame').getBoundingClientRect().width") < 700
+        assert len(page.locator("#sonar").inner_text().split()) == 8
+        assert page.locator("#error").inner_text().endswith("deg")
+
+        # a page opened without the token can neither stop nor kidnap
+        other = browser.new_context().new_page()
+        other.goto(run.base + "/")
+        other.wait_for_function(f"({FINGERPRINT})() !== null")
+        other.click("#stop")
+        other.wait_for_function("document.getElementById('note').textContent.includes('token')")
+        with other.expect_response("**/kidnap") as refused:
+            click_world(other, 1.0, 1.0)
+        assert refused.value.status == 403
+        other.context.close()
+        state = run.state()
+        run.wait_state(lambda s: s["step"] > state["step"] + 5, "steps after the refused requests")
+        assert run.state()["kidnaps"] == []
+
+        # a click kidnaps the robot there; the next click sets its heading, facing it
+        truth = run.state()["true_pose"]
+        target = max([(1.0, 1.0), (3.5, 1.2), (4.2, 4.2), (1.5, 3.3)],
+                     key=lambda p: math.hypot(p[0] - truth[0], p[1] - truth[1]))
+        click_world(page, *target)
+        kidnap = run.wait_state(lambda s: len(s["kidnaps"]) >= 1, "the click's kidnapping")["kidnaps"][0]
+        click_world(page, target[0] + 0.6, target[1])
+        turned = run.wait_state(lambda s: len(s["kidnaps"]) >= 2, "the heading click")["kidnaps"][1]
+        # pixels are about 1.3 cm: the heading's direction to within a few of them over 0.6 m
+        assert turned["pose"][:2] == kidnap["pose"][:2] and abs(turned["pose"][2]) < 0.05
+        assert page_errors == []
+
+        with page.expect_response("**/stop") as stopped:
+            page.click("#stop")
+        stop_step = stopped.value.json()["step"]
+        assert run.wait_exit() == 0
+    finally:
+        run.kill()
+    log = read_log(out / "log.jsonl")
+    assert not log.truncated and len(log.steps) <= stop_step + 1
+    cell = WORLD.width / 20
+    landed = log.steps[kidnap["before_step"]].true_pose
+    assert math.hypot(landed.x - target[0], landed.y - target[1]) <= cell
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["summary"]["stopped_by"] == STOPPED_FROM_PAGE
+    assert int(cv2.VideoCapture(str(out / "belief.mp4")).get(cv2.CAP_PROP_FRAME_COUNT)) == len(metrics["updates"])

@@ -16,7 +16,7 @@ PAGE = """<!doctype html>
 <link rel="icon" href="data:,">
 <style>
  body { font-family: sans-serif; margin: 1em; color: #222; }
- #frame { max-width: 100%; border: 1px solid #ccc; cursor: crosshair; display: block; }
+ #frame { max-width: 100%; border: 1px solid #ccc; cursor: crosshair; display: block; min-height: 2em; }
  #figures td { padding: 0 1em 0 0; font-variant-numeric: tabular-nums; }
  #stop { font-size: 1.1em; padding: 0.3em 1.2em; margin: 0.5em 0; }
  #note { color: #555; }
@@ -26,7 +26,7 @@ PAGE = """<!doctype html>
 <h1>beliefbot live: <span id="map"></span></h1>
 <button id="stop" type="button">Stop</button>
 <span id="note"></span>
-<img id="frame" alt="waiting for the first frame">
+<div id="view"><img id="frame" alt="waiting for the first frame"></div>
 <table id="figures">
  <tr><td>step</td><td id="step">-</td></tr>
  <tr><td>update</td><td id="update">-</td></tr>
@@ -38,7 +38,8 @@ PAGE = """<!doctype html>
 <script>
 "use strict";
 const token = new URLSearchParams(location.search).get("token") || "";
-const img = document.getElementById("frame");
+const view = document.getElementById("view");
+let img = document.getElementById("frame");
 const note = document.getElementById("note");
 let state = null, shownVersion = 0, finished = false, heading = null, down = null;
 
@@ -69,12 +70,35 @@ async function poll() {
     finished = true;
     text("status", state.stopped_by ? `ended: ${state.stopped_by}` : "completed");
   }
-  if (state.frame_version !== shownVersion) {
-    shownVersion = state.frame_version;
-    img.src = `frame.png?v=${shownVersion}`;
-    img.dataset.version = shownVersion;
-  }
+  if (state.frame_version !== shownVersion && !loading) await showFrame(state.frame_version);
   setTimeout(poll, 200);
+}
+
+// a new frame is loaded off-screen and swapped in whole, so the image on the page is always a
+// complete frame (clicks map through its size, which an image still loading does not have)
+let loading = false;
+async function showFrame(version) {
+  loading = true;
+  try {
+    const response = await fetch(`frame.png?v=${version}`, {cache: "no-store"});
+    if (!response.ok) return;
+    const next = new Image();
+    next.src = URL.createObjectURL(await response.blob());
+    await next.decode();
+    next.id = "frame";
+    next.alt = "the belief and Pr(o|s)";
+    next.dataset.version = version;
+    const old = img;
+    view.replaceChild(next, old);
+    img = next;
+    frameSize = [next.naturalWidth, next.naturalHeight];
+    if (old.src.startsWith("blob:")) URL.revokeObjectURL(old.src);
+    shownVersion = version;
+  } catch (e) {
+    // the run ended between /state and the frame: the next poll says so
+  } finally {
+    loading = false;
+  }
 }
 
 async function post(path, body) {
@@ -85,20 +109,23 @@ async function post(path, body) {
   return response.ok;
 }
 
+// the frame's own size [px], of the frame shown
+let frameSize = null;
+
 // a point of the image, in the frame's own pixels, to the world [m]; null outside the map
 function world(event) {
-  if (state === null || !img.naturalWidth) return null;
-  const rect = img.getBoundingClientRect();
-  const col = (event.clientX - rect.left) * img.naturalWidth / rect.width;
-  const row = (event.clientY - rect.top) * img.naturalHeight / rect.height;
+  if (state === null || frameSize === null) return null;
+  const rect = img.getBoundingClientRect();  // the border box: the content starts inside the border
+  const col = (event.clientX - rect.left - img.clientLeft) * frameSize[0] / img.clientWidth;
+  const row = (event.clientY - rect.top - img.clientTop) * frameSize[1] / img.clientHeight;
   const t = state.transform;
   const x = (col - t.col0_px) / t.px_per_m, y = (t.row0_px - row) / t.px_per_m;
   const [xmin, ymin, xmax, ymax] = state.bounds;
   return (x < xmin || x > xmax || y < ymin || y > ymax) ? null : [x, y];
 }
 
-img.addEventListener("mousedown", event => { event.preventDefault(); down = world(event); });
-img.addEventListener("mouseup", async event => {
+view.addEventListener("mousedown", event => { event.preventDefault(); down = world(event); });
+view.addEventListener("mouseup", async event => {
   const up = world(event), start = down;
   down = null;
   if (!state || !state.can_kidnap || finished) return;
