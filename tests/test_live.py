@@ -201,15 +201,19 @@ FINGERPRINT = """() => {
 }"""
 
 
-def click_world(page, x, y):
-    """Click the frame's belief panel where world point (x, y) [m] is drawn, in CSS pixels:
-    the frame's own pixel from render's transform, scaled by the image's displayed size."""
+def page_px(page, x, y):
+    """Where world point (x, y) [m] is drawn on the page, in CSS pixels: the frame's own pixel
+    from render's transform, scaled by the image's displayed size."""
     col, row = belief_panel_transform(WORLD).to_px(np.array([[x, y]]))[0]
     left, top, width, height, natural_w, natural_h = page.evaluate(
         "(() => { const i = document.getElementById('frame'), r = i.getBoundingClientRect();"
         " return [r.left + i.clientLeft, r.top + i.clientTop, i.clientWidth, i.clientHeight,"
         " i.naturalWidth, i.naturalHeight]; })()")
-    page.mouse.click(left + col * width / natural_w, top + row * height / natural_h)
+    return left + col * width / natural_w, top + row * height / natural_h
+
+
+def click_world(page, x, y):
+    page.mouse.click(*page_px(page, x, y))
 
 
 def test_the_live_page_in_a_browser_frames_kidnap_clicks_token_and_stop(tmp_path, browser, page, page_errors):
@@ -252,6 +256,14 @@ def test_the_live_page_in_a_browser_frames_kidnap_clicks_token_and_stop(tmp_path
         turned = run.wait_state(lambda s: len(s["kidnaps"]) >= 2, "the heading click")["kidnaps"][1]
         # pixels are about 1.3 cm: the heading's direction to within a few of them over 0.6 m
         assert turned["pose"][:2] == kidnap["pose"][:2] and abs(turned["pose"][2]) < 0.05
+        # a drag: one kidnapping to where it began, facing where it ended (here north)
+        start, end = page_px(page, 2.0, 1.0), page_px(page, 2.0, 1.8)
+        page.mouse.move(*start)
+        page.mouse.down()
+        page.mouse.move(*end, steps=5)
+        page.mouse.up()
+        dragged = run.wait_state(lambda s: len(s["kidnaps"]) >= 3, "the drag")["kidnaps"][2]
+        np.testing.assert_allclose(dragged["pose"], [2.0, 1.0, math.pi / 2], atol=0.03)
         assert page_errors == []
 
         with page.expect_response("**/stop") as stopped:

@@ -60,6 +60,7 @@ async function poll() {
     return;
   }
   text("map", state.map);
+  if (!state.can_kidnap && !note.textContent) note.textContent = "not a simulated robot: clicks do not kidnap it";
   text("step", `${state.step} of ${state.steps_total}`);
   text("update", state.update === null ? "-" : state.update);
   text("estimate", pose(state.estimate));
