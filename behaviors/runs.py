@@ -2,8 +2,9 @@
 
 ``run()`` is what ``beliefbot run`` and the experiments do; ``replay()`` re-runs the filter
 over a recorded log through the same brain loop, so a simulated run replays to the same
-estimates. A run directory holds log.jsonl, belief.mp4 (one frame per update), metrics.json
-and belief.png (the last frame).
+estimates. A run directory holds log.jsonl, belief.mp4 (H.264; belief.webm, VP9, on request:
+one frame per update), metrics.json, belief.png (the last frame) and report.html with its
+figures (behaviors/report.py).
 """
 
 from __future__ import annotations
@@ -21,13 +22,15 @@ from beliefbot.localization.mcl import MclConfig, ParticleFilter
 from beliefbot.localization.particles_render import render_particle_frame
 from beliefbot.localization.sensor import (LAB_SENSOR, BeamSensor, SensorModelError, sensor_model_from_dict,
                                            sensor_model_from_spec)
+from beliefbot.localization.video import FORMATS as VIDEO_FORMATS
 from beliefbot.maps import (LAB_TYPE, PIONEER_3DX, BeliefbotError, Map, RobotType, builtin_worlds, load_map,
                             robot_type)
 from beliefbot.robot import (LogError, RecordingRobot, ReplayError, ReplayRobot, RunLog, open_robot, read_log,
                              split_query, split_url)
 
 from .brain import Brain, Hook, Update
-from .hooks import KidnapHook, MetricsHook, ProgressHook, VideoHook, run_summary
+from .hooks import KidnapHook, MetricsHook, ProgressHook, VideoHook, run_summary, update_record
+from .report import ReportFiles, read_run_dir, write_report
 from .scoring import RunSummary
 from .wander import AvoidAndWander, Stay
 
@@ -82,6 +85,8 @@ class RunConfig:
     #: "wander" (avoid-and-wander) or "stay" (never move)
     behavior: str = "wander"
     video: bool = True
+    #: "mp4" (H.264) or "webm" (VP9): the video's format, belief.mp4 or belief.webm
+    video_format: str = "mp4"
     fps: float = 5.0
     progress: bool | None = None
     #: the robot type (a name or an ARIA .p file), whose sonars the filter hears; None: the one
@@ -142,6 +147,8 @@ def plan(config: RunConfig) -> RunPlan:
         raise RunError(f"seed {config.seed!r}: expected an integer >= 0")
     if not (math.isfinite(config.fps) and config.fps > 0):
         raise RunError(f"fps {config.fps!r}: expected a positive number of frames per second")
+    if config.video_format not in VIDEO_FORMATS:
+        raise RunError(f"video format {config.video_format!r}: expected one of {', '.join(VIDEO_FORMATS)}")
     if config.behavior not in BEHAVIORS:
         raise RunError(f"behavior {config.behavior!r}: expected one of {', '.join(BEHAVIORS)}")
     if config.start not in STARTS:
@@ -256,11 +263,43 @@ def run(config: RunConfig | RunPlan, out_dir: Path | None = None) -> RunResult:
     """Run the brain with localization; write the run's files into ``out_dir`` if given.
 
     Nothing is written (and ``out_dir`` is not created) before the filter is built and the robot
-    is open, so a run refused or unable to connect leaves no trace.
+    is open, so a run refused or unable to connect leaves no trace. Once the log and metrics are
+    written, report.html is made from them, also for a run that stopped early.
     """
     p = config if isinstance(config, RunPlan) else plan(config)
     config = p.config
     seeds = np.random.SeedSequence(config.seed).spawn(3)
+    finished = False
+    try:
+        brain, kidnap = _run_brain(p, config, seeds, out_dir)
+        finished = True
+    finally:
+        if out_dir is not None and (out_dir / "metrics.json").exists() and (finished or _has_steps(out_dir)):
+            try:
+                write_run_report(out_dir, p.world)
+            except BeliefbotError:
+                # a report of a run that failed is a nicety; the run's own error is the one to see
+                if finished:
+                    raise
+    return RunResult(brain.updates, run_summary(brain, kidnap.kidnap_update if kidnap else None), out_dir)
+
+
+def _has_steps(run_dir: Path) -> bool:
+    """Whether a run folder's log recorded a step (a header line and at least one more)."""
+    try:
+        with open(run_dir / "log.jsonl", encoding="utf-8", errors="replace") as f:
+            return sum(1 for _ in zip(range(2), f)) == 2
+    except OSError:
+        return False
+
+
+def write_run_report(run_dir: Path, world: Map | None = None) -> ReportFiles:
+    """report.html of a run folder, from its log.jsonl and metrics.json."""
+    log, metrics = read_run_dir(run_dir)
+    return write_report(run_dir, log, metrics, world=world)
+
+
+def _run_brain(p: RunPlan, config: RunConfig, seeds, out_dir: Path | None):
     with ExitStack() as stack:  # the robot is stopped and closed whatever happens below
         robot = stack.enter_context(open_robot(config.robot, **sim_options(p, np.random.default_rng(seeds[2]))))
         filt = make_filter(p.world, config.grid, config.sensor, config.motion, robot.geometry, kind=config.filter,
@@ -279,8 +318,8 @@ def run(config: RunConfig | RunPlan, out_dir: Path | None = None) -> RunResult:
             except OSError as exc:
                 raise RunError(f"{out_dir}: cannot create the run folder ({exc.strerror})") from None
             if config.video:
-                hooks.append(VideoHook(out_dir / "belief.mp4", out_dir / "belief.png", frame_renderer,
-                                       fps=config.fps))
+                hooks.append(VideoHook(out_dir / f"belief.{config.video_format}", out_dir / "belief.png",
+                                       frame_renderer, fps=config.fps))
             hooks.append(MetricsHook(out_dir / "metrics.json", kidnap,
                                      extra={"world": p.world_spec, "seed": config.seed}))
             settings = ReplaySettings(world=p.world_spec, grid=tuple(config.grid), update_every=config.update_every,
@@ -293,7 +332,7 @@ def run(config: RunConfig | RunPlan, out_dir: Path | None = None) -> RunResult:
         behavior = AvoidAndWander(rng=np.random.default_rng(seeds[0])) if config.behavior == "wander" else Stay()
         brain = Brain(robot, filt, behavior=behavior, update_every=config.update_every, hooks=hooks)
         brain.run(config.steps)
-    return RunResult(brain.updates, run_summary(brain, kidnap.kidnap_update if kidnap else None), out_dir)
+    return brain, kidnap
 
 
 @dataclass(frozen=True)
@@ -372,10 +411,13 @@ def log_world(log: RunLog, world: str | None = None) -> Map:
 
 
 def replay(log: str | Path | RunLog, settings: ReplaySettings = ReplaySettings(), *,
-           hooks: list[Hook] | None = None, video_path: Path | None = None, fps: float = 5.0) -> RunResult:
+           hooks: list[Hook] | None = None, video_path: Path | None = None, fps: float = 5.0,
+           report_path: Path | None = None) -> RunResult:
     """Re-run the filter over a recorded run, through the same brain loop as the live run.
 
-    ``settings`` override what the log's header recorded.
+    ``settings`` override what the log's header recorded. ``video_path``: a .mp4 (H.264) or
+    .webm (VP9) of the replay's frames; ``report_path``: a report page of the replay (its
+    figures beside it, named after it), showing ``video_path`` if given.
     """
     log = log if isinstance(log, RunLog) else read_log(log)
     recorded = ReplaySettings.from_header(log.header.extra, str(log.path))
@@ -401,4 +443,12 @@ def replay(log: str | Path | RunLog, settings: ReplaySettings = ReplaySettings()
             kidnap_update = sum(1 for u in brain.updates if u.step <= at_step)
         else:
             unreached = at_step
-    return RunResult(brain.updates, run_summary(brain, kidnap_update, ended_before_kidnap_step=unreached), None)
+    summary = run_summary(brain, kidnap_update, ended_before_kidnap_step=unreached)
+    if report_path is not None:
+        metrics = {"updates": [update_record(u) for u in brain.updates],
+                   "summary": {**summary.to_dict(), "steps": brain.steps_taken, "completed": True}}
+        shown = ReplaySettings(settings.world, chosen.grid, chosen.update_every, chosen.sensor, chosen.motion,
+                               chosen.filter, chosen.mcl).to_header()
+        write_report(report_path.parent, log, metrics, name=report_path.stem, world=world, video=video_path,
+                     find_video=False, settings=shown, title=f"beliefbot replay of {log.path}")
+    return RunResult(brain.updates, summary, None)

@@ -474,7 +474,7 @@ def replay_settings(settings: ReplaySettings, fields_: dict) -> dict:
 
 
 #: RunConfig fields that do not change what a sweep's run computes (or are the job's own)
-_NOT_SETTINGS = ("seed", "video", "fps", "progress")
+_NOT_SETTINGS = ("seed", "video", "video_format", "fps", "progress")
 
 
 def _jsonable(value):

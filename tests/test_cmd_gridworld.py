@@ -1,4 +1,6 @@
+import av
 import cv2
+import numpy as np
 import pytest
 
 from beliefbot.tools.cli import main
@@ -29,13 +31,23 @@ def test_png_and_video(tmp_path, capsys):
     assert f"wrote {mp4} (7 frames)" in out and f"wrote {png}" in out
     img = cv2.imread(str(png))
     assert img.shape == (20 + 32, 20 * 32, 3)
-    video = cv2.VideoCapture(str(mp4))
-    try:
-        assert video.get(cv2.CAP_PROP_FRAME_COUNT) == 7  # the start, then two frames a move
-        ok, frame = video.read()
-        assert ok and frame.shape == (52, 640, 3)
-    finally:
-        video.release()
+    with av.open(str(mp4)) as container:
+        assert container.streams.video[0].codec_context.name == "h264"
+        frames = [f.to_ndarray(format="bgr24") for f in container.decode(video=0)]
+    assert len(frames) == 7  # the start, then two frames a move
+    assert frames[-1].shape == (52, 640, 3)
+    # the last frame is the final belief's picture, up to the codec's loss (sharp cell edges and
+    # text cost H.264 a few levels on average), and closer to it than the start's frame is
+    loss = [np.abs(f.astype(int) - img).mean() for f in frames]
+    assert loss[-1] < 8 and loss[-1] < loss[0]
+
+
+def test_a_webm_video(tmp_path, capsys):
+    webm = tmp_path / "run.webm"
+    assert main(["gridworld", "w51pp", "--moves", "east", "--quiet", "--video", str(webm), "--cell", "32"]) == 0
+    with av.open(str(webm)) as container:
+        assert container.streams.video[0].codec_context.name == "vp9"
+        assert sum(1 for _ in container.decode(video=0)) == 3
 
 
 def test_same_seed_same_output(capsys):
@@ -49,7 +61,7 @@ def test_same_seed_same_output(capsys):
 @pytest.mark.parametrize("args, message", [
     (["w99"], "beliefbot: error: unknown world 'w99'; expected one of: w51pp, w201pp, w51ns, w51na"),
     (["w51pp", "--moves", "east up"], "beliefbot: error: unknown move 'up'"),
-    (["w51pp", "--video", "run.avi"], "beliefbot: error: run.avi: expected a .mp4 file name"),
+    (["w51pp", "--video", "run.avi"], "beliefbot: error: run.avi: expected a .mp4 or .webm file name"),
 ])
 def test_mistakes_are_one_line_and_exit_2(args, message, capsys, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)

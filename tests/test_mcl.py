@@ -300,6 +300,11 @@ def test_a_building_particle_frame_zooms_in_on_the_estimate_as_the_grid_frame_do
 def test_runs_render_either_filter(tmp_path):
     config = RunConfig(robot="sim:tutorial", steps=10, seed=1, filter="mcl", mcl=MclConfig(100, 500),
                        video=True, progress=False, kidnap_at=None)
-    run(config, tmp_path / "run")
-    assert (tmp_path / "run" / "belief.mp4").stat().st_size > 0
+    result = run(config, tmp_path / "run")
+    import av
+
+    with av.open(str(tmp_path / "run" / "belief.mp4")) as video:  # the particle frames, in H.264
+        assert video.streams.video[0].codec_context.name == "h264"
+        assert sum(1 for _ in video.decode(video=0)) == len(result.updates)
     assert (tmp_path / "run" / "belief.png").exists()
+    assert (tmp_path / "run" / "report.html").exists()

@@ -30,7 +30,8 @@ def add_parser(sub) -> None:
     parser.add_argument("--seed", type=seed, default=0, help="seed of the true moves and observations (default 0)")
     parser.add_argument("--png", metavar="FILE", help="write a picture of the final belief")
     parser.add_argument("--video", metavar="FILE.mp4",
-                        help="write a video: the start, then each move after the transition and after the observation")
+                        help="write a video (.mp4: H.264, .webm: VP9): the start, then each move after the "
+                             "transition and after the observation")
     parser.add_argument("--fps", type=float, default=2.0, help="video frames per second (default 2)")
     parser.add_argument("--cell", type=checked(int, lambda v: v >= 16, "at least 16 pixels"), default=64, help="square size in pixels (default 64)")
     parser.add_argument("--quiet", action="store_true", help="print only the final line")

@@ -14,6 +14,7 @@ from beliefbot.localization import sensor_model_from_spec
 from beliefbot.localization.grid import describe_grid
 from beliefbot.localization.mcl import MclConfig
 from beliefbot.localization.sensor import NAMED_MODELS
+from beliefbot.localization.video import FORMATS as VIDEO_FORMATS
 from beliefbot.maps import LAB_TYPE, robot_types
 
 from .args import parse_grid, positive_float, positive_int, seed
@@ -67,6 +68,8 @@ def add_parser(sub) -> None:
                    help="where a simulated robot starts: a seeded random free pose (default) or the "
                         "map's start pose; the filter starts from a uniform belief either way")
     p.add_argument("--no-video", action="store_true", help="skip belief.mp4 and belief.png")
+    p.add_argument("--video-format", choices=VIDEO_FORMATS, default="mp4",
+                   help="belief.mp4 (H.264, the default) or belief.webm (VP9)")
     p.add_argument("--fps", type=positive_float, default=5.0, help="video frames (updates) per second (default 5)")
     p.add_argument("--out", metavar="DIR", help="run folder (default runs/WORLD-seedS, numbered if taken)")
     p.set_defaults(func=_run)
@@ -74,7 +77,11 @@ def add_parser(sub) -> None:
     r = sub.add_parser("replay", help="re-run the filter over a recorded run, printing each update")
     r.add_argument("log", metavar="LOG", help="a run's log.jsonl")
     add_filter_options(r, defaults=False)
-    r.add_argument("--video", metavar="FILE.mp4", help="also write the belief video of the replay")
+    r.add_argument("--video", metavar="FILE.mp4",
+                   help="also write the belief video of the replay (.mp4: H.264, .webm: VP9; no suffix: "
+                        "--video-format's), and its report page beside it, FILE.html")
+    r.add_argument("--video-format", choices=VIDEO_FORMATS, default=None,
+                   help="with --video: mp4 (H.264, the default) or webm (VP9)")
     r.add_argument("--fps", type=positive_float, default=5.0, help="video frames per second (default 5)")
     r.set_defaults(func=_replay)
 
@@ -95,7 +102,7 @@ def _mcl(args) -> MclConfig | None:
     return MclConfig(min_particles=args.min_particles or min(base.min_particles, top), max_particles=top)
 
 
-_OUTPUTS = ("log.jsonl", "metrics.json", "belief.mp4", "belief.png")
+_OUTPUTS = ("log.jsonl", "metrics.json", "belief.mp4", "belief.webm", "belief.png")
 
 
 def _new_folders(path: Path) -> list[Path]:
@@ -126,7 +133,7 @@ def _run(args: argparse.Namespace) -> int:
     config = RunConfig(robot=robot, world=args.world, grid=args.grid, update_every=args.update_every,
                        steps=args.steps, seed=args.seed, sensor=_sensor(args, None),
                        kidnap_at=None if args.no_kidnap else (args.kidnap_at or "auto"),
-                       video=not args.no_video, fps=args.fps, start=args.start, robot_type=args.robot_type,
+                       video=not args.no_video, video_format=args.video_format, fps=args.fps, start=args.start, robot_type=args.robot_type,
                        filter=args.filter, mcl=_mcl(args) or MclConfig())
     checked = plan(config)  # every option checked before anything is created
     name = Path(checked.sim_world).stem if checked.sim_world else robot.split(":", 1)[0]
@@ -153,7 +160,8 @@ def _run(args: argparse.Namespace) -> int:
         _discard_if_nothing_ran(out, new_folders)
         raise
     print(f"{out}: {result.summary.describe()}")
-    files = ["log.jsonl", "metrics.json"] + ([] if args.no_video else ["belief.mp4", "belief.png"])
+    files = (["log.jsonl", "metrics.json"] + ([] if args.no_video else [f"belief.{args.video_format}", "belief.png"])
+             + (["report.html"] if (out / "report.html").exists() else []))
     print("wrote " + ", ".join(str(out / f) for f in files))
     return 0
 
@@ -161,8 +169,9 @@ def _run(args: argparse.Namespace) -> int:
 def _replay(args: argparse.Namespace) -> int:
     settings = ReplaySettings(world=args.world, grid=args.grid, update_every=args.update_every,
                               sensor=_sensor(args, None), filter=args.filter, mcl=_mcl(args))
-    video = Path(args.video) if args.video else None
-    result = replay(args.log, settings, video_path=video, fps=args.fps)
+    video = _replay_video(args)
+    page = None if video is None else video.with_suffix(".html")
+    result = replay(args.log, settings, video_path=video, fps=args.fps, report_path=page)
     for u in result.updates:
         line = f"update {u.index:4d}  step {u.step:5d}  best {u.best_pose}"
         if u.estimate is not None:
@@ -175,5 +184,19 @@ def _replay(args: argparse.Namespace) -> int:
         print(line)
     print(result.summary.describe())
     if video:
-        print(f"wrote {video}")
+        print(f"wrote {video}, {page}")
     return 0
+
+
+def _replay_video(args: argparse.Namespace) -> Path | None:
+    """The replay's video file: --video, given the suffix --video-format names if it has none."""
+    if args.video is None:
+        if args.video_format is not None:
+            raise RunError("--video-format goes with --video FILE")
+        return None
+    video = Path(args.video)
+    if not video.suffix:
+        return video.with_name(f"{video.name}.{args.video_format or 'mp4'}")
+    if args.video_format is not None and video.suffix.lower() != f".{args.video_format}":
+        raise RunError(f"--video {video} is not a .{args.video_format} file, as --video-format {args.video_format} says")
+    return video
