@@ -279,4 +279,5 @@ def test_the_live_page_in_a_browser_frames_kidnap_clicks_token_and_stop(tmp_path
     assert math.hypot(landed.x - target[0], landed.y - target[1]) <= cell
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["summary"]["stopped_by"] == STOPPED_FROM_PAGE
+    assert "stopped from the live page" in (out / "report.html").read_text()
     assert int(cv2.VideoCapture(str(out / "belief.mp4")).get(cv2.CAP_PROP_FRAME_COUNT)) == len(metrics["updates"])
