@@ -15,7 +15,8 @@ from beliefbot.behaviors.live import STOPPED_FROM_PAGE, LiveError, LiveHook, Liv
 from beliefbot.behaviors.runs import frame_renderer, make_filter
 from beliefbot.behaviors.wander import AvoidAndWander
 from beliefbot.localization import GaussianSensor, MotionModel
-from beliefbot.localization.render import belief_panel_transform
+from beliefbot.localization import PoseGrid
+from beliefbot.localization.render import belief_panel_transform, render_frame
 from beliefbot.maps import load_map
 from beliefbot.robot import RecordingRobot, open_robot, read_log
 from beliefbot.tools.live import parse_serve
@@ -137,9 +138,12 @@ def test_a_served_run_over_http_token_stop_and_kidnap(tmp_path):
         assert run.base.startswith("http://127.0.0.1:") and len(run.token) >= 32
         # frames are rendered for the page even with --no-video
         first = run.wait_state(lambda s: s["frame_version"] >= 1, "a first frame")
-        status, png = run.request("/frame.png")
-        frame = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR)
-        assert status == 200 and frame.shape[0] > 300 and frame.shape[1] > 600
+        status, jpeg = run.request("/frame.jpg")
+        frame = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_COLOR)
+        # the frame the video gets: the run's 20 x 20 x 20 grid's render_frame, whatever it shows
+        grid = PoseGrid(WORLD, 20, 20, 20)
+        uniform = np.full(grid.shape, 1.0 / grid.size)
+        assert status == 200 and frame.shape == render_frame(grid, uniform, uniform).shape
         assert len(first["sonar"]) == 8 and first["error_m"] is not None
         assert first["transform"] == belief_panel_transform(WORLD).to_dict()
         # without the token (or with a wrong one) nothing that drives the robot is done

@@ -1,13 +1,14 @@
 """``beliefbot run --serve``: a page that shows the brain as it runs, served by aiohttp.
 
 The server runs its own asyncio loop in a thread beside the brain and only reads the brain's
-``LiveSlot``; the brain never waits for it. Frames go out as PNG, encoded here (in the
-server's thread, once per new frame) rather than in the brain's step. Anything that drives
+``LiveSlot``; the brain never waits for it. Frames go out as JPEG (quality JPEG_QUALITY: several
+times quicker to encode than PNG), encoded here in the server's thread, once
+per new frame, rather than in the brain's step. Anything that drives
 the robot (stop, kidnap) needs the token printed with the URL, compared in constant time;
 looking at the page and its figures does not.
 
 Routes: ``GET /`` the page; ``GET /state`` the LiveState as JSON, with the frame's
-world-to-pixel transform; ``GET /frame.png`` the latest frame; ``POST /stop`` and
+world-to-pixel transform; ``GET /frame.jpg`` the latest frame; ``POST /stop`` and
 ``POST /kidnap`` (JSON ``{"x": m, "y": m, "theta": rad or absent}``), the token in the
 ``X-Token`` header or a ``token`` query parameter; refused with 403 without it.
 """
@@ -32,6 +33,8 @@ from .live_page import PAGE
 
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 8765
+#: the frames' JPEG quality (0-100): the belief's colored squares and the titles stay crisp
+JPEG_QUALITY = 90
 #: seconds to wait for the server's thread to bind or to shut down
 _START_TIMEOUT_S = 30.0
 
@@ -69,8 +72,8 @@ class LiveServer:
         self.transform = transform
         self.world = world
         self.token = token or secrets.token_urlsafe(24)
-        self._png: tuple[int, bytes] = (0, b"")
-        self._png_lock = threading.Lock()
+        self._jpeg: tuple[int, bytes] = (0, b"")
+        self._jpeg_lock = threading.Lock()
         self._loop: asyncio.AbstractEventLoop | None = None
         self._runner: web.AppRunner | None = None
         self._thread: threading.Thread | None = None
@@ -117,7 +120,7 @@ class LiveServer:
     async def _start(self) -> None:
         app = web.Application()
         app.add_routes([web.get("/", self._index), web.get("/state", self._state),
-                        web.get("/frame.png", self._frame), web.post("/stop", self._stop),
+                        web.get("/frame.jpg", self._frame), web.post("/stop", self._stop),
                         web.post("/kidnap", self._kidnap)])
         self._runner = web.AppRunner(app, access_log=None, handle_signals=False)
         await self._runner.setup()
@@ -166,20 +169,20 @@ class LiveServer:
         state, frame = self.slot.read()
         if frame is None:
             return None
-        with self._png_lock:
-            if self._png[0] != state.frame_version:
-                ok, data = cv2.imencode(".png", frame)
+        with self._jpeg_lock:
+            if self._jpeg[0] != state.frame_version:
+                ok, data = cv2.imencode(".jpg", frame, [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
                 if not ok:
-                    raise ServeError("OpenCV cannot encode the frame as PNG")
-                self._png = (state.frame_version, data.tobytes())
-            return self._png
+                    raise ServeError("OpenCV cannot encode the frame as JPEG")
+                self._jpeg = (state.frame_version, data.tobytes())
+            return self._jpeg
 
     async def _frame(self, request: web.Request) -> web.Response:
         encoded = await asyncio.get_running_loop().run_in_executor(None, self._encoded)
         if encoded is None:
             return self._refused(404, "no frame yet: the first update has not been rendered")
         version, data = encoded
-        return web.Response(body=data, content_type="image/png",
+        return web.Response(body=data, content_type="image/jpeg",
                             headers={"Cache-Control": "no-store", "X-Frame-Version": str(version)})
 
     async def _stop(self, request: web.Request) -> web.Response:

@@ -1,6 +1,6 @@
 """The live view's page: one HTML document with its script, served by tools/live.py.
 
-The script polls ``/state`` and fetches ``/frame.png`` when the frame's version changes. A
+The script polls ``/state`` and fetches ``/frame.jpg`` when the frame's version changes. A
 click on the frame's belief panel is mapped to the world through the transform ``/state``
 sends (render.belief_panel_transform: column = col0 + k x, row = row0 - k y, in the frame's
 own pixels, so the page scales by the image's natural over its displayed size). A click
@@ -81,7 +81,7 @@ let loading = false;
 async function showFrame(version) {
   loading = true;
   try {
-    const response = await fetch(`frame.png?v=${version}`, {cache: "no-store"});
+    const response = await fetch(`frame.jpg?v=${version}`, {cache: "no-store"});
     if (!response.ok) return;
     const next = new Image();
     next.src = URL.createObjectURL(await response.blob());
