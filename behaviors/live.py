@@ -13,7 +13,7 @@ import math
 import queue
 import threading
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -53,7 +53,7 @@ class LiveState:
     frame_version: int = 0
     finished: bool = False
     stopped_by: str | None = None
-    kidnaps: tuple[dict, ...] = field(default_factory=tuple)
+    kidnaps: tuple[dict, ...] = ()
 
     def to_dict(self) -> dict:
         return {"step": self.step, "steps_total": self.steps_total, "update": self.update,

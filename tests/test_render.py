@@ -224,3 +224,21 @@ def test_the_belief_panel_transform_puts_world_points_where_the_frame_draws_them
         assert near[:, 1].mean() + 0.5 == pytest.approx(col, abs=1.0)
         assert near[:, 0].mean() + 0.5 == pytest.approx(row, abs=1.0)
         np.testing.assert_allclose(transform.to_world(np.array([[col, row]])), [[x, y]], atol=1e-9)
+
+
+@pytest.mark.parametrize("world", ["tutorial", "office"])
+def test_the_particle_panel_transform_finds_a_particle_the_frame_draws(world, rng):
+    from beliefbot.localization.mcl import MclConfig, ParticleFilter
+    from beliefbot.localization.particles_render import particles_panel_transform, render_particle_frame
+
+    the_map = load_map(world)
+    xmin, ymin, xmax, ymax = the_map.bounds
+    heavy = (xmin + 0.2 * (xmax - xmin), ymin + 0.2 * (ymax - ymin))
+    light = (xmin + 0.8 * (xmax - xmin), ymin + 0.8 * (ymax - ymin))
+    pf = ParticleFilter(the_map, rng=rng, config=MclConfig(50, 50))
+    pf.set_particles(np.r_[heavy[0], light[0]], np.r_[heavy[1], light[1]], np.r_[0.0, 0.0], np.r_[1.0, 1e-5])
+    frame = render_particle_frame(pf, update=3, step=15)
+    transform = particles_panel_transform(the_map)
+    col, row = np.floor(transform.to_px(np.array([light]))[0]).astype(int)
+    # the light particle: a purple dot, in the left panel where the transform says
+    assert tuple(frame[row, col]) == PURPLE and col < 400

@@ -8,17 +8,16 @@ import sys
 from contextlib import ExitStack
 from pathlib import Path
 
-from beliefbot.behaviors.runs import (DEFAULT_GRID, DEFAULT_SENSOR_NAME, DEFAULT_UPDATE_EVERY, FILTERS, STARTS,
-                                      ReplaySettings, RunConfig, RunError, choose_out_dir, plan, replay, run,
-                                      run_bytes)
 from beliefbot.behaviors.hooks import FrameCache
 from beliefbot.behaviors.live import LiveHook, LiveSlot
-from beliefbot.behaviors.runs import frame_renderer
+from beliefbot.behaviors.runs import (DEFAULT_GRID, DEFAULT_SENSOR_NAME, DEFAULT_UPDATE_EVERY, FILTERS, STARTS,
+                                      ReplaySettings, RunConfig, RunError, RunPlan, choose_out_dir, frame_renderer,
+                                      plan, replay, run, run_bytes)
 from beliefbot.localization import sensor_model_from_spec
-from beliefbot.localization.particles_render import particles_panel_transform
-from beliefbot.localization.render import belief_panel_transform
 from beliefbot.localization.grid import describe_grid
 from beliefbot.localization.mcl import MclConfig
+from beliefbot.localization.particles_render import particles_panel_transform
+from beliefbot.localization.render import belief_panel_transform
 from beliefbot.localization.sensor import NAMED_MODELS
 from beliefbot.localization.video import FORMATS as VIDEO_FORMATS
 from beliefbot.maps import LAB_TYPE, robot_types
@@ -179,7 +178,7 @@ def _run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _serve(stack: ExitStack, address: tuple[str, int], checked) -> LiveHook:
+def _serve(stack: ExitStack, address: tuple[str, int], checked: RunPlan) -> LiveHook:
     """Start the live view of the run ``checked`` plans (closed with ``stack``); print its URL."""
     transform = (belief_panel_transform if checked.config.filter == "grid" else particles_panel_transform)(
         checked.world)
