@@ -16,6 +16,7 @@ import os
 from fractions import Fraction
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from .errors import LocalizationError
@@ -28,9 +29,9 @@ FORMATS = {
 }
 #: what each format's file holds, as ffprobe names the codec
 CODEC_NAMES = {"mp4": "h264", "webm": "vp9"}
-#: FFmpeg's codes (AVColorSpace, AVColorPrimaries, AVColorTransferCharacteristic: 1 is BT.709;
-#: AVColorRange: 1 is TV, 16-235)
-_BT709, _TV_RANGE = 1, 1
+#: FFmpeg's codes: AVColorSpace 6 is SMPTE 170M (BT.601's matrix); AVColorPrimaries and
+#: AVColorTransferCharacteristic 1 are BT.709's (sRGB's primaries); AVColorRange 1 is TV, 16-235
+_BT601_MATRIX, _BT709, _TV_RANGE = 6, 1, 1
 #: container options: the mp4's index (moov) before its frames
 _CONTAINER_OPTIONS = {"mp4": {"movflags": "+faststart"}, "webm": {}}
 
@@ -83,11 +84,11 @@ class VideoWriter:
             self._stream = self._container.add_stream(encoder, rate=rate, options=dict(options))
             self._stream.width, self._stream.height = width, height
             self._stream.pix_fmt = "yuv420p"
-            # BT.709 in TV range, said in the stream, so a player converts back with the matrix the
-            # frames were made with (swscale's default BT.601 path also tints white to 250,253,251)
+            # the matrix and range the frames are converted with, said in the stream, so that a
+            # player converts back with the same ones
             ctx = self._stream.codec_context
-            ctx.colorspace = ctx.color_primaries = ctx.color_trc = _BT709
-            ctx.color_range = _TV_RANGE
+            ctx.colorspace, ctx.color_range = _BT601_MATRIX, _TV_RANGE
+            ctx.color_primaries = ctx.color_trc = _BT709
         except (av.FFmpegError, ValueError) as exc:
             self.abort()
             raise VideoError(f"{self.path}: FFmpeg cannot open a {encoder} {container_format} writer ({exc})") from None
@@ -108,10 +109,11 @@ class VideoWriter:
                              f"the video is {self._size[0]}x{self._size[1]}")
         import av
 
-        from av.video.reformatter import ColorRange, Colorspace
-
-        picture = av.VideoFrame.from_ndarray(np.ascontiguousarray(frame), format="bgr24").reformat(
-            format="yuv420p", dst_colorspace=Colorspace.ITU709, dst_color_range=ColorRange.MPEG)
+        # OpenCV's BGR to I420 (BT.601 matrix, TV range 16-235, chroma averaged over 2x2) is
+        # several times faster than swscale's, whose unscaled BT.601 path also tints white to
+        # (250, 253, 251); the I420 planes are yuv420p's layout, so PyAV takes them as they are
+        planes = cv2.cvtColor(np.ascontiguousarray(frame), cv2.COLOR_BGR2YUV_I420)
+        picture = av.VideoFrame.from_ndarray(planes, format="yuv420p")
         picture.pts = self.frames_written
         self._container.mux(self._stream.encode(picture))
         self.frames_written += 1

@@ -20,6 +20,7 @@ BENCHMARKS: dict[str, str] = {
     "p2os": "bench_p2os:run",
     "filter": "bench_filter:run",
     "mcl": "bench_mcl:run",
+    "video": "bench_video:run",
 }
 
 
