@@ -116,7 +116,8 @@ def report_rows(sweep: Sweep, records: Sequence[Record]) -> list[dict]:
 
 
 def write_report(folder: SweepFolder, sweep: Sweep, records: Sequence[Record], *, plots: bool = True) -> list[Path]:
-    """runs.csv, the figures in plots/ (unless ``plots`` is False) and summary.md; the figures' paths."""
+    """runs.csv, the figures in plots/ (unless ``plots`` is False), summary.md and index.html (the
+    same as a page, linking each kept log's report.html); the figures' paths."""
     write_text_atomic(folder.path / "runs.csv", runs_csv(records))
     figures: list[Path] = []
     if plots:
@@ -128,6 +129,10 @@ def write_report(folder: SweepFolder, sweep: Sweep, records: Sequence[Record], *
             figures.append(folder.path / "plots" / f"{name}.png")
             write_bytes_atomic(figures[-1], png)
     write_text_atomic(folder.path / "summary.md", summary_markdown(sweep, records, figures, folder.path))
+    from .report import write_sweep_index
+
+    write_sweep_index(folder.path, f"Sweep {sweep.name}", sweep.description or "", report_rows(sweep, records),
+                      fmt_value, figures)
     return figures
 
 

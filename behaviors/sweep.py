@@ -49,8 +49,8 @@ A folder of results (``SweepFolder``) holds sweep.json (the sweep as run), runs/
 record per run, written whole when the run ends), timings.jsonl (wall times and hosts: never
 in a record, so that records are the same bit for bit on any engine and any number of
 workers; with each run's filter update time, replayed over its own data once it is over),
-runs.csv, summary.md, plots/, and on request logs/RUN/ (each run's log.jsonl and metrics.json,
-for ``beliefbot replay``).
+runs.csv, summary.md, index.html (the same as a page), plots/, and on request logs/RUN/ (each
+run's log.jsonl, metrics.json and report.html, for ``beliefbot replay``).
 """
 
 from __future__ import annotations
@@ -698,7 +698,7 @@ class SweepFolder:
     def _clear(self) -> None:
         shutil.rmtree(self.path / "logs", ignore_errors=True)
         for path in [*self.runs.glob("*.json"), *self.runs.glob(".*.part"), *(self.path / "plots").glob("*.png"),
-                     *(self.path / name for name in ("timings.jsonl", "runs.csv", "summary.md"))]:
+                     *(self.path / name for name in ("timings.jsonl", "runs.csv", "summary.md", "index.html"))]:
             path.unlink(missing_ok=True)
 
     def records(self) -> dict[str, Record]:

@@ -200,6 +200,7 @@ def test_kept_logs_replay_to_the_records_and_a_sweep_can_replay_them(two_runs, t
         replayed = replay(tmp_path / "out" / "logs" / r.run_id / "log.jsonl")
         assert [u.best_pose.to_list() for u in replayed.updates] == [t["best_pose"] for t in r.trace]
         assert replayed.summary == r.summary
+        assert (tmp_path / "out" / "logs" / r.run_id / "report.html").is_file()  # each kept run's page
     replays = sweep_of("""
 seeds = 2
 [base]
@@ -310,6 +311,18 @@ sensor = "gone.json"
     assert again == records and len(folder.timings()) == 2
     retried = run_sweep(sweep, LocalEngine(1), folder=folder, retry_failed=True)
     assert retried == records and [t["run"] for t in folder.timings()[2:]] == [records[1].run_id]
+
+
+def test_a_sweep_folder_has_an_index_page_linking_its_runs_reports_and_figures(tmp_path):
+    path = tmp_path / "s.toml"
+    path.write_text("seeds = 2\n[base]\ngrid = 6\nsteps = 4\n")
+    out = tmp_path / "out"
+    assert main(["sweep", str(path), "--out", str(out), "--workers", "1", "--keep-logs"]) == 0
+    page = (out / "index.html").read_text()
+    for run_id in ("c000-s0000", "c000-s0001"):
+        assert f'href="logs/{run_id}/report.html"' in page and (out / "logs" / run_id / "report.html").is_file()
+    figures = sorted((out / "plots").glob("*.png"))
+    assert figures and all(f'src="plots/{f.name}"' in page for f in figures)
 
 
 def test_a_folder_of_another_sweep_is_refused_unless_restarted(tmp_path, capsys):
