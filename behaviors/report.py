@@ -153,6 +153,16 @@ def video_codec(path: Path) -> str | None:
 
 # -- figures -----------------------------------------------------------------------------------------
 
+def _figure(width_in: float, height_in: float, *, left=0.1, right=0.97, bottom=0.12, top=0.92, hspace=0.35):
+    """A figure with fixed margins (fractions of its size): matplotlib's automatic layouts
+    doubled the time of drawing a report's four figures, a second or more at the end of a run."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(width_in, height_in), dpi=100)
+    fig.subplots_adjust(left=left, right=right, bottom=bottom, top=top, hspace=hspace)
+    return fig
+
+
 def _values(updates: Sequence[dict], key: str) -> np.ndarray:
     """ndarray shape (len(updates),), float64: each update's ``key``, NaN where it has none."""
     return np.array([u[key] if isinstance(u.get(key), (int, float)) else np.nan for u in updates], float)
@@ -166,9 +176,7 @@ def _mark_kidnap(ax, summary: dict) -> None:
 def error_figure(updates: Sequence[dict], summary: dict):
     """The estimate's error (position and heading) and the belief's normalized entropy (or, with
     no truth to score against, the mass around the estimate) per update."""
-    from .plots import _figure
-
-    fig = _figure(7.5, 4.8)
+    fig = _figure(7.5, 4.8, right=0.9, bottom=0.1, top=0.94)
     top, bottom = fig.subplots(2, 1, sharex=True)
     index = np.arange(len(updates))
     error_m, error_rad = _values(updates, "estimate_error_m"), _values(updates, "estimate_error_rad")
@@ -195,6 +203,7 @@ def error_figure(updates: Sequence[dict], summary: dict):
     bottom.set_ylim(0.0, 1.05)
     _mark_kidnap(bottom, summary)
     bottom.set_xlabel("update")
+    bottom.xaxis.get_major_locator().set_params(integer=True)
     for ax in (top, bottom):
         ax.grid(True, alpha=0.3)
     return fig
@@ -211,9 +220,7 @@ def _path_xy(xy: np.ndarray) -> np.ndarray:
 
 def paths_figure(log: RunLog, updates: Sequence[dict], world: Map | None):
     """The map's walls, the true path (where known) and the estimates, from above."""
-    from .plots import _figure
-
-    fig = _figure(7.5, 6.0)
+    fig = _figure(7.5, 6.0, bottom=0.09, top=0.94)
     ax = fig.subplots()
     if world is not None:
         walls = np.asarray(world.walls, float).reshape(-1, 4)
@@ -247,13 +254,12 @@ def paths_figure(log: RunLog, updates: Sequence[dict], world: Map | None):
 
 def evidence_figure(updates: Sequence[dict], summary: dict):
     """log Pr(reading | belief before it) per update."""
-    from .plots import _figure
-
-    fig = _figure(7.5, 3.0)
+    fig = _figure(7.5, 3.0, left=0.11, bottom=0.17, top=0.89)
     ax = fig.subplots()
     ax.plot(np.arange(len(updates)), _values(updates, "log_evidence"), ".-", color="tab:brown")
     _mark_kidnap(ax, summary)
     ax.set_xlabel("update")
+    ax.xaxis.get_major_locator().set_params(integer=True)
     ax.set_ylabel("log evidence [nats]")
     ax.set_title("log Pr(reading | belief before it): low where the reading surprised the filter",
                  fontsize="medium")
@@ -263,10 +269,9 @@ def evidence_figure(updates: Sequence[dict], summary: dict):
 
 def sonar_figure(log: RunLog):
     """Every sonar's range over the run, one row per sonar (as many as the robot's ring has)."""
-    from .plots import _figure
-
     n = log.header.geometry.n_sonars
-    fig = _figure(7.5, 1.6 + 0.18 * n)
+    height_in = 1.6 + 0.18 * n
+    fig = _figure(7.5, height_in, left=0.08, right=1.0, bottom=0.55 / height_in, top=1 - 0.35 / height_in)
     ax = fig.subplots()
     ranges = np.array([s.sonar for s in log.steps], float).reshape(-1, n)
     t = np.array([s.t for s in log.steps], float)
@@ -277,6 +282,7 @@ def sonar_figure(log: RunLog):
         fig.colorbar(image, ax=ax, label="range [m]")
     ax.set_xlabel("time [s]")
     ax.set_ylabel("sonar")
+    ax.yaxis.get_major_locator().set_params(integer=True)
     ax.set_title(f"sonar readings ({n} sonars; {log.header.geometry.max_range:g} m: no echo)", fontsize="medium")
     return fig
 

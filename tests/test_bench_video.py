@@ -18,4 +18,5 @@ def test_bench_video_encodes_a_runs_frames_with_each_writer_and_gives_the_ratios
     for name in ("h264", "vp9"):
         assert figures[f"{name}_fps_vs_mp4v"] == figures[f"{name}_frames_per_s"] / figures["mp4v_frames_per_s"]
         assert figures[f"{name}_bytes_vs_mp4v"] == figures[f"{name}_bytes"] / figures["mp4v_bytes"]
+        assert figures[f"{name}_cpu_vs_mp4v"] == figures[f"{name}_cpu_ms_per_frame"] / figures["mp4v_cpu_ms_per_frame"]
     assert figures["render_ms_per_frame"] > 0

@@ -3,9 +3,11 @@
 The frames are a real run's: a simulated run in the tutorial world (a filter update every
 step, kidnapped halfway) is recorded, then replayed with the run's own frame renderer, and
 every frame kept in memory. Each writer then encodes the same frames to a file, ``--repeat``
-times (default 3); per writer: encode_ms_per_frame (median over the repeats), frames_per_s,
-bytes and bytes_per_frame; ratios against mp4v in the same run (fps_vs_mp4v above 1 is
-faster, bytes_vs_mp4v below 1 is smaller). render_ms_per_frame is what drawing a frame costs,
+times (default 3); per writer: encode_ms_per_frame (wall, median over the repeats),
+frames_per_s, cpu_ms_per_frame (the process's CPU time, every encoder thread's, which a busy
+machine inflates less than the wall time), bytes and bytes_per_frame; ratios against mp4v in
+the same run (fps_vs_mp4v above 1 is faster, cpu_vs_mp4v and bytes_vs_mp4v below 1 cheaper
+and smaller). render_ms_per_frame is what drawing a frame costs,
 for scale: a run's video costs rendering plus encoding per update.
 """
 
@@ -80,18 +82,21 @@ def run(args) -> dict:
                         "render_ms_per_frame": 1e3 * statistics.median(frames.render_s)})
         for name, (suffix, write) in WRITERS.items():
             path = folder / f"{name}.{suffix}"
-            seconds = []
+            seconds, cpu_seconds = [], []
             for _ in range(repeat):
                 path.unlink(missing_ok=True)
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.process_time()
                 write(path, frames.frames, 5.0)
                 seconds.append(time.perf_counter() - t0)
+                cpu_seconds.append(time.process_time() - c0)
             per_frame = statistics.median(seconds) / len(frames.frames)
             size = path.stat().st_size
             figures.update({f"{name}_encode_ms_per_frame": 1e3 * per_frame, f"{name}_frames_per_s": 1 / per_frame,
+                            f"{name}_cpu_ms_per_frame": 1e3 * statistics.median(cpu_seconds) / len(frames.frames),
                             f"{name}_bytes": size, f"{name}_bytes_per_frame": size / len(frames.frames)})
     for name in ("h264", "vp9"):
         figures[f"{name}_fps_vs_mp4v"] = figures[f"{name}_frames_per_s"] / figures["mp4v_frames_per_s"]
+        figures[f"{name}_cpu_vs_mp4v"] = figures[f"{name}_cpu_ms_per_frame"] / figures["mp4v_cpu_ms_per_frame"]
         figures[f"{name}_bytes_vs_mp4v"] = figures[f"{name}_bytes"] / figures["mp4v_bytes"]
     return figures
 
