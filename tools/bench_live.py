@@ -45,20 +45,28 @@ POLL_S = 0.2
 
 
 #: the page's part, in a process of its own as a browser would be: poll /state every POLL_S,
-#: fetch /frame.jpg when its version changes, print how many frames it fetched when stdin closes
+#: fetch the frame when its version changes; "ready" after the first poll; when stdin closes
+#: (the run is over), one last poll, then the number of frames it fetched
 _CLIENT = """
-import json, sys, threading, time, urllib.request
+import json, sys, threading, urllib.request
 base, poll_s = sys.argv[1], float(sys.argv[2])
 done = threading.Event()
-threading.Thread(target=lambda: (sys.stdin.read(), done.set()), daemon=True).start()
 shown = fetched = 0
-while not done.is_set():
+ready = False
+while True:
+    last = done.is_set()
     with urllib.request.urlopen(base + "/state", timeout=30) as r:
         version = json.loads(r.read())["frame_version"]
     if version != shown:
         with urllib.request.urlopen(base + "/frame.jpg", timeout=30) as r:
             r.read()
         shown, fetched = version, fetched + 1
+    if last:
+        break
+    if not ready:
+        ready = True
+        print("ready", flush=True)
+        threading.Thread(target=lambda: (sys.stdin.read(), done.set()), daemon=True).start()
     done.wait(poll_s)
 print(fetched)
 """
@@ -81,6 +89,7 @@ def _one_run(world, out: Path, *, served: bool, seed: int = 0) -> tuple[float, f
                                 world=world).open()
             client = subprocess.Popen([sys.executable, "-c", _CLIENT, f"http://127.0.0.1:{server.port}", str(POLL_S)],
                                       stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+            client.stdout.readline()  # "ready": polling before the run starts
         brain = Brain(robot, filt, behavior=AvoidAndWander(rng=np.random.default_rng(seed)),
                       update_every=UPDATE_EVERY, hooks=hooks)
         try:
@@ -89,7 +98,7 @@ def _one_run(world, out: Path, *, served: bool, seed: int = 0) -> tuple[float, f
             wall, cpu = time.perf_counter() - t0, time.thread_time() - cpu0
         finally:
             if client is not None:
-                fetched = int(client.communicate("", timeout=60)[0] or 0)
+                fetched = int(client.communicate("", timeout=120)[0])
             if server is not None:
                 server.close()
     return wall, cpu, len(brain.updates), fetched
