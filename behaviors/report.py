@@ -25,6 +25,7 @@ from urllib.parse import quote
 
 import numpy as np
 
+from beliefbot.localization.video import video_codec
 from beliefbot.maps import BeliefbotError, Map
 from beliefbot.maps.files import write_bytes_atomic, write_text_atomic
 from beliefbot.robot import LogError, RunLog, read_log
@@ -138,17 +139,6 @@ def _cell(value) -> str:
 def _link(target: Path, folder: Path) -> str:
     """A relative URL from a page in ``folder`` to ``target``, escaped for an attribute."""
     return escape(quote(Path(os.path.relpath(target, folder)).as_posix()), quote=True)
-
-
-def video_codec(path: Path) -> str | None:
-    """The codec of a video file's first video stream as FFmpeg names it (None: unreadable)."""
-    import av
-
-    try:
-        with av.open(str(path)) as container:
-            return container.streams.video[0].codec_context.name
-    except (av.FFmpegError, IndexError, OSError):
-        return None
 
 
 # -- figures -----------------------------------------------------------------------------------------

@@ -274,13 +274,16 @@ def run(config: RunConfig | RunPlan, out_dir: Path | None = None) -> RunResult:
         brain, kidnap = _run_brain(p, config, seeds, out_dir)
         finished = True
     finally:
-        if out_dir is not None and (out_dir / "metrics.json").exists() and (finished or _has_steps(out_dir)):
-            try:
+        if out_dir is not None and (out_dir / "metrics.json").exists():
+            if finished:
                 write_run_report(out_dir, p.world)
-            except BeliefbotError:
-                # a report of a run that failed is a nicety; the run's own error is the one to see
-                if finished:
-                    raise
+            elif _has_steps(out_dir):
+                try:
+                    write_run_report(out_dir, p.world)
+                # the report of a run that stopped early is a nicety: the error that stopped the
+                # run is the one to see, not one from drawing its figures
+                except Exception:
+                    pass
     return RunResult(brain.updates, run_summary(brain, kidnap.kidnap_update if kidnap else None), out_dir)
 
 

@@ -48,6 +48,18 @@ def video_format(path: str | Path) -> str:
     return suffix
 
 
+def video_codec(path: str | Path) -> str | None:
+    """The codec of a video file's first video stream as FFmpeg names it ("h264", "vp9",
+    "mpeg4" for OpenCV's mp4v...); None if FFmpeg cannot read one."""
+    import av
+
+    try:
+        with av.open(str(path)) as container:
+            return container.streams.video[0].codec_context.name
+    except (av.FFmpegError, IndexError, OSError):
+        return None
+
+
 class VideoWriter:
     """An H.264 .mp4 or a VP9 .webm (by the path's suffix), written to a temporary file and moved
     into place on close.

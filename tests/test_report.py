@@ -186,3 +186,24 @@ def test_sweep_index_links_the_runs_reports_and_figures(tmp_path):
     assert found.images == ["plots/error.png"]
     assert found.anchors == ["logs/c000-s0000/report.html", "logs/c001-s0000/report.html"]
     assert "Sweep &lt;s&gt;" in page.read_text() and "a&lt;b" in page.read_text()
+
+
+def test_a_run_that_stops_early_still_gets_its_report(tmp_path, monkeypatch):
+    from beliefbot.behaviors.runs import RunConfig, run
+    from beliefbot.behaviors.wander import AvoidAndWander
+
+    calls = []
+    original = AvoidAndWander.command
+
+    def breaks_down(self, ranges, stalled):
+        calls.append(1)
+        if len(calls) == 6:
+            raise RuntimeError("wheel fell off")
+        return original(self, ranges, stalled)
+
+    monkeypatch.setattr(AvoidAndWander, "command", breaks_down)
+    with pytest.raises(RuntimeError, match="wheel fell off"):
+        run(RunConfig(steps=20, update_every=2, progress=False, kidnap_at=None), tmp_path / "r")
+    found = links(tmp_path / "r" / "report.html")
+    assert found.videos == ["belief.mp4"] and len(found.images) == len(FIGURES)
+    assert "stopped early (RuntimeError: wheel fell off)" in " ".join(found.text)
