@@ -671,9 +671,12 @@ class _NumbaBelief:
         box = box.grown(_ENTER_MARGIN, _ENTER_MARGIN, g.nx, g.ny)
         xs, ys = box.xy()
         values = self._buf[:, xs, ys] * self._scale
-        inside = float(values.sum())
+        # the floor is the mass outside the box, summed there: one minus the mass inside would
+        # leave a rounding residue (1e-16) where there is none, which the next readings'
+        # likelihood ratios between the window and the floor can grow by orders of magnitude
+        marg[xs, ys] = 0.0
         n_out = self._n_free - self._free_cells(box) * g.ntheta
-        floor = max(0.0, 1.0 - inside) / n_out if n_out > 0 else 0.0
+        floor = float(marg.sum()) / n_out if n_out > 0 else 0.0
         self._win = _Window(box, values, floor, box)
 
     def _materialise(self) -> None:

@@ -13,10 +13,11 @@ from beliefbot.localization.metrics import normalized_entropy
 from beliefbot.localization.motion import MotionKernels
 from beliefbot.localization.ranges import RangeBins, expected_range_bins, expected_ranges
 from beliefbot.localization.sensor import LOG_FLOOR, quantize_ranges, reading_factors
-from beliefbot.maps import PIONEER_3DX, Pose, load_map
-from beliefbot.tools.bench_filter import P3DX_16
+from beliefbot.maps import PIONEER_3DX, Pose, load_map, robot_type
 
 TUTORIAL = load_map("tutorial")
+#: the p3dx's full ring of sixteen sonars
+P3DX_16 = robot_type("p3dx").geometry
 
 
 def random_table(grid, rng):
@@ -439,6 +440,61 @@ def test_selective_updates_stay_within_total_variation_001_of_full_ones_and_find
     end = [(e, ef) for u, e, ef in errors if u >= len(modes) - 5]
     assert np.median(before) < 0.3
     assert all(e < 0.3 and ef < 0.3 for e, ef in end), end
+
+
+def test_selective_updates_without_a_floor_are_the_reference_over_the_window(rng, monkeypatch):
+    """With nothing left out of the window (no jumps, so no floor; the window and its cover
+    hold every cell with mass, every heading slice with mass is active), a selective update is
+    the plain predict + correct: the window's reach, source box and offsets are exact."""
+    monkeypatch.setattr(filter_module, "SELECTIVE_ENTER", 0.0)
+    monkeypatch.setattr(filter_module, "SELECTIVE_COVER", 0.0)
+    grid = PoseGrid(TUTORIAL, 90, 90, 24)  # below SELECTIVE_MIN_CELLS: selective is forced
+    motion = MotionModel(jump_probability=0.0)
+    n_sonars = grid.geometry.n_sonars
+    free = grid.free
+    n_free = int(free.sum()) * grid.ntheta
+    selective_seen = 0
+    for trial in range(3):
+        table = random_table(grid, rng)
+        table_q = quantize_ranges(table, grid.geometry.max_range)
+        filt = GridFilter(grid, table, motion=motion, selective=True)
+        log_lut = filt.sensor.log_lut(n_sonars, grid.geometry.max_range)
+        # one cell in the open left half of the room (x 0.7-1.9 m, y 0.7-3.4 m), so that the first
+        # motions keep mass on the map: the belief is exactly zero outside the blob they spread
+        ix, iy = int(rng.integers(12, 34)), int(rng.integers(12, 61))
+        assert free[ix, iy]
+        filt.set_pose(grid.indices_to_pose(ix, iy, int(rng.integers(grid.ntheta))), (0, 0))
+        filt.correct(rng.uniform(0, 5, n_sonars))
+        for update in range(10):
+            before = filt.belief
+            delta = Pose(*rng.normal(0, [0.15, 0.05, 0.3]))
+            reading = rng.uniform(0, 5, n_sonars)
+            count = filt.selective_updates
+            filt.predict(delta)
+            got = filt.correct(reading)
+            after = filt.belief
+            predicted, lost = predict_reference(before, motion.kernels(delta, grid), free, n_free)
+            factors, log_peak = reading_factors(log_lut, quantize_ranges(reading, grid.geometry.max_range))
+            want, sums = correct_reference(predicted, table_q, factors)
+            assert not got.degenerate and not sums.degenerate
+            if filt.selective_updates == count:
+                continue  # a full update (one in SELECTIVE_FULL_EVERY, or the window outgrew its limit)
+            selective_seen += 1
+            w = filt._impl._win
+            xs, ys = w.box.xy()
+            # the window is the reference to 1e-12, and nothing outside it holds mass
+            assert np.abs(after[xs, ys] - want[xs, ys]).max() <= 1e-12, (trial, update)
+            outside = np.ones(free.shape, dtype=bool)
+            outside[xs, ys] = False
+            assert want[outside].sum() <= 1e-12 and after[outside].max() <= 1e-12
+            # the masses add up: the window and the floor make one, the lost mass and the evidence
+            # are the reference's
+            n_out = n_free - int(free[xs, ys].sum()) * grid.ntheta
+            assert w.values.sum() + w.floor * n_out == pytest.approx(1.0, abs=1e-12)
+            assert after.sum() == pytest.approx(1.0, abs=1e-12)
+            assert got.lost_mass == pytest.approx(lost, abs=1e-12)
+            assert got.log_evidence == pytest.approx(math.log(sums.evidence) + log_peak, rel=1e-12)
+    assert selective_seen >= 15  # of 30 updates
 
 
 @pytest.mark.parametrize("block", [1, 2, 3])
