@@ -10,7 +10,7 @@ from beliefbot.localization import ranges
 from beliefbot.localization.ranges import (STRIP_WALLS, WallBuckets, WallStrips, bins_cache_path, build_expected_ranges,
                                            expected_ranges_reference, load_cached_ranges,
                                            ranges_cache_path, sonar_offsets)
-from beliefbot.maps import PIONEER_3DX, Map, Pose, RobotGeometry, load_map, map_from_raster
+from beliefbot.maps import PIONEER_3DX, Map, Pose, RobotGeometry, load_map, map_from_raster, robot_type
 
 
 @pytest.fixture
@@ -425,10 +425,9 @@ def test_ranges_at_a_hand_placed_pose():
 def test_range_bins_are_the_quantised_table_built_or_read_back(cache, tutorial, monkeypatch):
     from beliefbot.localization.ranges import RangeBins, expected_range_bins
     from beliefbot.localization.sensor import quantize_ranges
-    from beliefbot.tools.bench_filter import P3DX_16
     # pieces of one heading bin (and one x row) at a time
     monkeypatch.setattr(ranges, "_PIECE_ENTRIES", 1)
-    for geometry in (PIONEER_3DX, P3DX_16):
+    for geometry in (PIONEER_3DX, robot_type("p3dx").geometry):
         grid = PoseGrid(tutorial, 9, 7, 6, geometry=geometry)
         want = quantize_ranges(expected_ranges_reference(tutorial, grid, geometry), geometry.max_range)
         built = expected_range_bins(tutorial, grid, geometry)
