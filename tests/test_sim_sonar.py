@@ -254,3 +254,48 @@ def test_the_numpy_and_bullet_tracers_agree(rng, monkeypatch):
     by_numpy, by_bullet = ring(1000), ring(0)
     assert_allclose(by_numpy, by_bullet, atol=1e-9)
     assert np.sum(by_numpy < MAX) > 100
+
+
+# -- the gentle ring is the earlier simulator's --------------------------------------------------
+
+def earlier_simulator_runs():
+    """Runs recorded with the simulator before sonar=gentle existed (tests/data/earlier-simulator.json)."""
+    import json
+    from pathlib import Path
+    return json.loads((Path(__file__).parent / "data" / "earlier-simulator.json").read_text())["runs"]
+
+
+def drive_gentle(run):
+    """The run's commands on today's simulator with sonar=gentle: (sonar (steps, n), true poses (steps, 3))."""
+    from beliefbot.sim.robot import open_sim_url
+    with open_sim_url(run["url"] + "&sonar=gentle") as robot:
+        sonar, poses = [robot.sonar()], [robot.true_pose().to_list()]
+        for forward, rotate in run["commands"]:
+            robot.step(forward, rotate)
+            sonar.append(robot.sonar())
+            poses.append(robot.true_pose().to_list())
+    return np.array(sonar), np.array(poses)
+
+
+@pytest.mark.parametrize("run", earlier_simulator_runs(), ids=lambda run: run["url"])
+def test_the_gentle_ring_traced_by_bullet_reads_the_earlier_simulators_ranges_bit_for_bit(run, monkeypatch):
+    # the earlier simulator traced every ray with Bullet's rayTestBatch; so does today's when told to
+    from beliefbot.sim import sonar as sim_sonar
+    monkeypatch.setattr(sim_sonar, "NUMPY_MAX_WALLS", 0)
+    sonar, poses = drive_gentle(run)
+    np.testing.assert_array_equal(sonar, [s["sonar"] for s in run["steps"]])
+    np.testing.assert_array_equal(poses, [s["true_pose"] for s in run["steps"]])
+    assert np.sum(sonar < MAX) > 100
+
+
+def test_the_gentle_ring_traced_in_numpy_reads_the_earlier_ranges_but_where_bullet_was_off():
+    # traced exactly in 2D (a small map's default), a reading differs from the earlier one only
+    # where Bullet's ray test missed the exact distance (shannon's step 19, sonar 7: Bullet's ray
+    # stops 0.16 mm short of the wall, the numpy tracer and tests/raycast_reference.py agree)
+    diffs = []
+    for run in earlier_simulator_runs():
+        sonar, poses = drive_gentle(run)
+        np.testing.assert_array_equal(poses, [s["true_pose"] for s in run["steps"]])
+        diffs.append(np.abs(sonar - [s["sonar"] for s in run["steps"]]).ravel())
+    diffs = np.concatenate(diffs)
+    assert np.mean(diffs <= 1e-12) >= 0.99 and diffs.max() < 1e-3
