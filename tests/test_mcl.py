@@ -189,15 +189,83 @@ def spin(pf, truth, updates, noise):
     return errors
 
 
+NO_JUMPS = MotionModel(jump_probability=0.0)
+
+
+def without_injection(pf: ParticleFilter, monkeypatch) -> ParticleFilter:
+    """Augmented MCL switched off: no random particles are ever injected."""
+    monkeypatch.setattr(pf, "_recovery", lambda evidence: 0.0)
+    return pf
+
+
 @pytest.mark.parametrize("seed", [0, 1, 2])
-def test_a_kidnapped_robot_is_found_again(seed):
+@pytest.mark.parametrize("motion", [MotionModel(), NO_JUMPS], ids=["jumps", "no-jumps"])
+def test_a_kidnapped_robot_is_found_again(seed, motion):
+    # with the motion model's jumps off too, augmented MCL's injection alone finds it
     noise = np.random.default_rng(100 + seed)
-    pf = ParticleFilter(TUTORIAL, rng=np.random.default_rng(seed), config=MclConfig(300, 3000))
+    pf = ParticleFilter(TUTORIAL, rng=np.random.default_rng(seed), motion=motion, config=MclConfig(300, 3000))
     assert spin(pf, Pose(1.2, 1.5, 0.0), 30, noise)[-1] < 0.2
     errors = spin(pf, Pose(4.2, 3.6, 2.0), 40, noise)  # kidnapped: the filter is not told
     assert errors[0] > 1.0
     assert max(errors[-5:]) < 0.3
     assert pf.injected > 0
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_the_control_without_jumps_or_injection_stays_lost_after_a_kidnapping(seed, monkeypatch):
+    # the same runs with neither: nothing puts a particle where the robot now is
+    noise = np.random.default_rng(100 + seed)
+    pf = without_injection(ParticleFilter(TUTORIAL, rng=np.random.default_rng(seed), motion=NO_JUMPS,
+                                          config=MclConfig(300, 3000)), monkeypatch)
+    assert spin(pf, Pose(1.2, 1.5, 0.0), 30, noise)[-1] < 0.2
+    errors = spin(pf, Pose(4.2, 3.6, 2.0), 40, noise)
+    assert min(errors) > 1.0
+    assert pf.injected == 0
+
+
+@pytest.fixture(scope="module")
+def kidnapped_sim_log(tmp_path_factory):
+    """A simulated run on the shipped defaults (the simulator's ray-traced sonars, not the
+    filter's caster), kidnapped at step 150 of 300."""
+    from beliefbot.robot import read_log
+    out = tmp_path_factory.mktemp("mcl-sim")
+    run(RunConfig(steps=300, seed=7, kidnap_at=150, video=False, progress=False), out)
+    return read_log(out / "log.jsonl")
+
+
+def replay_particles(log, pf, every):
+    """The log's odometry and sonar through ``pf`` at the log's update rate: (step, error m) per update."""
+    errors, last = [], None
+    for n, step in enumerate(log.steps):
+        if n % every:
+            continue
+        if last is not None:
+            pf.predict(step.odometry.relative_to(last))
+        last = step.odometry
+        pf.correct(step.sonar)
+        errors.append((n, pf.estimate().pose.distance_to(step.true_pose)))
+    return errors
+
+
+@pytest.mark.parametrize("recovery", [True, False], ids=["augmented", "control"])
+def test_a_kidnapped_robot_in_a_simulator_log_is_found_by_augmented_mcl_only(kidnapped_sim_log, recovery,
+                                                                              monkeypatch):
+    from beliefbot.behaviors.filter_study import log_settings
+    log = kidnapped_sim_log
+    settings = log_settings(log)
+    kidnap = next(n for n, step in enumerate(log.steps) if n and step.true_pose.distance_to(log.steps[n - 1].true_pose) > 0.5)
+    pf = ParticleFilter(TUTORIAL, log.header.geometry, rng=np.random.default_rng(3), sensor=settings.sensor,
+                        motion=settings.motion if recovery else NO_JUMPS, config=MclConfig(500, 5000))
+    if not recovery:
+        without_injection(pf, monkeypatch)
+    errors = replay_particles(log, pf, settings.update_every)
+    before = [e for n, e in errors if kidnap - 50 <= n < kidnap]
+    after = [e for n, e in errors if n >= len(log.steps) - 50]
+    assert max(before) < 0.3  # tracking before the kidnapping
+    if recovery:
+        assert max(after) < 0.3 and pf.injected > 0
+    else:
+        assert min(after) > 0.5 and pf.injected == 0
 
 
 def test_the_same_seed_gives_the_same_particles():
