@@ -243,3 +243,21 @@ def test_run_refuses_a_bad_robot_type_in_one_line(tmp_path, capsys, argv, messag
     err = capsys.readouterr().err
     assert message in err and err.count("\n") == 1
     assert not (tmp_path / "x").exists()
+
+
+def test_the_shipped_defaults_converge_and_find_the_kidnapped_robot_again(tmp_path, capsys):
+    # `beliefbot run` as it ships (the simulated tutorial room, its default sonar ring and the
+    # filter's default sensor model, whichever they are), told only how long, which seed and where
+    out = tmp_path / "defaults"
+    assert main(["run", "--steps", "150", "--seed", "0", "--out", str(out)]) == 0
+    log = read_log(out / "log.jsonl")
+    from beliefbot.behaviors.runs import RunConfig, default_sensor
+    assert log.header.robot == RunConfig().robot
+    assert log.header.extra["sensor_model"] == default_sensor(log.header.geometry.n_sonars).to_dict()
+    summary = json.loads((out / "metrics.json").read_text())["summary"]
+    assert summary["completed"] and summary["updates"] == 31
+    assert summary["converged_update"] is not None and summary["converged_update"] <= 10
+    # kidnapped halfway, unannounced: found again within ten updates and tracked to the end
+    assert summary["kidnap_update"] is not None and summary["updates_to_recover"] is not None
+    assert summary["updates_to_recover"] <= 10
+    assert summary["tracked_fraction"] >= 0.8 and summary["final_error_m"] < 0.3

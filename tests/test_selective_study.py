@@ -63,3 +63,30 @@ def test_a_replayed_pair_is_the_two_filters_compared_update_by_update(tmp_path):
     # the command prints the table from the same logs (recorded above, not again)
     assert main(["experiment", "selective", "--worlds", "tutorial", "--seeds", "1", "--logs", str(tmp_path),
                  "--steps", "60", "--workers", "1", "--json"]) == 0
+
+
+@pytest.fixture(scope="module")
+def realistic_seed5(tmp_path_factory):
+    """The study's tutorial seed 5 (`beliefbot run --steps 500 --seed 5` as shipped: the realistic
+    ring, kidnapped at step 250), kept as a log in tests/data, replayed through both filters."""
+    import gzip
+    from pathlib import Path
+    from beliefbot.behaviors.selective_study import replay_pair
+    log = tmp_path_factory.mktemp("seed5") / "log.jsonl"
+    log.write_bytes(gzip.decompress((Path(__file__).parent / "data" / "tutorial-realistic-seed5.jsonl.gz").read_bytes()))
+    return replay_pair(log)
+
+
+def test_on_the_realistic_ring_selective_updates_engage_and_both_filters_find_the_robot(realistic_seed5):
+    r = realistic_seed5
+    assert r.updates == 101 and r.selective_updates >= 10
+    assert r.recovered_full and r.recovered_selective
+    assert r.tracked_full >= 0.9 and r.tracked_selective >= 0.9
+
+
+@pytest.mark.xfail(strict=True, reason="on the realistic ring selective updates do not always stay within total "
+                                       "variation 0.01 of full ones (README: selective against full updates)")
+def test_on_the_realistic_ring_selective_updates_stay_within_total_variation_001(realistic_seed5):
+    # a look-alike place outside the window grows in the full filter and not in the selective one
+    # until the next full update: here 0.0135 at update 99
+    assert realistic_seed5.worst_tv <= 0.01, (realistic_seed5.worst_tv, realistic_seed5.worst_tv_update)
