@@ -1,4 +1,5 @@
 import json
+import math
 
 import pytest
 
@@ -39,7 +40,14 @@ def test_calibrate_a_run_without_true_poses_from_confident_estimates(sim_log, tm
     out = capsys.readouterr().out
     assert "at confident estimates" in out and "true poses" not in out
     beam = load_sensor_model(tmp_path / "beam.json")
-    assert beam.model == "beam" and beam.sigma_hit_m < 0.3
+    assert beam.model == "beam"
+    # each reading is paired with the filter's estimate, not the truth: the estimate's position
+    # error and its heading error (at the ring's typical wall range, 2.5 m here) add to the
+    # simulator's 5 cm, so the fitted sigma lies above 5 cm and near their sum in quadrature,
+    # taken from the run's own median tracking errors (1.5 times it: medians understate it)
+    summary = json.loads((sim_log.parent / "metrics.json").read_text())["summary"]
+    bound = math.hypot(0.05, summary["median_tracking_error_m"], 2.5 * summary["median_tracking_error_rad"])
+    assert 0.05 < beam.sigma_hit_m < 1.5 * bound, (beam.sigma_hit_m, bound)
 
 
 def test_calibrate_refuses_a_missing_log(tmp_path, capsys):
@@ -59,25 +67,40 @@ def realistic_logs(tmp_path_factory):
     return [str(folder / f"s{seed}" / "log.jsonl") for seed in (4, 5)]
 
 
-def test_a_calibration_from_confident_estimates_lands_near_the_one_from_the_truth(realistic_logs, tmp_path, capsys):
-    # the same logs calibrated twice on the filter's 20^3 grid: from the true poses, and with the
-    # truth hidden, each sonar's reading paired with the filter's most likely cell without that
-    # reading (five replay-and-fit rounds, an update at every step)
-    truth, blind = tmp_path / "truth.json", tmp_path / "blind.json"
+@pytest.fixture(scope="module")
+def truth_and_blind(realistic_logs, tmp_path_factory):
+    """The same logs calibrated twice on the filter's 20^3 grid: from the true poses, and with the
+    truth hidden, each sonar's reading paired with the filter's most likely cell without that
+    reading (five replay-and-fit rounds, an update at every step)."""
+    folder = tmp_path_factory.mktemp("truth-and-blind")
+    truth, blind = folder / "truth.json", folder / "blind.json"
     assert main(["calibrate", *realistic_logs, "--model", "beam", "--grid", "20", "--out", str(truth)]) == 0
     assert main(["calibrate", *realistic_logs, "--model", "beam", "--grid", "20", "--no-truth", "--out", str(blind)]) == 0
-    assert "at confident estimates" in capsys.readouterr().out
-    a, b = load_sensor_model(truth), load_sensor_model(blind)
+    return load_sensor_model(truth), load_sensor_model(blind)
+
+
+@pytest.mark.parametrize("name", ["z_hit", "z_max"])
+def test_a_calibration_from_confident_estimates_lands_near_the_one_from_the_truth(truth_and_blind, name):
     # the hit weight and the no-echo weight within 20%, as they were on two disjoint pairs of
-    # tutorial seeds and a pair of shannon seeds (z_hit +3..+9%, z_max -5..+3%). Not the rest
-    # (issue 11's 20% target is not met for them): over those pairs and this one the short
-    # weight came out 10-23% low, the hit sigma 24-34% high (the filter's most likely cell is the
-    # true pose's only a third of the time, and a reading paired with a neighbouring cell's
-    # nominal range carries the difference between the cells), and the hit bias -6..+27% off
-    # after five rounds (a bias and an offset of the pose along the heading explain the front
-    # sonars alike, and the rounds approach the bias slowly: calibrate.ROUNDS)
-    for name in ("z_hit", "z_max"):
-        assert getattr(b, name) == pytest.approx(getattr(a, name), rel=0.2), name
+    # tutorial seeds and a pair of shannon seeds (z_hit +3..+9%, z_max -5..+3%)
+    a, b = truth_and_blind
+    assert getattr(b, name) == pytest.approx(getattr(a, name), rel=0.2), name
+
+
+@pytest.mark.xfail(strict=True, reason="calibration without truth misses the 20% target for the hit sigma "
+                                       "and bias (README, calibration)")
+@pytest.mark.parametrize("name", ["sigma_hit_m", "bias_m"])
+def test_a_calibration_from_confident_estimates_has_the_truths_hit_sigma_and_bias_within_20_percent(
+        truth_and_blind, name):
+    # not met: on this pair the hit sigma came out 32% high and the bias 27% off (24-34% and
+    # -6..+27% over three other pairs). The filter's most likely cell is the true pose's only a
+    # third of the time, and a reading paired with a neighbouring cell's nominal range carries
+    # the difference between the cells; a bias and an offset of the pose along the heading
+    # explain the front sonars alike, and the rounds approach the bias slowly (calibrate.ROUNDS).
+    # The short weight (10-23% low over those pairs) is 12% low on this one: within the target
+    # here, so it is not pinned as a failure.
+    a, b = truth_and_blind
+    assert getattr(b, name) == pytest.approx(getattr(a, name), rel=0.2), name
 
 
 def test_calibrate_writes_a_range_dependent_model_by_default(realistic_logs, tmp_path, capsys):
