@@ -48,6 +48,11 @@ def test_calibrate_a_run_without_true_poses_from_confident_estimates(sim_log, tm
     summary = json.loads((sim_log.parent / "metrics.json").read_text())["summary"]
     bound = math.hypot(0.05, summary["median_tracking_error_m"], 2.5 * summary["median_tracking_error_rad"])
     assert 0.05 < beam.sigma_hit_m < 1.5 * bound, (beam.sigma_hit_m, bound)
+    # every reading of this ring is a hit (one ray, no dropouts): the blind fit explains nearly as
+    # many of them as hits as the fit from the truth does, where pose errors turn few into "random"
+    assert main(["calibrate", str(sim_log), "--model", "beam", "--out", str(tmp_path / "truth.json")]) == 0
+    truth = load_sensor_model(tmp_path / "truth.json")
+    assert beam.z_hit == pytest.approx(truth.z_hit, rel=0.1), (beam.z_hit, truth.z_hit)
 
 
 def test_calibrate_refuses_a_missing_log(tmp_path, capsys):
