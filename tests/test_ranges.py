@@ -12,7 +12,7 @@ from beliefbot.localization import range_cache, ranges
 from beliefbot.localization.range_cache import bins_cache_path, load_cached_ranges, ranges_cache_path
 from beliefbot.localization.ranges import (STRIP_WALLS, WallBuckets, WallStrips, build_expected_ranges,
                                            expected_ranges_reference, sonar_offsets)
-from beliefbot.maps import PIONEER_3DX, Map, Pose, RobotGeometry, load_map, map_from_raster
+from beliefbot.maps import PIONEER_3DX, Map, Pose, RobotGeometry, load_map, map_from_raster, robot_type
 
 
 @pytest.fixture
@@ -427,10 +427,9 @@ def test_ranges_at_a_hand_placed_pose():
 def test_range_bins_are_the_quantised_table_built_or_read_back(cache, tutorial, monkeypatch):
     from beliefbot.localization.ranges import RangeBins, expected_range_bins
     from beliefbot.localization.sensor import quantize_ranges
-    from beliefbot.tools.bench_filter import P3DX_16
     # pieces of one heading bin (and one x row) at a time
     monkeypatch.setattr(ranges, "_PIECE_ENTRIES", 1)
-    for geometry in (PIONEER_3DX, P3DX_16):
+    for geometry in (PIONEER_3DX, robot_type("p3dx").geometry):
         grid = PoseGrid(tutorial, 9, 7, 6, geometry=geometry)
         want = quantize_ranges(expected_ranges_reference(tutorial, grid, geometry), geometry.max_range)
         built = expected_range_bins(tutorial, grid, geometry)
