@@ -25,3 +25,7 @@ class LogError(RobotError):
 
 class ReplayError(RobotError):
     """A replay asked for something its log does not hold, or does not match."""
+
+
+class ForeignLogError(RobotError):
+    """A recording made by another system (a CARMEN log) that cannot be read or converted."""
