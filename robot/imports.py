@@ -88,6 +88,9 @@ def pseudo_sonar(scan: LaserScan, geometry: RobotGeometry, beam_width_rad: float
     return when it passes within half that patch, ``r * resolution / 2``, of the point, ahead
     of the mounting; the reading is the distance along the axis to the nearest such return.
     With a laser at the sonar's own mounting this is the one beam whose wedge holds the axis.
+    The return is off the axis by up to half its patch, so on a surface met at incidence angle
+    ``a`` the reading is within ``r * resolution / 2 * tan(a)`` of where the axis meets it
+    (1.5 cm at 3 m and 50 degrees, with 1-degree beams).
 
     ``beam_width_rad`` > 0: as a sonar hears the nearest echo in its cone, the reading is the
     distance from the mounting to the nearest return whose bearing, seen from the mounting, is
