@@ -88,7 +88,10 @@ def import_carmen(source: str | Path, out: str | Path, *, ring: str = LAB_TYPE, 
     gaps = np.diff(times)
     step_duration_s = float(np.median(gaps[gaps > 0])) if np.any(gaps > 0) else 1.0
 
-    out.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"{out}: cannot create its folder {out.parent} ({exc.strerror})") from None
     work = _new_folder_beside(out)
     try:
         map_file = work / f"{name}.yaml"
