@@ -78,6 +78,18 @@ def test_cone_reads_the_nearest_return_within_it():
     assert narrow[4] == pytest.approx(1.8623, abs=3e-3)
 
 
+def test_a_cone_never_reads_farther_than_its_axis(rng):
+    # the return on the axis lies in any cone around it, and its distance exceeds its distance
+    # along the axis only by the second order of its offset (under 0.1 mm here)
+    for _ in range(20):
+        ranges = rng.uniform(0.3, 6.0, size=180)
+        ranges[rng.random(180) < 0.1] = np.inf
+        axis = pseudo_sonar(scan(ranges), PIONEER_3DX)
+        cone = pseudo_sonar(scan(ranges), PIONEER_3DX, beam_width_rad=30 * DEG)
+        assert (cone <= axis + 1e-4).all()
+        assert (cone < axis - 0.05).any()
+
+
 def test_readings_are_clipped_to_the_ring_range():
     none = pseudo_sonar(scan(np.full(180, np.inf)), PIONEER_3DX)
     np.testing.assert_array_equal(none, np.full(8, PIONEER_3DX.max_range))
