@@ -4,6 +4,11 @@ Step 0 is a settle step (drive nowhere) so that every later quantity comes from 
 the filter folds in that first reading at update 0, then the odometry delta and the latest
 reading every ``update_every`` steps. A replayed log goes through the same loop, so it
 reproduces the live run's estimates.
+
+A gap in the link (``robot.gaps``: the robot was reopened, its odometry frame may have
+restarted) splits the odometry at the next update: the motion up to the last pose before the
+gap, then the gap as a motion of unknown size (``filter.predict_gap``), then the motion from
+the first pose after it. The jump between the two frames is never taken for motion.
 """
 
 from __future__ import annotations
@@ -19,7 +24,7 @@ from beliefbot.localization.mcl import filter_quality
 from beliefbot.localization.metrics import Quality
 from beliefbot.maps import Pose
 from beliefbot.maps.pose import IDENTITY
-from beliefbot.robot import NotSupported, Robot
+from beliefbot.robot import GapRecord, NotSupported, Robot
 
 
 class Behavior(Protocol):
@@ -32,7 +37,8 @@ class Update:
     """One filter update, as hooks see it.
 
     index counts updates from 0; step is the number of steps taken when it happened; delta is
-    the odometry since the previous update in the robot frame; sonar (n_sonars,) metres; estimate:
+    the odometry since the previous update in the robot frame (since the last gap's first pose,
+    if ``gaps`` came since the previous update); sonar (n_sonars,) metres; estimate:
     the filter's sub-cell pose estimate with its covariance; log_evidence: log Pr(reading |
     belief before it), natural log, over the quantised range bins (Correction.log_evidence).
     """
@@ -48,6 +54,8 @@ class Update:
     degenerate: bool
     estimate: PoseEstimate | None = None
     log_evidence: float | None = None
+    #: the gaps in the link folded into this update
+    gaps: tuple[GapRecord, ...] = ()
 
 
 class Hook:
@@ -81,6 +89,9 @@ class Brain:
         self.hooks = list(hooks)
         self.updates: list[Update] = []
         self.steps_taken = 0
+        #: the gaps in the link so far, in order
+        self.gaps: list[GapRecord] = []
+        self._pending_gaps: list[GapRecord] = []
         self._last_odometry: Pose | None = None
 
     def _truth(self) -> Pose | None:
@@ -91,7 +102,14 @@ class Brain:
 
     def _update(self) -> Update:
         odom = self.robot.odometry()
-        delta = IDENTITY if self._last_odometry is None else odom.relative_to(self._last_odometry)
+        gaps, self._pending_gaps = tuple(self._pending_gaps), []
+        start = self._last_odometry
+        for gap in gaps:
+            if self.updates:   # before the first update there is no belief to move
+                self.filter.predict(gap.odometry_before.relative_to(start))
+                self.filter.predict_gap(gap.max_motion)
+            start = gap.odometry_after
+        delta = IDENTITY if start is None else odom.relative_to(start)
         self._last_odometry = odom
         previous = self.updates[-1].best_pose if self.updates else None
         if self.updates:
@@ -105,7 +123,7 @@ class Brain:
             best_pose=self.filter.best_pose(), previous_best=previous, true_pose=truth,
             quality=None if truth is None else filter_quality(self.filter, truth, estimate=estimate),
             degenerate=bool(self.filter.degenerate), estimate=estimate,
-            log_evidence=correction.log_evidence)
+            log_evidence=correction.log_evidence, gaps=gaps)
         self.updates.append(update)
         for hook in self.hooks:
             hook.on_update(self, update)
@@ -116,6 +134,10 @@ class Brain:
             hook.before_step(self, self.steps_taken)
         self.robot.step(forward, rotate)
         self.steps_taken += 1
+        gaps = self.robot.gaps
+        if len(gaps) > len(self.gaps):
+            self._pending_gaps.extend(gaps[len(self.gaps):])
+            self.gaps.extend(gaps[len(self.gaps):])
 
     def run(self, n_steps: int) -> list[Update]:
         """Settle, then take ``n_steps`` more steps; returns the updates made."""

@@ -68,7 +68,8 @@ def update_record(update: Update) -> dict:
     if update.estimate is not None:
         record.update(update.estimate.to_dict())
     record.update({"true_pose": None if update.true_pose is None else update.true_pose.to_list(),
-                   "degenerate": update.degenerate, "log_evidence": update.log_evidence})
+                   "degenerate": update.degenerate, "log_evidence": update.log_evidence,
+                   "gaps": len(update.gaps)})
     if update.quality is not None:
         record.update(update.quality.to_dict())
     return record
@@ -83,6 +84,19 @@ def run_summary(brain: Brain, kidnap_update: int | None = None, *,
     return summarize(errors, kidnap_update=kidnap_update,
                      degenerate_updates=sum(u.degenerate for u in brain.updates), log_evidence=evidence,
                      ended_before_kidnap_step=ended_before_kidnap_step)
+
+
+def gap_records(gaps) -> list[dict]:
+    """metrics.json's "gaps": each lost link the run survived, as its log line says it."""
+    return [{k: v for k, v in g.to_json().items() if k != "kind"} for g in gaps]
+
+
+def describe_gaps(gaps) -> str:
+    """The summary line's words on the gaps in the link: '' when there were none."""
+    if not gaps:
+        return ""
+    total = sum(g.duration_s for g in gaps)
+    return f"; {len(gaps)} gap{'s' if len(gaps) > 1 else ''} in the link ({total:.1f} s lost in all)"
 
 
 class MetricsHook(Hook):
@@ -102,7 +116,7 @@ class MetricsHook(Hook):
                             "completed": error is None,
                             "stopped_by": None if error is None else
                             ": ".join(filter(None, (type(error).__name__, str(error)))),
-                            **self.extra}}
+                            "gaps": gap_records(brain.gaps), **self.extra}}
         if self.kidnap and self.kidnap.kidnapped_to is not None:
             body["summary"]["kidnapped_to"] = self.kidnap.kidnapped_to.to_list()
         write_text_atomic(self.path, json.dumps(body, indent=1, allow_nan=False) + "\n")

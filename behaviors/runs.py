@@ -23,8 +23,8 @@ from beliefbot.localization.sensor import (LAB_SENSOR, BeamSensor, SensorModelEr
                                            sensor_model_from_spec)
 from beliefbot.maps import (LAB_TYPE, PIONEER_3DX, BeliefbotError, Map, RobotType, builtin_worlds, load_map,
                             robot_type)
-from beliefbot.robot import (LogError, RecordingRobot, ReplayError, ReplayRobot, RunLog, open_robot, read_log,
-                             split_query, split_url)
+from beliefbot.robot import (GapRecord, LogError, ReconnectingRobot, ReconnectPolicy, RecordingRobot, ReplayError,
+                             ReplayRobot, RunLog, open_robot, read_log, split_query, split_url)
 
 from .brain import Brain, Hook, Update
 from .hooks import KidnapHook, MetricsHook, ProgressHook, VideoHook, run_summary
@@ -90,6 +90,8 @@ class RunConfig:
     #: "grid" (GridFilter over ``grid``) or "mcl" (ParticleFilter with ``mcl``'s settings)
     filter: str = "grid"
     mcl: MclConfig = field(default_factory=MclConfig)
+    #: what a robot whose link is lost does (attempts 0: the run ends); a simulated robot has no link
+    reconnect: ReconnectPolicy = field(default_factory=ReconnectPolicy)
 
 
 @dataclass(frozen=True)
@@ -116,6 +118,8 @@ class RunResult:
     updates: list[Update]
     summary: RunSummary
     out_dir: Path | None
+    #: the gaps in the link the run survived
+    gaps: list[GapRecord] = field(default_factory=list)
 
 
 def world_spec(name: str) -> str:
@@ -262,7 +266,12 @@ def run(config: RunConfig | RunPlan, out_dir: Path | None = None) -> RunResult:
     config = p.config
     seeds = np.random.SeedSequence(config.seed).spawn(3)
     with ExitStack() as stack:  # the robot is stopped and closed whatever happens below
-        robot = stack.enter_context(open_robot(config.robot, **sim_options(p, np.random.default_rng(seeds[2]))))
+        options = sim_options(p, np.random.default_rng(seeds[2]))
+        robot = stack.enter_context(open_robot(config.robot, **options))
+        if p.sim_world is None and config.reconnect.attempts != 0:
+            # the wrapper owns the robot from here (and closes whichever one is open at the end)
+            robot = stack.enter_context(ReconnectingRobot(
+                robot, lambda: open_robot(config.robot, **options), config.reconnect, name=config.robot))
         filt = make_filter(p.world, config.grid, config.sensor, config.motion, robot.geometry, kind=config.filter,
                            mcl=config.mcl, seed=config.seed)
         hooks: list[Hook] = []
@@ -293,7 +302,8 @@ def run(config: RunConfig | RunPlan, out_dir: Path | None = None) -> RunResult:
         behavior = AvoidAndWander(rng=np.random.default_rng(seeds[0])) if config.behavior == "wander" else Stay()
         brain = Brain(robot, filt, behavior=behavior, update_every=config.update_every, hooks=hooks)
         brain.run(config.steps)
-    return RunResult(brain.updates, run_summary(brain, kidnap.kidnap_update if kidnap else None), out_dir)
+    return RunResult(brain.updates, run_summary(brain, kidnap.kidnap_update if kidnap else None), out_dir,
+                     list(brain.gaps))
 
 
 @dataclass(frozen=True)
@@ -401,4 +411,5 @@ def replay(log: str | Path | RunLog, settings: ReplaySettings = ReplaySettings()
             kidnap_update = sum(1 for u in brain.updates if u.step <= at_step)
         else:
             unreached = at_step
-    return RunResult(brain.updates, run_summary(brain, kidnap_update, ended_before_kidnap_step=unreached), None)
+    return RunResult(brain.updates, run_summary(brain, kidnap_update, ended_before_kidnap_step=unreached), None,
+                     list(brain.gaps))

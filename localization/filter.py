@@ -207,6 +207,12 @@ class GridFilter:
         """Move the belief by the odometry ``delta`` (``new_odom.relative_to(old_odom)``)."""
         self._impl.predict(self.motion.kernels(delta, self.grid))
 
+    def predict_gap(self, most: tuple[float, float]) -> None:
+        """Spread the belief by a motion nobody saw, between none and ``most`` = (forward [m],
+        turn [rad]) (a lost link; MotionModel.gap_motion)."""
+        mean, sigma_xy, sigma_theta = self.motion.gap_motion(most)
+        self._impl.predict(self.motion.kernels(mean, self.grid, sigmas=(sigma_xy, sigma_theta)))
+
     def correct(self, ranges: np.ndarray) -> Correction:
         """Fold in one reading: ranges ndarray (n_sonars,) metres; max_range means no echo."""
         r = np.asarray(ranges, dtype=np.float64)

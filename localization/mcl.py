@@ -168,14 +168,16 @@ def adaptive_count(x: np.ndarray, y: np.ndarray, theta: np.ndarray, config: MclC
 
 
 def sample_motion(x: np.ndarray, y: np.ndarray, theta: np.ndarray, delta: Pose, motion: MotionModel,
-                  rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Move particles (n,) by the odometry ``delta`` with the motion model's noise (no jumps).
+                  rng: np.random.Generator,
+                  sigmas: tuple[float, float] | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Move particles (n,) by the odometry ``delta`` with the motion model's noise (no jumps),
+    or with ``sigmas`` = (sigma_xy [m], sigma_theta [rad]) if given.
 
     Each particle's world displacement is the delta's translation rotated by its own heading,
     plus N(0, sigma_xy^2) on x and y; its heading turns by delta.theta plus N(0, sigma_theta^2):
     the same mean and spread as the grid's kernels (motion.py). Returns new arrays.
     """
-    sigma_xy, sigma_theta = motion.sigmas(delta)
+    sigma_xy, sigma_theta = motion.sigmas(delta) if sigmas is None else sigmas
     noise = rng.standard_normal((3, len(x)))
     c, s = np.cos(theta), np.sin(theta)
     nx = x + c * delta.x - s * delta.y + sigma_xy * noise[0]
@@ -393,7 +395,16 @@ class ParticleFilter:
         """Move every particle by the odometry ``delta`` (``new_odom.relative_to(old_odom)``)."""
         if not all(math.isfinite(v) for v in delta):
             raise LocalizationError(f"odometry delta {delta} is not finite")
-        x, y, theta = sample_motion(self.x, self.y, self.theta, delta, self.motion, self.rng)
+        self._move(delta, None)
+
+    def predict_gap(self, most: tuple[float, float]) -> None:
+        """Spread the particles by a motion nobody saw, between none and ``most`` = (forward
+        [m], turn [rad]) (a lost link; MotionModel.gap_motion), as the grid filter does."""
+        mean, sigma_xy, sigma_theta = self.motion.gap_motion(most)
+        self._move(mean, (sigma_xy, sigma_theta))
+
+    def _move(self, delta: Pose, sigmas: tuple[float, float] | None) -> None:
+        x, y, theta = sample_motion(self.x, self.y, self.theta, delta, self.motion, self.rng, sigmas)
         jump = self.rng.random(self.n) < self.motion.jump_probability
         if jump.any():
             x[jump], y[jump], theta[jump] = self.free_space.sample(int(jump.sum()), self.rng)

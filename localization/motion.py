@@ -80,11 +80,29 @@ class MotionModel:
         sigma_theta = math.hypot(self.sigma_theta_floor_rad, self.rot_per_rad * a, self.rot_per_m * d)
         return sigma_xy, sigma_theta
 
-    def kernels(self, delta: Pose, grid: PoseGrid) -> MotionKernels:
-        """The separable kernels that move a belief on ``grid`` by the odometry ``delta``."""
+    def gap_motion(self, most: tuple[float, float]) -> tuple[Pose, float, float]:
+        """A motion nobody saw, known only to lie between none and ``most`` = (forward [m],
+        turn [rad]), signed (a lost link: the last command held until the robot stopped).
+
+        Returns (mean delta [robot frame], sigma_xy [m], sigma_theta [rad]). Each of forward
+        and turn is taken as uniform between 0 and its most: the mean is half of it, and its
+        variance most^2 / 12 adds to the model's own noise for that mean motion. With nothing
+        commanded (most = (0, 0)) this is the model's noise for a standing robot.
+        """
+        forward, turn = (float(m) for m in most)
+        if not (math.isfinite(forward) and math.isfinite(turn)):
+            raise LocalizationError(f"gap motion {most!r} is not finite")
+        mean = Pose(forward / 2.0, 0.0, turn / 2.0)
+        sigma_xy, sigma_theta = self.sigmas(mean)
+        return (mean, math.hypot(sigma_xy, abs(forward) / math.sqrt(12.0)),
+                math.hypot(sigma_theta, abs(turn) / math.sqrt(12.0)))
+
+    def kernels(self, delta: Pose, grid: PoseGrid, sigmas: tuple[float, float] | None = None) -> MotionKernels:
+        """The separable kernels that move a belief on ``grid`` by the odometry ``delta``, with
+        the model's noise for it or, if given, ``sigmas`` = (sigma_xy [m], sigma_theta [rad])."""
         if not all(math.isfinite(v) for v in delta):
             raise LocalizationError(f"odometry delta {delta} is not finite")
-        sigma_xy, sigma_theta = self.sigmas(delta)
+        sigma_xy, sigma_theta = self.sigmas(delta) if sigmas is None else sigmas
         c, s = np.cos(grid.thetas), np.sin(grid.thetas)
         x_base, x_weights = shift_kernels((c * delta.x - s * delta.y) / grid.dx, (sigma_xy / grid.dx) ** 2)
         y_base, y_weights = shift_kernels((s * delta.x + c * delta.y) / grid.dy, (sigma_xy / grid.dy) ** 2)

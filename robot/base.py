@@ -9,6 +9,7 @@ import numpy as np
 from beliefbot.maps import Pose, RobotGeometry
 
 from .errors import NotSupported
+from .log import GapRecord
 
 
 class Robot(abc.ABC):
@@ -46,6 +47,12 @@ class Robot(abc.ABC):
     @abc.abstractmethod
     def time_s(self) -> float:
         """Seconds since the robot was opened, on its own clock (simulated or wall time)."""
+
+    @property
+    def gaps(self) -> tuple[GapRecord, ...]:
+        """The lost links this robot survived so far, in order (a robot that reopens its link,
+        or a replay of a run that did); none for a robot that never does."""
+        return ()
 
     def true_pose(self) -> Pose:
         """The pose in the map frame, where the truth is known (simulator, simulated replays)."""

@@ -1,6 +1,10 @@
 """Run logs as JSON Lines: a header line, then one line per step, flushed as they happen.
 
 A run cut off at any point reads back up to its last whole line. No pickle, ever.
+
+Version 2 adds lines of other kinds, which say it (``"kind": "gap"``: a lost link the run
+survived, written just before the line of the step it happened in). Version 1 logs (steps
+only) still read.
 """
 
 from __future__ import annotations
@@ -20,9 +24,13 @@ from beliefbot.maps.files import OutputError
 from .errors import LogError
 
 FORMAT = "beliefbot-log"
-VERSION = 1
+VERSION = 2
+#: the versions read_log reads
+READ_VERSIONS = (1, 2)
 _HEADER_FIELDS = ("robot", "map", "geometry", "step_duration_s", "seed")
 _STEP_FIELDS = ("t", "command", "odometry", "sonar", "stalled", "true_pose")
+_GAP_FIELDS = ("step", "t", "duration_s", "reason", "odometry_before", "odometry_after", "max_motion",
+               "attempts")
 
 log = logging.getLogger(__name__)
 
@@ -69,13 +77,46 @@ class StepRecord:
 
 
 @dataclass(frozen=True)
+class GapRecord:
+    """A lost link that the run survived by reopening the robot.
+
+    step: the steps completed before the gap (it happened during step ``step``, counted from
+    0, which then ended with a settle step on the reopened robot). t [s]: when the link was
+    found lost, on the run's clock. duration_s [s]: from the end of the last good step to the
+    reopened robot's first state. reason: the error that said the link was lost.
+    odometry_before: the last pose in the old odometry frame; odometry_after: the first in the
+    new one (the same frame continued on a cable, a fresh (0, 0, 0) on a new TCP session).
+    max_motion: (forward [m], turn [rad]), signed: the most the robot can have moved unseen
+    (its last command held until it was stopped); the motion in the gap is taken to lie
+    between none and that. attempts: the reconnection attempts it took.
+    """
+
+    step: int
+    t: float
+    duration_s: float
+    reason: str
+    odometry_before: Pose
+    odometry_after: Pose
+    max_motion: tuple[float, float]
+    attempts: int
+
+    def to_json(self) -> dict:
+        return {"kind": "gap", "step": self.step, "t": self.t, "duration_s": self.duration_s,
+                "reason": self.reason, "odometry_before": self.odometry_before.to_list(),
+                "odometry_after": self.odometry_after.to_list(),
+                "max_motion": [float(m) for m in self.max_motion], "attempts": self.attempts}
+
+
+@dataclass(frozen=True)
 class RunLog:
-    """A log read back: its header, its whole steps, and whether the last line was cut off."""
+    """A log read back: its header, its whole steps, its gaps (in order), and whether the last
+    line was cut off."""
 
     path: Path
     header: LogHeader
     steps: list[StepRecord]
     truncated: bool = False
+    gaps: list[GapRecord] = field(default_factory=list)
 
 
 class LogWriter:
@@ -95,6 +136,9 @@ class LogWriter:
         self._file.flush()
 
     def write_step(self, record: StepRecord) -> None:
+        self._write(record.to_json())
+
+    def write_gap(self, record: GapRecord) -> None:
         self._write(record.to_json())
 
     def close(self) -> None:
@@ -120,8 +164,9 @@ def _parse_header(obj, path: Path) -> LogHeader:
         raise LogError(f"{path}: not a beliefbot log (line 1 has no 'format')")
     if obj["format"] != FORMAT:
         raise LogError(f"{path}: format {obj['format']!r} is not a {FORMAT!r}")
-    if obj.get("version") != VERSION:
-        raise LogError(f"{path}: log version {obj.get('version')!r} is not supported; expected {VERSION}")
+    if obj.get("version") not in READ_VERSIONS:
+        raise LogError(f"{path}: log version {obj.get('version')!r} is not supported; expected one of "
+                       f"{', '.join(map(str, READ_VERSIONS))}")
     for key in _HEADER_FIELDS:
         if key not in obj:
             raise LogError(f"{path}: line 1: missing header field '{key}'")
@@ -165,6 +210,30 @@ def _parse_step(obj, n_sonars: int, where: str) -> StepRecord:
                       true_pose=true_pose)
 
 
+def _parse_gap(obj: dict, steps_before: int, where: str) -> GapRecord:
+    for key in _GAP_FIELDS:
+        if key not in obj:
+            raise LogError(f"{where}: gap: missing field '{key}'")
+    if obj["step"] != steps_before:
+        raise LogError(f"{where}: gap: field 'step' is {obj['step']!r}, but {steps_before} steps come before it")
+    for key in ("t", "duration_s"):
+        value = obj[key]
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+            raise LogError(f"{where}: gap: field '{key}': expected seconds >= 0, got {value!r}")
+    motion = obj["max_motion"]
+    if (not isinstance(motion, list) or len(motion) != 2
+            or not all(isinstance(m, (int, float)) and math.isfinite(m) for m in motion)):
+        raise LogError(f"{where}: gap: field 'max_motion': expected [forward_m, turn_rad], got {motion!r}")
+    attempts = obj["attempts"]
+    if isinstance(attempts, bool) or not isinstance(attempts, int) or attempts < 1:
+        raise LogError(f"{where}: gap: field 'attempts': expected a positive integer, got {attempts!r}")
+    return GapRecord(step=steps_before, t=float(obj["t"]), duration_s=float(obj["duration_s"]),
+                     reason=str(obj["reason"]),
+                     odometry_before=_pose(obj["odometry_before"], f"{where}: gap: field 'odometry_before'"),
+                     odometry_after=_pose(obj["odometry_after"], f"{where}: gap: field 'odometry_after'"),
+                     max_motion=(float(motion[0]), float(motion[1])), attempts=attempts)
+
+
 def read_log(path: str | Path) -> RunLog:
     """Read and validate a run log. A cut-off last line is reported and dropped."""
     path = Path(path)
@@ -185,6 +254,7 @@ def read_log(path: str | Path) -> RunLog:
     except json.JSONDecodeError:
         raise LogError(f"{path}: not a beliefbot log (line 1 is not JSON)") from None
     steps: list[StepRecord] = []
+    gaps: list[GapRecord] = []
     truncated = False
     for number, line in enumerate(lines[1:], start=2):
         last = number == len(lines)
@@ -196,5 +266,12 @@ def read_log(path: str | Path) -> RunLog:
                 log.warning("%s: line %d is cut off; read the %d whole steps before it", path, number, len(steps))
                 break
             raise LogError(f"{path}: line {number} is not JSON") from None
-        steps.append(_parse_step(obj, header.geometry.n_sonars, f"{path}: line {number}"))
-    return RunLog(path=path, header=header, steps=steps, truncated=truncated)
+        kind = obj.get("kind", "step") if isinstance(obj, dict) else "step"
+        if kind == "step":
+            steps.append(_parse_step(obj, header.geometry.n_sonars, f"{path}: line {number}"))
+        elif kind == "gap":
+            gaps.append(_parse_gap(obj, len(steps), f"{path}: line {number}"))
+        else:   # a kind from a later version: what this reader knows still reads
+            log.warning("%s: line %d is of kind %r, which this version does not know; skipped",
+                        path, number, kind)
+    return RunLog(path=path, header=header, steps=steps, truncated=truncated, gaps=gaps)

@@ -10,12 +10,13 @@ from beliefbot.maps import Pose, RobotGeometry
 
 from .base import Robot
 from .errors import NotSupported, ReplayError, RobotURLError
-from .log import LogHeader, LogWriter, RunLog, StepRecord, read_log
+from .log import GapRecord, LogHeader, LogWriter, RunLog, StepRecord, read_log
 from .urls import split_query, split_url
 
 
 class RecordingRobot(Robot):
-    """Wraps a robot and writes every step it takes to a run log, flushed per step.
+    """Wraps a robot and writes every step it takes to a run log, flushed per step; a gap in
+    the link the robot survived during a step goes in a line of its own just before the step's.
 
     map_name, map_hash: the map the run is in (``Map.name``, ``Map.content_hash``).
     """
@@ -28,9 +29,14 @@ class RecordingRobot(Robot):
         header = LogHeader(robot=url, map_name=map_name, map_hash=map_hash, geometry=robot.geometry,
                            step_duration_s=robot.step_duration_s, seed=seed, extra=dict(extra or {}))
         self._writer = LogWriter(path, header)
+        self._gaps_written = 0
 
     def step(self, forward: float, rotate: float) -> None:
         self.inner.step(forward, rotate)
+        gaps = self.inner.gaps
+        for gap in gaps[self._gaps_written:]:
+            self._writer.write_gap(gap)
+        self._gaps_written = len(gaps)
         try:
             truth = self.inner.true_pose()
         except NotSupported:
@@ -53,6 +59,10 @@ class RecordingRobot(Robot):
     @property
     def time_s(self) -> float:
         return self.inner.time_s
+
+    @property
+    def gaps(self) -> tuple[GapRecord, ...]:
+        return self.inner.gaps
 
     def true_pose(self) -> Pose:
         return self.inner.true_pose()
@@ -103,6 +113,11 @@ class ReplayRobot(Robot):
         if self._index < 0:
             raise ReplayError(f"{self.log.path}: no readings before the first step of a replay")
         return self.log.steps[self._index]
+
+    @property
+    def gaps(self) -> tuple[GapRecord, ...]:
+        """The recorded gaps up to the current step (a gap belongs to the step it happened in)."""
+        return tuple(g for g in self.log.gaps if g.step <= self._index)
 
     def step(self, forward: float, rotate: float) -> None:
         if self._index + 1 >= len(self.log.steps):

@@ -89,6 +89,7 @@ class Faults:
     keeps running). drop_connection_after_s: this long after each OPEN the link drops: TCP
     closes the client's socket (its session ends: the robot stops); a pty goes dead both ways
     for drop_connection_for_s (the robot goes on until its watchdog trips).
+    drop_connection_count: at most this many such drops in all (None: one after every OPEN).
     """
 
     drop_byte_prob: float = 0.0
@@ -97,6 +98,7 @@ class Faults:
     pause_sips_after_s: float | None = None
     drop_connection_after_s: float | None = None
     drop_connection_for_s: float = 5.0
+    drop_connection_count: int | None = None
 
     def __post_init__(self) -> None:
         for name in ("drop_byte_prob", "corrupt_checksum_prob"):
@@ -108,6 +110,9 @@ class Faults:
             value = getattr(self, name)
             if value is not None and not (math.isfinite(value) and value >= 0.0):
                 raise EmulatorError(f"fault {name}={value!r}: expected seconds >= 0")
+        count = self.drop_connection_count
+        if count is not None and (isinstance(count, bool) or not isinstance(count, int) or count < 0):
+            raise EmulatorError(f"fault drop_connection_count={count!r}: expected an integer >= 0 or None")
 
 
 #: the CONFIGpac fields whose values are this emulator's own, not AMRISim's: the robot's name,
@@ -531,18 +536,37 @@ class PtyLink:
     The emulator keeps a slave descriptor open too, in raw mode, so the line never hangs up
     between clients, and bytes sent with nobody reading wait in the line (up to the kernel's
     buffer) as on a serial cable; beyond that they are lost.
+
+    ``link_path``: also make this path a symbolic link to the pty (replacing one left there by
+    an earlier emulator), removed on close, so that a restarted emulator is found at the same
+    path, as a robot on a udev-named serial device is; ``url`` then names it.
     """
 
-    def __init__(self):
+    def __init__(self, link_path: str | os.PathLike | None = None):
         self._master, self._slave = os.openpty()
         tty.setraw(self._slave)
         os.set_blocking(self._master, False)
         self.path = os.ttyname(self._slave)
+        self.link_path = None if link_path is None else os.fspath(link_path)
+        if self.link_path is not None:
+            self._make_link()
         self._dead_until: float | None = None
+
+    def _make_link(self) -> None:
+        """link_path -> the pty, swapped in at once (a new link renamed over any old one)."""
+        staging = f"{self.link_path}.{os.getpid()}.new"
+        try:
+            with suppress(FileNotFoundError):
+                os.unlink(staging)
+            os.symlink(self.path, staging)
+            os.replace(staging, self.link_path)
+        except OSError as exc:
+            self.close()
+            raise EmulatorError(f"cannot link {self.link_path} to the pty {self.path}: {exc.strerror}") from None
 
     @property
     def url(self) -> str:
-        return f"serial://{self.path}"
+        return f"serial://{self.link_path or self.path}"
 
     def fds(self) -> list[int]:
         return [self._master]
@@ -587,6 +611,11 @@ class PtyLink:
                 with suppress(OSError):
                     os.close(fd)
         self._master = self._slave = -1
+        # the link goes only if it is still ours (a later emulator may have taken the path)
+        if self.link_path is not None:
+            with suppress(OSError):
+                if os.readlink(self.link_path) == self.path:
+                    os.unlink(self.link_path)
 
 
 class TcpLink:
@@ -750,6 +779,7 @@ class Emulator:
         self._stopping = threading.Event()
         self._hang_up = False
         self._dropped_open_at: float | None = None
+        self._drops = 0
         self._thread: threading.Thread | None = None
         if link.sessions:
             link.idle_s = server.watchdog_s   # a client silent that long is gone
@@ -838,12 +868,16 @@ class Emulator:
             self.failure = exc
 
     def _drop_due(self) -> bool:
-        """Faults.drop_connection_after_s: once per OPEN, that long after it."""
-        after, opened_at = self.server.faults.drop_connection_after_s, self.server.opened_at
+        """Faults.drop_connection_after_s: once per OPEN, that long after it, up to
+        drop_connection_count times."""
+        faults = self.server.faults
+        after, opened_at = faults.drop_connection_after_s, self.server.opened_at
         if (after is None or opened_at is None or self.server.time_s - opened_at < after
-                or self._dropped_open_at == opened_at):
+                or self._dropped_open_at == opened_at
+                or (faults.drop_connection_count is not None and self._drops >= faults.drop_connection_count)):
             return False
         self._dropped_open_at = opened_at
+        self._drops += 1
         return True
 
 

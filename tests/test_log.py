@@ -29,7 +29,7 @@ def test_round_trip_is_exact(tmp_path, rng):
         for s in written:
             w.write_step(s)
     first = json.loads(path.read_text().splitlines()[0])
-    assert first["format"] == "beliefbot-log" and first["version"] == 1 and first["map"] == {
+    assert first["format"] == "beliefbot-log" and first["version"] == 2 and first["map"] == {
         "name": "tutorial", "hash": "abc"}
     log = read_log(path)
     assert not log.truncated and log.header.seed == 7 and log.header.extra == {"world": "tutorial"}
@@ -62,7 +62,7 @@ def test_a_cut_off_last_line_is_reported_and_the_rest_kept(tmp_path, rng, caplog
 
 @pytest.mark.parametrize("first, match", [
     ({"format": "other-log", "version": 1}, "format 'other-log' is not a 'beliefbot-log'"),
-    ({"format": "beliefbot-log", "version": 2}, "version 2 is not supported; expected 1"),
+    ({"format": "beliefbot-log", "version": 3}, "version 3 is not supported; expected one of 1, 2"),
     ({"format": "beliefbot-log", "version": 1, "robot": "x"}, "missing header field 'map'"),
 ])
 def test_other_formats_and_versions_are_refused(tmp_path, first, match):

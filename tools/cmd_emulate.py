@@ -7,7 +7,9 @@ import argparse
 from beliefbot.maps import load_map, robot_type, robot_types
 from beliefbot.robot.pioneer import DEFAULT_TCP_PORT
 
-from .args import probability, seconds, seed, tcp_port
+from .args import checked, probability, seconds, seed, tcp_port
+
+count = checked(int, lambda v: v >= 0, "a count, an integer >= 0")
 
 
 def add_parser(sub) -> None:
@@ -26,6 +28,9 @@ def add_parser(sub) -> None:
     where.add_argument("--tcp", type=tcp_port, nargs="?", const=DEFAULT_TCP_PORT, metavar="PORT",
                        help=f"serve on TCP (port {DEFAULT_TCP_PORT} if not given; "
                             "0 picks a free one)")
+    parser.add_argument("--link", metavar="PATH",
+                        help="with a pty: also make PATH a symbolic link to it (replacing an old one), so "
+                             "that an emulator restarted with the same PATH is found where the last one was")
     parser.add_argument("--host", default="127.0.0.1",
                         help="TCP address to listen on (default 127.0.0.1)")
     parser.add_argument("--seed", type=seed, default=0,
@@ -52,6 +57,8 @@ def add_parser(sub) -> None:
     faults.add_argument("--drop-connection-after", type=seconds, metavar="S",
                         help="drop the link S seconds after each OPEN "
                              "(TCP: close the socket; pty: dead for 5 s)")
+    faults.add_argument("--drop-connection-count", type=count, metavar="N",
+                        help="drop the link at most N times in all (default: after every OPEN)")
     parser.set_defaults(func=_emulate)
 
 
@@ -66,10 +73,13 @@ def _emulate(args: argparse.Namespace) -> int:
 
     faults = Faults(drop_byte_prob=args.drop_bytes, corrupt_checksum_prob=args.corrupt,
                     sip_delay_s=args.sip_delay, pause_sips_after_s=args.pause_sips_after,
-                    drop_connection_after_s=args.drop_connection_after)
+                    drop_connection_after_s=args.drop_connection_after,
+                    drop_connection_count=args.drop_connection_count)
     world = load_map(args.world, surface=args.surface)
     kind = robot_type(args.robot_type)
-    link = TcpLink(args.host, args.tcp) if args.tcp is not None else PtyLink()
+    if args.link is not None and args.tcp is not None:
+        raise SimError("--link is for a pty; a TCP emulator is found by its port")
+    link = TcpLink(args.host, args.tcp) if args.tcp is not None else PtyLink(args.link)
     with serve(world, link=link, seed=args.seed, faults=faults, robot=kind, name=args.name,
                sonar=PRESETS[args.sonar]()) as emulator:
         print(f"emulating a {kind.name} ({kind.n_sonars} sonars) in '{world.name}' on "

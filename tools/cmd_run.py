@@ -15,8 +15,14 @@ from beliefbot.localization.grid import describe_grid
 from beliefbot.localization.mcl import MclConfig
 from beliefbot.localization.sensor import NAMED_MODELS
 from beliefbot.maps import LAB_TYPE, robot_types
+from beliefbot.behaviors.hooks import describe_gaps
+from beliefbot.robot import ReconnectPolicy
 
-from .args import parse_grid, positive_float, positive_int, seed
+from .args import checked, parse_grid, positive_float, positive_int, seconds, seed
+
+#: --reconnect N: attempts (>= 0), or "forever" (None)
+_reconnect_attempts = checked(lambda t: None if t.strip().lower() == "forever" else int(t),
+                              lambda v: v is None or v >= 0, "a number of attempts >= 0, or forever")
 
 
 def add_filter_options(parser: argparse.ArgumentParser, *, defaults: bool) -> None:
@@ -69,6 +75,14 @@ def add_parser(sub) -> None:
     p.add_argument("--no-video", action="store_true", help="skip belief.mp4 and belief.png")
     p.add_argument("--fps", type=positive_float, default=5.0, help="video frames (updates) per second (default 5)")
     p.add_argument("--out", metavar="DIR", help="run folder (default runs/WORLD-seedS, numbered if taken)")
+    default = ReconnectPolicy()
+    p.add_argument("--reconnect", type=_reconnect_attempts, nargs="?", const=default.attempts,
+                   default=default.attempts, metavar="N|forever",
+                   help=f"when the link to a serial:// or tcp:// robot is lost, reopen it up to N times, keeping "
+                        f"the belief (default {default.attempts}, over about 30 s; 0: the run ends)")
+    p.add_argument("--reconnect-wait", type=seconds, default=default.first_wait_s, metavar="S",
+                   help=f"wait before the first reconnection attempt, doubling up to "
+                        f"{default.max_wait_s / default.first_wait_s:g}x (default {default.first_wait_s:g} s)")
     p.set_defaults(func=_run)
 
     r = sub.add_parser("replay", help="re-run the filter over a recorded run, printing each update")
@@ -119,6 +133,14 @@ def _discard_if_nothing_ran(out: Path, new_folders: list[Path]) -> None:
             folder.rmdir()
 
 
+def _reconnect(args) -> ReconnectPolicy:
+    """The attempts asked for, their waits the default schedule scaled to --reconnect-wait."""
+    default = ReconnectPolicy()
+    scale = args.reconnect_wait / default.first_wait_s
+    return ReconnectPolicy(attempts=args.reconnect, first_wait_s=args.reconnect_wait,
+                           max_wait_s=default.max_wait_s * scale)
+
+
 def _run(args: argparse.Namespace) -> int:
     if args.filter != "mcl" and (args.particles or args.min_particles):
         raise RunError("--particles and --min-particles are for --filter mcl")
@@ -127,7 +149,8 @@ def _run(args: argparse.Namespace) -> int:
                        steps=args.steps, seed=args.seed, sensor=_sensor(args, None),
                        kidnap_at=None if args.no_kidnap else (args.kidnap_at or "auto"),
                        video=not args.no_video, fps=args.fps, start=args.start, robot_type=args.robot_type,
-                       filter=args.filter, mcl=_mcl(args) or MclConfig())
+                       filter=args.filter, mcl=_mcl(args) or MclConfig(),
+                       reconnect=_reconnect(args))
     checked = plan(config)  # every option checked before anything is created
     name = Path(checked.sim_world).stem if checked.sim_world else robot.split(":", 1)[0]
     out = choose_out_dir(args.out, f"{Path(args.world).stem if args.world else name}-seed{args.seed}")
@@ -152,7 +175,7 @@ def _run(args: argparse.Namespace) -> int:
     except BaseException:
         _discard_if_nothing_ran(out, new_folders)
         raise
-    print(f"{out}: {result.summary.describe()}")
+    print(f"{out}: {result.summary.describe()}{describe_gaps(result.gaps)}")
     files = ["log.jsonl", "metrics.json"] + ([] if args.no_video else ["belief.mp4", "belief.png"])
     print("wrote " + ", ".join(str(out / f) for f in files))
     return 0
@@ -173,7 +196,7 @@ def _replay(args: argparse.Namespace) -> int:
             line += (f"  error {u.quality.estimate_error_m:.2f} m "
                      f"{math.degrees(u.quality.estimate_error_rad):5.1f} deg")
         print(line)
-    print(result.summary.describe())
+    print(result.summary.describe() + describe_gaps(result.gaps))
     if video:
         print(f"wrote {video}")
     return 0
