@@ -94,3 +94,67 @@ def test_missing_and_empty_files(tmp_path):
     (tmp_path / "empty.jsonl").write_text("")
     with pytest.raises(LogError, match="empty file"):
         read_log(tmp_path / "empty.jsonl")
+
+
+def gap(step, **kw):
+    from beliefbot.robot import GapRecord
+    values = dict(step=step, t=1.25, duration_s=3.5, reason="tcp://x: cannot read from the robot",
+                  odometry_before=Pose(0.4, 0.1, 0.2), odometry_after=Pose(0.0, 0.0, 0.0),
+                  max_motion=(0.75, -0.5), attempts=2)
+    values.update(kw)
+    return GapRecord(**values)
+
+
+def test_a_gap_is_a_line_of_its_own_kind_before_its_steps_line(tmp_path, rng):
+    path = tmp_path / "log.jsonl"
+    written = steps(4, rng)
+    with LogWriter(path, header()) as w:
+        for k, s in enumerate(written):
+            if k == 2:
+                w.write_gap(gap(2))
+            w.write_step(s)
+    lines = [json.loads(line) for line in path.read_text().splitlines()]
+    assert lines[3]["kind"] == "gap" and "kind" not in lines[2] and "kind" not in lines[4]
+    log = read_log(path)
+    assert len(log.steps) == 4 and log.gaps == [gap(2)]   # every field round-trips exactly
+
+
+def test_a_version_1_log_still_reads(tmp_path, rng):
+    path = tmp_path / "log.jsonl"
+    with LogWriter(path, header()) as w:
+        for s in steps(3, rng):
+            w.write_step(s)
+    lines = path.read_text().splitlines()
+    first = json.loads(lines[0])
+    first["version"] = 1
+    path.write_text("\n".join([json.dumps(first)] + lines[1:]) + "\n")
+    log = read_log(path)
+    assert len(log.steps) == 3 and log.gaps == []
+
+
+@pytest.mark.parametrize("change, match", [
+    ({"step": 5}, "field 'step' is 5, but 1 steps come before it"),
+    ({"duration_s": -1}, "field 'duration_s': expected seconds >= 0"),
+    ({"max_motion": [1.0]}, "field 'max_motion': expected \\[forward_m, turn_rad\\]"),
+    ({"odometry_after": [0, 0]}, "field 'odometry_after': expected \\[x, y, theta\\]"),
+    ({"attempts": 0}, "field 'attempts': expected a positive integer"),
+])
+def test_a_malformed_gap_names_its_line_and_field(tmp_path, rng, change, match):
+    path = tmp_path / "log.jsonl"
+    with LogWriter(path, header()) as w:
+        w.write_step(steps(1, rng)[0])
+        w.write_gap(gap(1))
+    lines = path.read_text().splitlines()
+    bad = {**json.loads(lines[2]), **change}
+    path.write_text("\n".join(lines[:2] + [json.dumps(bad)]) + "\n")
+    with pytest.raises(LogError, match="line 3: gap: " + match):
+        read_log(path)
+
+
+def test_a_line_of_an_unknown_kind_is_skipped_with_a_warning(tmp_path, rng, caplog):
+    path = tmp_path / "log.jsonl"
+    with LogWriter(path, header()) as w:
+        w.write_step(steps(1, rng)[0])
+    with open(path, "a") as f:
+        f.write(json.dumps({"kind": "kidnap", "t": 3.0}) + "\n")
+    assert len(read_log(path).steps) == 1 and "kind 'kidnap'" in caplog.text

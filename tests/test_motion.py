@@ -207,3 +207,51 @@ def test_the_predicted_spread_is_the_models_stated_noise(backend, delta):
     # and the mean moved by the delta from the start
     end = start @ delta
     assert px @ grid.xs == pytest.approx(end.x, abs=0.01) and py @ grid.ys == pytest.approx(end.y, abs=0.01)
+
+
+def test_a_gap_is_half_its_most_motion_with_a_uniforms_variance_added():
+    model = MotionModel()
+    mean, sigma_xy, sigma_theta = model.gap_motion((0.6, -0.4))
+    assert mean == Pose(0.3, 0.0, -0.2)
+    # by hand: the model's noise for (0.3 m, 0.2 rad), then (most)^2 / 12 on each axis
+    assert sigma_xy == pytest.approx(math.sqrt(0.02 ** 2 + (0.10 * 0.3) ** 2 + (0.02 * 0.2) ** 2 + 0.6 ** 2 / 12))
+    assert sigma_theta == pytest.approx(math.sqrt(math.radians(2) ** 2 + (0.10 * 0.2) ** 2 + (0.05 * 0.3) ** 2
+                                                  + 0.4 ** 2 / 12))
+    standing = model.gap_motion((0.0, 0.0))
+    assert standing == (Pose(0, 0, 0), *model.sigmas(Pose(0, 0, 0)))   # nothing commanded: a standing robot
+    with pytest.raises(LocalizationError, match="not finite"):
+        model.gap_motion((math.inf, 0.0))
+
+
+@pytest.mark.parametrize("backend", ["numba", "numpy"])
+def test_a_grid_filters_gap_moves_the_mean_by_half_and_spreads_by_the_model(backend):
+    grid = PoseGrid(EMPTY, 100, 100, 8, geometry=POINT_ROBOT)  # 5 cm cells
+    filt = neutral_filter(grid, NO_TURN_NOISE, backend)
+    east = grid.ntheta // 2
+    assert grid.thetas[east] == pytest.approx(0.0)
+    start = grid.indices_to_pose(30, 50, east)
+    filt.set_pose(start, PoseSpread(0, 0))
+    filt.predict_gap((0.6, 0.0))
+    b = filt.belief
+    xs = grid.xs
+    px = b.sum(axis=(1, 2))
+    mean = (px * xs).sum()
+    sd = math.sqrt((px * (xs - mean) ** 2).sum())
+    _, sigma_xy, _ = NO_TURN_NOISE.gap_motion((0.6, 0.0))
+    assert mean == pytest.approx(start.x + 0.3, abs=1e-9)      # the kernels' mean is exact
+    assert sd == pytest.approx(sigma_xy, rel=0.05)             # a truncated Gaussian: within a few percent
+    assert b.sum(axis=(0, 1))[east] == pytest.approx(1.0)      # no turn asked, no turn noise: heading kept
+
+
+def test_a_particle_filters_gap_has_the_same_mean_and_spread():
+    from beliefbot.localization.mcl import MclConfig, ParticleFilter
+
+    pf = ParticleFilter(EMPTY, POINT_ROBOT, rng=np.random.default_rng(4), motion=NO_TURN_NOISE,
+                        config=MclConfig(20000, 20000))
+    start = Pose(1.5, 2.5, math.pi / 2)   # heading north: the motion goes along +y
+    pf.set_pose(start, PoseSpread(1e-6, 1e-9))
+    pf.predict_gap((0.6, 0.0))
+    _, sigma_xy, _ = NO_TURN_NOISE.gap_motion((0.6, 0.0))
+    w = pf.weights
+    assert np.average(pf.y, weights=w) == pytest.approx(start.y + 0.3, abs=4 * sigma_xy / math.sqrt(20000))
+    assert math.sqrt(np.average((pf.x - start.x) ** 2, weights=w)) == pytest.approx(sigma_xy, rel=0.03)
