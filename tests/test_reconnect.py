@@ -149,11 +149,12 @@ def replayed_records(log_path):
     return [json.loads(json.dumps(update_record(u))) for u in replay(log_path).updates]
 
 
-def test_a_run_over_tcp_survives_a_dropped_link_and_replays_to_its_live_estimates(tmp_path, capsys):
+@pytest.mark.parametrize("kind", ["grid", "mcl"])
+def test_a_run_over_tcp_survives_a_dropped_link_and_replays_to_its_live_estimates(tmp_path, capsys, kind):
     out = tmp_path / "run"
     # one drop, a second after OPEN: the run (60 steps of 0.1 s at least) is certainly still going
     with emulator(drop_connection_after_s=1.0, drop_connection_count=1) as emu:
-        assert main(run_args(emu.url, out)) == 0
+        assert main(run_args(emu.url, out, "--filter", kind)) == 0
         status = emu.status()
     printed = capsys.readouterr().out
     assert "1 gap in the link" in printed

@@ -31,11 +31,13 @@ class TruthHook(Hook):
     def __init__(self, emulator):
         self.emulator = emulator
         self.errors: list[tuple[float, float]] = []
+        self.truths = []
 
     def on_update(self, brain, update) -> None:
         with self.emulator.hold() as sim:
             truth = sim.true_pose()
         e = update.estimate.pose
+        self.truths.append(truth)
         self.errors.append((math.hypot(e.x - truth.x, e.y - truth.y), abs(wrap_angle(e.theta - truth.theta))))
 
 
@@ -67,7 +69,10 @@ def one_run(seed: int, filter_kind: str, link_kind: str, drop_after_s: float, st
     if gap_update is not None:
         before = truth.errors[gap_update - 1]
         back = first_held(ok, gap_update)
+        # how far the body went between the two updates around the gap, unseen in part
+        moved = truth.truths[gap_update].distance_to(truth.truths[gap_update - 1])
         result.update({"error_before_m": round(before[0], 3), "tracking_before": ok[gap_update - 1],
+                       "truth_moved_m": round(moved, 3),
                        "error_at_gap_m": round(truth.errors[gap_update][0], 3),
                        "updates_to_relocalize": None if back is None else back - gap_update})
     return result
