@@ -169,6 +169,8 @@ def test_a_run_over_tcp_survives_a_dropped_link_and_replays_to_its_live_estimate
     assert len(replay(out / "log.jsonl").gaps) == 1
     # exactly: the replay takes the gap as the live run did
     assert replayed_records(out / "log.jsonl") == metrics["updates"]
+    assert main(["replay", str(out / "log.jsonl")]) == 0
+    assert "1 gap in the link" in capsys.readouterr().out
 
 
 def test_reconnect_0_is_todays_behaviour_one_clear_error_and_whole_outputs(tmp_path, capsys):

@@ -7,6 +7,7 @@ import math
 import sys
 from pathlib import Path
 
+from beliefbot.behaviors.hooks import describe_gaps
 from beliefbot.behaviors.runs import (DEFAULT_GRID, DEFAULT_SENSOR_NAME, DEFAULT_UPDATE_EVERY, FILTERS, STARTS,
                                       ReplaySettings, RunConfig, RunError, choose_out_dir, plan, replay, run,
                                       run_bytes)
@@ -15,7 +16,6 @@ from beliefbot.localization.grid import describe_grid
 from beliefbot.localization.mcl import MclConfig
 from beliefbot.localization.sensor import NAMED_MODELS
 from beliefbot.maps import LAB_TYPE, robot_types
-from beliefbot.behaviors.hooks import describe_gaps
 from beliefbot.robot import ReconnectPolicy
 
 from .args import checked, parse_grid, positive_float, positive_int, seconds, seed

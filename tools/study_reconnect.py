@@ -1,10 +1,12 @@
-"""How a run recovers from a lost link: runs on the emulator with one drop, scored against the
-emulator's truth (which a P2OS client never sees) before and after the gap.
+"""How a run recovers from a lost link: runs on the emulator, scored against the emulator's
+truth (which a P2OS client never sees) before and after one gap.
 
     python -m beliefbot.tools.study_reconnect --seeds 0 1 2 3 --filter grid --link pty
 
-On a pty the line goes dead for 5 s and the robot drives on until its watchdog stops it; on
-TCP the session ends and the robot stops at once. Prints one line per seed and a JSON summary.
+The link is dropped once the estimate has been within the tolerance (scoring.within) for
+HOLD_UPDATES updates, so the gap meets a filter that was tracking. On a pty the line goes dead
+for 5 s and the robot drives on until its watchdog stops it; on TCP the session ends and the
+robot stops at once. Prints one line per seed and a JSON summary.
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ import numpy as np
 
 from beliefbot.behaviors.brain import Brain, Hook
 from beliefbot.behaviors.runs import DEFAULT_GRID, default_sensor, make_filter
-from beliefbot.behaviors.scoring import first_held, within
+from beliefbot.behaviors.scoring import HOLD_UPDATES, first_held, within
 from beliefbot.behaviors.wander import AvoidAndWander
 from beliefbot.localization import MotionModel
 from beliefbot.maps import load_map, robot_type
@@ -26,12 +28,14 @@ from beliefbot.robot import ReconnectingRobot, ReconnectPolicy, open_robot
 
 
 class TruthHook(Hook):
-    """The emulated body's pose at each update, and the estimate's error against it."""
+    """The emulated body's pose at each update, the estimate's error against it, and the
+    drop of the link once the estimate has held within the tolerance."""
 
     def __init__(self, emulator):
         self.emulator = emulator
         self.errors: list[tuple[float, float]] = []
         self.truths = []
+        self.dropped_at: int | None = None
 
     def on_update(self, brain, update) -> None:
         with self.emulator.hold() as sim:
@@ -39,18 +43,21 @@ class TruthHook(Hook):
         e = update.estimate.pose
         self.truths.append(truth)
         self.errors.append((math.hypot(e.x - truth.x, e.y - truth.y), abs(wrap_angle(e.theta - truth.theta))))
+        recent = self.errors[-HOLD_UPDATES:]
+        if self.dropped_at is None and len(recent) == HOLD_UPDATES and all(within(*r) for r in recent):
+            self.emulator.drop_connection()
+            self.dropped_at = update.index
 
 
-def one_run(seed: int, filter_kind: str, link_kind: str, drop_after_s: float, steps: int) -> dict:
-    from beliefbot.sim.emulator import Faults, PtyLink, TcpLink, serve
+def one_run(seed: int, filter_kind: str, link_kind: str, steps: int) -> dict:
+    from beliefbot.sim.emulator import PtyLink, TcpLink, serve
 
     world = load_map("tutorial")
     kind = robot_type("p3dx-front")
     rng = np.random.default_rng(seed)
     start = world.random_free_pose(rng, kind.geometry.radius + 0.15)
     link = PtyLink() if link_kind == "pty" else TcpLink("127.0.0.1", 0)
-    faults = Faults(drop_connection_after_s=drop_after_s, drop_connection_count=1)
-    with serve(world, link=link, seed=seed, faults=faults, start=start, robot=kind,
+    with serve(world, link=link, seed=seed, start=start, robot=kind,
                sip_period_s=0.05, sonar_period_s=0.01) as emulator:
         url = f"{emulator.url}?step_duration_s=0.2&robot=p3dx-front"
         with ReconnectingRobot(open_robot(url), lambda: open_robot(url), ReconnectPolicy(first_wait_s=0.2),
@@ -83,12 +90,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3])
     parser.add_argument("--filter", choices=("grid", "mcl"), default="grid")
     parser.add_argument("--link", choices=("pty", "tcp"), default="pty")
-    parser.add_argument("--drop-after", type=float, default=40.0, help="seconds after OPEN (default 40)")
     parser.add_argument("--steps", type=int, default=200)
     args = parser.parse_args(argv)
     results = []
     for seed in args.seeds:
-        r = one_run(seed, args.filter, args.link, args.drop_after, args.steps)
+        r = one_run(seed, args.filter, args.link, args.steps)
         results.append(r)
         print(json.dumps(r), flush=True)
     back = [r.get("updates_to_relocalize") for r in results]
