@@ -248,3 +248,24 @@ def test_a_run_over_a_pty_reconnects_to_an_emulator_killed_and_restarted_on_the_
     log = read_log(out / "log.jsonl")
     assert len(log.steps) == 41 and len(log.gaps) == 1 and log.gaps[0].step >= 5
     assert replayed_records(out / "log.jsonl") == json.loads((out / "metrics.json").read_text())["updates"]
+
+
+# -- the emulator's knobs these tests use --------------------------------------------------
+
+def test_a_pty_link_path_follows_the_latest_emulator_and_goes_with_it(tmp_path):
+    from beliefbot.sim.emulator import PtyLink
+    path = tmp_path / "robot"
+    first = PtyLink(path)
+    assert path.resolve() == Path(first.path).resolve() and first.url == f"serial://{path}"
+    second = PtyLink(path)   # a restarted emulator takes the path over
+    assert path.resolve() == Path(second.path).resolve() != Path(first.path).resolve()
+    first.close()
+    assert path.resolve() == Path(second.path).resolve()   # the first leaves the second's link alone
+    second.close()
+    assert not path.is_symlink()
+
+
+def test_drop_connection_count_is_checked():
+    from beliefbot.sim.emulator import EmulatorError, Faults
+    with pytest.raises(EmulatorError, match="drop_connection_count=-1: expected an integer >= 0"):
+        Faults(drop_connection_count=-1)
