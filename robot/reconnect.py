@@ -86,7 +86,14 @@ class ReconnectingRobot(Robot):
         self._gaps: list[GapRecord] = []
         self._steps = 0
         self._offset_s = 0.0
-        self._take_state()
+        try:
+            self._take_state()
+        except ConnectionLost:
+            # lost between the open and the first step: the first step reopens it; until then
+            # the state is the opened robot's (connect reset its odometry to its origin)
+            self._sonar = np.full(self.geometry.n_sonars, self.geometry.max_range)
+            self._odometry, self._stalled, self._time_s = Pose(0.0, 0.0, 0.0), False, 0.0
+            self._state_at = self._clock.now()
 
     def _take_state(self) -> None:
         """Keep the resting state the robot is in now: it is what the brain reads until the next step."""

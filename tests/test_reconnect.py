@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from beliefbot.behaviors.brain import Brain
-from beliefbot.behaviors.hooks import update_record
+from beliefbot.behaviors.hooks import describe_gaps, update_record
 from beliefbot.behaviors.runs import make_filter, replay
 from beliefbot.localization import GaussianSensor, MotionModel
 from beliefbot.maps import Pose, load_map
@@ -152,30 +152,37 @@ def replayed_records(log_path):
 @pytest.mark.parametrize("kind", ["grid", "mcl"])
 def test_a_run_over_tcp_survives_a_dropped_link_and_replays_to_its_live_estimates(tmp_path, capsys, kind):
     out = tmp_path / "run"
-    # one drop, a second after OPEN: the run (60 steps of 0.1 s at least) is certainly still going
-    with emulator(drop_connection_after_s=1.0, drop_connection_count=1) as emu:
+    with emulator() as emu:
+        # one drop once the run has taken a few steps, whatever the machine's speed
+        dropper = threading.Thread(target=lambda: (wait_for(lambda: log_steps(out / "log.jsonl") >= 8, "steps"),
+                                                   emu.drop_connection()), daemon=True)
+        dropper.start()
         assert main(run_args(emu.url, out, "--filter", kind)) == 0
+        dropper.join(PATIENCE_S)
         status = emu.status()
     printed = capsys.readouterr().out
-    assert "1 gap in the link" in printed
     log = read_log(out / "log.jsonl")
-    assert len(log.steps) == 61 and len(log.gaps) == 1   # the settle step and the 60 asked for
+    # the settle step and the 60 asked for; the drop made one gap (a machine so loaded that the
+    # driver heard no SIP for its timeout makes another, which the run survives the same way)
+    assert len(log.steps) == 61 and len(log.gaps) >= 1
+    assert describe_gaps(log.gaps) in printed
     metrics = json.loads((out / "metrics.json").read_text())
     summary = metrics["summary"]
-    assert summary["completed"] and summary["steps"] == 61 and len(summary["gaps"]) == 1
-    assert summary["gaps"][0]["step"] == log.gaps[0].step
-    assert sum(u["gaps"] for u in metrics["updates"]) == 1
+    assert summary["completed"] and summary["steps"] == 61
+    assert [g["step"] for g in summary["gaps"]] == [g.step for g in log.gaps]
+    assert sum(u["gaps"] for u in metrics["updates"]) == len(log.gaps)
     assert not status.motors_enabled   # the run closed the robot it reopened
-    assert len(replay(out / "log.jsonl").gaps) == 1
+    assert replay(out / "log.jsonl").gaps == log.gaps
     # exactly: the replay takes the gap as the live run did
     assert replayed_records(out / "log.jsonl") == metrics["updates"]
     assert main(["replay", str(out / "log.jsonl")]) == 0
-    assert "1 gap in the link" in capsys.readouterr().out
+    assert describe_gaps(log.gaps) in capsys.readouterr().out
 
 
 def test_reconnect_0_is_todays_behaviour_one_clear_error_and_whole_outputs(tmp_path, capsys):
     out = tmp_path / "run"
-    with emulator(drop_connection_after_s=1.0, drop_connection_count=1) as emu:
+    # the fault as a user sets it: 3 s after OPEN, within the run's 60 steps of 0.1 s at least
+    with emulator(drop_connection_after_s=3.0, drop_connection_count=1) as emu:
         assert main(run_args(emu.url, out, "--reconnect", "0")) == 2
     err = capsys.readouterr().err
     last = err.strip().splitlines()[-1]
@@ -244,9 +251,9 @@ def test_a_run_over_a_pty_reconnects_to_an_emulator_killed_and_restarted_on_the_
                 proc.wait()
     assert run.returncode == 0, stderr
     assert "reconnection attempt 1 of 40" in stderr and "reconnected after" in stderr
-    assert "1 gap in the link" in stdout
     log = read_log(out / "log.jsonl")
-    assert len(log.steps) == 41 and len(log.gaps) == 1 and log.gaps[0].step >= 5
+    assert len(log.steps) == 41 and len(log.gaps) >= 1 and describe_gaps(log.gaps) in stdout
+    assert any(g.step >= 5 for g in log.gaps)   # the kill came after the fifth step
     assert replayed_records(out / "log.jsonl") == json.loads((out / "metrics.json").read_text())["updates"]
 
 
