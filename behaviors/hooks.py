@@ -70,7 +70,7 @@ def update_record(update: Update) -> dict:
         record.update(update.estimate.to_dict())
     record.update({"true_pose": None if update.true_pose is None else update.true_pose.to_list(),
                    "off_map": update.off_map, "degenerate": update.degenerate,
-                   "log_evidence": update.log_evidence})
+                   "log_evidence": update.log_evidence, "gaps": len(update.gaps)})
     if update.quality is not None:
         record.update(update.quality.to_dict())
     return record
@@ -87,6 +87,19 @@ def run_summary(brain: Brain, kidnap_update: int | None = None, *,
                         degenerate_updates=sum(u.degenerate for u in brain.updates), log_evidence=evidence,
                         ended_before_kidnap_step=ended_before_kidnap_step)
     return replace(summary, off_map_updates=len(off), first_off_map_update=off[0] if off else None)
+
+
+def gap_records(gaps) -> list[dict]:
+    """metrics.json's "gaps": each lost link the run survived, as its log line says it."""
+    return [{k: v for k, v in g.to_json().items() if k != "kind"} for g in gaps]
+
+
+def describe_gaps(gaps) -> str:
+    """The summary line's words on the gaps in the link: '' when there were none."""
+    if not gaps:
+        return ""
+    total = sum(g.duration_s for g in gaps)
+    return f"; {len(gaps)} gap{'s' if len(gaps) > 1 else ''} in the link ({total:.1f} s lost in all)"
 
 
 class MetricsHook(Hook):
@@ -113,7 +126,7 @@ class MetricsHook(Hook):
         body = {"updates": [update_record(u) for u in brain.updates],
                 "summary": {**self.summary.to_dict(), "steps": brain.steps_taken,
                             "completed": error is None and brain.stopped_by is None,
-                            "stopped_by": stopped_by, **self.extra}}
+                            "stopped_by": stopped_by, "gaps": gap_records(brain.gaps), **self.extra}}
         if self.kidnap and self.kidnap.kidnapped_to is not None:
             body["summary"]["kidnapped_to"] = self.kidnap.kidnapped_to.to_list()
         if by_hand:

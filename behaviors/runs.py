@@ -25,8 +25,8 @@ from beliefbot.localization.sensor import (LAB_SENSOR, BeamSensor, SensorModelEr
 from beliefbot.localization.video import FORMATS as VIDEO_FORMATS
 from beliefbot.maps import (LAB_TYPE, PIONEER_3DX, BeliefbotError, Map, RobotType, builtin_worlds, load_map,
                             robot_type)
-from beliefbot.robot import (LogError, RecordingRobot, ReplayError, ReplayRobot, RunLog, open_robot, read_log,
-                             split_query, split_url)
+from beliefbot.robot import (GapRecord, LogError, ReconnectingRobot, ReconnectPolicy, RecordingRobot, ReplayError,
+                             ReplayRobot, RunLog, open_robot, read_log, split_query, split_url)
 from beliefbot.robot.p2os import type_for
 from beliefbot.robot.pioneer import identify_serial_url
 
@@ -99,6 +99,8 @@ class RunConfig:
     #: "grid" (GridFilter over ``grid``) or "mcl" (ParticleFilter with ``mcl``'s settings)
     filter: str = "grid"
     mcl: MclConfig = field(default_factory=MclConfig)
+    #: what a robot whose link is lost does (attempts 0: the run ends); a simulated robot has no link
+    reconnect: ReconnectPolicy = field(default_factory=ReconnectPolicy)
 
 
 @dataclass(frozen=True)
@@ -134,6 +136,8 @@ class RunResult:
     out_dir: Path | None
     #: why the run ended early at someone's request (Brain.stopped_by), else None
     stopped_by: str | None = None
+    #: the gaps in the link the run survived
+    gaps: list[GapRecord] = field(default_factory=list)
 
 
 def world_spec(name: str) -> str:
@@ -342,7 +346,7 @@ def run(config: RunConfig | RunPlan, out_dir: Path | None = None, *, live: LiveH
     kidnap_update = kidnap.kidnap_update if kidnap else None
     if kidnap_update is None and live is not None and live.kidnaps():
         kidnap_update = live.kidnaps()[0]["update"]
-    return RunResult(brain.updates, run_summary(brain, kidnap_update), out_dir, brain.stopped_by)
+    return RunResult(brain.updates, run_summary(brain, kidnap_update), out_dir, brain.stopped_by, list(brain.gaps))
 
 
 def _has_steps(run_dir: Path) -> bool:
@@ -362,11 +366,16 @@ def write_run_report(run_dir: Path, world: Map | None = None) -> ReportFiles:
 
 def _run_brain(p: RunPlan, config: RunConfig, seeds, out_dir: Path | None, live: LiveHook | None, filt):
     with ExitStack() as stack:  # the robot is stopped and closed whatever happens below
-        robot = stack.enter_context(open_robot(config.robot, **sim_options(p, np.random.default_rng(seeds[2]))))
+        options = sim_options(p, np.random.default_rng(seeds[2]))
+        robot = stack.enter_context(open_robot(config.robot, **options))
         if not robot.geometry.same_as(p.robot_type.geometry):
             raise RunError(f"{config.robot}: the robot's ring ({robot.geometry.name}, {robot.geometry.n_sonars} "
                            f"sonars) is not the one the filter was built for ({p.robot_type.name}, "
                            f"{p.robot_type.n_sonars} sonars); give --robot-type")
+        if p.sim_world is None and config.reconnect.attempts != 0:
+            # the wrapper owns the robot from here (and closes whichever one is open at the end)
+            robot = stack.enter_context(ReconnectingRobot(
+                robot, lambda: open_robot(config.robot, **options), config.reconnect, name=config.robot))
         hooks: list[Hook] = [] if live is None else [live]
         frames = frame_renderer if live is None else live.render
         if config.progress is not False:
@@ -548,4 +557,4 @@ def replay(log: str | Path | RunLog | ReplayPlan, settings: ReplaySettings = Rep
         shown = chosen.to_header()
         write_report(report_path.parent, log, metrics, name=report_path.stem, world=world, video=video_path,
                      find_video=False, settings=shown, title=f"beliefbot replay of {log.path}")
-    return RunResult(brain.updates, summary, None)
+    return RunResult(brain.updates, summary, None, gaps=list(brain.gaps))

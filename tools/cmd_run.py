@@ -8,7 +8,7 @@ import sys
 from contextlib import ExitStack
 from pathlib import Path
 
-from beliefbot.behaviors.hooks import FrameCache
+from beliefbot.behaviors.hooks import FrameCache, describe_gaps
 from beliefbot.behaviors.live import LiveHook, LiveSlot
 from beliefbot.behaviors.runs import (DEFAULT_GRID, DEFAULT_SENSOR_NAME, DEFAULT_UPDATE_EVERY, FILTERS, STARTS,
                                       ReplaySettings, RunConfig, RunError, RunPlan, choose_out_dir, frame_renderer,
@@ -21,9 +21,14 @@ from beliefbot.localization.render import belief_panel_transform
 from beliefbot.localization.sensor import NAMED_MODELS
 from beliefbot.localization.video import FORMATS as VIDEO_FORMATS
 from beliefbot.maps import LAB_TYPE, robot_types
+from beliefbot.robot import ReconnectPolicy
 
-from .args import parse_grid, positive_float, positive_int, seed
+from .args import checked, parse_grid, positive_float, positive_int, seconds, seed
 from .live import LiveServer, parse_serve
+
+#: --reconnect N: attempts (>= 0), or "forever" (None)
+_reconnect_attempts = checked(lambda t: None if t.strip().lower() == "forever" else int(t),
+                              lambda v: v is None or v >= 0, "a number of attempts >= 0, or forever")
 
 
 def add_filter_options(parser: argparse.ArgumentParser, *, defaults: bool) -> None:
@@ -81,6 +86,14 @@ def add_parser(sub) -> None:
     p.add_argument("--serve", type=parse_serve, metavar="[HOST:]PORT",
                    help="serve a live view of the run at http://HOST:PORT/ (HOST default 127.0.0.1, PORT 0: "
                         "any free one); its URL carries the token that Stop and kidnapping need")
+    default = ReconnectPolicy()
+    p.add_argument("--reconnect", type=_reconnect_attempts, nargs="?", const=default.attempts,
+                   default=default.attempts, metavar="N|forever",
+                   help=f"when the link to a serial:// or tcp:// robot is lost, reopen it up to N times, keeping "
+                        f"the belief (default {default.attempts}, over about 30 s; 0: the run ends)")
+    p.add_argument("--reconnect-wait", type=seconds, default=default.first_wait_s, metavar="S",
+                   help=f"wait before the first reconnection attempt, doubling up to "
+                        f"{default.max_wait_s / default.first_wait_s:g}x (default {default.first_wait_s:g} s)")
     p.set_defaults(func=_run)
 
     r = sub.add_parser("replay", help="re-run the filter over a recorded run, printing each update")
@@ -135,6 +148,14 @@ def _discard_if_nothing_ran(out: Path, new_folders: list[Path]) -> None:
             folder.rmdir()
 
 
+def _reconnect(args) -> ReconnectPolicy:
+    """The attempts asked for, their waits the default schedule scaled to --reconnect-wait."""
+    default = ReconnectPolicy()
+    scale = args.reconnect_wait / default.first_wait_s
+    return ReconnectPolicy(attempts=args.reconnect, first_wait_s=args.reconnect_wait,
+                           max_wait_s=default.max_wait_s * scale)
+
+
 def _run(args: argparse.Namespace) -> int:
     if args.filter != "mcl" and (args.particles or args.min_particles):
         raise RunError("--particles and --min-particles are for --filter mcl")
@@ -142,8 +163,9 @@ def _run(args: argparse.Namespace) -> int:
     config = RunConfig(robot=robot, world=args.world, grid=args.grid, update_every=args.update_every,
                        steps=args.steps, seed=args.seed, sensor=_sensor(args, None),
                        kidnap_at=None if args.no_kidnap else (args.kidnap_at or "auto"),
-                       video=not args.no_video, video_format=args.video_format, fps=args.fps, start=args.start, robot_type=args.robot_type,
-                       filter=args.filter, mcl=_mcl(args) or MclConfig())
+                       video=not args.no_video, video_format=args.video_format, fps=args.fps, start=args.start,
+                       robot_type=args.robot_type, filter=args.filter, mcl=_mcl(args) or MclConfig(),
+                       reconnect=_reconnect(args))
     checked = plan(config)  # every option checked before anything is created
     name = Path(checked.sim_world).stem if checked.sim_world else robot.split(":", 1)[0]
     out = choose_out_dir(args.out, f"{Path(args.world).stem if args.world else name}-seed{args.seed}")
@@ -172,7 +194,7 @@ def _run(args: argparse.Namespace) -> int:
         _discard_if_nothing_ran(out, new_folders)
         raise
     stopped = f"; {result.stopped_by}" if result.stopped_by else ""
-    print(f"{out}: {result.summary.describe()}{stopped}")
+    print(f"{out}: {result.summary.describe()}{describe_gaps(result.gaps)}{stopped}")
     files = (["log.jsonl", "metrics.json"] + ([] if args.no_video else [f"belief.{args.video_format}", "belief.png"])
              + (["report.html"] if (out / "report.html").exists() else []))
     print("wrote " + ", ".join(str(out / f) for f in files))
@@ -210,7 +232,7 @@ def _replay(args: argparse.Namespace) -> int:
             line += (f"  error {u.quality.estimate_error_m:.2f} m "
                      f"{math.degrees(u.quality.estimate_error_rad):5.1f} deg")
         print(line)
-    print(result.summary.describe())
+    print(result.summary.describe() + describe_gaps(result.gaps))
     if video:
         print(f"wrote {video}, {page}")
     return 0
