@@ -542,7 +542,9 @@ def replay(log: str | Path | RunLog | ReplayPlan, settings: ReplaySettings = Rep
         all_hooks.append(VideoHook(video_path, None, frame_renderer, fps=fps))
     brain = Brain(robot, filt, behavior=None, update_every=chosen.update_every, hooks=all_hooks)
     brain.run(robot.steps_left - 1)
-    at_step = log.header.extra.get("kidnap_at")
+    # the first kidnapping the log records (by script or from the live page), else the one its
+    # header planned (a log from before kidnap lines, or cut off before the kidnapping)
+    at_step = log.kidnaps[0].step if log.kidnaps else log.header.extra.get("kidnap_at")
     kidnap_update = unreached = None
     if isinstance(at_step, int):
         # the kidnapping came before step at_step: the log's later steps were taken after it

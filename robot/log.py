@@ -2,9 +2,10 @@
 
 A run cut off at any point reads back up to its last whole line. No pickle, ever.
 
-Version 2 adds lines of other kinds, which say it (``"kind": "gap"``: a lost link the run
-survived, written just before the line of the step it happened in). Version 1 logs (steps
-only) still read.
+Version 2 adds lines of other kinds, which say it: ``"kind": "gap"``, a lost link the run
+survived, written just before the line of the step it happened in; ``"kind": "kidnap"``, the
+simulated robot moved by hand or by script, written between the steps it came between.
+Version 1 logs (steps only) still read.
 """
 
 from __future__ import annotations
@@ -108,15 +109,28 @@ class GapRecord:
 
 
 @dataclass(frozen=True)
+class KidnapRecord:
+    """The simulated robot picked up and put down at ``to`` (a Pose in the map frame) after
+    ``step`` steps (before step number ``step``, counted from 0)."""
+
+    step: int
+    to: Pose
+
+    def to_json(self) -> dict:
+        return {"kind": "kidnap", "step": self.step, "to": self.to.to_list()}
+
+
+@dataclass(frozen=True)
 class RunLog:
-    """A log read back: its header, its whole steps, its gaps (in order), and whether the last
-    line was cut off."""
+    """A log read back: its header, its whole steps, its gaps and kidnaps (in order), and
+    whether the last line was cut off."""
 
     path: Path
     header: LogHeader
     steps: list[StepRecord]
     truncated: bool = False
     gaps: list[GapRecord] = field(default_factory=list)
+    kidnaps: list[KidnapRecord] = field(default_factory=list)
 
 
 class LogWriter:
@@ -139,6 +153,9 @@ class LogWriter:
         self._write(record.to_json())
 
     def write_gap(self, record: GapRecord) -> None:
+        self._write(record.to_json())
+
+    def write_kidnap(self, record: KidnapRecord) -> None:
         self._write(record.to_json())
 
     def close(self) -> None:
@@ -234,6 +251,15 @@ def _parse_gap(obj: dict, steps_before: int, where: str) -> GapRecord:
                      max_motion=(float(motion[0]), float(motion[1])), attempts=attempts)
 
 
+def _parse_kidnap(obj: dict, steps_before: int, where: str) -> KidnapRecord:
+    for key in ("step", "to"):
+        if key not in obj:
+            raise LogError(f"{where}: kidnap: missing field '{key}'")
+    if obj["step"] != steps_before:
+        raise LogError(f"{where}: kidnap: field 'step' is {obj['step']!r}, but {steps_before} steps come before it")
+    return KidnapRecord(step=steps_before, to=_pose(obj["to"], f"{where}: kidnap: field 'to'"))
+
+
 def read_log(path: str | Path) -> RunLog:
     """Read and validate a run log. A cut-off last line is reported and dropped."""
     path = Path(path)
@@ -255,6 +281,7 @@ def read_log(path: str | Path) -> RunLog:
         raise LogError(f"{path}: not a beliefbot log (line 1 is not JSON)") from None
     steps: list[StepRecord] = []
     gaps: list[GapRecord] = []
+    kidnaps: list[KidnapRecord] = []
     truncated = False
     for number, line in enumerate(lines[1:], start=2):
         last = number == len(lines)
@@ -271,7 +298,9 @@ def read_log(path: str | Path) -> RunLog:
             steps.append(_parse_step(obj, header.geometry.n_sonars, f"{path}: line {number}"))
         elif kind == "gap":
             gaps.append(_parse_gap(obj, len(steps), f"{path}: line {number}"))
+        elif kind == "kidnap":
+            kidnaps.append(_parse_kidnap(obj, len(steps), f"{path}: line {number}"))
         else:   # a kind from a later version: what this reader knows still reads
             log.warning("%s: line %d is of kind %r, which this version does not know; skipped",
                         path, number, kind)
-    return RunLog(path=path, header=header, steps=steps, truncated=truncated, gaps=gaps)
+    return RunLog(path=path, header=header, steps=steps, truncated=truncated, gaps=gaps, kidnaps=kidnaps)

@@ -10,7 +10,7 @@ from beliefbot.maps import Pose, RobotGeometry
 
 from .base import Robot
 from .errors import NotSupported, ReplayError, RobotURLError
-from .log import GapRecord, LogHeader, LogWriter, RunLog, StepRecord, read_log
+from .log import GapRecord, KidnapRecord, LogHeader, LogWriter, RunLog, StepRecord, read_log
 from .urls import split_query, split_url
 
 
@@ -30,6 +30,7 @@ class RecordingRobot(Robot):
                            step_duration_s=robot.step_duration_s, seed=seed, extra=dict(extra or {}))
         self._writer = LogWriter(path, header)
         self._gaps_written = 0
+        self._steps = 0
 
     def step(self, forward: float, rotate: float) -> None:
         self.inner.step(forward, rotate)
@@ -45,6 +46,7 @@ class RecordingRobot(Robot):
             t=self.inner.time_s, command=(float(forward), float(rotate)), odometry=self.inner.odometry(),
             sonar=np.asarray(self.inner.sonar(), dtype=np.float64), stalled=self.inner.stalled,
             true_pose=truth))
+        self._steps += 1
 
     def sonar(self) -> np.ndarray:
         return self.inner.sonar()
@@ -69,6 +71,7 @@ class RecordingRobot(Robot):
 
     def kidnap(self, pose: Pose) -> None:
         self.inner.kidnap(pose)
+        self._writer.write_kidnap(KidnapRecord(self._steps, pose))
 
     def close(self) -> None:
         try:

@@ -261,3 +261,20 @@ def test_the_shipped_defaults_converge_and_find_the_kidnapped_robot_again(tmp_pa
     assert summary["kidnap_update"] is not None and summary["updates_to_recover"] is not None
     assert summary["updates_to_recover"] <= 10
     assert summary["tracked_fraction"] >= 0.8 and summary["final_error_m"] < 0.3
+
+
+def test_the_log_records_the_kidnapping_as_a_line_and_a_replay_scores_it_from_there(short_run, tmp_path):
+    log = read_log(short_run / "log.jsonl")
+    summary = json.loads((short_run / "metrics.json").read_text())["summary"]
+    assert [k.step for k in log.kidnaps] == [60] and log.kidnaps[0].to.to_list() == summary["kidnapped_to"]
+    # the step after it starts where the robot was put down: within one step's travel
+    after = log.steps[60].true_pose
+    assert abs(after.x - log.kidnaps[0].to.x) < 0.15 and abs(after.y - log.kidnaps[0].to.y) < 0.15
+    # a log whose header planned no kidnapping (a kidnap from the live page) is scored from the line
+    lines = (short_run / "log.jsonl").read_text().splitlines()
+    header = json.loads(lines[0])
+    header["kidnap_at"] = None
+    unplanned = tmp_path / "unplanned.jsonl"
+    unplanned.write_text("\n".join([json.dumps(header)] + lines[1:]) + "\n")
+    from beliefbot.behaviors.runs import replay
+    assert replay(unplanned).summary.kidnap_update == 12

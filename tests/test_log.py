@@ -156,5 +156,37 @@ def test_a_line_of_an_unknown_kind_is_skipped_with_a_warning(tmp_path, rng, capl
     with LogWriter(path, header()) as w:
         w.write_step(steps(1, rng)[0])
     with open(path, "a") as f:
-        f.write(json.dumps({"kind": "kidnap", "t": 3.0}) + "\n")
-    assert len(read_log(path).steps) == 1 and "kind 'kidnap'" in caplog.text
+        f.write(json.dumps({"kind": "teleport", "t": 3.0}) + "\n")
+    assert len(read_log(path).steps) == 1 and "kind 'teleport'" in caplog.text
+
+
+def test_a_kidnap_is_a_line_of_its_own_kind_between_its_steps(tmp_path, rng):
+    from beliefbot.robot.log import KidnapRecord
+    path = tmp_path / "log.jsonl"
+    with LogWriter(path, header()) as w:
+        for k, s in enumerate(steps(3, rng)):
+            if k == 2:
+                w.write_kidnap(KidnapRecord(2, Pose(1.5, 2.5, -0.5)))
+            w.write_step(s)
+    lines = [json.loads(line) for line in path.read_text().splitlines()]
+    assert lines[3] == {"kind": "kidnap", "step": 2, "to": [1.5, 2.5, -0.5]}
+    log = read_log(path)
+    assert len(log.steps) == 3 and log.kidnaps == [KidnapRecord(2, Pose(1.5, 2.5, -0.5))]
+
+
+@pytest.mark.parametrize("change, match", [
+    ({"step": 0}, "field 'step' is 0, but 1 steps come before it"),
+    ({"to": [1, 2]}, "field 'to': expected \\[x, y, theta\\]"),
+    ({"to": None}, "field 'to': expected \\[x, y, theta\\]"),
+])
+def test_a_malformed_kidnap_names_its_line_and_field(tmp_path, rng, change, match):
+    from beliefbot.robot.log import KidnapRecord
+    path = tmp_path / "log.jsonl"
+    with LogWriter(path, header()) as w:
+        w.write_step(steps(1, rng)[0])
+        w.write_kidnap(KidnapRecord(1, Pose(1.0, 1.0, 0.0)))
+    lines = path.read_text().splitlines()
+    bad = {**json.loads(lines[2]), **change}
+    path.write_text("\n".join(lines[:2] + [json.dumps(bad)]) + "\n")
+    with pytest.raises(LogError, match="line 3: kidnap: " + match):
+        read_log(path)
