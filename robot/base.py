@@ -3,12 +3,32 @@
 from __future__ import annotations
 
 import abc
+import time
+from typing import Protocol
 
 import numpy as np
 
 from beliefbot.maps import Pose, RobotGeometry
 
 from .errors import NotSupported
+
+
+class Clock(Protocol):
+    """Where a robot reads the time and waits [s]: wall time, or a test's virtual time."""
+
+    def now(self) -> float: ...
+
+    def sleep(self, seconds: float) -> None: ...
+
+
+class WallClock:
+    """Real time: ``time.monotonic`` and ``time.sleep`` [s]."""
+
+    def now(self) -> float:
+        return time.monotonic()
+
+    def sleep(self, seconds: float) -> None:
+        time.sleep(seconds)
 
 
 class Robot(abc.ABC):

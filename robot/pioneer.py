@@ -13,18 +13,16 @@ from __future__ import annotations
 import logging
 import math
 import threading
-import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Protocol
 
 import numpy as np
 import serial
 
 from beliefbot.maps import BeliefbotError, Pose, RobotGeometry, RobotType, robot_type
 
-from .base import Robot
+from .base import Clock, Robot, WallClock
 from .errors import ConnectionLost, RobotURLError
 from .p2os import (
     CONFIG_PAC, SIP_TYPES, SYNC0, SYNC2, Cmd, ConfigPacket, ConversionFactors,
@@ -41,24 +39,6 @@ READ_TIMEOUT_S = 0.05
 _WAIT_POLL_S = 0.05
 #: the TCP port Pioneer simulators serve P2OS on
 DEFAULT_TCP_PORT = 8101
-
-
-class Clock(Protocol):
-    """Where the driver reads the time and waits: wall time, or a test's virtual time."""
-
-    def now(self) -> float: ...
-
-    def sleep(self, seconds: float) -> None: ...
-
-
-class WallClock:
-    """Real time: ``time.monotonic`` and ``time.sleep``."""
-
-    def now(self) -> float:
-        return time.monotonic()
-
-    def sleep(self, seconds: float) -> None:
-        time.sleep(seconds)
 
 
 @dataclass(frozen=True)
@@ -107,9 +87,12 @@ class PioneerRobot(Robot):
     they are those of the subclass the robot names in its SYNC2 reply (a p3dx: all 16 sonars).
     ``geometry`` and ``factors`` override the type's.
 
-    Every call raises ConnectionLost once no SIP has arrived for ``sip_timeout_s``, rather
-    than act on stale readings. A step that fails in any way (the link, a timeout, Ctrl-C)
-    first sends STOP and stops the keep-alive, so that the robot's own watchdog stops it even
+    Every call raises ConnectionLost once the reader has watched the port for
+    ``sip_timeout_s`` without a SIP, rather than act on stale readings. That time, and the
+    settle, sonar and connect timeouts, count only the time the reader spent watching the
+    port: time in which this process did not run (a busy machine) is not the robot's
+    silence, and a verdict always follows a look at what has arrived. A step that fails in
+    any way (the link, a timeout, Ctrl-C) first sends STOP and stops the keep-alive, so that the robot's own watchdog stops it even
     if the STOP is lost; the robot is given up from then on (every call raises ConnectionLost)
     until ``close()``. All waits read ``clock`` (default: wall time).
     """
@@ -151,7 +134,11 @@ class PioneerRobot(Robot):
         self._closed = False
         self._failure: Exception | None = None
         self._given_up: BaseException | None = None   # a step failed: no more PULSE
-        self._last_sent_at = self._last_sip_at = self._opened_at = 0.0
+        self._last_sent_at = self._opened_at = 0.0
+        # how long the reader has watched the port [s]: the sum of its reads' waits, each
+        # capped at the read timeout (a read waits no longer; beyond it the thread was not
+        # running), and that sum when the last SIP came
+        self._watched_s = self._heard_at_s = 0.0
         self._sip: Sip | None = None
         self._sip_seq = 0
         self._config: ConfigPacket | None = None
@@ -256,7 +243,7 @@ class PioneerRobot(Robot):
                         *self.limits.commands(), (Cmd.ENABLE, 1), (Cmd.SONAR, 1)]
             self._write(b"".join(encode_command(cmd, arg) for cmd, arg in commands))
             now = self._clock.now()
-            self._opened_at = self._last_sip_at = now
+            self._opened_at = now
             self._thread = threading.Thread(target=self._run, name=f"p2os-reader {self.name}",
                                             daemon=True)
             self._thread.start()
@@ -397,11 +384,18 @@ class PioneerRobot(Robot):
         """The reader thread: packets in, PULSE out when the line has been quiet."""
         try:
             while not self._stopping.is_set():
+                began = self._clock.now()
                 data = self._read()
+                watched = min(self._clock.now() - began, READ_TIMEOUT_S)
                 with self._cond:
                     payloads = self._packets.feed(data)
+                    seq = self._sip_seq
                 for payload in payloads:
                     self._handle(payload)
+                with self._cond:
+                    self._watched_s += watched
+                    if self._sip_seq == seq:   # a SIP's arrival already woke the waiters
+                        self._cond.notify_all()
                 if (self._given_up is None
                         and self._clock.now() - self._last_sent_at >= self.pulse_interval_s):
                     self._send(Cmd.PULSE)
@@ -427,7 +421,7 @@ class PioneerRobot(Robot):
         with self._cond:
             self._sip = sip
             self._sip_seq += 1
-            self._last_sip_at = now
+            self._heard_at_s = self._watched_s
             if self._tracker is None and sip.motors_enabled:
                 # the first SIP after ENABLE comes after SETO too: odometry starts here
                 self._tracker = OdometryTracker(self._factors)
@@ -453,7 +447,7 @@ class PioneerRobot(Robot):
         if self._given_up is not None:
             raise ConnectionLost(f"{self.name}: gave up on the robot after a failed step "
                                  f"({self._given_up!r}); the robot was told to STOP")
-        silent = self._clock.now() - self._last_sip_at
+        silent = self._watched_s - self._heard_at_s
         if silent > self.sip_timeout_s:
             raise ConnectionLost(f"{self.name}: no SIP from the robot for {silent:.1f} s "
                                  f"(limit {self.sip_timeout_s:g} s)")
@@ -467,12 +461,13 @@ class PioneerRobot(Robot):
         self._check_link()
 
     def _wait(self, predicate: Callable[[], bool], timeout_s: float, what: str) -> int:
-        """Wait (on the clock) until predicate() holds; return the SIP count at that moment."""
-        deadline = self._clock.now() + timeout_s
+        """Wait until predicate() holds, for timeout_s of the reader's watching the port;
+        return the SIP count at that moment."""
         with self._cond:
+            deadline = self._watched_s + timeout_s
             while not (self._sip is not None and predicate()):
                 self._check_link()
-                if self._clock.now() >= deadline:
+                if self._watched_s >= deadline:
                     raise P2OSError(f"{self.name}: waited {timeout_s:g} s for {what}")
                 self._cond.wait(_WAIT_POLL_S)
             return self._sip_seq

@@ -56,7 +56,8 @@ from beliefbot.robot.p2os import (
     ConversionFactors, P2OSError, PacketReader, RobotIdentity, Sip, SipIO, SonarReading,
     decode_command, encode_config, encode_sip, encode_sync2, frame, position_units, split_vel2,
 )
-from beliefbot.robot.pioneer import DEFAULT_TCP_PORT, Clock, WallClock
+from beliefbot.robot.base import Clock, WallClock
+from beliefbot.robot.pioneer import DEFAULT_TCP_PORT
 
 from .errors import SimError
 from .odometry import OdometryModel
@@ -748,6 +749,7 @@ class Emulator:
         self._clock = clock or WallClock()
         self._lock = threading.Lock()
         self._stopping = threading.Event()
+        self._done = threading.Event()   # set by the thread as it ends, whatever ends it
         self._hang_up = False
         self._dropped_open_at: float | None = None
         self._thread: threading.Thread | None = None
@@ -765,20 +767,30 @@ class Emulator:
         return self
 
     def stop(self) -> None:
-        """Stop the thread, close the link (and the body, if owned). Safe to call again."""
+        """Stop the thread, then close the link (and the body, if owned). Safe to call again.
+
+        The thread ends within one tick and the catch-up of the body that tick started; the
+        link and the body are closed only once it has ended, never under it.
+        """
         self._stopping.set()
         if self._thread is not None:
-            self._thread.join(timeout=5.0)
+            self._done.wait()
+            self._thread.join()
         self.link.close()
         if self.owns_body:
             self.server.body.close()
 
     def wait(self, timeout_s: float | None = None) -> None:
         """Block until ``timeout_s`` has passed (None: for ever) or the thread has stopped on
-        an error, which raises EmulatorError. The emulator goes on running after a timeout."""
+        an error, which raises EmulatorError. The emulator goes on running after a timeout.
+
+        It waits on an event, not on ``Thread.join``: a join that Ctrl-C interrupts marks
+        the thread as ended while it still runs (CPython's lock hand-back on an interrupted
+        join), and a stop() after it would close the link and the body under the thread.
+        """
         if self._thread is None:
             raise EmulatorError("the emulator was never started; call start() first")
-        self._thread.join(timeout_s)
+        self._done.wait(timeout_s)
         if self.failure is not None:
             raise EmulatorError(f"the emulator stopped: {self.failure}") from self.failure
 
@@ -836,6 +848,8 @@ class Emulator:
         except Exception as exc:
             log.exception("emulator: stopped by an error")
             self.failure = exc
+        finally:
+            self._done.set()
 
     def _drop_due(self) -> bool:
         """Faults.drop_connection_after_s: once per OPEN, that long after it."""

@@ -211,6 +211,12 @@ class ServerPort:
             self.server.receive(bytes(data), now)
         return len(data)
 
+    def inject(self, data: bytes) -> None:
+        """Bytes that reach the far end as if the client had sent them, not kept in
+        ``written`` (a fault set up on the robot's side)."""
+        with self._lock:
+            self.server.receive(bytes(data), self.clock.now())
+
     def reset_input_buffer(self) -> None:
         self._pump()
         with self._lock:

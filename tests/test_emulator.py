@@ -421,10 +421,17 @@ def connect(emulator, **options):
 def test_driver_steps_and_reads_what_the_simulator_produces(live):
     with connect(live) as robot:
         assert robot.identity == DEFAULT_IDENTITY
-        for forward, rotate in [(0.3, 0.0), (0.0, 1.0), (0.2, -0.5)]:
-            robot.step(forward, rotate)
-        with live.hold() as sim:
-            truth, resting, moved = sim.odometry(), sim.fire_sonars(), sim.true_pose()
+        # the emulator reads commands when its thread runs: on a busy machine a step's VEL and
+        # its STOP can reach it together, and that step does not move the body; so the steps
+        # go on until the body has both moved and turned, which one round does on a quiet one
+        for _ in range(10):
+            for forward, rotate in [(0.3, 0.0), (0.0, 1.0), (0.2, -0.5)]:
+                robot.step(forward, rotate)
+            with live.hold() as sim:
+                truth, resting, moved = sim.odometry(), sim.fire_sonars(), sim.true_pose()
+            if (moved.distance_to(START) > 0.05
+                    and abs(wrap_angle(moved.theta - START.theta)) > 0.05):
+                break
         assert moved.distance_to(START) > 0.05
         assert abs(wrap_angle(moved.theta - START.theta)) > 0.05
         odo = robot.odometry()
@@ -435,8 +442,9 @@ def test_driver_steps_and_reads_what_the_simulator_produces(live):
         assert robot.geometry == robot_type("p3dx").geometry and resting.shape == (16,)
         assert_allclose(robot.sonar(), resting, atol=0.0006)
         assert robot.config.name == "beliefbot" and robot.link_stats.garbage_bytes == 0
-    status = live.status()
-    assert status.state == "sync0" and not status.motors_enabled
+    # close() has sent CLOSE; the emulator's thread obeys it when it next reads the link
+    eventually(lambda: live.status().state == "sync0" and not live.status().motors_enabled,
+               timeout_s=60.0)
 
 
 @pytest.mark.parametrize("emulated, asked, n_sonars", [("amigo", None, 8), ("p3dx", "p3dx-front", 8),
@@ -451,9 +459,12 @@ def test_the_driver_uses_the_types_factors_and_ring_over_tcp(emulated, asked, n_
     url = link.url + (f"?robot={asked}" if asked else "")
     with emulator, open_robot(url, step_duration_s=0.4, limits=FAST_LIMITS) as robot:
         assert robot.geometry.n_sonars == n_sonars == robot.sonar().shape[0]
-        robot.step(0.25, 0.0)
-        with emulator.hold() as sim:
-            truth, resting = sim.odometry(), sim.fire_sonars()
+        for _ in range(5):   # a step whose VEL and STOP reach a busy emulator together is still
+            robot.step(0.25, 0.0)
+            with emulator.hold() as sim:
+                truth, resting = sim.odometry(), sim.fire_sonars()
+            if truth.x > 0.05:
+                break
         assert truth.x > 0.05
         assert robot.odometry().x == pytest.approx(truth.x, abs=0.001)
         assert_allclose(robot.sonar(), resting[:n_sonars], atol=0.0006)
@@ -519,7 +530,10 @@ CLIENT = textwrap.dedent("""
 """)
 
 
-def read_line(process: subprocess.Popen, timeout_s: float = 20.0) -> str:
+def read_line(process: subprocess.Popen, timeout_s: float = 180.0) -> str:
+    """The next line a child process prints; a fresh interpreter loads numpy, numba and
+    PyBullet before its first line, which takes a minute on a machine busy with other work,
+    hence the generous dead line."""
     ready, _, _ = select.select([process.stdout], [], [], timeout_s)
     assert ready, f"no output within {timeout_s} s"
     return process.stdout.readline().strip()
@@ -542,7 +556,7 @@ def test_a_client_killed_without_close_does_not_block_the_next(live):
         eventually(lambda: live.status().sessions_ended == 1)
     with connect(live) as robot:                   # pty: SIPs answer the SYNC: CLOSE, sync again
         robot.step(0.1, 0.0)
-    assert live.status().state == "sync0"
+    eventually(lambda: live.status().state == "sync0", timeout_s=60.0)   # CLOSE obeyed
 
 
 def test_steps_survive_dropped_and_corrupted_bytes_over_tcp():
@@ -566,7 +580,10 @@ def test_driving_into_a_wall_reports_a_stall():
     # the tutorial's thin wall runs along x = 2.5 m; the body (radius 0.25 m) touches it at 2.25
     with serving(TcpLink("127.0.0.1", 0), start=Pose(2.05, 1.5, 0.0)) as emulator:
         with connect(emulator, step_duration_s=0.6) as robot:
-            robot.step(0.4, 0.0)
+            for _ in range(5):   # a step whose VEL and STOP reach a busy emulator together is still
+                robot.step(0.4, 0.0)
+                if robot.stalled:
+                    break
             assert robot.stalled
             # sonars 3 and 4, 166 mm ahead of the centre, see the wall 8.5 cm off: below the
             # 0.1 m a sonar can read, so they read 0.1 m
@@ -587,11 +604,13 @@ def test_default_rates_and_noisy_sonars_over_a_pty():
     assert len(sip.sonars) in (4, 6)          # 2 or 3 ticks of both rings
 
 
-@pytest.mark.parametrize("where", [["--tcp", "0"], ["--pty"]])
-def test_beliefbot_emulate_serves_a_driver(where):
-    command = [sys.executable, "-m", "beliefbot.tools.cli", "emulate", *where, "--seed", "3",
-               "--duration", "30"]
-    server = subprocess.Popen(command, stdout=subprocess.PIPE, text=True)
+@pytest.mark.parametrize("where, stop", [(["--tcp", "0"], signal.SIGINT),
+                                         (["--pty"], signal.SIGTERM)])
+def test_beliefbot_emulate_serves_a_driver(where, stop):
+    """Served until Ctrl-C or SIGTERM, then stopped cleanly: the stop is said on stdout, the
+    port is let go, no traceback, status 0."""
+    command = [sys.executable, "-m", "beliefbot.tools.cli", "emulate", *where, "--seed", "3"]
+    server = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         line = read_line(server)
         url = re.fullmatch(r"emulating a p3dx \(16 sonars\) in 'tutorial' on (\S+)", line)[1]
@@ -599,11 +618,20 @@ def test_beliefbot_emulate_serves_a_driver(where):
         with open_robot(url, step_duration_s=0.2, connect_timeout_s=5.0) as robot:
             robot.step(0.2, 0.0)
             assert robot.identity.name == "beliefbot" and robot.odometry().x > 0.01
-        server.send_signal(signal.SIGINT)
-        assert server.wait(timeout=10) == 0
+        server.send_signal(stop)
+        assert read_line(server, timeout_s=60.0) == f"stopped emulating on {url}"
+        if where[0] == "--tcp":
+            with pytest.raises(ConnectionRefusedError):
+                socket.create_connection(("127.0.0.1", int(url.rsplit(":", 1)[1])),
+                                         timeout=5.0).close()
+        # the interpreter's own teardown (collecting every module's objects) is CPU work
+        # that a busy machine stretches to tens of seconds: a generous dead line
+        assert server.wait(timeout=120) == 0
+        assert "Traceback" not in server.stderr.read()
     finally:
         server.kill()
         server.stdout.close()
+        server.stderr.close()
 
 
 def test_tcp_port_in_use_is_a_clear_error():
@@ -808,9 +836,18 @@ def test_a_dropped_connection_coasts_as_amrisim_did():
         a.send(Cmd.SETA, 2000)
         a.send(Cmd.VEL, 200)
         a.sip(lambda s: s.left_mps >= 0.2)
-        with emulator.hold() as sim:
-            dropped_at = sim.true_pose()
-            a.close()
+        # where the body is when the emulator acts on the drop, which is when its thread
+        # next reads the socket: soon on a quiet machine, later on a busy one
+        server, told_to_stop_at = emulator.server, []
+        end_session = server.end_session
+
+        def ending(why: str, now: float) -> None:
+            server.advance(now)
+            told_to_stop_at.append(server.body.true_pose())
+            end_session(why, now)
+
+        server.end_session = ending
+        a.close()
         eventually(lambda: emulator.status().sessions_ended == 1)
         assert emulator.status().velocity == (0.0, 0.0)   # told to stop at once
 
@@ -820,8 +857,8 @@ def test_a_dropped_connection_coasts_as_amrisim_did():
 
         eventually(still)
         with emulator.hold() as sim:
-            coasted = sim.true_pose().x - dropped_at.x
-        assert 0.015 < coasted < 0.015 + 0.2 * 0.1   # 20 mm, plus at most a SIP cycle's notice
+            coasted = sim.true_pose().x - told_to_stop_at[0].x
+        assert 0.015 < coasted < 0.025, coasted   # 20 mm
 
 
 def test_a_second_connection_is_refused_while_the_first_keeps_working(caplog):

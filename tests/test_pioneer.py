@@ -3,9 +3,10 @@ capture, and against the emulator's P2OS server over a kinematic body."""
 
 from __future__ import annotations
 
-import _thread
 import gc
+import math
 import os
+import signal
 import socket
 import threading
 import tty
@@ -305,24 +306,104 @@ def test_a_brain_exception_leaves_the_robot_stopped_disabled_and_closed(emulated
     assert not emulated.port.is_open and not emulated.robot._thread.is_alive()
 
 
-def test_ctrl_c_while_moving_stops_the_robot(rng):
-    class InterruptOnVel(ServerPort):
-        def write(self, data):
-            n = super().write(data)
-            if data.startswith(encode_command(Cmd.VEL, 300)):
-                _thread.interrupt_main()      # as Ctrl-C would, while the robot drives
-            return n
+class CtrlCClock(VirtualClock):
+    """Virtual time in which Ctrl-C is pressed at ``at`` [s]: the first time the main thread
+    reads the clock from then on, the real SIGINT goes to this process and the interpreter's
+    own handler raises KeyboardInterrupt there. ``signal.raise_signal`` runs the handler
+    before it returns, so the exception lands at that call and nowhere else (not in the
+    reader thread's moment, not after the test in pytest's own code)."""
 
-    clock = VirtualClock()
+    def __init__(self):
+        super().__init__()
+        self.at = math.inf
+
+    def now(self) -> float:
+        t = super().now()
+        if t >= self.at and threading.current_thread() is threading.main_thread():
+            self.at = math.inf
+            signal.raise_signal(signal.SIGINT)
+        return t
+
+
+def test_ctrl_c_while_moving_stops_the_robot(rng):
+    """Ctrl-C 0.4 s into a 1 s step: the step's failure handler sends STOP before the
+    exception leaves step(), and close() then sends its own STOP, ENABLE 0, CLOSE."""
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    clock = CtrlCClock()
     server = P2OSServer(KinematicBody(), rng=rng)
-    port = InterruptOnVel(server, clock)
+    port = ServerPort(server, clock)
     with pytest.raises(KeyboardInterrupt):
         with PioneerRobot(port, clock=clock, step_duration_s=1.0).connect() as robot:
+            clock.at = clock.now() + 0.4
             robot.step(0.3, 0.0)
-    assert port.frames()[-3:] == [STOP, ENABLE_OFF, CLOSE]
+    frames = port.frames()
+    assert frames[-4:] == [STOP, STOP, ENABLE_OFF, CLOSE]
+    # the first of the two STOPs is the failure handler's, sent mid-step
+    vel_at = next(t for t, data in port.written if data.startswith(encode_command(Cmd.VEL, 300)))
+    stops_at = [t for t, data in port.written if data.startswith(STOP)]
+    assert vel_at + 0.4 <= stops_at[0] < vel_at + 1.0 and len(stops_at) == 2
     status = server.status()
     assert status.target == (0.0, 0.0) and status.velocity == (0.0, 0.0)
     assert not status.motors_enabled
+
+
+class Runaway(KinematicBody):
+    """A body whose wheel encoders keep counting 50 mm/s whatever it is told."""
+
+    def wheel_velocities(self) -> tuple[float, float]:
+        return 0.05, 0.05
+
+
+class FailingVelWrite(ServerPort):
+    """A port whose write of a VEL frame fails with an I/O error; other writes go through."""
+
+    def write(self, data):
+        if data.startswith(bytes(encode_command(Cmd.VEL, 300)[:4])):
+            raise serial.SerialException("write failed: [Errno 5] Input/output error")
+        return super().write(data)
+
+
+def failing_step_rig(rng, case):
+    """A connected driver (2 s settle and sonar timeouts, 1 s steps) and the fault of ``case``."""
+    body = Runaway() if case == "settle" else KinematicBody()
+    server = P2OSServer(body, rng=rng)
+    clock = VirtualClock()
+    port = (FailingVelWrite if case == "vel write" else ServerPort)(server, clock)
+    robot = PioneerRobot(port, name="test", clock=clock, step_duration_s=1.0,
+                         settle_timeout_s=2.0, sonar_timeout_s=2.0, sip_timeout_s=100.0)
+    robot.connect()
+    if case == "sonar":
+        port.inject(encode_command(Cmd.SONAR, 0))   # the robot's sonars go quiet
+    return SimpleNamespace(clock=clock, port=port, robot=robot, server=server)
+
+
+@pytest.mark.parametrize("case, error, match", [
+    ("settle", P2OSError, r"waited 2 s for a SIP saying the robot had stopped"),
+    ("sonar", P2OSError, r"waited 2 s for a reading from every sonar; no fresh reading from "
+                         r"sonars \[0, 1, .*15\]"),
+    ("vel write", ConnectionLost, r"test: cannot write to the robot \(write failed"),
+])
+def test_a_step_that_fails_sends_stop_and_no_more_pulse(rng, case, error, match):
+    """A step that fails inside (the robot never settles, the sonars never answer, the VEL
+    write fails) sends STOP before raising and no PULSE after, so that the robot's watchdog
+    stops it even if that STOP is lost; nobody calls close() until the end."""
+    r = failing_step_rig(rng, case)
+    try:
+        before = len(r.port.frames())
+        with pytest.raises(error, match=match):
+            r.robot.step(0.3, 0.0)
+        failed_at, sent = r.clock.now(), len(r.port.written)
+        frames = r.port.frames()[before:]
+        assert frames[-1:] == [STOP] and r.server.status().target == (0.0, 0.0)
+        # the step's own STOP, where it got that far, then the failure's
+        assert frames.count(STOP) == (1 if case == "vel write" else 2)
+        eventually(lambda: r.clock.now() > failed_at + 4 * r.robot.pulse_interval_s)
+        assert len(r.port.written) == sent        # not one PULSE since
+        with pytest.raises(ConnectionLost, match="gave up on the robot"):
+            r.robot.step(0.1, 0.0)
+    finally:
+        r.robot.close()
+    assert r.port.frames()[-3:] == [STOP, ENABLE_OFF, CLOSE]
 
 
 def test_read_failure_is_connection_lost(emulated):

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+import signal
+import time
 
 from beliefbot.maps import load_map, robot_type, robot_types
 from beliefbot.robot.pioneer import DEFAULT_TCP_PORT
@@ -39,7 +41,7 @@ def add_parser(sub) -> None:
                         help="what the walls are made of where the map does not say (smooth, diffuse)")
     parser.add_argument("--name", default="beliefbot", help="the robot name in the SYNC2 reply")
     parser.add_argument("--duration", type=seconds, metavar="S",
-                        help="stop after S seconds (default: until Ctrl-C)")
+                        help="stop after S seconds (default: until Ctrl-C or SIGTERM)")
     faults = parser.add_argument_group("faults (all off by default; seeded by --seed)")
     faults.add_argument("--drop-bytes", type=probability, default=0.0, metavar="P",
                         help="lose each byte sent with probability P")
@@ -70,12 +72,34 @@ def _emulate(args: argparse.Namespace) -> int:
     world = load_map(args.world, surface=args.surface)
     kind = robot_type(args.robot_type)
     link = TcpLink(args.host, args.tcp) if args.tcp is not None else PtyLink()
-    with serve(world, link=link, seed=args.seed, faults=faults, robot=kind, name=args.name,
-               sonar=PRESETS[args.sonar]()) as emulator:
-        print(f"emulating a {kind.name} ({kind.n_sonars} sonars) in '{world.name}' on "
-              f"{emulator.url}", flush=True)
-        try:
-            emulator.wait(args.duration)
-        except KeyboardInterrupt:
-            pass
+    emulator = serve(world, link=link, seed=args.seed, faults=faults, robot=kind, name=args.name,
+                     sonar=PRESETS[args.sonar]())
+    # Ctrl-C and SIGTERM are taken synchronously, by this thread, between two looks at the
+    # emulator: blocked before its thread starts (which inherits the mask), so no
+    # KeyboardInterrupt lands in the middle of serving or of stopping
+    before = signal.pthread_sigmask(signal.SIG_BLOCK, _STOP_SIGNALS)
+    try:
+        with emulator:
+            print(f"emulating a {kind.name} ({kind.n_sonars} sonars) in '{world.name}' on "
+                  f"{emulator.url}", flush=True)
+            _serve_until_told(emulator, args.duration)
+        print(f"stopped emulating on {emulator.url}", flush=True)
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, before)
     return 0
+
+
+_STOP_SIGNALS = {signal.SIGINT, signal.SIGTERM}
+#: how often the wait for a stop signal looks whether the emulator has failed [s]
+_LOOK_S = 0.2
+
+
+def _serve_until_told(emulator, duration_s: float | None) -> None:
+    """Return on SIGINT or SIGTERM, or after duration_s (None: never); raise if the emulator
+    stopped on an error."""
+    deadline = None if duration_s is None else time.monotonic() + duration_s
+    while True:
+        left = _LOOK_S if deadline is None else min(_LOOK_S, deadline - time.monotonic())
+        if left <= 0.0 or signal.sigtimedwait(_STOP_SIGNALS, left) is not None:
+            return
+        emulator.wait(0.0)
