@@ -825,6 +825,12 @@ class Emulator:
             self._hang_up = True
 
     def _loop(self) -> None:
+        # Client bytes take effect from the previous look at the link, the earliest they can
+        # have arrived. Stamped with the time they are read, the commands of a thread that did
+        # not run for a while (a busy machine) would come after SIPs that the server emits for
+        # that while: SIPs that reach the client after its command and yet describe the robot
+        # before it (a STOP answered at once by a "stopped" SIP from before the VEL took hold).
+        looked_at = self._clock.now()
         try:
             while not self._stopping.is_set():
                 readable, _, _ = select.select(self.link.fds(), [], [], self.tick_s)
@@ -833,7 +839,7 @@ class Emulator:
                 with self._lock:
                     for kind, value in events:
                         if kind == "data":
-                            self.server.receive(value, now)
+                            self.server.receive(value, looked_at)
                         elif kind == "end":
                             self.server.end_session(value, now)
                         else:
@@ -845,6 +851,7 @@ class Emulator:
                     self.link.write(out, now)
                 if hang_up:
                     self.link.hang_up(now, self.server.faults.drop_connection_for_s)
+                looked_at = now
         except Exception as exc:
             log.exception("emulator: stopped by an error")
             self.failure = exc

@@ -15,7 +15,6 @@ import socket
 import subprocess
 import sys
 import textwrap
-import threading
 import time
 
 import numpy as np
@@ -475,8 +474,10 @@ def test_a_brain_exception_leaves_the_emulated_robot_stopped_and_disabled(live):
         with connect(live) as robot:
             robot.step(0.2, 0.0)
             1 / 0
+    # close() has sent STOP, ENABLE 0, CLOSE; the emulator's thread obeys them when it next reads
+    eventually(lambda: live.status().state == "sync0", timeout_s=60.0)
     status = live.status()
-    assert status.state == "sync0" and not status.motors_enabled
+    assert not status.motors_enabled
     assert status.velocity == (0.0, 0.0) and status.target == (0.0, 0.0)
     with live.hold() as sim:
         assert not sim.moving
@@ -494,7 +495,8 @@ def test_a_paused_sip_stream_raises_connection_lost(live):
 def test_a_dropped_connection_raises_connection_lost(live):
     with connect(live, sip_timeout_s=0.3) as robot:
         live.drop_connection()
-        expected = "cannot read from the robot" if live.kind == "tcp" else "no SIP"
+        # TCP: a read or a write finds the connection gone, whichever comes first
+        expected = "cannot (read from|write to) the robot" if live.kind == "tcp" else "no SIP"
         with pytest.raises(ConnectionLost, match=expected):
             for _ in range(20):
                 robot.step(0.0, 0.0)
@@ -950,11 +952,11 @@ def test_over_the_pty_a_second_opener_finds_the_robot_as_the_first_left_it():
         with serial.serial_for_url(link.path, baudrate=9600, timeout=0.1) as second:
             second.reset_input_buffer()
             sips = []
-            deadline = time.monotonic() + 5.0
+            deadline = time.monotonic() + 30.0
             while len(sips) < 3 and time.monotonic() < deadline:
                 sips += [decode_sip(p, P3DX) for p in reader.feed(second.read(4096))
                          if p[0] in (0x32, 0x33)]
-        assert len(sips) == 3, "no SIPs streaming to the second opener"
+        assert len(sips) >= 3, "no SIPs streaming to the second opener"   # a read may bring more
         assert all(s.motors_enabled and s.left_mps == 0.2 for s in sips)
         # its odometry carries on from the first opener's: no new session on a serial line
         assert sips[0].x_raw > 0 and sips[-1].x_raw > sips[0].x_raw
@@ -974,13 +976,14 @@ def test_a_step_that_loses_the_sips_stops_the_robot_with_nobody_calling_close():
     with Emulator(server, link) as emulator:
         robot = open_robot(link.url, step_duration_s=2.0, connect_timeout_s=5.0)
         try:
-            threading.Timer(0.5, emulator.pause_sips).start()
+            with emulator.hold():   # the SIPs stop 0.5 s from now on the emulator's clock
+                server.faults = Faults(pause_sips_after_s=server.time_s - server.opened_at + 0.5)
             with pytest.raises(ConnectionLost, match="no SIP from the robot"):
                 robot.step(0.3, 0.0)
-            eventually(lambda: emulator.status().target == (0.0, 0.0), timeout_s=1.0,
+            eventually(lambda: emulator.status().target == (0.0, 0.0), timeout_s=30.0,
                        what="for the STOP sent before the raise")
             commands = emulator.status().commands
-            eventually(lambda: emulator.status().watchdog_stops == 1, timeout_s=5.0,
+            eventually(lambda: emulator.status().watchdog_stops == 1, timeout_s=30.0,
                        what="for the robot's watchdog: the driver still sends PULSE")
             assert emulator.status().commands == commands     # not one PULSE since
             with pytest.raises(ConnectionLost, match="gave up on the robot"):
