@@ -387,15 +387,13 @@ class PioneerRobot(Robot):
                 began = self._clock.now()
                 data = self._read()
                 watched = min(self._clock.now() - began, READ_TIMEOUT_S)
+                # a read's packets are taken as one, and waiters woken once after them, so
+                # that a wait judges the newest SIP of a burst, not an older one of it
                 with self._cond:
-                    payloads = self._packets.feed(data)
-                    seq = self._sip_seq
-                for payload in payloads:
-                    self._handle(payload)
-                with self._cond:
+                    for payload in self._packets.feed(data):
+                        self._handle(payload)
                     self._watched_s += watched
-                    if self._sip_seq == seq:   # a SIP's arrival already woke the waiters
-                        self._cond.notify_all()
+                    self._cond.notify_all()
                 if (self._given_up is None
                         and self._clock.now() - self._last_sent_at >= self.pulse_interval_s):
                     self._send(Cmd.PULSE)
@@ -434,7 +432,6 @@ class PioneerRobot(Robot):
                     self._range_seq[reading.index] = self._sip_seq
                     self._range_at[reading.index] = now
             self._stall_seen |= sip.stalled
-            self._cond.notify_all()
 
     def _check_link(self) -> None:
         """ConnectionLost if the reader failed or SIPs stopped coming; call with _cond held."""
