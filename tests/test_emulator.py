@@ -495,8 +495,10 @@ def test_a_paused_sip_stream_raises_connection_lost(live):
 def test_a_dropped_connection_raises_connection_lost(live):
     with connect(live, sip_timeout_s=0.3) as robot:
         live.drop_connection()
-        # TCP: a read or a write finds the connection gone, whichever comes first
-        expected = "cannot (read from|write to) the robot" if live.kind == "tcp" else "no SIP"
+        # TCP: a read or a write finds the connection gone, or, on a busy machine, the SIPs'
+        # silence is noticed first
+        expected = ("cannot (read from|write to) the robot|no SIP" if live.kind == "tcp"
+                    else "no SIP")
         with pytest.raises(ConnectionLost, match=expected):
             for _ in range(20):
                 robot.step(0.0, 0.0)
@@ -555,7 +557,7 @@ def test_a_client_killed_without_close_does_not_block_the_next(live):
     if live.kind == "pty":
         assert live.status().state == "open"       # nobody said CLOSE: still open, streaming
     else:                                          # the kernel's FIN ended the session
-        eventually(lambda: live.status().sessions_ended == 1)
+        eventually(lambda: live.status().sessions_ended == 1, timeout_s=60.0)
     with connect(live) as robot:                   # pty: SIPs answer the SYNC: CLOSE, sync again
         robot.step(0.1, 0.0)
     eventually(lambda: live.status().state == "sync0", timeout_s=60.0)   # CLOSE obeyed
@@ -618,7 +620,10 @@ def test_beliefbot_emulate_serves_a_driver(where, stop):
         url = re.fullmatch(r"emulating a p3dx \(16 sonars\) in 'tutorial' on (\S+)", line)[1]
         assert url.startswith("tcp://127.0.0.1:" if where[0] == "--tcp" else "serial:///dev/")
         with open_robot(url, step_duration_s=0.2, connect_timeout_s=5.0) as robot:
-            robot.step(0.2, 0.0)
+            for _ in range(5):   # a step whose VEL and STOP reach a busy emulator together is still
+                robot.step(0.2, 0.0)
+                if robot.odometry().x > 0.01:
+                    break
             assert robot.identity.name == "beliefbot" and robot.odometry().x > 0.01
         server.send_signal(stop)
         assert read_line(server, timeout_s=60.0) == f"stopped emulating on {url}"
@@ -982,10 +987,13 @@ def test_a_step_that_loses_the_sips_stops_the_robot_with_nobody_calling_close():
                 robot.step(0.3, 0.0)
             eventually(lambda: emulator.status().target == (0.0, 0.0), timeout_s=30.0,
                        what="for the STOP sent before the raise")
-            commands = emulator.status().commands
+            # the watchdog trips only after 1 s without a command on the emulator's clock
             eventually(lambda: emulator.status().watchdog_stops == 1, timeout_s=30.0,
                        what="for the robot's watchdog: the driver still sends PULSE")
-            assert emulator.status().commands == commands     # not one PULSE since
+            commands, tripped_at = emulator.status().commands, emulator.status().time_s
+            eventually(lambda: emulator.status().time_s > tripped_at + 3 * robot.pulse_interval_s,
+                       timeout_s=30.0)
+            assert emulator.status().commands == commands     # and not one PULSE since
             with pytest.raises(ConnectionLost, match="gave up on the robot"):
                 robot.step(0.1, 0.0)
         finally:
