@@ -325,10 +325,18 @@ class CtrlCClock(VirtualClock):
         return t
 
 
-def test_ctrl_c_while_moving_stops_the_robot(rng):
+@pytest.fixture
+def ctrl_c_raises():
+    """SIGINT handled by the interpreter's own handler (KeyboardInterrupt), as in a terminal;
+    a process started in the background (``cmd &`` in a script) inherits SIGINT ignored."""
+    before = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, before)
+
+
+def test_ctrl_c_while_moving_stops_the_robot(rng, ctrl_c_raises):
     """Ctrl-C 0.4 s into a 1 s step: the step's failure handler sends STOP before the
     exception leaves step(), and close() then sends its own STOP, ENABLE 0, CLOSE."""
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
     clock = CtrlCClock()
     server = P2OSServer(KinematicBody(), rng=rng)
     port = ServerPort(server, clock)
