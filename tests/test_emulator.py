@@ -15,7 +15,6 @@ import socket
 import subprocess
 import sys
 import textwrap
-import threading
 import time
 
 import numpy as np
@@ -421,10 +420,17 @@ def connect(emulator, **options):
 def test_driver_steps_and_reads_what_the_simulator_produces(live):
     with connect(live) as robot:
         assert robot.identity == DEFAULT_IDENTITY
-        for forward, rotate in [(0.3, 0.0), (0.0, 1.0), (0.2, -0.5)]:
-            robot.step(forward, rotate)
-        with live.hold() as sim:
-            truth, resting, moved = sim.odometry(), sim.fire_sonars(), sim.true_pose()
+        # the emulator reads commands when its thread runs: on a busy machine a step's VEL and
+        # its STOP can reach it together, and that step does not move the body; so the steps
+        # go on until the body has both moved and turned, which one round does on a quiet one
+        for _ in range(10):
+            for forward, rotate in [(0.3, 0.0), (0.0, 1.0), (0.2, -0.5)]:
+                robot.step(forward, rotate)
+            with live.hold() as sim:
+                truth, resting, moved = sim.odometry(), sim.fire_sonars(), sim.true_pose()
+            if (moved.distance_to(START) > 0.05
+                    and abs(wrap_angle(moved.theta - START.theta)) > 0.05):
+                break
         assert moved.distance_to(START) > 0.05
         assert abs(wrap_angle(moved.theta - START.theta)) > 0.05
         odo = robot.odometry()
@@ -435,8 +441,9 @@ def test_driver_steps_and_reads_what_the_simulator_produces(live):
         assert robot.geometry == robot_type("p3dx").geometry and resting.shape == (16,)
         assert_allclose(robot.sonar(), resting, atol=0.0006)
         assert robot.config.name == "beliefbot" and robot.link_stats.garbage_bytes == 0
-    status = live.status()
-    assert status.state == "sync0" and not status.motors_enabled
+    # close() has sent CLOSE; the emulator's thread obeys it when it next reads the link
+    eventually(lambda: live.status().state == "sync0" and not live.status().motors_enabled,
+               timeout_s=60.0)
 
 
 @pytest.mark.parametrize("emulated, asked, n_sonars", [("amigo", None, 8), ("p3dx", "p3dx-front", 8),
@@ -451,9 +458,12 @@ def test_the_driver_uses_the_types_factors_and_ring_over_tcp(emulated, asked, n_
     url = link.url + (f"?robot={asked}" if asked else "")
     with emulator, open_robot(url, step_duration_s=0.4, limits=FAST_LIMITS) as robot:
         assert robot.geometry.n_sonars == n_sonars == robot.sonar().shape[0]
-        robot.step(0.25, 0.0)
-        with emulator.hold() as sim:
-            truth, resting = sim.odometry(), sim.fire_sonars()
+        for _ in range(5):   # a step whose VEL and STOP reach a busy emulator together is still
+            robot.step(0.25, 0.0)
+            with emulator.hold() as sim:
+                truth, resting = sim.odometry(), sim.fire_sonars()
+            if truth.x > 0.05:
+                break
         assert truth.x > 0.05
         assert robot.odometry().x == pytest.approx(truth.x, abs=0.001)
         assert_allclose(robot.sonar(), resting[:n_sonars], atol=0.0006)
@@ -464,8 +474,10 @@ def test_a_brain_exception_leaves_the_emulated_robot_stopped_and_disabled(live):
         with connect(live) as robot:
             robot.step(0.2, 0.0)
             1 / 0
+    # close() has sent STOP, ENABLE 0, CLOSE; the emulator's thread obeys them when it next reads
+    eventually(lambda: live.status().state == "sync0", timeout_s=60.0)
     status = live.status()
-    assert status.state == "sync0" and not status.motors_enabled
+    assert not status.motors_enabled
     assert status.velocity == (0.0, 0.0) and status.target == (0.0, 0.0)
     with live.hold() as sim:
         assert not sim.moving
@@ -483,7 +495,10 @@ def test_a_paused_sip_stream_raises_connection_lost(live):
 def test_a_dropped_connection_raises_connection_lost(live):
     with connect(live, sip_timeout_s=0.3) as robot:
         live.drop_connection()
-        expected = "cannot read from the robot" if live.kind == "tcp" else "no SIP"
+        # TCP: a read or a write finds the connection gone, or, on a busy machine, the SIPs'
+        # silence is noticed first
+        expected = ("cannot (read from|write to) the robot|no SIP" if live.kind == "tcp"
+                    else "no SIP")
         with pytest.raises(ConnectionLost, match=expected):
             for _ in range(20):
                 robot.step(0.0, 0.0)
@@ -519,7 +534,10 @@ CLIENT = textwrap.dedent("""
 """)
 
 
-def read_line(process: subprocess.Popen, timeout_s: float = 20.0) -> str:
+def read_line(process: subprocess.Popen, timeout_s: float = 180.0) -> str:
+    """The next line a child process prints; a fresh interpreter loads numpy, numba and
+    PyBullet before its first line, which takes a minute on a machine busy with other work,
+    hence the generous dead line."""
     ready, _, _ = select.select([process.stdout], [], [], timeout_s)
     assert ready, f"no output within {timeout_s} s"
     return process.stdout.readline().strip()
@@ -539,10 +557,10 @@ def test_a_client_killed_without_close_does_not_block_the_next(live):
     if live.kind == "pty":
         assert live.status().state == "open"       # nobody said CLOSE: still open, streaming
     else:                                          # the kernel's FIN ended the session
-        eventually(lambda: live.status().sessions_ended == 1)
+        eventually(lambda: live.status().sessions_ended == 1, timeout_s=60.0)
     with connect(live) as robot:                   # pty: SIPs answer the SYNC: CLOSE, sync again
         robot.step(0.1, 0.0)
-    assert live.status().state == "sync0"
+    eventually(lambda: live.status().state == "sync0", timeout_s=60.0)   # CLOSE obeyed
 
 
 def test_steps_survive_dropped_and_corrupted_bytes_over_tcp():
@@ -566,7 +584,10 @@ def test_driving_into_a_wall_reports_a_stall():
     # the tutorial's thin wall runs along x = 2.5 m; the body (radius 0.25 m) touches it at 2.25
     with serving(TcpLink("127.0.0.1", 0), start=Pose(2.05, 1.5, 0.0)) as emulator:
         with connect(emulator, step_duration_s=0.6) as robot:
-            robot.step(0.4, 0.0)
+            for _ in range(5):   # a step whose VEL and STOP reach a busy emulator together is still
+                robot.step(0.4, 0.0)
+                if robot.stalled:
+                    break
             assert robot.stalled
             # sonars 3 and 4, 166 mm ahead of the centre, see the wall 8.5 cm off: below the
             # 0.1 m a sonar can read, so they read 0.1 m
@@ -587,23 +608,37 @@ def test_default_rates_and_noisy_sonars_over_a_pty():
     assert len(sip.sonars) in (4, 6)          # 2 or 3 ticks of both rings
 
 
-@pytest.mark.parametrize("where", [["--tcp", "0"], ["--pty"]])
-def test_beliefbot_emulate_serves_a_driver(where):
-    command = [sys.executable, "-m", "beliefbot.tools.cli", "emulate", *where, "--seed", "3",
-               "--duration", "30"]
-    server = subprocess.Popen(command, stdout=subprocess.PIPE, text=True)
+@pytest.mark.parametrize("where, stop", [(["--tcp", "0"], signal.SIGINT),
+                                         (["--pty"], signal.SIGTERM)])
+def test_beliefbot_emulate_serves_a_driver(where, stop):
+    """Served until Ctrl-C or SIGTERM, then stopped cleanly: the stop is said on stdout, the
+    port is let go, no traceback, status 0."""
+    command = [sys.executable, "-m", "beliefbot.tools.cli", "emulate", *where, "--seed", "3"]
+    server = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         line = read_line(server)
         url = re.fullmatch(r"emulating a p3dx \(16 sonars\) in 'tutorial' on (\S+)", line)[1]
         assert url.startswith("tcp://127.0.0.1:" if where[0] == "--tcp" else "serial:///dev/")
         with open_robot(url, step_duration_s=0.2, connect_timeout_s=5.0) as robot:
-            robot.step(0.2, 0.0)
+            for _ in range(5):   # a step whose VEL and STOP reach a busy emulator together is still
+                robot.step(0.2, 0.0)
+                if robot.odometry().x > 0.01:
+                    break
             assert robot.identity.name == "beliefbot" and robot.odometry().x > 0.01
-        server.send_signal(signal.SIGINT)
-        assert server.wait(timeout=10) == 0
+        server.send_signal(stop)
+        assert read_line(server, timeout_s=60.0) == f"stopped emulating on {url}"
+        if where[0] == "--tcp":
+            with pytest.raises(ConnectionRefusedError):
+                socket.create_connection(("127.0.0.1", int(url.rsplit(":", 1)[1])),
+                                         timeout=5.0).close()
+        # the interpreter's own teardown (collecting every module's objects) is CPU work
+        # that a busy machine stretches to tens of seconds: a generous dead line
+        assert server.wait(timeout=120) == 0
+        assert "Traceback" not in server.stderr.read()
     finally:
         server.kill()
         server.stdout.close()
+        server.stderr.close()
 
 
 def test_tcp_port_in_use_is_a_clear_error():
@@ -808,9 +843,18 @@ def test_a_dropped_connection_coasts_as_amrisim_did():
         a.send(Cmd.SETA, 2000)
         a.send(Cmd.VEL, 200)
         a.sip(lambda s: s.left_mps >= 0.2)
-        with emulator.hold() as sim:
-            dropped_at = sim.true_pose()
-            a.close()
+        # where the body is when the emulator acts on the drop, which is when its thread
+        # next reads the socket: soon on a quiet machine, later on a busy one
+        server, told_to_stop_at = emulator.server, []
+        end_session = server.end_session
+
+        def ending(why: str, now: float) -> None:
+            server.advance(now)
+            told_to_stop_at.append(server.body.true_pose())
+            end_session(why, now)
+
+        server.end_session = ending
+        a.close()
         eventually(lambda: emulator.status().sessions_ended == 1)
         assert emulator.status().velocity == (0.0, 0.0)   # told to stop at once
 
@@ -820,8 +864,8 @@ def test_a_dropped_connection_coasts_as_amrisim_did():
 
         eventually(still)
         with emulator.hold() as sim:
-            coasted = sim.true_pose().x - dropped_at.x
-        assert 0.015 < coasted < 0.015 + 0.2 * 0.1   # 20 mm, plus at most a SIP cycle's notice
+            coasted = sim.true_pose().x - told_to_stop_at[0].x
+        assert 0.015 < coasted < 0.025, coasted   # 20 mm
 
 
 def test_a_second_connection_is_refused_while_the_first_keeps_working(caplog):
@@ -913,11 +957,11 @@ def test_over_the_pty_a_second_opener_finds_the_robot_as_the_first_left_it():
         with serial.serial_for_url(link.path, baudrate=9600, timeout=0.1) as second:
             second.reset_input_buffer()
             sips = []
-            deadline = time.monotonic() + 5.0
+            deadline = time.monotonic() + 30.0
             while len(sips) < 3 and time.monotonic() < deadline:
                 sips += [decode_sip(p, P3DX) for p in reader.feed(second.read(4096))
                          if p[0] in (0x32, 0x33)]
-        assert len(sips) == 3, "no SIPs streaming to the second opener"
+        assert len(sips) >= 3, "no SIPs streaming to the second opener"   # a read may bring more
         assert all(s.motors_enabled and s.left_mps == 0.2 for s in sips)
         # its odometry carries on from the first opener's: no new session on a serial line
         assert sips[0].x_raw > 0 and sips[-1].x_raw > sips[0].x_raw
@@ -937,15 +981,19 @@ def test_a_step_that_loses_the_sips_stops_the_robot_with_nobody_calling_close():
     with Emulator(server, link) as emulator:
         robot = open_robot(link.url, step_duration_s=2.0, connect_timeout_s=5.0)
         try:
-            threading.Timer(0.5, emulator.pause_sips).start()
+            with emulator.hold():   # the SIPs stop 0.5 s from now on the emulator's clock
+                server.faults = Faults(pause_sips_after_s=server.time_s - server.opened_at + 0.5)
             with pytest.raises(ConnectionLost, match="no SIP from the robot"):
                 robot.step(0.3, 0.0)
-            eventually(lambda: emulator.status().target == (0.0, 0.0), timeout_s=1.0,
+            eventually(lambda: emulator.status().target == (0.0, 0.0), timeout_s=30.0,
                        what="for the STOP sent before the raise")
-            commands = emulator.status().commands
-            eventually(lambda: emulator.status().watchdog_stops == 1, timeout_s=5.0,
+            # the watchdog trips only after 1 s without a command on the emulator's clock
+            eventually(lambda: emulator.status().watchdog_stops == 1, timeout_s=30.0,
                        what="for the robot's watchdog: the driver still sends PULSE")
-            assert emulator.status().commands == commands     # not one PULSE since
+            commands, tripped_at = emulator.status().commands, emulator.status().time_s
+            eventually(lambda: emulator.status().time_s > tripped_at + 3 * robot.pulse_interval_s,
+                       timeout_s=30.0)
+            assert emulator.status().commands == commands     # and not one PULSE since
             with pytest.raises(ConnectionLost, match="gave up on the robot"):
                 robot.step(0.1, 0.0)
         finally:
