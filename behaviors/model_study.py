@@ -7,6 +7,10 @@ log with each sensor model (the truth in a simulated log scores it), ``models_ta
 ``targets_table`` turn the outcomes into rows. The same logs give the same tables on any
 machine.
 
+Logs recorded elsewhere (an import's, with its own map and no truth of ours) are scored beside
+them, on the grid ``default_shape`` gives their map, and every model is replayed through the
+grid filter and the particle filter alike.
+
 A model "calibrated from other logs" is cross-calibrated: the logs are split in two by seed
 parity, and each half is replayed through the RangeBeamSensor fitted (on true poses) to the
 other half, so no log is ever scored by a model that has seen it.
@@ -22,15 +26,15 @@ from pathlib import Path
 
 import numpy as np
 
-from beliefbot.localization import BeamSensor, SensorModel
+from beliefbot.localization import BeamSensor, GaussianSensor, SensorModel
 from beliefbot.localization.calibration import fit_range_beam
 from beliefbot.localization.grid import default_shape
-from beliefbot.localization.sensor import LAB_SENSOR
+from beliefbot.localization.sensor import LAB_SENSOR, sensor_model_from_spec
 from beliefbot.maps import Pose, load_map
 from beliefbot.robot import read_log
 
 from .calibrate import reading_pairs
-from .runs import ReplaySettings, RunConfig, RunError, default_sensor, replay, run
+from .runs import ReplaySettings, RunConfig, RunError, default_sensor, log_world, replay, run
 from .scoring import RECOVER_WITHIN, RunSummary, within
 
 #: sonar rings by name, as sim: URL query strings: the simulator's presets (sim/sonar.py).
@@ -44,6 +48,9 @@ RINGS = {
 DEFAULT_RING = "realistic"
 #: the label of the cross-calibrated model in the tables
 CALIBRATED = "calibrated (other logs)"
+#: the label of the default model (runs.default_sensor for each log's world and grid); in a
+#: dict of models, this string stands for it
+DEFAULT = "default"
 
 
 @dataclass(frozen=True)
@@ -80,6 +87,22 @@ def scenarios() -> dict[str, Scenario]:
                                tracked_min=0.95, min_recovered=None, median_error_m=None, median_error_deg=None)}
 
 
+def imported_scenario(world: str, grid: tuple[int, int, int]) -> Scenario:
+    """How a log recorded elsewhere is scored: on ``grid``, converged by update 100 as in the
+    office, no kidnapping and no targets of its own."""
+    return Scenario(world, grid, 0, None, converge_by=100, min_converged=0.0, tracked_min=0.0,
+                    min_recovered=None, median_error_m=None, median_error_deg=None)
+
+
+def imported(logs: Sequence[str | Path]) -> dict[str, Scenario]:
+    """The scenarios of logs recorded elsewhere, by the world their headers name."""
+    out = {}
+    for path in logs:
+        log = read_log(path)
+        out[log.header.map_name] = imported_scenario(log.header.map_name, default_shape(log_world(log)))
+    return out
+
+
 def log_path(folder: str | Path, world: str, seed: int) -> Path:
     return Path(folder) / f"{world}-seed{seed}" / "log.jsonl"
 
@@ -114,11 +137,13 @@ class LogOutcome:
     seed: int
     model: str
     summary: RunSummary
+    #: the filter replayed: "grid" or "mcl"
+    filter: str = "grid"
 
 
 def _world_and_seed(path: Path) -> tuple[str, int]:
     header = read_log(path).header
-    return header.map_name, int(header.seed)
+    return header.map_name, int(header.seed or 0)
 
 
 def calibrate_on(logs: Sequence[Path], grids: dict[str, tuple[int, int, int]]) -> SensorModel:
@@ -157,27 +182,43 @@ def calibrate_shipped(folder: str | Path, scenario_of: dict[str, Scenario], *, r
     return calibrate_on(logs, {w: sc.grid for w, sc in scenario_of.items()})
 
 
-def default_models() -> dict[str, SensorModel | None]:
-    """The models ``experiment models`` compares; None stands for the cross-calibrated one."""
-    return {"lab": LAB_SENSOR, "beam": BeamSensor(), CALIBRATED: None}
+#: the Gaussian of ``experiment models``: the beam mixture's hit sigma, without the mixture
+GAUSS_SIGMA_M = 0.15
 
 
-def replay_models(logs: Sequence[str | Path], models: dict[str, SensorModel | None],
-                  grids: dict[str, tuple[int, int, int]], *,
+def default_models() -> dict[str, SensorModel | str | None]:
+    """The models ``experiment models`` compares: the lab's Gaussian, a Gaussian of the beam's
+    hit sigma (GAUSS_SIGMA_M), the textbook beam mixture, the shipped ``calibrated`` model (fitted
+    on seeds none of the tables score) and the default (DEFAULT)."""
+    return {"lab": LAB_SENSOR, "gauss": GaussianSensor(sigma_m=GAUSS_SIGMA_M), "beam": BeamSensor(),
+            "calibrated": sensor_model_from_spec("calibrated"), DEFAULT: DEFAULT}
+
+
+def replay_models(logs: Sequence[str | Path], models: dict[str, SensorModel | str | None],
+                  grids: dict[str, tuple[int, int, int]], *, filters: Sequence[str] = ("grid",),
                   progress: Callable[[LogOutcome], None] | None = None) -> list[LogOutcome]:
-    """Replay every log through every model (None: cross-calibrated from the other logs), on the
-    grid ``grids`` gives its world. Outcomes in (model, log) order."""
+    """Replay every log through every model (None: cross-calibrated from the other logs; DEFAULT:
+    runs.default_sensor for the log's world and grid) and every filter, on the grid ``grids``
+    gives its world. Outcomes in (filter, model, log) order."""
     logs = [Path(p) for p in logs]
     calibrated = cross_calibrated(logs, grids) if any(m is None for m in models.values()) else {}
     out = []
-    for label, model in models.items():
-        for path in logs:
-            world, seed = _world_and_seed(path)
-            settings = ReplaySettings(grid=grids[world], sensor=model if model is not None else calibrated[path])
-            outcome = LogOutcome(world, seed, label, replay(path, settings).summary)
-            out.append(outcome)
-            if progress:
-                progress(outcome)
+    for kind in filters:
+        for label, model in models.items():
+            for path in logs:
+                world, seed = _world_and_seed(path)
+                if model is None:
+                    chosen = calibrated[path]
+                elif isinstance(model, str):
+                    log = read_log(path)
+                    chosen = default_sensor(log_world(log), grids[world], log.header.geometry)
+                else:
+                    chosen = model
+                settings = ReplaySettings(grid=grids[world], sensor=chosen, filter=kind)
+                outcome = LogOutcome(world, seed, label, replay(path, settings).summary, kind)
+                out.append(outcome)
+                if progress:
+                    progress(outcome)
     return out
 
 
@@ -199,14 +240,14 @@ def models_table(outcomes: Sequence[LogOutcome], scenario_of: dict[str, Scenario
     recovered within RECOVER_WITHIN updates; log evidence: the mean over runs of the mean per
     update (natural log)."""
     rows = []
-    for world, label in dict.fromkeys((o.world, o.model) for o in outcomes):
-        s = [o.summary for o in outcomes if o.world == world and o.model == label]
+    for world, kind, label in dict.fromkeys((o.world, o.filter, o.model) for o in outcomes):
+        s = [o.summary for o in outcomes if o.world == world and o.model == label and o.filter == kind]
         by = scenario_of[world].converge_by
         tracked = [x.tracked_fraction for x in s if x.tracked_fraction is not None]
         counted = sum(x.tracked_updates for x in s)
         kidnapped = [x for x in s if x.kidnap_update is not None]
         rows.append({
-            "world": world, "model": label, "runs": len(s),
+            "world": world, "filter": kind, "model": label, "runs": len(s),
             "converged_by": by,
             "converged": _share([x.converged_update is not None and x.converged_update <= by for x in s]),
             "median_converged_update": _median(x.converged_update for x in s),
@@ -265,7 +306,7 @@ def twin_pose_report(folder: str | Path, seeds: Sequence[int], *, ring: str = DE
     xmin, ymin, xmax, ymax = world.bounds
     truth = twin = other = 0
     for path in record_logs(folder, room, seeds, ring=ring):
-        last = replay(path, ReplaySettings(grid=room.grid, sensor=sensor or default_sensor())).updates[-1]
+        last = replay(path, ReplaySettings(grid=room.grid, sensor=sensor or default_sensor(world, room.grid))).updates[-1]
         t, e = last.true_pose, last.estimate.pose
         mirrored = Pose(xmin + xmax - t.x, ymin + ymax - t.y, t.theta + math.pi)
         if within(e.distance_to(t), e.angle_to(t)):

@@ -19,8 +19,7 @@ from beliefbot.localization import GridFilter, MotionModel, PoseGrid, SensorMode
 from beliefbot.localization.grid import available_memory_bytes, default_shape, filter_bytes
 from beliefbot.localization.mcl import MclConfig, ParticleFilter
 from beliefbot.localization.particles_render import render_particle_frame
-from beliefbot.localization.sensor import (LAB_SENSOR, BeamSensor, SensorModelError, sensor_model_from_dict,
-                                           sensor_model_from_spec)
+from beliefbot.localization.sensor import grid_beam, sensor_model_from_dict
 from beliefbot.maps import (LAB_TYPE, PIONEER_3DX, BeliefbotError, Map, RobotType, builtin_worlds, load_map,
                             robot_type)
 from beliefbot.robot import (LogError, RecordingRobot, ReplayError, ReplayRobot, RunLog, open_robot, read_log,
@@ -36,21 +35,20 @@ DEFAULT_GRID = (20, 20, 20)
 DEFAULT_UPDATE_EVERY = 5
 BEHAVIORS = ("wander", "stay")
 STARTS = ("random", "map")
-#: the sonar model of a run unless told otherwise: the one that met the targets in
-#: ``beliefbot experiment models`` (README, "The sensor model")
-DEFAULT_SENSOR_NAME = "calibrated"
+#: how tables and help name the sonar model of a run or replay told no other: ``default_sensor``
+#: (README, "The sensor model")
+DEFAULT_SENSOR_NAME = "grid_beam"
 
 
-def default_sensor(n_sonars: int = PIONEER_3DX.n_sonars) -> SensorModel:
-    """The model DEFAULT_SENSOR_NAME names, for a ring of ``n_sonars``: the shipped calibration
-    is per sonar of the lab's ring, so another ring gets the beam mixture (calibrate your own
-    with ``beliefbot calibrate``)."""
-    model = sensor_model_from_spec(DEFAULT_SENSOR_NAME)
-    try:
-        model.check_sonars(n_sonars)
-    except SensorModelError:
-        return BeamSensor()
-    return model
+def default_sensor(world: Map, grid_shape: tuple[int, int, int], geometry=PIONEER_3DX) -> SensorModel:
+    """The sonar model of a run, and of a replay whose log names none: the textbook beam mixture
+    with its hit spread widened by the grid's cell and heading bin (``grid_beam``), one row for
+    every sonar of any ring. Nothing in it was fitted to a simulator, a world or a log, so it
+    means the same on a robot this project did not make. grid_shape: (nx, ny, ntheta) over
+    ``world``; geometry: the ring (its maximum range)."""
+    nx, ny, nt = grid_shape
+    cell_m = math.sqrt(((world.width / nx) ** 2 + (world.height / ny) ** 2) / 2)
+    return grid_beam(cell_m, 2 * math.pi / nt, max_range=geometry.max_range)
 #: the localization filters a run can use: the grid Bayes filter, Monte Carlo localization
 FILTERS = ("grid", "mcl")
 
@@ -154,10 +152,15 @@ def plan(config: RunConfig) -> RunPlan:
     if in_url is not None and config.robot_type is not None and in_url != config.robot_type:
         raise RunError(f"--robot-type {config.robot_type} but the robot URL says robot={in_url}")
     kind = robot_type(in_url or config.robot_type or LAB_TYPE)
-    if config.sensor is None:
-        config = replace(config, sensor=default_sensor(kind.n_sonars))
-    config.sensor.check_sonars(kind.n_sonars, source=f"sensor model {config.sensor.model}")
     shape = tuple(config.grid) if config.grid is not None else default_shape(world)
+    source = f"sensor model {config.sensor.model}" if config.sensor is not None else "sensor model"
+    sensor = config.sensor or default_sensor(world, shape, kind.geometry)
+    try:
+        sensor = sensor.for_ring([s.theta for s in kind.geometry.sonars], source=source)
+    except BeliefbotError as exc:
+        raise RunError(str(exc)) from None
+    sensor.check_sonars(kind.n_sonars, source=source)
+    config = replace(config, sensor=sensor)
     if config.filter == "grid":
         need, have = run_bytes(shape, kind.n_sonars, config.video), available_memory_bytes()
         if have is not None and need > have:
@@ -215,6 +218,8 @@ def make_filter(world: Map, grid_shape: tuple[int, int, int], sensor: SensorMode
                 seed: int | None = None) -> GridFilter | ParticleFilter:
     """The run's filter: a GridFilter of grid_shape, or (kind "mcl") a ParticleFilter drawing
     from ``filter_rng(seed)``."""
+    # a model learnt on another ring serves this one by mounting (RangeBeamSensor.for_ring)
+    sensor = sensor.for_ring([s.theta for s in geometry.sonars])
     if kind == "mcl":
         return ParticleFilter(world, geometry, rng=filter_rng(seed), motion=motion, sensor=sensor, config=mcl)
     grid = PoseGrid(world, *grid_shape, geometry=geometry)
@@ -380,10 +385,12 @@ def replay(log: str | Path | RunLog, settings: ReplaySettings = ReplaySettings()
     log = log if isinstance(log, RunLog) else read_log(log)
     recorded = ReplaySettings.from_header(log.header.extra, str(log.path))
     chosen = settings.over(recorded).over(ReplaySettings(
-        grid=DEFAULT_GRID, update_every=DEFAULT_UPDATE_EVERY, sensor=LAB_SENSOR, motion=MotionModel(),
+        grid=DEFAULT_GRID, update_every=DEFAULT_UPDATE_EVERY, motion=MotionModel(),
         filter="grid", mcl=MclConfig()))
     world = log_world(log, settings.world)
     robot = ReplayRobot(log, map=world)
+    if chosen.sensor is None:  # a log recorded elsewhere (an import's): the model run would choose
+        chosen = replace(chosen, sensor=default_sensor(world, chosen.grid, robot.geometry))
     if robot.steps_left == 0:
         raise RunError(f"{log.path}: the log holds no steps to replay")
     filt = make_filter(world, chosen.grid, chosen.sensor, chosen.motion, robot.geometry, kind=chosen.filter,

@@ -207,12 +207,16 @@ class RangeBeamFit:
 
 def fit_range_beam(expected: np.ndarray, observed: np.ndarray, max_range: float, *,
                    band_edges_m: tuple[float, ...] = DEFAULT_BAND_EDGES_M,
-                   min_readings: int = MIN_BAND_READINGS) -> RangeBeamFit:
+                   min_readings: int = MIN_BAND_READINGS,
+                   bearings_rad: tuple[float, ...] | None = None) -> RangeBeamFit:
     """A RangeBeamSensor by EM (fit_beam) on each sonar's readings in each band of nominal range.
 
     A (sonar, band) with fewer than ``min_readings`` readings takes the band's fit over all
     sonars, and a band with fewer than that over all sonars the fit of every reading: a sonar
-    that rarely sees a wall at 4 m still gets a model there, learnt from the others.
+    that rarely sees a wall at 4 m still gets a model there, learnt from the others. Any number of
+    sonars (a 16-sonar ring's rear ones are fitted as its front ones are); bearings_rad: where
+    they point [rad, robot frame], recorded in the model so that it can serve another ring
+    (RangeBeamSensor.for_ring).
     """
     e, o = _check(expected, observed)
     n_sonars = e.shape[1]
@@ -237,7 +241,7 @@ def fit_range_beam(expected: np.ndarray, observed: np.ndarray, max_range: float,
             bands.append(per_band[j] if pooled[i, j] else
                          fit_beam(e[inside, i:i + 1], o[inside, i:i + 1], max_range).model)
         sonars.append(tuple(bands))
-    return RangeBeamFit(RangeBeamSensor(tuple(band_edges_m), tuple(sonars)), counts, pooled)
+    return RangeBeamFit(RangeBeamSensor(tuple(band_edges_m), tuple(sonars), bearings_rad), counts, pooled)
 
 
 def residual_histogram(expected: np.ndarray, observed: np.ndarray, max_range: float, *,

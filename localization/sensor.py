@@ -103,6 +103,12 @@ class SensorModel(ABC):
     def check_sonars(self, n_sonars: int, *, source: str = "sensor model") -> None:
         """Raise SensorModelError if a per-sonar parameter does not have ``n_sonars`` values."""
 
+    def for_ring(self, bearings_rad, *, source: str = "sensor model") -> SensorModel:
+        """The model serving a ring whose sonars point at ``bearings_rad`` (sequence, radians in
+        the robot frame, one per sonar): this one if it serves any ring or has one entry per
+        sonar; a model learnt on another ring maps each sonar to the mounting it knows."""
+        return self
+
 
 def _per_sonar(value, name: str, *, positive: bool) -> float | tuple[float, ...]:
     """A scalar or a list of finite numbers, as a float or a tuple of floats."""
@@ -222,11 +228,14 @@ class RangeBeamSensor(SensorModel):
     first 0, where each band starts; a band runs to the next edge (the last to the maximum
     range), and one more band holds the cells whose nominal reading is the maximum range
     itself (no wall within range). sonars: per sonar, one BeamSensor per band
-    (len(band_edges_m) + 1 of them), each a full mixture on its own.
+    (len(band_edges_m) + 1 of them), each a full mixture on its own; a single row serves every
+    sonar of any ring. bearings_rad: where the sonars it was fitted on point (radians, robot
+    frame, one per row; None: not known), so that ``for_ring`` can serve another ring.
     """
 
     band_edges_m: tuple[float, ...]
     sonars: tuple[tuple[BeamSensor, ...], ...]
+    bearings_rad: tuple[float, ...] | None = None
     model: ClassVar[str] = "range_beam"
 
     def __post_init__(self) -> None:
@@ -245,11 +254,34 @@ class RangeBeamSensor(SensorModel):
             rows.append(tuple(b if isinstance(b, BeamSensor) else
                               _beam_from_dict(b, f"sensor model: sonars[{i}][{j}]") for j, b in enumerate(bands)))
         object.__setattr__(self, "sonars", tuple(rows))
+        if self.bearings_rad is not None:
+            bearings = _per_sonar(list(self.bearings_rad), "bearings_rad", positive=False)
+            if len(bearings) != len(rows):
+                raise SensorModelError(f"sensor model: field 'bearings_rad' has {len(bearings)} values; "
+                                       f"expected one per row of 'sonars' ({len(rows)})")
+            object.__setattr__(self, "bearings_rad", bearings)
 
     def check_sonars(self, n_sonars: int, *, source: str = "sensor model") -> None:
-        if len(self.sonars) != n_sonars:
+        if len(self.sonars) not in (1, n_sonars):
+            known = "" if self.bearings_rad is None else " (for_ring maps them to the ring's mountings)"
             raise SensorModelError(f"{source}: field 'sonars' has {len(self.sonars)} values; "
-                                   f"the robot has {n_sonars} sonars")
+                                   f"the robot has {n_sonars} sonars{known}")
+
+    def for_ring(self, bearings_rad, *, source: str = "sensor model") -> RangeBeamSensor:
+        """Each of the ring's sonars gets the row of the fitted sonar mounted nearest to it, a
+        sonar at the back taking the front one it mirrors (bearing pi - b: a rear sonar at
+        -150 degrees meets walls as the front one at -30 does, up to the robot's length).
+        Without known bearings only a ring of the fitted size, or a single pooled row, is served."""
+        target = [float(b) for b in bearings_rad]
+        if len(self.sonars) == 1 or (len(self.sonars) == len(target) and (
+                self.bearings_rad is None or np.allclose(self.bearings_rad, target, atol=1e-6))):
+            return self
+        if self.bearings_rad is None:
+            raise SensorModelError(f"{source}: fitted on {len(self.sonars)} sonars whose mountings it does not "
+                                   f"record (no 'bearings_rad'); the robot has {len(target)} sonars: refit it "
+                                   "on this ring with `beliefbot calibrate`")
+        rows = [self.sonars[nearest_mounting(b, self.bearings_rad)] for b in target]
+        return RangeBeamSensor(self.band_edges_m, tuple(rows), tuple(target))
 
     def band_of(self, nominal_m: np.ndarray, max_range: float) -> np.ndarray:
         """Band index of nominal ranges [m], any shape: int ndarray, the same shape."""
@@ -264,18 +296,65 @@ class RangeBeamSensor(SensorModel):
     def _build(self, n_sonars: int, max_range: float) -> np.ndarray:
         step = range_step(max_range)
         band = self.band_of(np.arange(RANGE_BINS) * step, max_range)
-        out = np.empty((n_sonars, RANGE_BINS, RANGE_BINS))
+        out = np.empty((len(self.sonars), RANGE_BINS, RANGE_BINS))
         for i, bands in enumerate(self.sonars):
             for j, m in enumerate(bands):
                 rows = band == j
                 if rows.any():
                     out[i, rows] = m._build(1, max_range)[0, rows]
-        return out
+        # one pooled row serves every sonar
+        return np.broadcast_to(out, (n_sonars,) + out.shape[1:]) if len(self.sonars) == 1 else out
 
     def to_dict(self) -> dict:
-        return {"model": self.model, "band_edges_m": list(self.band_edges_m),
-                "sonars": [[{k: v for k, v in b.to_dict().items() if k != "model"} for b in bands]
-                           for bands in self.sonars]}
+        out = {"model": self.model, "band_edges_m": list(self.band_edges_m),
+               "sonars": [[{k: v for k, v in b.to_dict().items() if k != "model"} for b in bands]
+                          for bands in self.sonars]}
+        if self.bearings_rad is not None:
+            out["bearings_rad"] = list(self.bearings_rad)
+        return out
+
+
+def nearest_mounting(bearing_rad: float, fitted_rad) -> int:
+    """Index of the fitted bearing nearest to ``bearing_rad`` or to its front-back mirror
+    (pi - bearing), the direct match winning a tie; all radians."""
+    def gap(a: float, b: float) -> float:
+        return abs(math.remainder(a - b, 2 * math.pi))
+    costs = [(min(gap(bearing_rad, f), gap(math.pi - bearing_rad, f)), gap(bearing_rad, f))
+             for f in fitted_rad]
+    return min(range(len(costs)), key=costs.__getitem__)
+
+
+#: a sonar's own spread of an echo about the range of the wall it meets [m], before any grid's:
+#: an assumption, not a fit (Polaroid's ranging module is specified to 1% of range, 2.5 cm at
+#: mid range; the lobe, whose nearest return a reading is, about doubles that off the normal)
+SONAR_SIGMA_M = 0.05
+#: the incidence at which the default model assumes walls are met (radians): across a heading
+#: bin of width d, a wall at range r and incidence a moves the reading by about r tan(a) d
+TYPICAL_INCIDENCE_RAD = math.pi / 4
+
+
+def grid_beam(cell_m: float, heading_bin_rad: float, *, max_range: float = 5.0,
+              band_edges_m: tuple[float, ...] = DEFAULT_BAND_EDGES_M) -> RangeBeamSensor:
+    """The textbook beam mixture with a hit spread that is honest about a grid: one pooled row
+    (any ring), its weights Probabilistic Robotics' (0.75 / 0.10 / 0.10 / 0.05), zero bias, and
+    in each band of nominal range r (its middle; the no-wall band the maximum range)
+
+        sigma_hit^2 = SONAR_SIGMA_M^2 + cell_m^2 / 12 + (r tan(TYPICAL_INCIDENCE_RAD) heading_bin_rad)^2 / 12
+
+    the variances of the sonar's own spread, of the pose anywhere in a square cell of side
+    cell_m [m] projected on the beam (c^2/12 whatever the beam's direction), and of the heading
+    anywhere in its bin [rad]. The filter compares a reading with the range at the cell's
+    centre, so a hit's spread about it is that sum; cell_m = heading_bin_rad = 0 is a filter at
+    exact poses."""
+    if not (cell_m >= 0 and heading_bin_rad >= 0 and max_range > 0):
+        raise SensorModelError(f"grid_beam: cell {cell_m!r} m and heading bin {heading_bin_rad!r} rad "
+                               f"must be >= 0, max_range {max_range!r} m positive")
+    edges = list(band_edges_m) + [max_range]
+    middles = [(a + min(b, max_range)) / 2 for a, b in zip(edges, edges[1:])] + [max_range]
+    slope = math.tan(TYPICAL_INCIDENCE_RAD) * heading_bin_rad
+    bands = tuple(BeamSensor(sigma_hit_m=math.sqrt(SONAR_SIGMA_M ** 2 + cell_m ** 2 / 12 + (r * slope) ** 2 / 12))
+                  for r in middles)
+    return RangeBeamSensor(tuple(band_edges_m), (bands,))
 
 
 def _beam_from_dict(data, source: str) -> BeamSensor:
@@ -321,6 +400,9 @@ def sensor_model_from_dict(data, *, source: str = "sensor model") -> SensorModel
         raise SensorModelError(f"{source}: unknown field '{unknown[0]}' for model '{name}'; "
                                f"expected some of {sorted(known)}")
     try:
+        if cls is RangeBeamSensor and params.get("bearings_rad") is not None and not isinstance(
+                params["bearings_rad"], (list, tuple)):
+            raise SensorModelError(f"{source}: field 'bearings_rad': expected a list of bearings [rad]")
         return cls(**params)
     except SensorModelError as exc:
         raise SensorModelError(str(exc).replace("sensor model", source, 1)) from None
@@ -367,7 +449,7 @@ def sensor_model_from_spec(spec: str, *, sigma_m: float | None = None,
         with resources.as_file(resources.files("beliefbot.localization") / CALIBRATED_FILE) as path:
             return load_sensor_model(path)
     model = load_sensor_model(spec)
-    if n_sonars is not None:
+    if n_sonars is not None and (not isinstance(model, RangeBeamSensor) or model.bearings_rad is None):
         model.check_sonars(n_sonars, source=spec)
     return model
 

@@ -147,3 +147,35 @@ def test_a_known_range_dependent_model_is_recovered_band_by_band(rng):
         q = lambda r: np.rint(np.clip(r, 0, MAX) / (MAX / 255)).astype(int)
         return lut[np.arange(8)[None, :], q(e2), q(o2)].sum()
     assert loglik(fit.model) > loglik(one) + 100
+
+
+def test_a_sixteen_sonar_ring_is_fitted_per_sonar_and_served_to_a_p3dx(rng):
+    # a p3dx's 16 sonars at random free poses of the tutorial room, readings drawn from one
+    # mixture whose hit bias is the sonar's own: -2 cm in front (0-7), +4 cm at the back (8-15)
+    from beliefbot.maps import robot_type
+    p3dx = robot_type("p3dx").geometry
+    world = load_map("tutorial")
+    poses = np.array([world.random_free_pose(rng, p3dx.radius).to_list() for _ in range(3000)])
+    expected = ranges_at_poses(world, poses, p3dx)
+    assert expected.shape == (3000, 16)
+
+    def truth(i):
+        return BeamSensor(z_hit=0.8, z_short=0.05, z_max=0.1, z_rand=0.05, sigma_hit_m=0.03,
+                          bias_m=-0.02 if i < 8 else 0.04)
+
+    observed = np.column_stack([sample_beam(rng, truth(i), expected[:, i:i + 1])[:, 0] for i in range(16)])
+    bearings = tuple(s.theta for s in p3dx.sonars)
+    fit = fit_range_beam(expected, observed, MAX, band_edges_m=(0.0, 2.0), min_readings=300, bearings_rad=bearings)
+    model = fit.model
+    assert len(model.sonars) == 16 and model.bearings_rad == bearings
+    # every sonar's wall band has readings enough of its own, and its bias is that sonar's
+    for i in range(16):
+        assert not fit.pooled[i, 0]
+        assert model.sonars[i][0].bias_m == pytest.approx(truth(i).bias_m, abs=0.01), i
+    # it serves the ring it was fitted on as it is, and its table is per sonar
+    assert model.for_ring(bearings) is model
+    lut = model.log_lut(16, MAX)
+    assert lut.shape == (16, 256, 256) and not np.allclose(lut[0], lut[8])
+    # and serves the lab's front ring of 8 by mounting: each front sonar is its own row
+    front = model.for_ring([s.theta for s in PIONEER_3DX.sonars])
+    assert [r[0].bias_m for r in front.sonars] == [model.sonars[i][0].bias_m for i in range(8)]

@@ -20,10 +20,12 @@ def test_a_short_headless_run_writes_log_video_and_metrics_and_converges(short_r
     log = read_log(short_run / "log.jsonl")
     assert len(log.steps) == 121 and not log.truncated  # the settle step and 120 more
     assert log.header.extra["grid"] == [20, 20, 20] and log.header.extra["kidnap_at"] == 60
-    # the default sonar model is the shipped calibrated one
-    from beliefbot.localization import sensor_model_from_spec
-    assert log.header.extra["sensor_model"] == sensor_model_from_spec("calibrated").to_dict()
+    # the default sonar model is the grid's beam mixture: one pooled row, whatever the ring
+    from beliefbot.behaviors.runs import default_sensor
+    from beliefbot.maps import load_map
+    assert log.header.extra["sensor_model"] == default_sensor(load_map("tutorial"), (20, 20, 20)).to_dict()
     assert log.header.extra["sensor_model"]["model"] == "range_beam"
+    assert len(log.header.extra["sensor_model"]["sonars"]) == 1
     assert all(s.true_pose is not None for s in log.steps)
     metrics = json.loads((short_run / "metrics.json").read_text())
     updates = metrics["updates"]
@@ -243,3 +245,43 @@ def test_run_refuses_a_bad_robot_type_in_one_line(tmp_path, capsys, argv, messag
     err = capsys.readouterr().err
     assert message in err and err.count("\n") == 1
     assert not (tmp_path / "x").exists()
+
+
+def test_run_and_replay_choose_the_default_sonar_model_with_one_function(short_run, tmp_path):
+    import math
+
+    from beliefbot.behaviors.brain import Hook
+    from beliefbot.behaviors.runs import RunConfig, default_sensor, plan, replay
+    from beliefbot.localization import sensor_model_from_spec
+    from beliefbot.localization.grid import default_shape
+    from beliefbot.maps import load_map, robot_type
+
+    # the choice: the beam mixture widened by the grid's cells; a finer grid, a narrower hit
+    tutorial, office = load_map("tutorial"), load_map("office")
+    coarse, fine = default_sensor(tutorial, (20, 20, 20)), default_sensor(office, default_shape(office))
+    assert coarse.sonars[0][0].sigma_hit_m > fine.sonars[0][0].sigma_hit_m
+    # run's plan picks it for its grid, the lab's ring and a p3dx's 16 alike
+    for kind in ("p3dx-front", "p3dx"):
+        p = plan(RunConfig(robot="sim:office", robot_type=kind, video=False))
+        assert p.config.sensor == default_sensor(office, p.config.grid, robot_type(kind).geometry)
+    # the shipped calibration serves a p3dx's ring instead of refusing it
+    p = plan(RunConfig(robot="sim:tutorial", robot_type="p3dx", sensor=sensor_model_from_spec("calibrated")))
+    assert len(p.config.sensor.sonars) == 16
+    # a log whose header names no model (as an import's) replays with that same choice
+    lines = (short_run / "log.jsonl").read_text().splitlines()
+    header = json.loads(lines[0])
+    del header["sensor_model"]
+    bare = tmp_path / "log.jsonl"
+    bare.write_text("\n".join([json.dumps(header)] + lines[1:]) + "\n")
+
+    class Seen(Hook):
+        models = []
+
+        def on_update(self, brain, update):
+            self.models.append(brain.filter.sensor)
+
+    replay(bare, hooks=[Seen()])
+    grid = tuple(header["grid"])
+    assert Seen.models and set(Seen.models) == {default_sensor(tutorial, grid)}
+    assert Seen.models[0] != sensor_model_from_spec("lab")
+    assert math.isclose(Seen.models[0].sonars[0][0].sigma_hit_m, coarse.sonars[0][0].sigma_hit_m)

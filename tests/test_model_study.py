@@ -5,8 +5,8 @@ from dataclasses import replace
 
 import pytest
 
-from beliefbot.behaviors.model_study import (CALIBRATED, default_models, models_table, record_logs, replay_models,
-                                             scenarios, targets_table)
+from beliefbot.behaviors.model_study import (CALIBRATED, DEFAULT, default_models, models_table, record_logs,
+                                             replay_models, scenarios, targets_table)
 from beliefbot.localization import BeamSensor
 from beliefbot.localization.sensor import LAB_SENSOR
 from beliefbot.tools.cli import main
@@ -28,7 +28,8 @@ def test_recorded_logs_are_kept_not_simulated_again(logs):
 
 def test_the_models_table_is_computed_from_the_logs_alone(logs, tmp_path):
     rows = models_table(replay_models(logs, default_models(), GRIDS), {"tutorial": SHORT})
-    assert [r["model"] for r in rows] == ["lab", "beam", CALIBRATED] and all(r["runs"] == 2 for r in rows)
+    assert [r["model"] for r in rows] == ["lab", "gauss", "beam", "calibrated", DEFAULT]
+    assert all(r["runs"] == 2 and r["filter"] == "grid" for r in rows)
     # the same table in a process where the simulator cannot even be imported
     script = (
         "import sys, json; sys.modules['pybullet'] = None; sys.modules['beliefbot.sim'] = None\n"
@@ -50,6 +51,22 @@ def test_the_models_table_is_computed_from_the_logs_alone(logs, tmp_path):
                     + "\n")
     row = models_table(replay_models([deaf], {"beam": BeamSensor()}, GRIDS), {"tutorial": SHORT})[0]
     assert row["converged"] == 0.0
+
+
+def test_models_are_replayed_through_each_filter_and_the_default_is_the_runs(logs):
+    from beliefbot.behaviors.runs import default_sensor
+    from beliefbot.maps import load_map
+    outcomes = replay_models(logs, {"beam": BeamSensor(), DEFAULT: DEFAULT}, GRIDS, filters=("grid", "mcl"))
+    assert [(o.filter, o.model) for o in outcomes] == [(k, m) for k in ("grid", "mcl") for m in ("beam", DEFAULT)
+                                                       for _ in logs]
+    rows = models_table(outcomes, {"tutorial": SHORT})
+    assert [(r["filter"], r["model"]) for r in rows] == [("grid", "beam"), ("grid", DEFAULT), ("mcl", "beam"),
+                                                         ("mcl", DEFAULT)]
+    # the default's replay is the replay with the model run would choose, given by hand
+    by_hand = replay_models(logs[:1], {"x": default_sensor(load_map("tutorial"), GRIDS["tutorial"])}, GRIDS)
+    assert by_hand[0].summary == outcomes[len(logs)].summary
+    # the cross-calibrated model is still there when asked for
+    assert [o.model for o in replay_models(logs, {CALIBRATED: None}, GRIDS)] == [CALIBRATED] * 2
 
 
 def test_the_table_summarises_the_replays_by_hand(logs):

@@ -16,11 +16,11 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from beliefbot.behaviors.model_study import (CALIBRATION_SEEDS, DEFAULT_RING, RINGS, calibrate_shipped,
-                                             default_models, models_table, record_logs, replay_models,
+from beliefbot.behaviors.model_study import (CALIBRATION_SEEDS, DEFAULT, DEFAULT_RING, RINGS, calibrate_shipped,
+                                             default_models, imported, models_table, record_logs, replay_models,
                                              study_scenarios, targets_table, twin_pose_report)
+from beliefbot.behaviors.runs import DEFAULT_SENSOR_NAME, FILTERS
 from beliefbot.localization.sensor import CALIBRATED_FILE, save_sensor_model
-from beliefbot.behaviors.runs import DEFAULT_SENSOR_NAME, default_sensor
 
 from .tables import print_table
 
@@ -38,6 +38,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--worlds", metavar="W,W",
                    help=f"models, targets: worlds, comma-separated, of {', '.join(WORLDS)} (default all); "
                         "filters, selective: worlds by name or map file (default tutorial, shannon, office)")
+    p.add_argument("--imported", metavar="LOG,LOG",
+                   help="models: logs recorded elsewhere (`beliefbot import`'s), scored beside the simulated "
+                        "worlds on their map's default grid")
+    p.add_argument("--filters", metavar="F,F", default="grid",
+                   help=f"models: the filters to replay, of {', '.join(FILTERS)} (default grid)")
     p.add_argument("--model-out", metavar="FILE.json", default=CALIBRATED_FILE,
                    help=f"calibration: where to write the model (default {CALIBRATED_FILE}; copy it into "
                         "localization/ to ship it as --sensor-model calibrated)")
@@ -61,6 +66,15 @@ def run(args: argparse.Namespace) -> int:
     if bad or not worlds:
         print(f"beliefbot: --worlds {args.worlds}: expected some of {', '.join(WORLDS)}", file=sys.stderr)
         return 2
+    kinds = [k.strip() for k in (args.filters or "grid").split(",") if k.strip()]
+    if not kinds or any(k not in FILTERS for k in kinds):
+        print(f"beliefbot: --filters {args.filters}: expected some of {', '.join(FILTERS)}", file=sys.stderr)
+        return 2
+    extra = [Path(x.strip()) for x in (args.imported or "").split(",") if x.strip()]
+    missing = [str(x) for x in extra if not x.is_file()]
+    if missing:
+        print(f"beliefbot: --imported {missing[0]}: no such log file", file=sys.stderr)
+        return 2
     folder = Path(args.logs) if args.logs else Path("runs") / f"logs-{args.ring if args.ring in RINGS else 'custom'}"
     if args.name == "calibration":
         model = calibrate_shipped(folder, study_scenarios(worlds), ring=args.ring)
@@ -80,11 +94,15 @@ def run(args: argparse.Namespace) -> int:
     with tqdm(total=len(worlds) * n_seeds, desc="recording logs", unit="run", disable=None, leave=False) as bar:
         for world in worlds:
             logs += record_logs(folder, scenario_of[world], seeds, ring=args.ring, progress=lambda _: bar.update(1))
-    models = default_models() if args.name == "models" else {DEFAULT_SENSOR_NAME: default_sensor()}
+    if args.name == "models" and extra:
+        scenario_of = {**scenario_of, **imported(extra)}
+        logs += extra
+    models = default_models() if args.name == "models" else {DEFAULT_SENSOR_NAME: DEFAULT}
     grids = {w: sc.grid for w, sc in scenario_of.items()}
-    with tqdm(total=len(models) * len(logs), desc=f"experiment {args.name}", unit="replay", disable=None,
-              leave=False) as bar:
-        outcomes = replay_models(logs, models, grids, progress=lambda _: bar.update(1))
+    kinds = kinds if args.name == "models" else ["grid"]
+    with tqdm(total=len(models) * len(logs) * len(kinds), desc=f"experiment {args.name}", unit="replay",
+              disable=None, leave=False) as bar:
+        outcomes = replay_models(logs, models, grids, filters=kinds, progress=lambda _: bar.update(1))
     rows = models_table(outcomes, scenario_of)
     targets = targets_table(rows, scenario_of) if args.name == "targets" else None
     if args.json:
