@@ -19,6 +19,7 @@ which is why a calibration from a real robot's logs can come near one from the t
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -31,10 +32,11 @@ from beliefbot.localization.metrics import quality
 from beliefbot.localization.ranges import expected_range_bins, ranges_at_poses
 from beliefbot.localization.sensor import RangeBeamSensor, quantize_ranges, reading_factors
 from beliefbot.maps import Map, Pose
+from beliefbot.maps.files import write_text_atomic
 from beliefbot.robot import read_log
 
 from .brain import Brain, Hook, Update
-from .runs import ReplaySettings, RunError, log_world, replay
+from .runs import DEFAULT_GRID, ReplaySettings, RunError, default_sensor, log_world, replay
 
 
 @dataclass(frozen=True)
@@ -47,6 +49,8 @@ class Pairs:
     #: how many readings came from true poses and how many from confident estimates
     from_truth: int
     from_estimates: int
+    #: where the logs' sonars point [rad, robot frame], one per column
+    bearings_rad: tuple[float, ...] | None = None
 
 
 class _LeaveOneSonarOut(Hook):
@@ -104,13 +108,17 @@ def reading_pairs(logs: list[str | Path], *, world: str | None = None, min_confi
     update rate, a few dozen readings would carry the no-echo weight)."""
     expected, observed = [], []
     from_truth = from_estimates = 0
-    max_range = None
+    max_range = bearings = None
     for path in logs:
         log = read_log(path)
         geometry = log.header.geometry
         if max_range is not None and geometry.max_range != max_range:
             raise RunError(f"{path}: sonar max_range {geometry.max_range} differs from the other logs' {max_range}")
         max_range = geometry.max_range
+        ring = tuple(s.theta for s in geometry.sonars)
+        if bearings is not None and ring != bearings:
+            raise RunError(f"{path}: its {len(ring)} sonars are not mounted as the other logs' {len(bearings)}")
+        bearings = ring
         world_map = log_world(log, world)
         n = geometry.n_sonars
         if use_truth and all(step.true_pose is not None for step in log.steps):
@@ -136,7 +144,7 @@ def reading_pairs(logs: list[str | Path], *, world: str | None = None, min_confi
     if len(e) == 0:
         raise RunError(f"no readings to calibrate with: no true poses, and the filter was never "
                        f"confident (>= {min_confidence:.0%} of its mass near its best pose)")
-    return Pairs(e, o, float(max_range), from_truth, from_estimates)
+    return Pairs(e, o, float(max_range), from_truth, from_estimates, bearings)
 
 
 #: replay-and-fit rounds of a calibration without truth. From the beam model's zero bias the
@@ -161,5 +169,65 @@ def calibrate_from_estimates(logs: list[str | Path], start: SensorModel, *, grid
     for _ in range(max(1, rounds)):
         pairs = reading_pairs(logs, world=world, min_confidence=min_confidence, grid=grid, use_truth=False,
                               sensor=model)
-        model = fit_range_beam(pairs.expected, pairs.observed, pairs.max_range).model
+        model = fit_range_beam(pairs.expected, pairs.observed, pairs.max_range, bearings_rad=pairs.bearings_rad).model
     return pairs, model
+
+
+def split_log(path: str | Path, folder: str | Path) -> tuple[Path, Path]:
+    """A log cut at its middle line into two whole logs, folder/first/log.jsonl and
+    folder/second/log.jsonl, each with the original header (its map named by absolute path
+    when the map file lay beside the log, and no kidnapping, whose step no longer applies)."""
+    path = Path(path)
+    log = read_log(path)  # checked whole before anything is written
+    lines = path.read_text(encoding="utf-8").splitlines()
+    header = json.loads(lines[0])
+    name = ReplaySettings.from_header(log.header.extra, str(path)).world or log.header.map_name
+    beside = path.parent / Path(name).name
+    if not Path(name).is_absolute() and not Path(name).exists() and beside.exists():
+        header["world"] = str(beside.resolve())
+    header.pop("kidnap_at", None)
+    body = lines[1:len(log.steps) + 1]
+    if len(body) < 4:
+        raise RunError(f"{path}: {len(body)} steps; a log needs at least 4 to be split in halves")
+    middle = len(body) // 2
+    out = []
+    for part, rows in (("first", body[:middle]), ("second", body[middle:])):
+        target = Path(folder) / part / "log.jsonl"
+        target.parent.mkdir(parents=True, exist_ok=True)
+        write_text_atomic(target, "\n".join([json.dumps(header)] + rows) + "\n")
+        out.append(target)
+    return out[0], out[1]
+
+
+@dataclass(frozen=True)
+class Holdout:
+    """A calibration without truth fitted on the first halves of logs and judged on the second
+    halves: ``evidence`` maps "fitted" and each rival's name to the mean over the second halves
+    of their replay's mean log evidence per update (natural log)."""
+
+    model: RangeBeamSensor
+    evidence: dict[str, float]
+    readings: int
+
+
+def holdout(logs: list[str | Path], start: SensorModel, rivals: dict[str, SensorModel | None], folder: str | Path, *,
+            grid: tuple[int, int, int] | None, rounds: int = ROUNDS, world: str | None = None,
+            min_confidence: float = 0.5) -> Holdout:
+    """``calibrate_from_estimates`` on the logs' first halves (split_log into ``folder``), then
+    every second half replayed with the fitted model and with each rival (None: the default a
+    replay of it chooses, runs.default_sensor), on ``grid`` (None: the log's, else the lab's)."""
+    halves = [split_log(p, Path(folder) / f"log{i}") for i, p in enumerate(logs)]
+    pairs, model = calibrate_from_estimates([a for a, _ in halves], start, grid=grid, rounds=rounds, world=world,
+                                            min_confidence=min_confidence)
+    evidence = {}
+    for label, m in {"fitted": model, **rivals}.items():
+        scores = [replay(b, ReplaySettings(world=world, grid=grid, sensor=m or _default_for(b, grid, world)))
+                  .summary.mean_log_evidence for _, b in halves]
+        evidence[label] = float(np.mean(scores))
+    return Holdout(model, evidence, int(pairs.expected.size))
+
+
+def _default_for(path: Path, grid: tuple[int, int, int] | None, world: str | None) -> SensorModel:
+    log = read_log(path)
+    shape = grid or ReplaySettings.from_header(log.header.extra, str(path)).grid or DEFAULT_GRID
+    return default_sensor(log_world(log, world), shape, log.header.geometry)

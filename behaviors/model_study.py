@@ -155,7 +155,7 @@ def calibrate_on(logs: Sequence[Path], grids: dict[str, tuple[int, int, int]]) -
     parts = [reading_pairs(paths, grid=grids[world]) for world, paths in by_world.items()]
     expected = np.concatenate([p.expected for p in parts])
     observed = np.concatenate([p.observed for p in parts])
-    return fit_range_beam(expected, observed, parts[0].max_range).model
+    return fit_range_beam(expected, observed, parts[0].max_range, bearings_rad=parts[0].bearings_rad).model
 
 
 def cross_calibrated(logs: Sequence[Path], grids: dict[str, tuple[int, int, int]]) -> dict[Path, SensorModel]:

@@ -91,3 +91,32 @@ def test_calibrate_writes_a_range_dependent_model_by_default(realistic_logs, tmp
     biases = [sum(bands[j].bias_m for bands in model.sonars) / 8 for j in (1, 4)]
     assert biases[1] < biases[0]
     assert main(["replay", realistic_logs[1], "--sensor-model", str(out)]) == 0
+
+
+def test_a_log_split_in_halves_holds_every_step_once(sim_log, tmp_path):
+    from beliefbot.behaviors.calibrate import split_log
+    from beliefbot.robot import read_log
+    first, second = split_log(sim_log, tmp_path)
+    whole, a, b = read_log(sim_log), read_log(first), read_log(second)
+    assert len(a.steps) == len(whole.steps) // 2 and len(a.steps) + len(b.steps) == len(whole.steps)
+    assert [list(s.sonar) for s in a.steps + b.steps] == [list(s.sonar) for s in whole.steps]
+    assert a.header.map_hash == whole.header.map_hash and "kidnap_at" not in b.header.extra
+
+
+def test_holdout_fits_a_sixteen_sonar_log_without_truth_and_scores_the_second_half(tmp_path, capsys):
+    # a p3dx's whole ring, recorded and calibrated from the filter's estimates alone
+    out = tmp_path / "p3dx"
+    assert main(["run", "--robot", "sim:shannon", "--robot-type", "p3dx", "--steps", "120", "--no-kidnap",
+                 "--no-video", "--seed", "1", "--out", str(out)]) == 0
+    model_path = tmp_path / "half.json"
+    assert main(["calibrate", str(out / "log.jsonl"), "--no-truth", "--holdout", "--rounds", "1",
+                 "--out", str(model_path)]) == 0
+    text = capsys.readouterr().out
+    assert "mean log evidence per update on the second halves: fitted" in text
+    model = load_sensor_model(model_path)
+    assert model.model == "range_beam" and len(model.sonars) == 16 and len(model.bearings_rad) == 16
+    # the fitted model is one the same ring's replay takes
+    assert main(["replay", str(out / "log.jsonl"), "--sensor-model", str(model_path)]) == 0
+    # and holdout is a calibration from estimates: said in one line otherwise
+    assert main(["calibrate", str(out / "log.jsonl"), "--holdout"]) == 2
+    assert "--holdout goes with --no-truth" in capsys.readouterr().err

@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
+import tempfile
 from pathlib import Path
 
-from beliefbot.behaviors.calibrate import ROUNDS, calibrate_from_estimates, reading_pairs
+from beliefbot.behaviors.calibrate import ROUNDS, calibrate_from_estimates, holdout, reading_pairs
 from beliefbot.localization.calibration import (fit_beam, fit_gaussian, fit_range_beam, residual_histogram,
                                                 residual_stats)
-from beliefbot.localization.sensor import NAMED_MODELS, save_sensor_model, sensor_model_from_spec
+from beliefbot.localization.sensor import NAMED_MODELS, BeamSensor, save_sensor_model, sensor_model_from_spec
 from beliefbot.maps.files import write_png
 
 from .args import parse_grid, positive_int, probability
@@ -31,6 +33,9 @@ def add_parser(sub) -> None:
                    help=f"--no-truth: replay-and-fit rounds (default {ROUNDS})")
     p.add_argument("--sensor-model", default="beam", metavar="|".join(NAMED_MODELS) + "|FILE",
                    help="--no-truth: the model of the first replay (default beam)")
+    p.add_argument("--holdout", action="store_true",
+                   help="--no-truth: fit on the first half of each log, and say how well the fitted model, beam "
+                        "and the default explain the second halves (mean log evidence per update)")
     p.add_argument("--robust", action="store_true", help="gauss: median and MAD instead of mean and sd")
     p.add_argument("--out", metavar="FILE.json", help="model file (default: sensor-MODEL.json beside the first log)")
     p.add_argument("--histogram", metavar="FILE.png", help="residual histogram (default: residuals.png beside it)")
@@ -41,6 +46,8 @@ def add_parser(sub) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
+    if args.holdout:
+        return _holdout(args)
     if args.no_truth:
         start = sensor_model_from_spec(args.sensor_model)
         pairs, _ = calibrate_from_estimates(args.logs, start, grid=args.grid, rounds=args.rounds, world=args.world,
@@ -66,7 +73,7 @@ def _run(args: argparse.Namespace) -> int:
         model = fit_gaussian(pairs.expected, pairs.observed, pairs.max_range, robust=args.robust)
         print("gauss model: " + json.dumps(model.to_dict()))
     elif args.model == "range_beam":
-        fit = fit_range_beam(pairs.expected, pairs.observed, pairs.max_range)
+        fit = fit_range_beam(pairs.expected, pairs.observed, pairs.max_range, bearings_rad=pairs.bearings_rad)
         model = fit.model
         edges = list(model.band_edges_m) + [None]
         print("range_beam: per band of nominal range, over sonars (min..max); * = some sonars took the band's "
@@ -89,4 +96,23 @@ def _run(args: argparse.Namespace) -> int:
     histogram = Path(args.histogram) if args.histogram else folder / "residuals.png"
     write_png(histogram, residual_histogram(pairs.expected, pairs.observed, pairs.max_range))
     print(f"wrote {out} (use it with --sensor-model {out}) and {histogram}")
+    return 0
+
+
+def _holdout(args: argparse.Namespace) -> int:
+    if not args.no_truth:
+        print("beliefbot: --holdout goes with --no-truth (a calibration from the filter's estimates)",
+              file=sys.stderr)
+        return 2
+    start = sensor_model_from_spec(args.sensor_model)
+    with tempfile.TemporaryDirectory(prefix="beliefbot-holdout-") as folder:
+        result = holdout(args.logs, start, {"beam": BeamSensor(), "default": None}, folder, grid=args.grid,
+                         rounds=args.rounds, world=args.world, min_confidence=args.min_confidence)
+    e = result.evidence
+    print(f"fitted on the first halves ({result.readings} readings at confident estimates, {args.rounds} rounds "
+          f"from {args.sensor_model}); mean log evidence per update on the second halves: fitted {e['fitted']:.2f}, "
+          f"beam {e['beam']:.2f}, default {e['default']:.2f}")
+    out = Path(args.out) if args.out else Path(args.logs[0]).parent / "sensor-range_beam-first-half.json"
+    save_sensor_model(out, result.model)
+    print(f"wrote {out} (the first halves' model)")
     return 0
