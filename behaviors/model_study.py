@@ -317,3 +317,37 @@ def twin_pose_report(folder: str | Path, seeds: Sequence[int], *, ring: str = DE
             other += 1
     return (f"the final estimate is at the true pose in {truth}, at its twin (the half turn about the "
             f"room's centre) in {twin}, elsewhere in {other}")
+
+
+#: how far the default may fall behind a rival: a point of tracked share, a tenth of median error
+TRACKED_MARGIN = 0.01
+ERROR_MARGIN = 0.10
+
+
+def default_checks(rows: Sequence[dict], rivals: dict[str, Sequence[str]]) -> list[dict]:
+    """The default model against its rivals in each (world, filter) of ``models_table`` rows:
+    rivals maps a rival's label to the worlds it is judged in. One row per comparison: the
+    default's and the rival's tracked share and median error [m], and whether the default is
+    within TRACKED_MARGIN of the rival's tracked share and ERROR_MARGIN of its median error
+    ("met"), and whether it is no worse at all ("strict"). A figure that is None (no tracking
+    updates) on the default's side fails, on the rival's side passes."""
+    by = {(r["world"], r["filter"], r["model"]): r for r in rows}
+    out = []
+    for (world, kind, label), row in by.items():
+        if label != DEFAULT:
+            continue
+        for rival, worlds in rivals.items():
+            other = by.get((world, kind, rival))
+            if other is None or world not in worlds:
+                continue
+            t, rt = row["tracked"], other["tracked"]
+            e, re = row["tracking_error_m"], other["tracking_error_m"]
+
+            def ok(margin_t: float, margin_e: float) -> bool:
+                tracked_ok = rt is None or (t is not None and t >= rt - margin_t - 1e-12)
+                error_ok = re is None or (e is not None and e <= re * (1 + margin_e) + 1e-12)
+                return tracked_ok and error_ok
+            out.append({"world": world, "filter": kind, "against": rival, "tracked": t, "rival_tracked": rt,
+                        "error_m": e, "rival_error_m": re, "met": ok(TRACKED_MARGIN, ERROR_MARGIN),
+                        "strict": ok(0.0, 0.0)})
+    return out

@@ -93,3 +93,21 @@ def test_targets_against_a_row_by_hand():
 def test_bad_worlds_are_one_line_errors(capsys):
     assert main(["experiment", "models", "--worlds", "tutorial,moon"]) == 2
     assert "--worlds tutorial,moon: expected some of tutorial, shannon, office" in capsys.readouterr().err
+    assert main(["experiment", "models", "--filters", "grid,kalman"]) == 2
+    assert "--filters grid,kalman: expected some of grid, mcl" in capsys.readouterr().err
+    assert main(["experiment", "models", "--imported", "/nonexistent/log.jsonl"]) == 2
+    assert "--imported /nonexistent/log.jsonl: no such log file" in capsys.readouterr().err
+
+
+def test_the_default_is_checked_against_its_rivals_by_hand():
+    from beliefbot.behaviors.model_study import default_checks
+
+    def row(world, model, tracked, error):
+        return {"world": world, "filter": "grid", "model": model, "tracked": tracked, "tracking_error_m": error}
+    rows = [row("w", "beam", 0.990, 0.050), row("w", "calibrated", 0.995, 0.040), row("w", DEFAULT, 0.981, 0.054),
+            row("x", "beam", 0.90, 0.10), row("x", DEFAULT, 0.95, 0.12), row("x", "calibrated", 0.5, None)]
+    got = {(c["world"], c["against"]): (c["met"], c["strict"])
+           for c in default_checks(rows, {"beam": ("w", "x"), "calibrated": ("w",)})}
+    # w: 0.981 >= 0.990 - 0.01 and 0.054 <= 1.1 x 0.050, but worse than both; against calibrated
+    # 0.054 > 1.1 x 0.040; x: 0.12 > 1.1 x 0.10; calibrated is not judged in x
+    assert got == {("w", "beam"): (True, False), ("w", "calibrated"): (False, False), ("x", "beam"): (False, False)}

@@ -17,7 +17,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from beliefbot.behaviors.model_study import (CALIBRATION_SEEDS, DEFAULT, DEFAULT_RING, RINGS, calibrate_shipped,
-                                             default_models, imported, models_table, record_logs, replay_models,
+                                             default_checks, default_models, imported, models_table, record_logs, replay_models,
                                              study_scenarios, targets_table, twin_pose_report)
 from beliefbot.behaviors.runs import DEFAULT_SENSOR_NAME, FILTERS
 from beliefbot.localization.sensor import CALIBRATED_FILE, save_sensor_model
@@ -105,13 +105,22 @@ def run(args: argparse.Namespace) -> int:
         outcomes = replay_models(logs, models, grids, filters=kinds, progress=lambda _: bar.update(1))
     rows = models_table(outcomes, scenario_of)
     targets = targets_table(rows, scenario_of) if args.name == "targets" else None
+    # the default against beam everywhere, against calibrated on the simulated worlds it was fitted for
+    checks = default_checks(rows, {"beam": list(scenario_of), "calibrated": worlds}) if args.name == "models" else None
     if args.json:
-        json.dump({"ring": args.ring, "logs": str(folder), "table": rows, "targets": targets}, sys.stdout)
+        json.dump({"ring": args.ring, "logs": str(folder), "table": rows, "targets": targets,
+                   "default_checks": checks}, sys.stdout)
         print()
         return 0
     print(f"sonar ring: {args.ring} ({RINGS.get(args.ring, args.ring) or 'the simulator default'}); "
           f"logs in {folder}; {n_seeds} seeds per world")
     print_table(rows, _fmt)
+    if checks:
+        print()
+        print_table(checks, _fmt)
+        print(f"\nthe default within a point of tracked share and 10% of median error of its rival in "
+              f"{sum(c['met'] for c in checks)} of {len(checks)} comparisons, no worse at all in "
+              f"{sum(c['strict'] for c in checks)}")
     if targets is not None:
         print()
         print_table(targets, _fmt)
