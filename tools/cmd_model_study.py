@@ -36,7 +36,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--logs", metavar="DIR", help="models, targets, filters, selective: where the simulated logs are kept "
                    "(default runs/logs-RING; filters and selective: runs/filters)")
     p.add_argument("--worlds", metavar="W,W",
-                   help=f"models, targets: worlds, comma-separated, of {', '.join(WORLDS)} (default all); "
+                   help=f"models, targets: worlds, comma-separated, of {', '.join(WORLDS)} (default all; models "
+                        "with --imported: none for the imported logs alone); "
                         "filters, selective: worlds by name or map file (default tutorial, shannon, office)")
     p.add_argument("--imported", metavar="LOG,LOG",
                    help="models: logs recorded elsewhere (`beliefbot import`'s), scored beside the simulated "
@@ -61,9 +62,11 @@ def _fmt(key: str, value) -> str:
 def run(args: argparse.Namespace) -> int:
     args.ring = args.ring or DEFAULT_RING
     args.worlds = args.worlds or ",".join(WORLDS)
-    worlds = [w.strip() for w in args.worlds.split(",") if w.strip()]
+    # models --imported LOG --worlds none: the imported logs alone
+    only_imported = args.name == "models" and args.worlds == "none" and bool(getattr(args, "imported", None))
+    worlds = [] if only_imported else [w.strip() for w in args.worlds.split(",") if w.strip()]
     bad = [w for w in worlds if w not in WORLDS]
-    if bad or not worlds:
+    if bad or not (worlds or only_imported):
         print(f"beliefbot: --worlds {args.worlds}: expected some of {', '.join(WORLDS)}", file=sys.stderr)
         return 2
     kinds = [k.strip() for k in (args.filters or "grid").split(",") if k.strip()]
@@ -83,10 +86,6 @@ def run(args: argparse.Namespace) -> int:
               f"{CALIBRATION_SEEDS.stop - 1} of {', '.join(worlds)} on the {args.ring} ring (logs in {folder})")
         return 0
     n_seeds = args.seeds or (20 if args.name == "targets" else 10)
-    if args.name == "models" and n_seeds < 2:
-        print("beliefbot: --seeds: models needs at least 2 seeds (it calibrates on one half, scores the other)",
-              file=sys.stderr)
-        return 2
     steps = None if args.steps == 500 else args.steps
     scenario_of = study_scenarios(worlds, steps=steps)
     seeds = range(n_seeds)
