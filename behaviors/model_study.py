@@ -94,12 +94,20 @@ def imported_scenario(world: str, grid: tuple[int, int, int]) -> Scenario:
                     min_recovered=None, median_error_m=None, median_error_deg=None)
 
 
+#: the grid imported logs are scored on: cells of 20 cm and 10 degrees, which keeps a building's
+#: replays through five models to minutes (a run there would choose 10 cm and 5 degrees)
+IMPORTED_CELL_M = 0.2
+IMPORTED_HEADING_BINS = 36
+
+
 def imported(logs: Sequence[str | Path]) -> dict[str, Scenario]:
-    """The scenarios of logs recorded elsewhere, by the world their headers name."""
+    """The scenarios of logs recorded elsewhere, by the world their headers name, on a grid of
+    IMPORTED_CELL_M and IMPORTED_HEADING_BINS."""
     out = {}
     for path in logs:
         log = read_log(path)
-        out[log.header.map_name] = imported_scenario(log.header.map_name, default_shape(log_world(log)))
+        shape = default_shape(log_world(log), cell_m=IMPORTED_CELL_M, ntheta=IMPORTED_HEADING_BINS)
+        out[log.header.map_name] = imported_scenario(log.header.map_name, shape)
     return out
 
 
