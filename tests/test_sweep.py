@@ -176,8 +176,8 @@ def test_records_hold_config_summary_and_trace_and_no_times(two_runs):
     assert [r.seed for r in records] == [0, 1] and all(r.status == "ok" for r in records)
     r = records[0]
     assert r.config == {"world": "tutorial", "grid": [8, 8, 8], "steps": 16, "update_every": 2}
-    # every setting, the defaults the file did not set included
-    defaults = plan(RunConfig()).config
+    # every setting, the defaults the file did not set included (the sonar model's for its grid)
+    defaults = plan(RunConfig(grid=(8, 8, 8))).config
     assert r.settings["robot"] == "sim:tutorial" and r.settings["grid"] == [8, 8, 8] and "seed" not in r.settings
     assert r.settings["sensor"] == defaults.sensor.to_dict() and r.settings["motion"] == defaults.motion.to_dict()
     assert (r.settings["kidnap_at"], r.settings["start"]) == (defaults.kidnap_at, defaults.start)
