@@ -492,8 +492,9 @@ class PioneerRobot(Robot):
         except P2OSError as exc:
             with self._cond:
                 stale = [int(i) for i in np.flatnonzero(self._range_seq <= after_seq)]
-            raise P2OSError(f"{exc}; no fresh reading from sonars {stale} "
-                            "(are the sonars on?)") from None
+            raise P2OSError(f"{exc}; no fresh reading from sonars {stale} of the {self.geometry.name} ring "
+                            "(are the sonars on? a robot with fewer sonars than its type: give its "
+                            "type, e.g. robot=p3dx-front)") from None
 
 
 def identify_serial_url(url: str, **kwargs) -> RobotIdentity:

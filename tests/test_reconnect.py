@@ -235,7 +235,7 @@ def test_a_run_over_a_pty_reconnects_to_an_emulator_killed_and_restarted_on_the_
     first = start_pty_emulator(link, seed=1)
     second = None
     run = subprocess.Popen([sys.executable, "-m", "beliefbot.tools.cli", "run", "--robot",
-                            f"serial://{link}?step_duration_s=0.1", "--world", "tutorial", "--steps", "40",
+                            f"serial://{link}?step_duration_s=0.1&robot=p3dx-front", "--world", "tutorial", "--steps", "40",
                             "--no-video", "--out", str(out), "--reconnect", "40", "--reconnect-wait", "0.2"],
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
