@@ -169,7 +169,12 @@ class Brain:
         if self.keep_out is None:
             return ranges
         pose = self.believed_pose()
-        return ranges if pose is None else np.minimum(ranges, self.keep_out.ranges(pose))
+        if pose is None:
+            return ranges
+        # a line may be nearer than believed by the estimate's spread: read it two sigmas early
+        margin = 2.0 * max(self.updates[-1].estimate.sigmas()[:2])
+        virtual = np.maximum(self.keep_out.ranges(pose) - margin, self.robot.geometry.min_range)
+        return np.minimum(ranges, virtual)
 
     def _step(self, forward: float, rotate: float) -> None:
         for hook in self.hooks:

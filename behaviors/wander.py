@@ -8,6 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from beliefbot.maps import Map, Pose, RobotGeometry
+from beliefbot.maps.rays import cast_rays
 
 
 @dataclass(frozen=True)
@@ -125,18 +126,9 @@ class KeepOutRanges:
         ``pose``, the distance to the nearest line, max_range where none is nearer."""
         c, s = math.cos(pose.theta), math.sin(pose.theta)
         mx, my, mth = self._mounts.T
-        ox, oy = pose.x + c * mx - s * my, pose.y + s * mx + c * my
-        dx, dy = np.cos(pose.theta + mth), np.sin(pose.theta + mth)
-        ax, ay = self.lines[:, 0], self.lines[:, 1]
-        ex, ey = self.lines[:, 2] - ax, self.lines[:, 3] - ay
-        # origin + t * d = a + u * e, for every (sonar, line): Cramer's rule
-        den = dx[:, None] * ey[None, :] - dy[:, None] * ex[None, :]
-        wx, wy = ax[None, :] - ox[:, None], ay[None, :] - oy[:, None]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t = (wx * ey[None, :] - wy * ex[None, :]) / den
-            u = (wx * dy[:, None] - wy * dx[:, None]) / den
-        hit = (np.abs(den) > 1e-12) & (t >= 0.0) & (u >= 0.0) & (u <= 1.0)
-        nearest = np.where(hit, t, np.inf).min(axis=1)
+        origins = np.stack([pose.x + c * mx - s * my, pose.y + s * mx + c * my], axis=1)
+        directions = np.stack([np.cos(pose.theta + mth), np.sin(pose.theta + mth)], axis=1)
+        nearest, _ = cast_rays(origins, directions, self.lines)
         return np.minimum(nearest, self.geometry.max_range)
 
 

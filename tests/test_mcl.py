@@ -11,7 +11,7 @@ from beliefbot.localization.mcl import (MclConfig, ParticleFilter, adaptive_coun
 from beliefbot.localization.particles_render import render_particle_frame
 from beliefbot.localization.ranges import expected_ranges, ranges_at_poses
 from beliefbot.localization.render import panel_view, render_frame, zoom_view
-from beliefbot.localization.sensor import BeamSensor, quantize_ranges, reading_factors
+from beliefbot.localization.sensor import BeamSensor, quantize_ranges, reading_factors, sensor_model_from_spec
 from beliefbot.maps import PIONEER_3DX, Pose, load_map
 from beliefbot.tools.cli import main
 
@@ -254,7 +254,11 @@ def test_a_kidnapped_robot_in_a_simulator_log_is_found_by_augmented_mcl_only(kid
     log = kidnapped_sim_log
     settings = log_settings(log)
     kidnap = next(n for n, step in enumerate(log.steps) if n and step.true_pose.distance_to(log.steps[n - 1].true_pose) > 0.5)
-    pf = ParticleFilter(TUTORIAL, log.header.geometry, rng=np.random.default_rng(3), sensor=settings.sensor,
+    # both arms weigh with one fixed, sharp model (the shipped calibration of this ring), not the
+    # run's default: with a broad hit spread the cloud can drift back onto the robot by itself,
+    # which says nothing about injection (seen with grid_beam on this log)
+    sensor = sensor_model_from_spec("calibrated")
+    pf = ParticleFilter(TUTORIAL, log.header.geometry, rng=np.random.default_rng(3), sensor=sensor,
                         motion=settings.motion if recovery else NO_JUMPS, config=MclConfig(500, 5000))
     if not recovery:
         without_injection(pf, monkeypatch)
