@@ -18,7 +18,9 @@ from collections import deque
 from collections.abc import Iterator, Sequence
 from multiprocessing.connection import wait
 
-from .sweep import Attempt, Job, Record, SweepError, execute
+from .records import Record
+from .sweep import Attempt, execute
+from .sweep_file import Job, SweepError
 
 #: attempts at a job whose worker process dies before the job counts as failed
 MAX_ATTEMPTS = 3

@@ -20,8 +20,10 @@ from beliefbot.maps.files import write_bytes_atomic, write_text_atomic
 
 from .engines import LocalEngine
 from .runs import RunConfig
-from .sweep import (Record, Sweep, SweepFolder, SweepProgress, builtin_sweep, builtin_sweeps, fmt_value,
-                    markdown_table, run_config, run_sweep, runs_csv)
+from .records import Record, SweepFolder
+from .sweep import SweepProgress, run_sweep
+from .sweep_file import Sweep, builtin_sweep, builtin_sweeps, run_config
+from .tables import fmt_value, markdown_table, runs_csv
 
 #: "by update 30" and "within 40 updates" of the targets
 CONVERGE_BY = 30

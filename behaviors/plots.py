@@ -22,7 +22,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from .runs import DEFAULT_GRID
-from .sweep import Record
+from .records import Record
 
 #: z of a two-sided 95% interval
 Z_95 = 1.959963984540054

@@ -31,6 +31,7 @@ from beliefbot.maps.files import write_bytes_atomic, write_text_atomic
 from beliefbot.robot import LogError, RunLog, read_log
 
 from .scoring import RunSummary
+from .tables import html_table
 
 #: the video a run folder may hold, in the order a report prefers them
 VIDEO_NAMES = ("belief.mp4", "belief.webm")
@@ -372,10 +373,7 @@ def write_sweep_index(folder: str | Path, title: str, description: str, rows: Se
     if description:
         body.append(f"<p>{escape(description)}</p>")
     if rows:
-        keys = list(rows[0])
-        body.append("<table>\n<tr>" + "".join(f"<th>{escape(str(k))}</th>" for k in keys) + "</tr>\n"
-                    + "\n".join("<tr>" + "".join(f"<td>{escape(fmt(k, r.get(k)))}</td>" for k in keys) + "</tr>"
-                                for r in rows) + "\n</table>")
+        body.append(html_table(rows, fmt))
     if figures:
         body.append("<h2>Figures</h2>")
         body += [f'<figure><img src="{_link(p, folder)}" alt="{escape(p.stem, quote=True)}">'

@@ -1,3 +1,4 @@
+import dataclasses
 import json
 import os
 import signal
@@ -5,34 +6,17 @@ import subprocess
 import sys
 import threading
 import time
-from pathlib import Path
 
 import pytest
 
 from beliefbot.behaviors.engines import DaskEngine, LocalEngine
-from beliefbot.behaviors.runs import RunConfig, plan, replay
-from beliefbot.behaviors.sweep import (Record, SweepError, SweepFolder, check_sweep, load_sweep,
-                                       run_config, run_sweep)
-from beliefbot.localization import GaussianSensor
-from beliefbot.robot import open_robot
+from beliefbot.behaviors.records import Record, SweepFolder
+from beliefbot.behaviors.runs import RunConfig, plan, replay, run
+from beliefbot.behaviors.sweep import execute, run_sweep, time_filter_updates
+from beliefbot.behaviors.sweep_file import Job, check_sweep
+from beliefbot.localization import LocalizationError
 from beliefbot.tools.cli import main
-
-#: two short runs on a small grid: what every engine test runs
-TWO_RUNS = """
-name = "two"
-seeds = 2
-[base]
-world = "tutorial"
-grid = 8
-steps = 16
-update_every = 2
-"""
-
-
-def sweep_of(text: str, tmp_path: Path, name: str = "s.toml"):
-    path = tmp_path / name
-    path.write_text(text)
-    return load_sweep(path)
+from sweep_helpers import TWO_RUNS, sweep_of
 
 
 @pytest.fixture(scope="module")
@@ -41,121 +25,6 @@ def two_runs(tmp_path_factory):
     sweep = sweep_of(TWO_RUNS, tmp_path_factory.mktemp("two"))
     check_sweep(sweep)
     return sweep, [r.to_json() for r in run_sweep(sweep, LocalEngine(1))]
-
-
-def test_a_sweep_file_crosses_its_fields_in_order_with_labels(tmp_path):
-    sweep = sweep_of("""
-label = "{world} at {grid}"
-seeds = [3, 5]
-[base]
-steps = 40
-[cross]
-world = ["tutorial", "shannon"]
-grid = [10, [12, 14, 16]]
-""", tmp_path)
-    assert [c.label for c in sweep.conditions] == ["tutorial at 10", "tutorial at [12, 14, 16]",
-                                                   "shannon at 10", "shannon at [12, 14, 16]"]
-    assert sweep.conditions[0].fields == {"steps": 40, "world": "tutorial", "grid": [10, 10, 10]}
-    assert sweep.conditions[3].fields["grid"] == [12, 14, 16]
-    jobs = sweep.jobs()
-    assert [(j.condition_index, j.seed) for j in jobs] == [(c, s) for c in range(4) for s in (3, 5)]
-    assert len({j.run_id for j in jobs}) == 8
-    assert sweep.name == "s"
-
-
-def test_written_conditions_cross_with_cross_and_take_base_fields(tmp_path):
-    sweep = sweep_of("""
-seeds = 1
-[base]
-steps = 30
-grid = 10
-[cross]
-update_every = [1, 5]
-[[conditions]]
-label = "wander"
-[[conditions]]
-label = "stay"
-behavior = "stay"
-grid = 6
-""", tmp_path)
-    labels = [c.label for c in sweep.conditions]
-    assert labels == ["wander update_every 1", "wander update_every 5", "stay update_every 1", "stay update_every 5"]
-    assert sweep.conditions[2].fields == {"steps": 30, "grid": [6, 6, 6], "behavior": "stay", "update_every": 1}
-
-
-def test_fields_become_a_run_config_and_a_sim_url(tmp_path):
-    fields = {"world": "shannon", "grid": [10, 12, 14], "sonar": {"sigma_m": 0.03, "rays": 7},
-              "sim": {"noise": "off"}, "sensor": {"model": "gauss", "sigma_m": 0.25}, "kidnap_at": False,
-              "update_every": 3, "steps": 50, "start": "map", "behavior": "stay"}
-    config = run_config(fields, 7, tmp_path)
-    assert config == RunConfig(robot="sim:shannon?sonar_sigma_m=0.03&sonar_rays=7&noise=off", grid=(10, 12, 14),
-                               update_every=3, steps=50, seed=7, sensor=GaussianSensor(sigma_m=0.25),
-                               kidnap_at=None, start="map", behavior="stay", video=False, progress=False)
-    # the knobs reach the simulator
-    with open_robot(config.robot) as robot:
-        assert robot.sim.sonar_model.rays == 7
-    preset = run_config({"sonar": "realistic", "robot_type": "p3dx"}, 0, tmp_path)
-    if "robot_type" in RunConfig.__dataclass_fields__:
-        assert preset.robot == "sim:tutorial?sonar=realistic" and preset.robot_type == "p3dx"
-    else:  # this version's runs take the robot type from the simulated robot's URL
-        assert preset.robot == "sim:tutorial?sonar=realistic&robot=p3dx"
-
-
-def test_relative_map_and_model_files_are_read_beside_the_sweep_file(tmp_path):
-    (tmp_path / "model.json").write_text(json.dumps({"model": "gauss", "sigma_m": 0.3}))
-    world = Path(__file__).parent.parent / "maps" / "worlds" / "shannon.toml"
-    (tmp_path / "room.toml").write_text(world.read_text())
-    config = run_config({"world": "room.toml", "sensor": "model.json"}, 0, tmp_path)
-    assert config.robot == f"sim:{tmp_path / 'room.toml'}"
-    assert config.sensor == GaussianSensor(sigma_m=0.3)
-
-
-def test_named_sensor_models_win_over_a_folder_of_that_name_beside_the_sweep(tmp_path):
-    from beliefbot.localization.sensor import LAB_SENSOR, sensor_model_from_spec
-    (tmp_path / "lab").mkdir()  # docs/ holds a lab/ folder of pictures beside the example sweep
-    assert run_config({"sensor": "lab"}, 0, tmp_path).sensor == LAB_SENSOR
-    assert run_config({"sensor": "calibrated"}, 0, tmp_path).sensor == sensor_model_from_spec("calibrated")
-
-
-@pytest.mark.parametrize("text, message", [
-    ("seed = 3", r"s.toml: unknown key 'seed'; expected some of name"),
-    ("[base]\ngrdi = 20", r"s.toml: \[base\]: unknown key 'grdi'; expected some of .*grid"),
-    ("[base]\nrobot = 'sim:tutorial'", r"\[base\]: key 'robot' is not a sweep field: name the world"),
-    ("[cross]\ngrid = 20", r"\[cross\] key 'grid': expected a non-empty list"),
-    ("[cross]\ngrid = [20, 'x']", r"\[cross\]: key 'grid': expected K .* got 'x'"),
-    ("[[conditions]]\nsteps = -1", r"\[\[conditions\]\] 1: key 'steps': expected a positive integer, got -1"),
-    ("[[conditions]]\nlabel = 'a'\n[[conditions]]\nlabel = 'a'", r"conditions 1 and 2 are both labelled 'a'"),
-    ("seeds = 0", r"key 'seeds': expected a count N >= 1"),
-    ("label = '{wrold}'\n[cross]\nworld = ['empty']", r"key 'label': '\{wrold\}' names 'wrold'"),
-    ("[base]\nkidnap_at = 'never'", r"key 'kidnap_at': expected a step >= 1, \"auto\" or false"),
-    ("[base\n", r"s.toml: not TOML"),
-    ("[base]\nlog = 'a.jsonl'\nsteps = 3", r"\[\[conditions\]\] 1: key 'steps' does not go with 'log'"),
-])
-def test_a_malformed_sweep_file_names_the_bad_key(tmp_path, text, message):
-    with pytest.raises(SweepError, match=message):
-        sweep_of(text, tmp_path)
-
-
-@pytest.mark.parametrize("text, message", [
-    ("[base]\nworld = 'nowhere'", r"condition 's': .*nowhere"),
-    ("[base]\nsonar = { sigma_m = 0.03, beams = 3 }", r"condition 's': .*unknown parameter 'sonar_beams'"),
-    ("[base]\nsensor = 'missing.json'", r"condition 's': .*missing.json"),
-    ("[base]\nsteps = 10\nkidnap_at = 20", r"condition 's': .*kidnap-at 20: expected a step in 1..10"),
-    ("seeds = [0, 1]\n[base]\nlog = 'runs/s{seed}/log.jsonl'", r"condition 's': key 'log': .*runs/s0/log.jsonl: no "
-                                                              r"such run log"),
-    ("[base]\nlog = 'runs/{world}/log.jsonl'", r"condition 's': key 'log': .*only \{seed\} may be named"),
-])
-def test_a_sweep_is_checked_as_its_runs_would_be_before_any_runs(tmp_path, text, message):
-    with pytest.raises(SweepError, match=message):
-        check_sweep(sweep_of(text, tmp_path))
-
-
-def test_the_command_refuses_a_bad_key_in_one_line(tmp_path, capsys):
-    path = tmp_path / "bad.toml"
-    path.write_text("[cross]\ngrids = [10, 20]\n")
-    assert main(["sweep", str(path)]) == 2
-    err = capsys.readouterr().err.strip()
-    assert len(err.splitlines()) == 1 and "unknown key 'grids'" in err and "bad.toml" in err
 
 
 def test_asking_for_dask_without_distributed_says_what_to_install(tmp_path):
@@ -325,33 +194,6 @@ def test_a_sweep_folder_has_an_index_page_linking_its_runs_reports_and_figures(t
     assert figures and all(f'src="plots/{f.name}"' in page for f in figures)
 
 
-def test_a_folder_of_another_sweep_is_refused_unless_restarted(tmp_path, capsys):
-    path = tmp_path / "s.toml"
-    path.write_text("seeds = 1\n[base]\ngrid = 6\nsteps = 4\n")
-    out = tmp_path / "out"
-    assert main(["sweep", str(path), "--out", str(out), "--workers", "1", "--no-plots"]) == 0
-    record = out / "runs" / "c000-s0000.json"
-    assert record.exists() and (out / "runs.csv").exists() and (out / "summary.md").exists()
-    path.write_text("seeds = 1\n[base]\ngrid = 6\nsteps = 5\n")
-    capsys.readouterr()
-    assert main(["sweep", str(path), "--out", str(out)]) == 2
-    err = capsys.readouterr().err.strip()
-    assert len(err.splitlines()) == 1 and "holds the results of another sweep" in err and "--restart" in err
-    assert "condition 's' changed" in err
-    assert main(["sweep", str(path), "--out", str(out), "--workers", "1", "--no-plots", "--restart"]) == 0
-    assert Record.from_json(record.read_text(), "r").config["steps"] == 5
-
-
-def test_a_folder_is_refused_when_a_model_file_the_sweep_names_has_changed(tmp_path):
-    (tmp_path / "model.json").write_text(json.dumps({"model": "gauss", "sigma_m": 0.3}))
-    sweep = sweep_of("seeds = 1\n[base]\nsensor = 'model.json'\n", tmp_path)
-    SweepFolder(tmp_path / "out").open(sweep)
-    SweepFolder(tmp_path / "out").open(sweep)  # the same sweep: taken up again
-    (tmp_path / "model.json").write_text(json.dumps({"model": "gauss", "sigma_m": 0.4}))
-    with pytest.raises(SweepError, match=r"another sweep \(condition 's' changed\)"):
-        SweepFolder(tmp_path / "out").open(sweep)
-
-
 def test_a_sweep_killed_midway_resumes_running_only_the_missing_runs(tmp_path):
     path = tmp_path / "six.toml"
     path.write_text("seeds = 6\n[base]\ngrid = 8\nsteps = 60\nupdate_every = 2\n")
@@ -400,9 +242,47 @@ sensor = "beam"
     assert [t["best_pose"] for t in coarse.trace] != [t["best_pose"] for t in fine.trace]
 
 
-def test_the_readme_s_example_sweep_file_is_a_valid_sweep():
-    sweep = load_sweep(Path(__file__).parent.parent / "docs" / "sweep-rings.toml")
-    check_sweep(sweep)
-    rings = ("gentle ring, lab model", "realistic ring, lab model", "realistic ring, calibrated")
-    assert [c.label for c in sweep.conditions] == [f"{ring}, grid {k}" for ring in rings for k in (10, 20, 30)]
-    assert len(sweep.jobs()) == 9 * 8
+#: a short run of the p3dx's ring of 16, its type given as a run field and so not in the sim: URL
+P3DX_RUN = {"robot_type": "p3dx", "grid": [6, 6, 6], "steps": 6, "update_every": 2}
+
+
+def test_the_filter_is_timed_on_the_ring_of_the_run_s_own_robot_type(tmp_path):
+    # a robot opened from the URL alone would have the lab's 8 sonars, not the run's 16
+    attempt = execute(Job("c000-s0000", "p3dx", 0, 0, P3DX_RUN, str(tmp_path)))
+    record = Record.from_json(attempt.record, "record")
+    assert record.status == "ok" and record.settings["robot_type"] == "p3dx"
+    assert attempt.timing["updates"] == len(record.trace) == 1 + 6 // 2
+    assert 0 < attempt.timing["filter_update_s"] < attempt.timing["wall_s"]
+    assert "filter_update_error" not in attempt.timing
+
+
+def test_timing_the_filter_opens_no_simulator_and_lets_its_errors_through(tmp_path):
+    config = RunConfig(grid=(6, 6, 6), steps=6, update_every=2, video=False, progress=False)
+    run(config, tmp_path / "run")
+    log = tmp_path / "run" / "log.jsonl"
+    # in a process of its own, to see which modules it loads: the log's updates, timed
+    code = ("import sys; from beliefbot.behaviors.runs import RunConfig, replay; "
+            "from beliefbot.behaviors.sweep import time_filter_updates; "
+            f"s = time_filter_updates(RunConfig(grid=(6, 6, 6), steps=6, update_every=2), replay({str(log)!r}).updates); "
+            "print(s > 0, 'pybullet' in sys.modules)")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert done.stdout.split() == ["True", "False"], done.stderr
+    updates = replay(log).updates
+    halved = [dataclasses.replace(u, sonar=u.sonar[:4]) for u in updates]  # 4 readings for a ring of 8
+    with pytest.raises(LocalizationError, match=r"sonar reading of shape \(4,\); expected \(8,\)"):
+        time_filter_updates(config, halved)
+
+
+def test_a_run_whose_filter_cannot_be_timed_keeps_its_record_and_the_timing_says_why(tmp_path, monkeypatch):
+    fields = {"grid": [6, 6, 6], "steps": 4, "update_every": 2}
+    job = Job("c000-s0000", "s", 0, 0, fields, str(tmp_path))
+    timed = execute(job)
+
+    def fail(config, updates):
+        raise RuntimeError("out of kernels")
+
+    monkeypatch.setattr("beliefbot.behaviors.sweep.time_filter_updates", fail)
+    untimed = execute(job)
+    assert untimed.record == timed.record and Record.from_json(untimed.record, "r").status == "ok"
+    assert untimed.timing["filter_update_s"] is None
+    assert untimed.timing["filter_update_error"] == "RuntimeError: out of kernels"

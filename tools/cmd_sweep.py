@@ -1,6 +1,6 @@
 """``beliefbot sweep FILE.toml``: runs crossed over conditions and seeds, on local processes or Dask.
 
-The sweep file's schema is in beliefbot.behaviors.sweep's docstring (and the README).
+The sweep file's schema is in beliefbot.behaviors.sweep_file's docstring (and the README).
 """
 
 from __future__ import annotations
@@ -17,11 +17,12 @@ from tqdm import tqdm
 
 from beliefbot.behaviors.engines import DaskEngine, LocalEngine
 from beliefbot.behaviors.experiments import report_rows, write_report
-from beliefbot.behaviors.sweep import (Record, Sweep, SweepError, SweepFolder, check_sweep, fmt_value, load_sweep,
-                                      run_sweep)
+from beliefbot.behaviors.records import Record, SweepFolder
+from beliefbot.behaviors.sweep import run_sweep
+from beliefbot.behaviors.sweep_file import Sweep, SweepError, check_sweep, load_sweep
+from beliefbot.behaviors.tables import fmt_value, print_table
 
 from .args import positive_int
-from .tables import print_table
 
 
 log = logging.getLogger(__name__)

@@ -11,9 +11,8 @@ from tqdm import tqdm
 
 from beliefbot.behaviors.filter_study import CONDITIONS, load_replays, plot, study, study_worlds, table
 from beliefbot.behaviors.model_study import DEFAULT_RING, RINGS
+from beliefbot.behaviors.tables import print_table
 from beliefbot.maps.files import write_text_atomic
-
-from .tables import print_table
 
 
 def add_options(parser: argparse.ArgumentParser) -> None:

@@ -10,9 +10,9 @@ from tqdm import tqdm
 
 from beliefbot.behaviors.model_study import DEFAULT_RING
 from beliefbot.behaviors.selective_study import GRID, TV_BOUND, study, table
+from beliefbot.behaviors.tables import print_table
 
 from .experiment_filters import study_options
-from .tables import print_table
 
 
 def _fmt(key: str, value) -> str:
