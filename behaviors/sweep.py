@@ -55,8 +55,9 @@ def time_filter_updates(config: RunConfig, updates: Sequence[Update]) -> float |
     run's own odometry deltas and readings (at most TIMED_UPDATES of them) once the run is over,
     so that compiling kernels and loading tables are not in it and the simulation is not either.
     The filter is the run's: its grid, sensor and motion models and the ring of its robot type,
-    as ``plan`` resolves them from the config (no robot is opened). None for a run of another
-    filter or of fewer than two updates; an error building or updating the filter propagates."""
+    as ``plan`` resolves them from the config (for a sweep's sim: URL, without opening a robot or
+    a simulator). None for a run of another filter or of fewer than two updates; an error
+    building or updating the filter propagates."""
     if len(updates) < 2 or config.filter != "grid":
         return None
     p = plan(config)
