@@ -3,9 +3,9 @@ import math
 
 from beliefbot.behaviors.experiments import (EXPERIMENTS, conditions, experiment, experiment_sweep,
                                              stationary_trace, table)
+from beliefbot.behaviors.records import Record
 from beliefbot.behaviors.runs import DEFAULT_GRID, RunConfig
 from beliefbot.behaviors.scoring import RunSummary
-from beliefbot.behaviors.sweep import Record
 from beliefbot.localization import GaussianSensor
 from beliefbot.tools.cli import main
 

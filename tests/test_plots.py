@@ -7,8 +7,8 @@ from numpy.testing import assert_allclose
 
 from beliefbot.behaviors.plots import (png_bytes, rates_figure, sweep_figures, trace_bands, trace_figure,
                                        update_time_figure, update_times, wilson_interval)
+from beliefbot.behaviors.records import Record
 from beliefbot.behaviors.scoring import RunSummary
-from beliefbot.behaviors.sweep import Record
 
 
 def record(label, seed, errors, *, converged=None, kidnap=None, to_recover=None, grid=None, status="ok"):

@@ -286,3 +286,11 @@ def test_a_run_whose_filter_cannot_be_timed_keeps_its_record_and_the_timing_says
     assert untimed.record == timed.record and Record.from_json(untimed.record, "r").status == "ok"
     assert untimed.timing["filter_update_s"] is None
     assert untimed.timing["filter_update_error"] == "RuntimeError: out of kernels"
+
+
+def test_the_names_a_sweep_was_made_of_are_importable_from_beliefbot_behaviors_sweep_as_well():
+    from beliefbot.behaviors import records, sweep, sweep_file, tables
+    for name in sweep.__all__:
+        home = next((m for m in (sweep_file, records, tables) if name in vars(m)), sweep)
+        assert getattr(sweep, name) is getattr(home, name), name
+    assert {"Record", "SweepFolder", "Sweep", "load_sweep", "check_sweep", "fmt_value", "runs_csv"} <= set(sweep.__all__)

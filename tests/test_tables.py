@@ -68,3 +68,9 @@ def test_runs_csv_has_a_row_per_run_with_its_fields_summary_and_error():
     second = dict(zip(rows[0], rows[2]))
     assert (second["condition"], second["status"], second["steps"]) == ("broken, really", "failed", "4")
     assert second["error"] == "SensorModelError: gone" and all(second[k] == "" for k in summary_keys)
+
+
+def test_the_commands_import_path_is_the_same_printer():
+    from beliefbot.behaviors import tables
+    from beliefbot.tools import tables as tool_tables
+    assert tool_tables.print_table is tables.print_table and tool_tables.text_table is tables.text_table
