@@ -263,7 +263,8 @@ def test_timing_the_filter_opens_no_simulator_and_lets_its_errors_through(tmp_pa
     # in a process of its own, to see which modules it loads: the log's updates, timed
     code = ("import sys; from beliefbot.behaviors.runs import RunConfig, replay; "
             "from beliefbot.behaviors.sweep import time_filter_updates; "
-            f"s = time_filter_updates(RunConfig(grid=(6, 6, 6), steps=6, update_every=2), replay({str(log)!r}).updates); "
+            f"updates = replay({str(log)!r}).updates; "
+            "s = time_filter_updates(RunConfig(grid=(6, 6, 6), steps=6, update_every=2), updates); "
             "print(s > 0, 'pybullet' in sys.modules)")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert done.stdout.split() == ["True", "False"], done.stderr
@@ -293,4 +294,5 @@ def test_the_names_a_sweep_was_made_of_are_importable_from_beliefbot_behaviors_s
     for name in sweep.__all__:
         home = next((m for m in (sweep_file, records, tables) if name in vars(m)), sweep)
         assert getattr(sweep, name) is getattr(home, name), name
-    assert {"Record", "SweepFolder", "Sweep", "load_sweep", "check_sweep", "fmt_value", "runs_csv"} <= set(sweep.__all__)
+    imported = {"Record", "SweepFolder", "Sweep", "load_sweep", "check_sweep", "fmt_value", "runs_csv"}
+    assert imported <= set(sweep.__all__)
