@@ -184,7 +184,7 @@ def plan(config: RunConfig) -> RunPlan:
     # what the walls are made of, where the URL says (sim:office?surface=smooth): part of the map
     surface = sim_query.get("surface")
     world = load_map(name, surface=surface)
-    if sim_world is not None and config.world is not None:
+    if sim_world is not None and config.world is not None and sim_world != config.world:
         if load_map(sim_world, surface=surface).content_hash != world.content_hash:
             raise RunError(f"--world {config.world} is not the simulated robot's world {sim_world!r}")
     if not (isinstance(config.seed, int) and config.seed >= 0):
@@ -255,10 +255,13 @@ def _kidnap_step(config: RunConfig, sim_world: str | None) -> int | None:
 
 def sim_options(p: RunPlan, rng: np.random.Generator) -> dict:
     """Keyword options for the robot: its type, and for a simulated robot the run's seed and
-    start, unless its URL sets them."""
+    start, unless its URL sets them, and the plan's map where it was read from the URL's world
+    (not read again; a --world naming another file may differ in what the hash leaves out)."""
     options: dict = {} if p.type_in_url else {"robot": p.robot_type}
     if p.sim_world is None:
         return options
+    if p.config.world in (None, p.sim_world):
+        options["map"] = p.world
     if "seed" not in p.sim_query:
         options["seed"] = p.config.seed
     if "start" not in p.sim_query and p.config.start == "random":

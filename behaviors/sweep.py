@@ -82,7 +82,7 @@ from beliefbot.robot import open_robot
 
 from .brain import Update
 from .hooks import update_record
-from .runs import BEHAVIORS, STARTS, ReplaySettings, RunConfig, make_filter, plan, replay, run
+from .runs import BEHAVIORS, STARTS, ReplaySettings, RunConfig, RunPlan, make_filter, plan, replay, run
 from .scoring import RunSummary
 
 RECORD_FORMAT = "beliefbot-sweep-record"
@@ -487,12 +487,12 @@ def _jsonable(value):
     return value if isinstance(value, (str, int, float, bool, type(None))) else repr(value)
 
 
-def run_settings(config: RunConfig, fields_: dict) -> dict:
+def run_settings(config: RunConfig | RunPlan, fields_: dict) -> dict:
     """Every setting of a run but its seed, as JSON, the defaults it did not set included (so a
     record says which sensor model it ran with even after a default changes); the world as the
     sweep file names it, so that the same sweep gives the same records wherever it is run. The
     defaults are those the run's plan resolves (its grid and sensor model for its map and ring)."""
-    config = plan(config).config
+    config = (config if isinstance(config, RunPlan) else plan(config)).config
     out = {f.name: _jsonable(getattr(config, f.name)) for f in fields(RunConfig) if f.name not in _NOT_SETTINGS}
     out["robot"] = robot_url(fields_, None)
     return out
@@ -583,15 +583,17 @@ class Attempt:
 TIMED_UPDATES = 30
 
 
-def time_filter_updates(config: RunConfig, updates: Sequence[Update]) -> float | None:
+def time_filter_updates(config: RunConfig | RunPlan, updates: Sequence[Update]) -> float | None:
     """Median wall seconds of one predict + correct of the run's grid filter, replayed over the
     run's own odometry deltas and readings (at most TIMED_UPDATES of them) once the run is over,
     so that compiling kernels and loading tables are not in it and the simulation is not either.
     None for a run of another filter or of fewer than two updates."""
-    if len(updates) < 2 or getattr(config, "filter", "grid") != "grid":
+    run_config = config.config if isinstance(config, RunPlan) else config
+    if len(updates) < 2 or getattr(run_config, "filter", "grid") != "grid":
         return None
-    p = plan(config)  # the run's grid and sensor model, where the config leaves them to the defaults
-    with open_robot(config.robot) as robot:
+    # the run's grid and sensor model, where the config leaves them to the defaults
+    p = config if isinstance(config, RunPlan) else plan(config)
+    with open_robot(run_config.robot) as robot:
         geometry = robot.geometry
     filt = make_filter(p.world, p.config.grid, p.config.sensor, p.config.motion, geometry)
     filt.correct(updates[0].sonar)
@@ -621,7 +623,7 @@ def execute(job: Job) -> Attempt:
                 settings = replay_settings(replaying, job.fields)
                 result = replay(path, replaying)
             else:
-                config = job.config()
+                config = plan(job.config())  # the map read once, for the settings, the run and its timing
                 settings = run_settings(config, job.fields)
                 result = run(config, None if job.log_dir is None else Path(job.log_dir))
             record = Record(job.run_id, job.condition, job.condition_index, job.seed, job.fields, settings, "ok",

@@ -31,6 +31,8 @@ def load_map(name_or_path: str | Path, *, surface: str | None = None) -> Map:
     ``surface``: what the walls are made of where the file gives no surface of its own: every
     wall of a ROS or ARIA map, and a world's default (its top-level ``surface``; boxes and
     segments that name their own keep it). None: the file's own default, else smooth.
+    Every call reads and parses the file: a caller that needs the map again passes along the
+    Map it has (a Map is immutable).
     """
     text = str(name_or_path)
     if surface is not None:
@@ -49,26 +51,9 @@ def load_map(name_or_path: str | Path, *, surface: str | None = None) -> Map:
     if suffix in (".yaml", ".yml"):
         return load_map_server(path, surface=surface or DEFAULT_SURFACE)
     if suffix == ".map":
-        return _aria_map_kept(path, surface or DEFAULT_SURFACE)
+        return load_aria_map(path, surface=surface or DEFAULT_SURFACE)
     raise MapError(f"{path}: unknown map format '{suffix}'; expected .toml (a world), "
                    ".yaml (ROS map_server) or .map (ARIA)")
-
-
-def _aria_map_kept(path: Path, surface: str) -> Map:
-    """load_aria_map, the last few kept while their files are unchanged (size and modification
-    time): a Map is immutable, a run reads its map up to three times, and a scanned building's
-    66,000 LINES take 0.4 s to parse."""
-    stat = path.stat()
-    key = (str(path.resolve()), stat.st_mtime_ns, stat.st_size, surface)
-    if key not in _ARIA_KEPT:
-        while len(_ARIA_KEPT) >= _KEEP_ARIA_MAPS:
-            _ARIA_KEPT.pop(next(iter(_ARIA_KEPT)))
-        _ARIA_KEPT[key] = load_aria_map(path, surface=surface)
-    return _ARIA_KEPT[key]
-
-
-_ARIA_KEPT: dict[tuple[str, int, int, str], Map] = {}
-_KEEP_ARIA_MAPS = 4
 
 
 # -- TOML worlds ---------------------------------------------------------------------------

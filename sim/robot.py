@@ -197,7 +197,9 @@ def open_sim_url(url: str, **kwargs) -> SimRobot:
     with sonar_, odometry_ or drive_ (set on top of the preset; specular_rad=none gives smooth
     walls their surface's own critical angle). Keyword arguments take the same names with
     Python values (``sonar`` also a whole SonarModel), plus ``odometry``, ``drive`` (whole
-    models to start from), ``rng`` and ``geometry``. A knob given both in the URL and as a
+    models to start from), ``rng``, ``geometry`` and ``map`` (the Map that WORLD names, loaded
+    with the URL's surface, from a caller that has it already: the file is then not read
+    again, and the Map is taken as it is, not checked against WORLD). A knob given both in the URL and as a
     keyword is refused. ``robot=TYPE`` (a robot type's name, e.g. p3dx for both
     rings, or an ARIA .p file; a keyword may give a RobotType) sets the geometry: its sonars
     and radius.
@@ -218,7 +220,7 @@ def open_sim_url(url: str, **kwargs) -> SimRobot:
         except MapError as exc:
             raise RobotURLError(f"{url!r}: {exc}") from None
     valid = valid_params()
-    objects = {"odometry", "drive", "rng", "geometry"}
+    objects = {"odometry", "drive", "rng", "geometry", "map"}
     settings: dict[str, object] = {}
     for name, text in query.items():
         if name not in valid:
@@ -259,4 +261,9 @@ def open_sim_url(url: str, **kwargs) -> SimRobot:
             settings["start"] = _parse_start(settings["start"])
     except (SimError, ValueError) as exc:
         raise RobotURLError(f"{url!r}: {exc}") from None
-    return SimRobot(load_map(body, surface=settings.pop("surface", None)), **models, **settings)
+    world, surface = settings.pop("map", None), settings.pop("surface", None)
+    if world is None:
+        world = load_map(body, surface=surface)
+    elif not isinstance(world, Map):
+        raise RobotURLError(f"open_robot({url!r}): map={world!r}: expected a Map")
+    return SimRobot(world, **models, **settings)

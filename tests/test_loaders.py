@@ -1,4 +1,6 @@
 import math
+import os
+from dataclasses import replace
 from pathlib import Path
 
 import cv2
@@ -7,6 +9,7 @@ import pytest
 from numpy.testing import assert_allclose
 
 from beliefbot.maps import MapError, builtin_worlds, load_aria_map, load_map, load_map_server
+from beliefbot.maps import loaders
 
 DATA = Path(__file__).parent / "data"
 
@@ -280,14 +283,46 @@ def test_every_room_of_the_office_is_reachable_through_its_door():
         assert reached[int(x * 10), int(y * 10)], (x, y)
 
 
-def test_an_aria_map_is_parsed_once_while_its_file_is_unchanged(tmp_path):
+def test_load_map_reads_the_file_on_every_call(tmp_path):
+    # no map is kept between calls: a caller that needs the map again passes along the Map it has
     path = tmp_path / "room.map"
-    lines = "LINES\n0 0 1000 0\n1000 0 1000 1000\nDATA\n"
-    path.write_text(f"2D-Map\nMinPos: 0 0\nMaxPos: 2000 2000\n{lines}")
+    path.write_text("2D-Map\nMinPos: 0 0\nMaxPos: 2000 2000\nLINES\n0 0 1000 0\n1000 0 1000 1000\nDATA\n")
     first = load_map(path)
-    assert load_map(str(path)) is first  # kept: a Map is immutable
-    assert not first.walls.flags.writeable
-    assert load_map(path, surface="diffuse") is not first  # another surface is another map
-    path.write_text("2D-Map\nMinPos: 0 0\nMaxPos: 2000 2000\nLINES\n0 0 1000 0\n1000 0 1000 1000\n0 1000 500 1500\nDATA\n")
-    again = load_map(path)
-    assert again is not first and len(again.walls) == len(first.walls) + 1  # the file changed: read again
+    assert not first.walls.flags.writeable  # immutable, so safe to pass along
+    again = load_map(str(path))
+    assert again is not first and again.content_hash == first.content_hash
+    assert load_map(path, surface="diffuse").content_hash != first.content_hash
+    # a file rewritten with the same size and modification time is still read afresh
+    stat = path.stat()
+    path.write_text("2D-Map\nMinPos: 0 0\nMaxPos: 2000 2000\nLINES\n0 0 1000 0\n1000 0 1000 1001\nDATA\n")
+    os.utime(path, ns=(stat.st_atime_ns, stat.st_mtime_ns))
+    assert path.stat().st_size == stat.st_size
+    assert np.isclose(load_map(path).walls[:, [1, 3]], 1.001).any()
+
+
+@pytest.mark.parametrize("world, parser", [("room.map", "load_aria_map"), ("room.toml", "load_toml_world")])
+def test_a_run_reads_its_map_once(tmp_path, monkeypatch, world, parser):
+    """A run (its plan, the simulator it opens, the recording) parses its map file once."""
+    from beliefbot.behaviors.runs import RunConfig, run
+    path = tmp_path / world
+    if world.endswith(".map"):
+        path.write_text("2D-Map\nMinPos: 0 0\nMaxPos: 3000 2000\nLINES\n0 0 3000 0\n3000 0 3000 2000\n"
+                        "3000 2000 0 2000\n0 2000 0 0\nDATA\n")
+    else:
+        path.write_text('name = "room"\nsize = [3.0, 2.0]\nstart = [1.0, 1.0, 0.0]\n')
+    calls = []
+    real = getattr(loaders, parser)
+
+    def counted(*args, **kwargs):
+        calls.append(args[0])
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(loaders, parser, counted)
+    # the robot's world alone, and the same file named again by --world
+    for config in (RunConfig(robot=f"sim:{path}"), RunConfig(robot=f"sim:{path}", world=str(path))):
+        calls.clear()
+        out = tmp_path / f"run-{len(list(tmp_path.iterdir()))}"
+        result = run(replace(config, grid=(6, 4, 8), steps=3, update_every=1, start="map", video=False,
+                             progress=False), out)
+        assert result.updates and (out / "log.jsonl").exists()
+        assert [Path(c) for c in calls] == [path]

@@ -161,6 +161,17 @@ def test_noise_off_is_deterministic_across_seeds_but_keeps_the_physics():
                                                          + "1")[:, :8])
 
 
+def test_a_map_passed_along_is_the_robot_s_and_no_file_is_read(monkeypatch):
+    from beliefbot.maps import load_map, loaders
+    room = load_map("shannon", surface="smooth")
+    read, real = [], loaders.load_toml_world
+    monkeypatch.setattr(loaders, "load_toml_world", lambda *args, **kwargs: read.append(args) or real(*args, **kwargs))
+    with open_robot("sim:shannon?seed=2&surface=smooth", map=room) as robot:
+        assert robot.map is room and read == []
+    with open_robot("sim:shannon?seed=2") as robot:
+        assert len(read) == 1 and robot.map is not room  # without one, the URL's world is read
+
+
 @pytest.mark.parametrize("url, kwargs, match", [
     ("sim:tutorial?sonar_sigma=0.1", {},
      r"unknown parameter 'sonar_sigma'; valid: seed, .*sonar_sigma_m"),
@@ -183,6 +194,7 @@ def test_noise_off_is_deterministic_across_seeds_but_keeps_the_physics():
      r"'seed' given both in the URL \(1\) and as a keyword \(2\)"),
     ("sim:tutorial", {"colour": "red"}, r"unknown keyword 'colour'; valid: seed"),
     ("sim:?seed=1", {}, r"names no world"),
+    ("sim:tutorial", {"map": "tutorial"}, r"map='tutorial': expected a Map"),
 ])
 def test_bad_urls_say_what_is_valid(url, kwargs, match):
     with pytest.raises(RobotURLError, match=match):
