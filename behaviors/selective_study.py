@@ -11,7 +11,7 @@ one with them on, and after every update the two beliefs are compared:
     selective_share   the share of updates done selectively (the rest: the filter was not
                       concentrated enough, fell back, or took its one full update in four)
     worst_tv          the largest total variation between the two beliefs over the run,
-                      1/2 sum |b_full - b_selective| (the issue's bound: 0.01)
+                      1/2 sum |b_full - b_selective| (held to TV_BOUND: 0.01)
     over_001          runs whose worst_tv is over 0.01
     apart_m           the largest distance between the two filters' estimates over the run
     cpu_ratio         the selective filter's process CPU time over the full one's, all updates

@@ -10,11 +10,7 @@ its mean and sigma are the maximum-likelihood pair (``binned_gaussian_mean``). W
 belief spans several cells this is the windowed mean; where it is narrower than a cell (the
 lab's 18-degree heading bins hold 99% of the mass in one bin) the windowed mean with mass
 spread evenly inside each cell falls back to the cell centre, while the fit reads where the
-density sits inside the cell from how much mass leaks into each neighbour. On the realistic
-ring (tutorial, shannon, 12 seeds each, none of the targets' seeds) the fit cut the median
-tracking error from 8.2 cm and 5.3 degrees to 5.7 cm and 4.5 (tutorial) and from 4.8 cm,
-4.4 degrees to 3.9 cm, 3.8 (shannon), and left the office's 10 cm / 5 degree grid, where
-the belief spans several cells, where it was (5.2 cm, 3.5 degrees).
+density sits inside the cell from how much mass leaks into each neighbour.
 """
 
 from __future__ import annotations

@@ -65,7 +65,7 @@ INSET_SIDE_M = 6.0
 
 def panel_walls(view: MapView, map: Map) -> WallLayer:
     """The walls of ``map`` in a panel's ``view``, drawn once for every frame of a run: a
-    building's 66,000 walls cost a tenth of a second to draw, twice a frame. The last few
+    building has tens of thousands of walls, and a frame has two panels. The last few
     (map, view) pairs are kept."""
     key = (id(map), view)
     kept = _WALL_LAYERS.get(key)

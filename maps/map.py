@@ -274,8 +274,9 @@ class Map:
     def clearance(self, points: np.ndarray) -> np.ndarray:
         """Distance from each point to the nearest wall, metres, shape (N,), float64.
 
-        0 for points inside a box or outside the bounds. Exact; costs O(N x W), compiled (a
-        building's 66,000 walls against the 100 points a free pose is drawn from: 30 ms).
+        0 for points inside a box or outside the bounds. Exact; costs O(N x W), compiled (so
+        that a building's tens of thousands of walls against the points a free pose is drawn
+        from stay cheap).
         """
         p = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 2))
         best = np.empty(len(p))

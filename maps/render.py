@@ -57,7 +57,7 @@ def draw_walls(img: np.ndarray, view: MapView, map: Map, color=WALL, thickness: 
     """Draw the boxes (filled) and every wall of ``map`` onto ``img`` in place.
 
     The walls go to OpenCV in one call, those wholly outside the image left out (a building's
-    66,000 walls take a fifth of a second rather than seconds, and the same pixels)."""
+    tens of thousands of walls drawn far faster than one call a wall, to the same pixels)."""
     for x0, y0, x1, y1 in map.boxes:
         a, b = view.to_px(np.array([[x0, y1], [x1, y0]]))
         cv2.rectangle(img, tuple(int(v) for v in a), tuple(int(v) for v in b), color, thickness=-1)

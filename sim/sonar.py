@@ -52,8 +52,9 @@ _J1_NODES = np.linspace(-math.pi, math.pi, 64, endpoint=False)
 #: a reflected ray restarts this far along its new direction, off the wall it left [m]
 _RESTART_M = 1e-7
 #: maps with at most this many walls are traced by numpy against every wall at once; larger
-#: ones by Bullet's rayTestBatch over its bounding-volume tree (about 1.5 us a ray here,
-#: where numpy's cost grows with rays x walls: the two meet near 64 walls for a ring's rays)
+#: ones by Bullet's rayTestBatch over its bounding-volume tree (a cost per ray nearly
+#: independent of the walls, where numpy's grows with rays x walls: the two meet near 64 walls
+#: for a ring's rays)
 NUMPY_MAX_WALLS = 64
 
 
@@ -146,7 +147,7 @@ class SonarModel:
 
     @classmethod
     def gentle(cls) -> SonarModel:
-        """The ring every figure came from before surfaces: 15 degrees, 5 rays heard alike, 2 cm."""
+        """The default ring: 15 degrees, 5 rays heard alike, 2 cm, every wall echoing at any angle."""
         return cls()
 
     @classmethod

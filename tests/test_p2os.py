@@ -457,7 +457,7 @@ def test_the_turning_capture_decodes_to_the_poses_aria_printed():
         matched.append(decoded[at][0])
     # the timed rows are 0.5 s apart on ARIA's clock: on the capture's, give or take a SIP
     assert_allclose(np.diff(matched[:6]), 0.5, atol=0.1 + 0.005)
-    # the facts the issue asks: heading counter-clockwise positive, y to the left positive, the
+    # the conventions the capture settles: heading counter-clockwise positive, y to the left positive, the
     # left wheel first in the SIP (the right, outer wheel is the faster one)
     _, last, _ = decoded[-1]
     assert last.theta > 0 and last.y > 0

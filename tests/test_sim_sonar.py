@@ -209,7 +209,7 @@ def test_presets():
     assert set(PRESETS) == {"realistic", "gentle", "ideal"}
     assert SonarModel.ideal().ray_offsets().tolist() == [0.0]
     assert SonarModel.ideal().sigma_m == 0.0 and not SonarModel.ideal().specular
-    # the gentle ring is the one every figure came from: 15 degrees, 5 rays heard alike, 2 cm
+    # the gentle ring is the earlier simulator's: 15 degrees, 5 rays heard alike, 2 cm
     gentle = SonarModel.gentle()
     assert (gentle.beam_width_rad, gentle.rays, gentle.sigma_m, gentle.specular, gentle.dropout,
             gentle.detection_threshold) == (math.radians(15.0), 5, 0.02, False, 0.0, 0.0)
@@ -266,7 +266,7 @@ def earlier_simulator_runs():
 
 
 def drive_gentle(run):
-    """The run's commands on today's simulator with sonar=gentle: (sonar (steps, n), true poses (steps, 3))."""
+    """The run's commands on this simulator with sonar=gentle: (sonar (steps, n), true poses (steps, 3))."""
     from beliefbot.sim.robot import open_sim_url
     with open_sim_url(run["url"] + "&sonar=gentle") as robot:
         sonar, poses = [robot.sonar()], [robot.true_pose().to_list()]
@@ -279,7 +279,7 @@ def drive_gentle(run):
 
 @pytest.mark.parametrize("run", earlier_simulator_runs(), ids=lambda run: run["url"])
 def test_the_gentle_ring_traced_by_bullet_reads_the_earlier_simulators_ranges_bit_for_bit(run, monkeypatch):
-    # the earlier simulator traced every ray with Bullet's rayTestBatch; so does today's when told to
+    # the earlier simulator traced every ray with Bullet's rayTestBatch; so does this one with no numpy tracing
     from beliefbot.sim import sonar as sim_sonar
     monkeypatch.setattr(sim_sonar, "NUMPY_MAX_WALLS", 0)
     sonar, poses = drive_gentle(run)

@@ -20,7 +20,7 @@ def test_the_committed_workbook_matches_what_the_code_prints_now():
 
 def test_the_committed_workbook_is_complete():
     # every slow output stamped, every picture present, every "By hand:" number printed by the
-    # program after it, every command line one the CLI accepts today
+    # program after it, every command line one the CLI accepts
     assert workbook.format_problems(LAB, parser_check=build_parser().parse_args) == []
     text = LAB.read_text()
     covered = set()
