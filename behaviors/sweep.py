@@ -591,11 +591,10 @@ def time_filter_updates(config: RunConfig | RunPlan, updates: Sequence[Update]) 
     run_config = config.config if isinstance(config, RunPlan) else config
     if len(updates) < 2 or getattr(run_config, "filter", "grid") != "grid":
         return None
-    # the run's grid and sensor model, where the config leaves them to the defaults
+    # the run's grid and sensor model, where the config leaves them to the defaults; its ring is
+    # the robot's (a run whose robot has another ring is refused before its first step)
     p = config if isinstance(config, RunPlan) else plan(config)
-    with open_robot(run_config.robot) as robot:
-        geometry = robot.geometry
-    filt = make_filter(p.world, p.config.grid, p.config.sensor, p.config.motion, geometry)
+    filt = make_filter(p.world, p.config.grid, p.config.sensor, p.config.motion, p.robot_type.geometry)
     filt.correct(updates[0].sonar)
     seconds = []
     for u in updates[1:1 + TIMED_UPDATES]:
