@@ -334,7 +334,8 @@ def test_a_sweep_s_run_reads_its_map_once(tmp_path, monkeypatch):
     (tmp_path / "room.map").write_text("2D-Map\nMinPos: 0 0\nMaxPos: 3000 2000\nLINES\n0 0 3000 0\n3000 0 3000 2000\n"
                                        "3000 2000 0 2000\n0 2000 0 0\nDATA\n")
     calls, real = [], loaders.load_aria_map
-    monkeypatch.setattr(loaders, "load_aria_map", lambda *args, **kwargs: calls.append(args[0]) or real(*args, **kwargs))
+    monkeypatch.setattr(loaders, "load_aria_map",
+                        lambda *args, **kwargs: calls.append(args[0]) or real(*args, **kwargs))
     fields = {"world": "room.map", "grid": [6, 4, 8], "steps": 6, "update_every": 2, "start": "map"}
     attempt = execute(Job("c000-s0000", "room", 0, 0, fields, str(tmp_path)))
     assert attempt.timing["status"] == "ok" and attempt.timing["filter_update_s"] > 0

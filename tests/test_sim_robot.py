@@ -165,7 +165,8 @@ def test_a_map_passed_along_is_the_robot_s_and_no_file_is_read(monkeypatch):
     from beliefbot.maps import load_map, loaders
     room = load_map("shannon", surface="smooth")
     read, real = [], loaders.load_toml_world
-    monkeypatch.setattr(loaders, "load_toml_world", lambda *args, **kwargs: read.append(args) or real(*args, **kwargs))
+    monkeypatch.setattr(loaders, "load_toml_world",
+                        lambda *args, **kwargs: read.append(args) or real(*args, **kwargs))
     with open_robot("sim:shannon?seed=2&surface=smooth", map=room) as robot:
         assert robot.map is room and read == []
     with open_robot("sim:shannon?seed=2") as robot:
