@@ -19,7 +19,7 @@ from pathlib import Path
 from .brain import Update
 from .hooks import update_record
 from .records import RECORD_FORMAT, Record, SweepFolder
-from .runs import RunConfig, make_filter, plan, replay, run
+from .runs import RunConfig, RunPlan, make_filter, plan, replay, run
 from .sweep_file import (FOLDER_FORMAT, RECORD_VERSION, REPORTS, Condition, Job, Sweep, SweepError, builtin_sweep,
                          builtin_sweeps, check_sweep, load_sweep, parse_sweep, replay_plan, replay_settings,
                          robot_url, run_config, run_id, run_settings)
@@ -50,7 +50,7 @@ class Attempt:
 TIMED_UPDATES = 30
 
 
-def time_filter_updates(config: RunConfig, updates: Sequence[Update]) -> float | None:
+def time_filter_updates(config: RunConfig | RunPlan, updates: Sequence[Update]) -> float | None:
     """Median wall seconds of one predict + correct of the run's grid filter, replayed over the
     run's own odometry deltas and readings (at most TIMED_UPDATES of them) once the run is over,
     so that compiling kernels and loading tables are not in it and the simulation is not either.
@@ -58,9 +58,10 @@ def time_filter_updates(config: RunConfig, updates: Sequence[Update]) -> float |
     as ``plan`` resolves them from the config (for a sweep's sim: URL, without opening a robot or
     a simulator). None for a run of another filter or of fewer than two updates; an error
     building or updating the filter propagates."""
-    if len(updates) < 2 or config.filter != "grid":
+    run_config = config.config if isinstance(config, RunPlan) else config
+    if len(updates) < 2 or run_config.filter != "grid":
         return None
-    p = plan(config)
+    p = config if isinstance(config, RunPlan) else plan(config)
     filt = make_filter(p.world, p.config.grid, p.config.sensor, p.config.motion, p.robot_type.geometry)
     filt.correct(updates[0].sonar)
     seconds = []
@@ -89,7 +90,7 @@ def execute(job: Job) -> Attempt:
                 settings = replay_settings(replaying, job.fields)
                 result = replay(path, replaying)
             else:
-                config = job.config()
+                config = plan(job.config())  # the map read once, for the settings, the run and its timing
                 settings = run_settings(config, job.fields)
                 result = run(config, None if job.log_dir is None else Path(job.log_dir))
             record = Record(job.run_id, job.condition, job.condition_index, job.seed, job.fields, settings, "ok",

@@ -66,7 +66,7 @@ from beliefbot.localization.sensor import NAMED_MODELS, sensor_model_from_dict, 
 from beliefbot.maps import BeliefbotError, builtin_worlds
 from beliefbot.robot import open_robot
 
-from .runs import BEHAVIORS, STARTS, ReplaySettings, RunConfig, plan
+from .runs import BEHAVIORS, STARTS, ReplaySettings, RunConfig, RunPlan, plan
 
 #: sweep.json's format, and the version of sweep.json and of the records (records.py)
 FOLDER_FORMAT = "beliefbot-sweep"
@@ -470,12 +470,12 @@ def _jsonable(value):
     return value if isinstance(value, (str, int, float, bool, type(None))) else repr(value)
 
 
-def run_settings(config: RunConfig, fields_: dict) -> dict:
+def run_settings(config: RunConfig | RunPlan, fields_: dict) -> dict:
     """Every setting of a run but its seed, as JSON, the defaults it did not set included (so a
     record says which sensor model it ran with even after a default changes); the world as the
     sweep file names it, so that the same sweep gives the same records wherever it is run. The
     defaults are those the run's plan resolves (its grid and sensor model for its map and ring)."""
-    config = plan(config).config
+    config = (config if isinstance(config, RunPlan) else plan(config)).config
     out = {f.name: _jsonable(getattr(config, f.name)) for f in fields(RunConfig) if f.name not in _NOT_SETTINGS}
     out["robot"] = robot_url(fields_, None)
     return out
