@@ -1,5 +1,4 @@
 import math
-import pytest
 
 from beliefbot.behaviors.scoring import first_held, summarize
 
