@@ -18,6 +18,7 @@ import numpy as np
 from beliefbot.localization.estimate import PoseEstimate
 from beliefbot.localization.mcl import filter_quality
 from beliefbot.localization.metrics import Quality
+from beliefbot.localization.protocol import Filter
 from beliefbot.maps import Pose
 from beliefbot.maps.pose import IDENTITY
 from beliefbot.robot import NotSupported, Robot
@@ -80,7 +81,7 @@ class Brain:
     sonars alone.
     """
 
-    def __init__(self, robot: Robot, filter, *, behavior: Behavior | None, update_every: int = 5,
+    def __init__(self, robot: Robot, filter: Filter, *, behavior: Behavior | None, update_every: int = 5,
                  hooks: Sequence[Hook] = (), keep_out: KeepOutRanges | None = None):
         if update_every < 1:
             raise ValueError("update_every must be at least 1")
@@ -137,7 +138,7 @@ class Brain:
     @property
     def filter_map(self):
         """The map the filter localizes in."""
-        return self.filter.grid.map if hasattr(self.filter, "grid") else self.filter.map
+        return self.filter.map
 
     def believed_pose(self) -> Pose | None:
         """The last update's estimate moved on by the odometry since, if the filter's estimate

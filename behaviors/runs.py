@@ -16,10 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
-from beliefbot.localization import GridFilter, MotionModel, PoseGrid, SensorModel, render_frame
+from beliefbot.localization import Filter, GridFilter, MotionModel, PoseGrid, SensorModel
 from beliefbot.localization.grid import available_memory_bytes, default_shape, describe_grid, filter_bytes
 from beliefbot.localization.mcl import MclConfig, ParticleFilter
-from beliefbot.localization.particles_render import render_particle_frame
 from beliefbot.localization.sensor import (LAB_SENSOR, BeamSensor, SensorModelError, sensor_model_from_dict,
                                            sensor_model_from_spec)
 from beliefbot.localization.video import FORMATS as VIDEO_FORMATS
@@ -268,7 +267,7 @@ def sim_options(p: RunPlan, rng: np.random.Generator) -> dict:
 
 def make_filter(world: Map, grid_shape: tuple[int, int, int], sensor: SensorModel, motion: MotionModel,
                 geometry, *, kind: str = "grid", mcl: MclConfig = MclConfig(),
-                seed: int | None = None, progress: bool | None = None) -> GridFilter | ParticleFilter:
+                seed: int | None = None, progress: bool | None = None) -> Filter:
     """The run's filter: a GridFilter of grid_shape (its table built with a bar on a terminal,
     ``progress``), or (kind "mcl") a ParticleFilter drawing from ``filter_rng(seed)``."""
     if kind == "mcl":
@@ -283,13 +282,8 @@ def filter_rng(seed: int | None) -> np.random.Generator:
 
 
 def frame_renderer(brain: Brain, update: Update) -> np.ndarray:
-    f = brain.filter
-    if isinstance(f, ParticleFilter):
-        return render_particle_frame(f, update=update.index, step=update.step, previous_best=update.previous_best,
-                                     delta=update.delta, true_pose=update.true_pose)
-    return render_frame(f.grid, f.belief, f.likelihood(), update=update.index, step=update.step,
-                        previous_best=update.previous_best, delta=update.delta, true_pose=update.true_pose,
-                        estimate=update.estimate)
+    return brain.filter.render_frame(update=update.index, step=update.step, previous_best=update.previous_best,
+                                     delta=update.delta, true_pose=update.true_pose, estimate=update.estimate)
 
 
 def choose_out_dir(out: str | Path | None, default_name: str, root: str | Path = "runs") -> Path:

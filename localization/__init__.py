@@ -4,7 +4,9 @@
   models (``beliefbot.localization.discrete``).
 - The rest: pose estimation for the robot: ``grid`` (the (x, y, theta) cells), ``ranges`` (the
   expected-range table), ``motion`` and ``sensor`` (the models), ``filter`` (the grid Bayes
-  filter), ``mcl`` (the particle filter), ``estimate`` (the sub-cell estimate both report),
+  filter; its numpy reference ``filter_reference``, compiled ``filter_kernels``, fast backend
+  ``filter_numba`` and ``selective`` updates), ``mcl`` (the particle filter), ``protocol``
+  (``Filter``, what both satisfy), ``estimate`` (the sub-cell estimate both report),
   ``metrics``, ``calibration``, and the pictures (``render``, ``particles_render``, ``video``).
 
 Runs on recorded data alone: nothing here imports a robot driver or the simulator.
@@ -18,6 +20,7 @@ from .filter import Correction, GridFilter, PoseSpread
 from .grid import PoseGrid
 from .metrics import Quality, quality
 from .motion import MotionModel
+from .protocol import Filter
 from .ranges import expected_ranges
 from .render import render_frame
 from .sensor import (BeamSensor, GaussianSensor, SensorModel, SensorModelError, load_sensor_model,
@@ -25,7 +28,7 @@ from .sensor import (BeamSensor, GaussianSensor, SensorModel, SensorModelError, 
 
 __all__ = ["LocalizationError", "PoseGrid", "StateEstimator", "EstimatorError", "ModelError",
            "UnknownValueError", "ImpossibleObservation", "World", "GridWorldError", "named_world",
-           "expected_ranges", "GridFilter", "Correction", "PoseSpread", "PoseEstimate", "MotionModel",
+           "expected_ranges", "Filter", "GridFilter", "Correction", "PoseSpread", "PoseEstimate", "MotionModel",
            "SensorModel",
            "GaussianSensor", "BeamSensor", "SensorModelError", "load_sensor_model", "save_sensor_model",
            "sensor_model_from_spec",

@@ -40,7 +40,7 @@ from beliefbot.maps import PIONEER_3DX, Map, Pose, RobotGeometry, wrap_angles
 from .errors import LocalizationError
 from .estimate import NEIGHBOURHOOD_M, NEIGHBOURHOOD_RAD, PoseEstimate, weighted_pose_stats
 from .filter import DEGENERATE_EVIDENCE, LAB_MOTION, Correction, PoseSpread
-from .metrics import NEAR_M, NEAR_RAD, Quality, quality
+from .metrics import NEAR_M, NEAR_RAD, Quality
 from .motion import MotionModel
 from .ranges import WallBuckets, ranges_at_poses, walk_ray
 from .sensor import FACTOR_FLOOR, LAB_SENSOR, SensorModel, quantize_ranges, reading_factors
@@ -569,6 +569,15 @@ class ParticleFilter:
                        normalized_entropy=min(1.0, entropy), estimate_error_m=est.distance_to(true_pose),
                        estimate_error_rad=est.angle_to(true_pose))
 
+    def render_frame(self, *, update: int | None = None, step: int | None = None, previous_best: Pose | None = None,
+                     delta: Pose | None = None, true_pose: Pose | None = None, estimate: PoseEstimate | None = None,
+                     width_px: int = 400) -> np.ndarray:
+        """One video frame of the particles and Pr(o|s) (particles_render.render_particle_frame).
+        estimate is not read: the frame is drawn around estimate(), kept until the particles change."""
+        from .particles_render import render_particle_frame  # it draws a ParticleFilter: imports this module
+        return render_particle_frame(self, update=update, step=step, previous_best=previous_best, delta=delta,
+                                     true_pose=true_pose, width_px=width_px)
+
     def nbytes(self) -> int:
         """Memory the filter's state holds: particles, last likelihoods, tables, rasters [bytes]."""
         arrays = [self.x, self.y, self.theta, self.weights, self._walls, self._buckets.starts,
@@ -585,6 +594,4 @@ class ParticleFilter:
 def filter_quality(filt, true_pose: Pose, *, estimate: PoseEstimate | None = None) -> Quality:
     """The quality figures of either filter's belief against the truth (``estimate``: the
     filter's own estimate(), if the caller has it already)."""
-    if isinstance(filt, ParticleFilter):
-        return filt.quality(true_pose, estimate=estimate)
-    return quality(filt.grid, filt.belief, true_pose, estimate=estimate)
+    return filt.quality(true_pose, estimate=estimate)

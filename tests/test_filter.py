@@ -8,7 +8,8 @@ from numpy.testing import assert_allclose
 
 from beliefbot.localization import BeamSensor, GaussianSensor, GridFilter, LocalizationError, MotionModel, PoseGrid
 from beliefbot.localization import filter as filter_module
-from beliefbot.localization.filter import correct_reference, predict_reference
+from beliefbot.localization import selective as selective_module
+from beliefbot.localization.filter_reference import correct_reference, predict_reference
 from beliefbot.localization.metrics import normalized_entropy
 from beliefbot.localization.motion import MotionKernels
 from beliefbot.localization.ranges import RangeBins, expected_range_bins, expected_ranges
@@ -65,21 +66,45 @@ def test_fast_filter_matches_the_reference_on_random_tables(rng, shape, sensor, 
     assert fast.best_pose() == ref.best_pose()
 
 
-def test_one_thread_or_two_give_the_same_bits(rng, monkeypatch):
-    """On large grids the default runs the two chunks of an update on one thread or two,
-    whichever was faster lately: the result must not depend on it."""
+def test_one_thread_or_several_give_the_same_bits(rng):
+    """The chunks of x rows of an update run on one thread or on several: the result must not
+    depend on how many."""
     grid = PoseGrid(TUTORIAL, 64, 64, 56)
     table = random_table(grid, rng)
-    auto = GridFilter(grid, table)
-    two = GridFilter(grid, table, threads=2)
-    assert auto.threads == two.threads == 2
-    monkeypatch.setattr(filter_module._KernelTimer, "choose_parallel", lambda self: False)
+    filters = [GridFilter(grid, table, threads=n) for n in (1, 2, 3)]
+    assert [f.threads for f in filters] == [1, 2, 3]
     for _ in range(3):
         delta, reading = Pose(*rng.normal(0, [0.2, 0.05, 0.3])), rng.uniform(0, 5, 8)
-        for f in (auto, two):
+        got = []
+        for f in filters:
             f.predict(delta)
-            f.correct(reading)
-        np.testing.assert_array_equal(auto.belief, two.belief)
+            got.append(f.correct(reading))
+        assert got[0] == got[1] == got[2]
+        for f in filters[1:]:
+            np.testing.assert_array_equal(filters[0].belief, f.belief)
+
+
+def test_the_default_thread_count_is_set_by_the_grid_the_cores_and_the_environment(rng, monkeypatch):
+    """No timing: one thread below PARALLEL_MIN_CELLS, else min(2, the cores this process may
+    use); BELIEFBOT_FILTER_THREADS overrides that, and an explicit ``threads`` overrides both."""
+    monkeypatch.delenv("BELIEFBOT_FILTER_THREADS", raising=False)
+    small = PoseGrid(TUTORIAL, 20, 20, 20)                 # 8,000 cells
+    large = PoseGrid(TUTORIAL, 64, 64, 56)                 # 229,376 cells
+    assert small.size < filter_module.PARALLEL_MIN_CELLS <= large.size
+    for cores, want in (({0}, 1), ({0, 1}, 2), (set(range(8)), 2)):
+        monkeypatch.setattr(filter_module.os, "sched_getaffinity", lambda pid, c=cores: c)
+        assert filter_module.default_threads(small) == 1
+        assert filter_module.default_threads(large) == want
+    table = random_table(large, rng)
+    assert GridFilter(large, table).threads == 2
+    monkeypatch.setenv("BELIEFBOT_FILTER_THREADS", "3")
+    assert filter_module.default_threads(small) == 3
+    assert GridFilter(large, table).threads == 3
+    assert GridFilter(large, table, threads=1).threads == 1
+    for bad in ("0", "two", ""):
+        monkeypatch.setenv("BELIEFBOT_FILTER_THREADS", bad)
+        with pytest.raises(LocalizationError, match=f"BELIEFBOT_FILTER_THREADS={bad!r}: expected a positive integer"):
+            GridFilter(large, table)
 
 
 def test_fast_filter_matches_the_reference_with_large_motions(rng):
@@ -446,8 +471,8 @@ def test_selective_updates_without_a_floor_are_the_reference_over_the_window(rng
     """With nothing left out of the window (no jumps, so no floor; the window and its cover
     hold every cell with mass, every heading slice with mass is active), a selective update is
     the plain predict + correct: the window's reach, source box and offsets are exact."""
-    monkeypatch.setattr(filter_module, "SELECTIVE_ENTER", 0.0)
-    monkeypatch.setattr(filter_module, "SELECTIVE_COVER", 0.0)
+    monkeypatch.setattr(selective_module, "SELECTIVE_ENTER", 0.0)
+    monkeypatch.setattr(selective_module, "SELECTIVE_COVER", 0.0)
     grid = PoseGrid(TUTORIAL, 90, 90, 24)  # below SELECTIVE_MIN_CELLS: selective is forced
     motion = MotionModel(jump_probability=0.0)
     n_sonars = grid.geometry.n_sonars
@@ -503,7 +528,7 @@ def test_a_cover_box_holds_all_but_the_mass_left_out_and_at_least_the_fewest_blo
         marg = np.exp(rng.normal(0.0, 6.0, (23, 17))) * (rng.random((23, 17)) < 0.7)
         marg /= marg.sum()
         leave_out = 10.0 ** rng.uniform(-9, -1)
-        box = filter_module._cover_box(marg, leave_out, block)
+        box = selective_module.cover_box(marg, leave_out, block)
         inside = np.zeros(marg.shape, dtype=bool)
         inside[box.x0:box.x1, box.y0:box.y1] = True
         assert marg[~inside].sum() <= leave_out * (1 + 1e-12)
@@ -518,7 +543,7 @@ def test_a_cover_box_holds_all_but_the_mass_left_out_and_at_least_the_fewest_blo
             ix, iy = divmod(int(i), by)
             assert box.x0 <= ix * block and min(23, (ix + 1) * block) <= box.x1
             assert box.y0 <= iy * block and min(17, (iy + 1) * block) <= box.y1
-    assert filter_module._cover_box(np.zeros((4, 4)), 1e-6, 1) is None
+    assert selective_module.cover_box(np.zeros((4, 4)), 1e-6, 1) is None
 
 
 def test_selective_updates_of_a_concentrated_belief_touch_only_its_window(rng):

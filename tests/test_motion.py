@@ -6,7 +6,7 @@ import pytest
 from numpy.testing import assert_allclose
 
 from beliefbot.localization import GridFilter, LocalizationError, MotionModel, PoseGrid, PoseSpread
-from beliefbot.localization.filter import predict_reference
+from beliefbot.localization.filter_reference import predict_reference
 from beliefbot.localization.motion import MotionKernels, shift_kernels
 from beliefbot.maps import PIONEER_3DX, Map, Pose
 
