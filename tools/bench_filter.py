@@ -6,8 +6,8 @@ with its table from the cache (built on the first run). Each process times, in t
 - probe_ms: one in-place numpy multiply of a float64 array with as many elements as the grid
   has cells (what one pass over a belief-sized array costs on this machine, now);
 - full_ms: a full predict + correct from the uniform belief (the default filter with selective
-  updates off; on large grids two chunks per update run on one thread or two, whichever the
-  last updates found faster), and full_ratio = full_ms / probe_ms;
+  updates off, on its default threads, filter.default_threads: chunks), and full_ratio =
+  full_ms / probe_ms;
 - tracking_ms: the selective updates of a robot followed along a path once the belief has
   concentrated (median), tracking_ratio, tracking_mean_ratio (all of that run's updates, the
   full one in every SELECTIVE_FULL_EVERY included, over the probes' total), and
