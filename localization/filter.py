@@ -31,11 +31,11 @@ import numpy as np
 
 from beliefbot.maps import Pose, wrap_angles
 
+from . import render
 from .errors import LocalizationError
 from .estimate import PoseEstimate, estimate_in_window, neighbourhood
 from .filter_numba import NumbaBelief
 from .filter_reference import DEGENERATE_EVIDENCE, NumpyBelief
-from . import render
 from .grid import PoseGrid
 from .metrics import Quality, quality
 from .motion import MotionModel
@@ -48,8 +48,13 @@ __all__ = ["GridFilter", "Correction", "PoseSpread", "DEGENERATE_EVIDENCE", "LAB
 
 #: grids smaller than this run on one thread by default: starting threads costs more than it saves
 PARALLEL_MIN_CELLS = 200_000
-#: the most threads the default uses (more can be asked for)
+#: the most threads the default uses (more can be asked for): the update is bound by memory and
+#: the table look-ups, and two threads are what it has been measured with
 DEFAULT_MAX_THREADS = 2
+#: the default uses one thread per this many usable cores: a parallel update waits for its
+#: slowest thread, so it pays only where a core is left for the rest of the process (the
+#: simulator, video, a live view) and of the machine
+CORES_PER_THREAD = 2
 #: the environment variable that, when set, is the default thread count
 THREADS_ENV = "BELIEFBOT_FILTER_THREADS"
 # set_pose treats a zero spread as this (m, rad): the nearest cell takes everything
@@ -287,8 +292,9 @@ class GridFilter:
 def default_threads(grid: PoseGrid) -> int:
     """The thread count a GridFilter over ``grid`` uses when none is given: the environment's
     BELIEFBOT_FILTER_THREADS if set (a positive integer); else one on grids of fewer than
-    PARALLEL_MIN_CELLS cells, and on larger ones as many as the cores this process may run on,
-    at most DEFAULT_MAX_THREADS. Decided from the grid and the machine, never by timing it."""
+    PARALLEL_MIN_CELLS cells, and on larger ones one per CORES_PER_THREAD cores this process
+    may run on, at least one and at most DEFAULT_MAX_THREADS. Decided from the grid and the
+    machine, never by timing it."""
     value = os.environ.get(THREADS_ENV)
     if value is not None:
         try:
@@ -301,7 +307,7 @@ def default_threads(grid: PoseGrid) -> int:
     if grid.size < PARALLEL_MIN_CELLS:
         return 1
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-    return max(1, min(DEFAULT_MAX_THREADS, cores))
+    return max(1, min(DEFAULT_MAX_THREADS, cores // CORES_PER_THREAD))
 
 
 def _table_bins(grid: PoseGrid, table, max_range: float) -> np.ndarray:

@@ -85,13 +85,14 @@ def test_one_thread_or_several_give_the_same_bits(rng):
 
 
 def test_the_default_thread_count_is_set_by_the_grid_the_cores_and_the_environment(rng, monkeypatch):
-    """No timing: one thread below PARALLEL_MIN_CELLS, else min(2, the cores this process may
-    use); BELIEFBOT_FILTER_THREADS overrides that, and an explicit ``threads`` overrides both."""
+    """No timing: one thread below PARALLEL_MIN_CELLS, else one per two of the cores this
+    process may use, from one to two; BELIEFBOT_FILTER_THREADS overrides that, and an explicit
+    ``threads`` overrides both."""
     monkeypatch.delenv("BELIEFBOT_FILTER_THREADS", raising=False)
     small = PoseGrid(TUTORIAL, 20, 20, 20)                 # 8,000 cells
     large = PoseGrid(TUTORIAL, 64, 64, 56)                 # 229,376 cells
     assert small.size < filter_module.PARALLEL_MIN_CELLS <= large.size
-    for cores, want in (({0}, 1), ({0, 1}, 2), (set(range(8)), 2)):
+    for cores, want in (({0}, 1), ({0, 1}, 1), ({0, 1, 2}, 1), ({0, 1, 2, 3}, 2), (set(range(8)), 2)):
         monkeypatch.setattr(filter_module.os, "sched_getaffinity", lambda pid, c=cores: c)
         assert filter_module.default_threads(small) == 1
         assert filter_module.default_threads(large) == want
