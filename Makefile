@@ -1,12 +1,13 @@
 # The two commands of the README: `make demo` (a headless simulated run and its video) and
-# `make test` (the whole test suite); `make docs` regenerates the lab workbook, docs/lab.md
-# (a minute or two: it reruns the experiments). All build .venv first from pyproject.toml.
+# `make test` (the whole test suite); `make docs` builds the docs site (mkdocs, strictly),
+# `make workbook` regenerates the lab workbook, docs/lab.md (a minute or two: it reruns the
+# experiments), `make benchdoc` the benchmarks page. All build .venv first from pyproject.toml.
 PYTHON ?= python3.11
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test docs install clean
+.PHONY: demo test docs workbook benchdoc install clean
 
 # setuptools installs our top-level folders as beliefbot.<folder> through an import finder and,
 # for every such editable install, warns that a folder named like the package in the working
@@ -38,8 +39,17 @@ $(CHROMIUM):
 test: $(STAMP) $(CHROMIUM)
 	$(BIN)/python -m pytest -q
 
+# The docs site, strictly built (a broken link fails); mkdocs comes with the docs extra.
 docs: $(STAMP)
+	@$(BIN)/python -c "import mkdocs, material" 2>/dev/null || $(QUIET_EDITABLE) $(BIN)/python -m pip install --quiet -e '.[docs]'
+	$(BIN)/python -m mkdocs build --strict
+
+workbook: $(STAMP)
 	$(BIN)/beliefbot workbook
 
+# the benchmarks page from the stored bench JSON (`beliefbot benchdoc --run fast` reruns the quick benches)
+benchdoc: $(STAMP)
+	$(BIN)/beliefbot benchdoc
+
 clean:
-	rm -rf $(VENV) build *.egg-info
+	rm -rf $(VENV) build site *.egg-info

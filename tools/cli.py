@@ -13,7 +13,7 @@ from beliefbot.maps.errors import BeliefbotError
 # Subcommand modules under beliefbot.tools; each defines add_parser(subparsers).
 COMMANDS = ("cmd_maps", "cmd_bench", "cmd_gridworld", "cmd_estimate", "cmd_precompute",
             "cmd_emulate", "cmd_run", "cmd_calibrate",
-            "cmd_experiment", "cmd_sweep", "cmd_workbook", "cmd_report")
+            "cmd_experiment", "cmd_sweep", "cmd_workbook", "cmd_report", "cmd_benchdoc")
 
 
 class Parser(argparse.ArgumentParser):
