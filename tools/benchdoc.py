@@ -94,10 +94,11 @@ BENCHES: dict[str, list[str]] = {
     "live": ["live", "--repeat", "5"],
     "filter-building": ["filter", "--map", "building", "--run-steps", "60"],
     "ranges-building": ["ranges", "--map", "building"],
+    "filter-building-5cm": ["filter", "--map", "building", "--grid", "480x1040x72", "--run-steps", "30"],
 }
 
 #: benches too slow to rerun with the others (minutes each on a loaded 2-core machine)
-SLOW = ("live", "filter-building", "ranges-building")
+SLOW = ("live", "filter-building", "ranges-building", "filter-building-5cm")
 FAST = tuple(k for k in BENCHES if k not in SLOW)
 
 Figures = Mapping[str, object]
@@ -184,30 +185,36 @@ ROWS: tuple[Row, ...] = (
         "none: an absolute time",
         lambda f: ""),
     Row("filter-building", "the synthetic 24 x 52 m floor (66,000 walls) on its default grid, each "
-                           "configuration in a fresh process: a full predict + correct from the uniform belief",
+                           "configuration in a fresh process: a full predict + correct from the uniform belief (target: 3x the probe)",
         lambda f: f"{f['s8_full_ms']:.3g} ms (grid {f['grid']})",
         "the memory probe (an in-place multiply of as many float64)",
         lambda f: f"probe {f['s8_probe_ms']:.3g} ms: **{f['s8_full_ratio']:.3g}x** the probe"),
-    Row("filter-building", "the same, tracking (selective updates)",
+    Row("filter-building", "the same, tracking (selective updates; target: 0.2x the probe)",
         lambda f: f"{f['s8_tracking_ms']:.3g} ms ({100 * f['s8_selective_share']:.0f}% of the updates selective)",
         "the memory probe",
         lambda f: f"**{f['s8_tracking_ratio']:.3g}x** the probe; {f['s8_tracking_mean_ratio']:.3g}x on average "
                   "with the full updates"),
-    Row("filter-building", "the same, the 16-sonar p3dx ring",
+    Row("filter-building", "the same, the 16-sonar p3dx ring (target: 1.6x the 8-sonar update)",
         lambda f: f"full update {f['s16_full_ms']:.3g} ms",
         "the 8-sonar update, each against its own probe",
         lambda f: f"**{f['sixteen_over_eight']:.3g}x** the 8-sonar update"),
-    Row("filter-building", "peak resident memory",
+    Row("filter-building", "peak resident memory (targets: the filter 600 MB, a whole run 900 MB)",
         lambda f: f"filter {f['s8_peak_rss_mb']:.0f} MB (16 sonars {f['s16_peak_rss_mb']:.0f} MB); a whole "
                   f"`beliefbot run` of {f['run_steps']} steps {f['run_peak_rss_mb']:.0f} MB",
         "none: an absolute size",
         lambda f: ""),
-    Row("ranges-building", "the expected-range table of that floor by the strip sweep",
+    Row("ranges-building", "the expected-range table of that floor by the strip sweep (targets: 3 s, 50x PyBullet)",
         lambda f: f"**{f['fast_s_median']:.3g} s** ({f['fast_mrays_per_s']:.3g} M rays/s); the filter's bins: "
                   f"{f['bins_s_median']:.3g} s ({f['bins_over_fast']:.3g}x the table)",
         "PyBullet over sampled rays, scaled to the table",
         lambda f: f"{f['pybullet_s_scaled']:.3g} s: **{f['speedup_vs_pybullet']:.3g}x**; "
                   f"{100 * f['agree_2cm_fraction_free']:.3g}% of the sampled free-cell rays within 2 cm"),
+    Row("filter-building-5cm", "the same floor at 5 cm, 480 x 1040 x 72 = 35.9 M cells: peak resident memory "
+                               "(target: a whole run in 2 GB) and the full and tracking updates",
+        lambda f: f"filter {f['s8_peak_rss_mb']:,.0f} MB (16 sonars {f['s16_peak_rss_mb']:,.0f} MB), a whole run "
+                  f"{f['run_peak_rss_mb']:,.0f} MB; full update {f['s8_full_ms']:.3g} ms, tracking {f['s8_tracking_ms']:.3g} ms",
+        "the memory probe",
+        lambda f: f"full {f['s8_full_ratio']:.3g}x the probe, tracking {f['s8_tracking_ratio']:.3g}x"),
 )
 
 NOT_MEASURED = "not measured on this machine yet"
