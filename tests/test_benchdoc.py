@@ -59,7 +59,10 @@ def test_stored_benches_say_their_machine_and_date():
         machine = record["machine"]
         assert machine["cpu"] and machine["cores"] >= 1 and len(machine["load_average_before"]) == 3
         assert re.fullmatch(r"\d{4}-\d\d-\d\dT\d\d:\d\d:\d\d\+00:00", record["date"])
-        assert f"- `{key}`: {record['date']} on {machine['cpu']}, {machine['cores']} cores" in page
+        day, clock = record["date"].removesuffix("+00:00").split("T")
+        assert f"| `{key}` | {day} {clock} | {machine['cpu']} | {machine['cores']} |" in page
+        if machine["load_average_before"][0] > machine["cores"]:
+            assert f"`{key}`" in page.split("**The machine was loaded** for ")[1].split(":")[0]
 
 
 def test_a_figure_is_formatted_from_the_json_as_written():
@@ -107,7 +110,8 @@ def test_the_command_checks_and_regenerates(tmp_path, capsys):
     (folder / "maps.json").unlink()
     assert main(["benchdoc", str(page), "--bench-dir", str(folder), "--check"]) == 1
     assert main(["benchdoc", str(page), "--bench-dir", str(folder)]) == 0
-    assert "`maps`" in page.read_text().split("## The figures")[0]
+    missing = next(line for line in page.read_text().splitlines() if line.endswith(f": {benchdoc.NOT_MEASURED}."))
+    assert missing.startswith("`maps`, ")
     maps_row = next(r for r in table_rows(page.read_text()) if r[0] == "`beliefbot bench maps`")
     assert maps_row[2] == benchdoc.NOT_MEASURED
 

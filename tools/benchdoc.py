@@ -132,9 +132,11 @@ ROWS: tuple[Row, ...] = (
     Row("ranges", "the expected-range table, 100 x 100 x 72 = 5.76 M rays, tutorial",
         lambda f: f"{f['fast_s_median']:.3g} s (numba compile once: {f['numba_compile_s']:.3g} s, then cached)",
         "PyBullet `rayTestBatch` on the simulator's own scene; the numpy reference",
-        lambda f: f"{f['pybullet_s']:.3g} s: **{f['speedup_vs_pybullet']:.3g}x**; numpy "
-                  f"{f['numpy_reference_s']:.3g} s: {f['speedup_vs_numpy']:.3g}x (largest difference "
-                  f"{f['reference_max_abs_diff_m']:.2g} m); {100 * f['agree_2cm_fraction_free']:.3f}% of "
+        lambda f: f"PyBullet {f['pybullet_s']:.3g} s: **{f['speedup_vs_pybullet']:.3g}x**; numpy "
+                  f"{f['numpy_reference_s']:.3g} s: {f['speedup_vs_numpy']:.3g}x ("
+                  + ("identical values" if f['reference_max_abs_diff_m'] == 0 else
+                     f"largest difference {f['reference_max_abs_diff_m']:.2g} m")
+                  + f"); {100 * f['agree_2cm_fraction_free']:.3f}% of "
                   "free-cell rays within 2 cm of PyBullet"),
     Row("sim", "a wandering SimRobot in fixed-time steps, tutorial: realistic ring / gentle ring / "
                "realistic in paint (`surface=smooth`)",
@@ -262,20 +264,27 @@ def render(stored: Mapping[str, dict]) -> str:
         "## The machine",
         "",
     ]
+    lines += ["| bench | date (UTC) | CPU | cores | 1-minute load average, start / end | seconds |",
+              "| --- | --- | --- | --- | --- | --- |"]
+    loaded = []
     for key in BENCHES:
         if key not in stored:
             continue
         r = stored[key]
         m = r["machine"]
-        load_before = m.get("load_average_before", [float("nan")])[0]
-        note = (f"; **loaded**: its 1-minute load average ({load_before:.1f}) was above its "
-                f"{m['cores']} cores, other work sharing them, so absolute times are slower than on a "
-                "quiet machine" if load_before > m["cores"] else "")
-        lines.append(f"- `{key}`: {r['date']} on {m['cpu']}, {m['cores']} cores, "
-                     f"{r.get('seconds', float('nan')):.0f} s{note}")
-    missing = [k for k in BENCHES if k not in stored]
+        start, end = m["load_average_before"][0], m["load_average_after"][0]
+        if start > m["cores"] or end > m["cores"]:
+            loaded.append(f"`{key}`")
+        lines.append(f"| `{key}` | {r['date'].replace('T', ' ').removesuffix('+00:00')} | {m['cpu']} | {m['cores']} "
+                     f"| {start:.1f} / {end:.1f} | {r['seconds']:.0f} |")
+    missing = [f"`{k}`" for k in BENCHES if k not in stored]
+    lines.append("")
+    if loaded:
+        lines.append(f"**The machine was loaded** for {', '.join(loaded)}: a load average above its cores "
+                     "means other work shared them, so absolute times are slower than on a quiet machine "
+                     "and ratios to a baseline measured beside them say more.")
     if missing:
-        lines.append(f"- {', '.join(f'`{k}`' for k in missing)}: {NOT_MEASURED}")
+        lines.append(("" if not loaded else "\n") + f"{', '.join(missing)}: {NOT_MEASURED}.")
     lines += ["", "## The figures", "", *HEADER]
     for row in ROWS:
         command = "`beliefbot bench " + " ".join(BENCHES[row.bench]) + "`"
