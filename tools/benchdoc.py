@@ -97,8 +97,9 @@ BENCHES: dict[str, list[str]] = {
     "filter-building-5cm": ["filter", "--map", "building", "--grid", "480x1040x72", "--run-steps", "30"],
 }
 
-#: benches too slow to rerun with the others (minutes each on a loaded 2-core machine)
-SLOW = ("live", "filter-building", "ranges-building", "filter-building-5cm")
+#: the building floor's benches, rerun only when named: minutes each on a loaded 2-core machine,
+#: and the 5 cm grid's whole run holds about 1.6 GB
+SLOW = ("filter-building", "ranges-building", "filter-building-5cm")
 FAST = tuple(k for k in BENCHES if k not in SLOW)
 
 Figures = Mapping[str, object]

@@ -31,8 +31,8 @@ def add_parser(sub) -> None:
                    help="the stored bench JSON (default docs/bench)")
     mode = p.add_mutually_exclusive_group()
     mode.add_argument("--run", type=_bench_list, metavar="NAME,...|fast",
-                      help="rerun these benches first ('fast': " + ", ".join(benchdoc.FAST) + "; the others, "
-                           + ", ".join(benchdoc.SLOW) + ", take minutes each)")
+                      help="rerun these benches first ('fast': " + ", ".join(benchdoc.FAST) + "; the building's, "
+                           + ", ".join(benchdoc.SLOW) + ", take minutes and memory, so only when named)")
     mode.add_argument("--check", action="store_true",
                       help="write nothing; exit 1 if the page is not what the stored JSON makes")
     p.set_defaults(func=_run)
