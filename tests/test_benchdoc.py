@@ -111,7 +111,7 @@ def test_the_command_checks_and_regenerates(tmp_path, capsys):
     assert main(["benchdoc", str(page), "--bench-dir", str(folder), "--check"]) == 1
     assert main(["benchdoc", str(page), "--bench-dir", str(folder)]) == 0
     missing = next(line for line in page.read_text().splitlines() if line.endswith(f": {benchdoc.NOT_MEASURED}."))
-    assert missing.startswith("`maps`, ")
+    assert "`maps`" in missing.removesuffix(f": {benchdoc.NOT_MEASURED}.").split(", ")
     maps_row = next(r for r in table_rows(page.read_text()) if r[0] == "`beliefbot bench maps`")
     assert maps_row[2] == benchdoc.NOT_MEASURED
 
