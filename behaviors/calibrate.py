@@ -148,9 +148,8 @@ def reading_pairs(logs: list[str | Path], *, world: str | None = None, min_confi
 
 
 #: replay-and-fit rounds of a calibration without truth. From the beam model's zero bias the
-#: fitted hit bias moves a round at a time toward a fixed point (tutorial seeds 400-401: -71%,
-#: -31%, -10%, +4%, +9% of the truth's, +15% after 9 rounds; shannon 400-401: -58%, -26%, -14%,
-#: -9%, -5%, +1% after 9); the weights and sigma settle in two or three rounds
+#: fitted hit bias moves a round at a time toward a fixed point; the weights and sigma settle
+#: in two or three rounds, the bias in about five
 ROUNDS = 5
 
 

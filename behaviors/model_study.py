@@ -55,7 +55,7 @@ DEFAULT = "default"
 
 @dataclass(frozen=True)
 class Scenario:
-    """One target of issue 11: the runs to record and what they must achieve.
+    """One world's targets: the runs to record and what they must achieve.
 
     converge_by: the update by which a run must have converged (the estimate within 0.3 m and
     30 degrees for 3 updates); min_converged: the share of runs that must; tracked_min: the share
@@ -273,7 +273,7 @@ def models_table(outcomes: Sequence[LogOutcome], scenario_of: dict[str, Scenario
 
 
 def targets_table(rows: Sequence[dict], scenario_of: dict[str, Scenario]) -> list[dict]:
-    """The issue's targets against the ``models_table`` rows: one row per (world, model, target)
+    """The targets against the ``models_table`` rows: one row per (world, model, target)
     with the figure, the target and whether it is met. The tracked share is that of all the
     runs' tracking updates together ("at least 97% of updates")."""
     out = []

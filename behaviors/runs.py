@@ -231,9 +231,8 @@ def plan(config: RunConfig) -> RunPlan:
 
 
 #: what a run's process holds beside the filter and the belief copies, rounded up: Python,
-#: numpy, numba's kernels, PyBullet, the map, the video encoder (peak RSS of 30-step runs,
-#: 2026-12-16: the tutorial 211 MB, 230 with video; the 66,000-wall building at 9 M cells
-#: 625 MB against 295 MB of filter and belief copy, 744 MB with video against 367)
+#: numpy, numba's kernels, PyBullet, the map, the video encoder (from the peak resident memory
+#: of short runs, the tutorial and the 66,000-wall building; figures in docs/benchmarks.md)
 RUN_PROCESS_BYTES = 400_000_000
 
 

@@ -69,7 +69,7 @@ def reading_factors(log_lut: np.ndarray, observed: np.ndarray) -> tuple[np.ndarr
 
 @numba.njit(cache=True)
 def _factors_into(log_lut, observed, floor, out):
-    """reading_factors' arithmetic, compiled (in numpy it was a tenth of a selective update):
+    """reading_factors' arithmetic, compiled (a numpy version costs a tenth of a selective update):
     fills out and returns log_peak."""
     log_peak = 0.0
     for i in range(observed.shape[0]):

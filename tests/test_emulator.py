@@ -775,7 +775,7 @@ def kinematic_tcp(**server_options):
 
 
 def test_close_then_a_new_connection_within_a_millisecond_syncs_at_once():
-    """The race of issue 12: a CLOSE sent just before the socket closes, and the next client
+    """A race: a CLOSE sent just before the socket closes, and the next client
     connecting at once, many times over. Every CLOSE is obeyed (the server counts four
     commands per session: CONFIG, ENABLE, VEL, CLOSE) and every new client's SYNC0 is echoed."""
     rounds = 40
@@ -972,7 +972,7 @@ def test_over_the_pty_a_second_opener_finds_the_robot_as_the_first_left_it():
 
 
 def test_a_step_that_loses_the_sips_stops_the_robot_with_nobody_calling_close():
-    """Issue 12: SIPs stop in the middle of a 2 s step. The driver sends STOP and stops its
+    """SIPs stop in the middle of a 2 s step. The driver sends STOP and stops its
     PULSE before raising, so the robot stops now and its watchdog trips later, though the
     client never calls close()."""
     body = KinematicBody(width=40.0, height=30.0, start=Pose(20.0, 15.0, 0.0))

@@ -273,7 +273,7 @@ def test_paused_sips_raise_connection_lost_and_close_still_stops(emulated):
 
 
 def test_a_step_cut_off_by_lost_sips_sends_stop_and_no_more_pulse(rng):
-    """Issue 12: the SIPs stop 0.5 s into a 2 s step. Before raising, the driver sends STOP,
+    """The SIPs stop 0.5 s into a 2 s step. Before raising, the driver sends STOP,
     and from then on nothing (no PULSE), so the robot's watchdog stops it if the STOP is lost;
     nobody calls close() until the end."""
     server = P2OSServer(KinematicBody(), rng=rng)
