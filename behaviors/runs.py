@@ -9,6 +9,7 @@ figures (behaviors/report.py).
 
 from __future__ import annotations
 
+import logging
 import math
 from contextlib import ExitStack
 from dataclasses import dataclass, field, replace
@@ -34,6 +35,8 @@ from .live import LiveHook
 from .report import ReportFiles, read_run_dir, write_report
 from .scoring import RunSummary
 from .wander import AvoidAndWander, KeepOutRanges, Stay
+
+log = logging.getLogger(__name__)
 
 #: the lab's grid: 20 x 20 x 20
 DEFAULT_GRID = (20, 20, 20)
@@ -341,9 +344,10 @@ def run(config: RunConfig | RunPlan, out_dir: Path | None = None, *, live: LiveH
                 try:
                     write_run_report(out_dir, p.world)
                 # the report of a run that stopped early is a nicety: the error that stopped the
-                # run is the one to see, not one from drawing its figures
-                except Exception:
-                    pass
+                # run is the one to raise, not one from drawing its figures (that one is logged)
+                except Exception as exc:
+                    log.warning("%s: no report.html for the stopped run (%s: %s)", out_dir,
+                                type(exc).__name__, exc)
     kidnap_update = kidnap.kidnap_update if kidnap else None
     if kidnap_update is None and live is not None and live.kidnaps():
         kidnap_update = live.kidnaps()[0]["update"]
