@@ -36,7 +36,7 @@ from beliefbot.maps.files import write_text_atomic
 from beliefbot.robot import read_log
 
 from .brain import Brain, Hook, Update
-from .runs import DEFAULT_GRID, ReplaySettings, RunError, default_sensor, log_world, replay
+from .runs import ReplaySettings, RunError, default_sensor, log_world, replay
 
 
 @dataclass(frozen=True)
@@ -220,13 +220,7 @@ def holdout(logs: list[str | Path], start: SensorModel, rivals: dict[str, Sensor
                                             min_confidence=min_confidence)
     evidence = {}
     for label, m in {"fitted": model, **rivals}.items():
-        scores = [replay(b, ReplaySettings(world=world, grid=grid, sensor=m or _default_for(b, grid, world)))
+        scores = [replay(b, ReplaySettings(world=world, grid=grid, sensor=m or default_sensor(read_log(b).header.geometry)))
                   .summary.mean_log_evidence for _, b in halves]
         evidence[label] = float(np.mean(scores))
     return Holdout(model, evidence, int(pairs.expected.size))
-
-
-def _default_for(path: Path, grid: tuple[int, int, int] | None, world: str | None) -> SensorModel:
-    log = read_log(path)
-    shape = grid or ReplaySettings.from_header(log.header.extra, str(path)).grid or DEFAULT_GRID
-    return default_sensor(log_world(log, world), shape, log.header.geometry)

@@ -219,7 +219,7 @@ def replay_models(logs: Sequence[str | Path], models: dict[str, SensorModel | st
                     chosen = calibrated[path]
                 elif isinstance(model, str):
                     log = read_log(path)
-                    chosen = default_sensor(log_world(log), grids[world], log.header.geometry)
+                    chosen = default_sensor(log.header.geometry)
                 else:
                     chosen = model
                 settings = ReplaySettings(grid=grids[world], sensor=chosen, filter=kind)
@@ -314,7 +314,7 @@ def twin_pose_report(folder: str | Path, seeds: Sequence[int], *, ring: str = DE
     xmin, ymin, xmax, ymax = world.bounds
     truth = twin = other = 0
     for path in record_logs(folder, room, seeds, ring=ring):
-        last = replay(path, ReplaySettings(grid=room.grid, sensor=sensor or default_sensor(world, room.grid))).updates[-1]
+        last = replay(path, ReplaySettings(grid=room.grid, sensor=sensor or default_sensor())).updates[-1]
         t, e = last.true_pose, last.estimate.pose
         mirrored = Pose(xmin + xmax - t.x, ymin + ymax - t.y, t.theta + math.pi)
         if within(e.distance_to(t), e.angle_to(t)):

@@ -20,7 +20,7 @@ import numpy as np
 from beliefbot.localization import Filter, GridFilter, MotionModel, PoseGrid, SensorModel
 from beliefbot.localization.grid import available_memory_bytes, default_shape, describe_grid, filter_bytes
 from beliefbot.localization.mcl import MclConfig, ParticleFilter
-from beliefbot.localization.sensor import grid_beam, sensor_model_from_dict
+from beliefbot.localization.sensor import sensor_model_from_dict, sensor_model_from_spec
 from beliefbot.localization.video import FORMATS as VIDEO_FORMATS
 from beliefbot.maps import (LAB_TYPE, PIONEER_3DX, BeliefbotError, Map, RobotType, builtin_worlds, load_map,
                             robot_type)
@@ -45,18 +45,17 @@ BEHAVIORS = ("wander", "stay")
 STARTS = ("random", "map")
 #: how tables and help name the sonar model of a run or replay told no other: ``default_sensor``
 #: (README, "The sensor model")
-DEFAULT_SENSOR_NAME = "grid_beam"
+DEFAULT_SENSOR_NAME = "adaptive"
 
 
-def default_sensor(world: Map, grid_shape: tuple[int, int, int], geometry=PIONEER_3DX) -> SensorModel:
-    """The sonar model of a run, and of a replay whose log names none: the textbook beam mixture
-    with its hit spread widened by the grid's cell and heading bin (``grid_beam``), one row for
-    every sonar of any ring. Nothing in it was fitted to a simulator, a world or a log, so it
-    means the same on a robot this project did not make. grid_shape: (nx, ny, ntheta) over
-    ``world``; geometry: the ring (its maximum range)."""
-    nx, ny, nt = grid_shape
-    cell_m = math.sqrt(((world.width / nx) ** 2 + (world.height / ny) ** 2) / 2)
-    return grid_beam(cell_m, 2 * math.pi / nt, max_range=geometry.max_range)
+def default_sensor(geometry=PIONEER_3DX) -> SensorModel:
+    """The sonar model of a run, and of a replay whose log names none: ``adaptive``, the shipped
+    calibrated mixture (fitted on this project's simulated worlds) as a starting point that the
+    filter re-estimates from its own posterior while it runs (localization.adaptive), served on
+    ``geometry``'s ring by mounting. Docs: docs/sensor-model.md."""
+    return sensor_model_from_spec("adaptive").for_ring([s.theta for s in geometry.sonars])
+
+
 #: the localization filters a run can use: the grid Bayes filter, Monte Carlo localization
 FILTERS = ("grid", "mcl")
 
@@ -219,7 +218,7 @@ def plan(config: RunConfig) -> RunPlan:
         kind, source = robot_type(LAB_TYPE), "the lab's default"
     shape = run_grid(world, config.grid)
     where = f"sensor model {config.sensor.model}" if config.sensor is not None else "sensor model"
-    sensor = config.sensor or default_sensor(world, shape, kind.geometry)
+    sensor = config.sensor or default_sensor(kind.geometry)
     try:
         sensor = sensor.for_ring([s.theta for s in kind.geometry.sonars], source=where)
     except BeliefbotError as exc:
@@ -522,7 +521,7 @@ def plan_replay(log: str | Path | RunLog, settings: ReplaySettings = ReplaySetti
     world = log_world(log, settings.world)
     chosen = replace(chosen, grid=run_grid(world, chosen.grid))
     if chosen.sensor is None:  # a log recorded elsewhere (an import's): the model run would choose
-        chosen = replace(chosen, sensor=default_sensor(world, chosen.grid, log.header.geometry))
+        chosen = replace(chosen, sensor=default_sensor(log.header.geometry))
     if chosen.filter == "grid":
         check_memory(chosen.grid, log.header.geometry.n_sonars, video)
     return ReplayPlan(log, world, chosen)

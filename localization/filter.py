@@ -125,6 +125,8 @@ class GridFilter:
         self.sensor = sensor
         self.backend = backend
         self._log_lut = sensor.log_lut(n_sonars, self._max_range)
+        #: the model's learning state, if it learns while the filter runs (adaptive.py)
+        self.learner = sensor.learner(n_sonars, self._max_range)
         self._free = np.ascontiguousarray(grid.free)
         self._n_free = int(self._free.sum()) * grid.ntheta
         if self._n_free == 0:
@@ -227,8 +229,19 @@ class GridFilter:
             log_evidence = self._impl.log_evidence(self._log_lut, observed)
         else:
             log_evidence = math.log(sums.evidence) + self._log_peak
+            if self.learner is not None:
+                self._learn(observed)
         self.last_correction = Correction(sums.degenerate, log_evidence, sums.lost_mass)
         return self.last_correction
+
+    def _learn(self, observed: np.ndarray) -> None:
+        """Teach the learner the corrected belief near its mode; take its table if it refits."""
+        ix, iy, it = neighbourhood(self.grid, self.best_indices())
+        n = self.grid.geometry.n_sonars
+        lut = self.learner.observe(self._impl.bins_at(ix, iy, it).reshape(-1, n),
+                                   self._impl.values(ix, iy, it).ravel(), observed)
+        if lut is not None:
+            self._log_lut = lut
 
     def likelihood(self) -> np.ndarray:
         """Pr(o | s) of the last reading relative to a perfect match: ndarray (nx, ny, ntheta)

@@ -154,6 +154,11 @@ class NumbaBelief:
         tq = self._bins[..., :self._n_sonars]
         return log_evidence_reference(tq, self._buf * self._scale, log_lut, observed)
 
+    def bins_at(self, ix: np.ndarray, iy: np.ndarray, it: np.ndarray) -> np.ndarray:
+        """The cells' nominal range bins on np.ix_(ix, iy, it): ndarray (len(ix), len(iy),
+        len(it), n_sonars) uint8."""
+        return self._bins[np.ix_(it, ix, iy)][..., :self._n_sonars].transpose(1, 2, 0, 3)
+
     def likelihood(self, factors: np.ndarray) -> np.ndarray:
         out = np.empty(self._grid.shape)
         likelihood_public(self._words, self._padded(factors), self._freef, out)

@@ -140,4 +140,7 @@ class NumpyBelief:
     def values(self, ix: np.ndarray, iy: np.ndarray, it: np.ndarray) -> np.ndarray:
         return self._b[np.ix_(ix, iy, it)]
 
+    def bins_at(self, ix: np.ndarray, iy: np.ndarray, it: np.ndarray) -> np.ndarray:
+        return self._table_q[np.ix_(ix, iy, it)]
+
 

@@ -167,6 +167,14 @@ def adaptive_count(x: np.ndarray, y: np.ndarray, theta: np.ndarray, config: MclC
     return int(n[hit[0]]) if len(hit) else config.max_particles
 
 
+def near_pose(x: np.ndarray, y: np.ndarray, theta: np.ndarray, centre: Pose, radius_m: float,
+              radius_rad: float) -> np.ndarray:
+    """Which poses (arrays (n,), metres and radians) lie within radius_m of ``centre`` in x
+    and in y and within radius_rad of its heading: bool ndarray (n,)."""
+    return ((np.abs(x - centre.x) <= radius_m) & (np.abs(y - centre.y) <= radius_m)
+            & (np.abs(wrap_angles(theta - centre.theta)) <= radius_rad))
+
+
 def sample_motion(x: np.ndarray, y: np.ndarray, theta: np.ndarray, delta: Pose, motion: MotionModel,
                   rng: np.random.Generator,
                   sigmas: tuple[float, float] | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -300,6 +308,8 @@ class ParticleFilter:
         self.rng = rng
         self._max_range = float(geometry.max_range)
         self._log_lut = sensor.log_lut(geometry.n_sonars, self._max_range)
+        #: the model's learning state, if it learns while the filter runs (adaptive.py)
+        self.learner = sensor.learner(geometry.n_sonars, self._max_range)
         self._sonars = np.ascontiguousarray(geometry.sonar_array())
         self._walls = np.ascontiguousarray(map.walls, dtype=np.float64)
         self._buckets = WallBuckets.build(self._walls, map.bounds, self._max_range)
@@ -462,6 +472,8 @@ class ParticleFilter:
         else:
             log_evidence = math.log(evidence) + log_peak
             self._set(self.x, self.y, self.theta, v / evidence)
+            if self.learner is not None:
+                self._learn(bins, observed)
         self.weighed = Weighed(self.x, self.y, self.theta, lik)
         self.last_correction = Correction(bool(degenerate), log_evidence, self._lost)
         self._lost = 0.0
@@ -471,6 +483,14 @@ class ParticleFilter:
             self._estimate = self.estimate()  # resampling adds noise, no information
             self._resample(inject)
         return self.last_correction
+
+    def _learn(self, bins: np.ndarray, observed: np.ndarray) -> None:
+        """Teach the learner the weighed particles near the estimate (as the grid filter does
+        its cells near the mode); take its table if it refits."""
+        near = near_pose(self.x, self.y, self.theta, self.estimate().pose, NEIGHBOURHOOD_M, NEIGHBOURHOOD_RAD)
+        lut = self.learner.observe(bins[near], self.weights[near], observed)
+        if lut is not None:
+            self._log_lut = lut
 
     def _recovery(self, evidence: float) -> float:
         """Augmented MCL (Table 8.3): update w_slow and w_fast, return the share to inject.
@@ -531,8 +551,7 @@ class ParticleFilter:
         uniq, inverse = np.unique(keys, return_inverse=True)
         bin_mass = np.bincount(inverse, weights=w, minlength=len(uniq))
         def window(c: Pose) -> np.ndarray:
-            return ((np.abs(x - c.x) <= radius_m) & (np.abs(y - c.y) <= radius_m)
-                    & (np.abs(wrap_angles(t - c.theta)) <= radius_rad))
+            return near_pose(x, y, t, c, radius_m, radius_rad)
 
         best, found = None, []
         order = np.argsort(-bin_mass, kind="stable")[:_MODE_CANDIDATES]

@@ -109,6 +109,11 @@ class SensorModel(ABC):
         sonar; a model learnt on another ring maps each sonar to the mounting it knows."""
         return self
 
+    def learner(self, n_sonars: int, max_range: float):
+        """The state a filter keeps to re-estimate this model while it runs (adaptive.py's
+        MixtureLearner), or None for a model that stays as it is (all but AdaptiveSensor)."""
+        return None
+
 
 def _per_sonar(value, name: str, *, positive: bool) -> float | tuple[float, ...]:
     """A scalar or a list of finite numbers, as a float or a tuple of floats."""
@@ -204,8 +209,8 @@ class BeamSensor(SensorModel):
         return _cached_lut(self, n_sonars, float(max_range))
 
     def _build(self, n_sonars: int, max_range: float) -> np.ndarray:
-        one = _beam_lut(self.z_hit, self.z_short, self.z_max, self.z_rand, self.sigma_hit_m,
-                        self.lambda_short_per_m, self.bias_m, range_step(max_range))
+        one = np.empty((RANGE_BINS, RANGE_BINS))
+        beam_log_rows(self, max_range, (0, RANGE_BINS), one)
         return np.broadcast_to(one, (n_sonars,) + one.shape)
 
     def to_dict(self) -> dict:
@@ -289,19 +294,24 @@ class RangeBeamSensor(SensorModel):
         band = np.searchsorted(np.asarray(self.band_edges_m), nominal, side="right") - 1
         return np.where(nominal >= max_range - range_step(max_range) / 2, len(self.band_edges_m), band)
 
+    def band_rows(self, max_range: float) -> list[tuple[int, int]]:
+        """The expected bins of each band as (first, past the last): a band's bins are
+        consecutive, since bands follow the nominal range; an empty band is (e, e)."""
+        band = self.band_of(np.arange(RANGE_BINS) * range_step(max_range), max_range)
+        starts = np.searchsorted(band, np.arange(len(self.band_edges_m) + 2))
+        return [(int(a), int(b)) for a, b in zip(starts, starts[1:])]
+
     def log_lut(self, n_sonars: int, max_range: float) -> np.ndarray:
         self.check_sonars(n_sonars)
         return _cached_lut(self, n_sonars, float(max_range))
 
     def _build(self, n_sonars: int, max_range: float) -> np.ndarray:
-        step = range_step(max_range)
-        band = self.band_of(np.arange(RANGE_BINS) * step, max_range)
         out = np.empty((len(self.sonars), RANGE_BINS, RANGE_BINS))
+        scratch = np.zeros((len(COMPONENTS), RANGE_BINS, RANGE_BINS))
         for i, bands in enumerate(self.sonars):
-            for j, m in enumerate(bands):
-                rows = band == j
-                if rows.any():
-                    out[i, rows] = m._build(1, max_range)[0, rows]
+            for j, rows in enumerate(self.band_rows(max_range)):
+                if rows[1] > rows[0]:
+                    beam_log_rows(bands[j], max_range, rows, out[i], scratch)
         # one pooled row serves every sonar
         return np.broadcast_to(out, (n_sonars,) + out.shape[1:]) if len(self.sonars) == 1 else out
 
@@ -363,8 +373,12 @@ def _beam_from_dict(data, source: str) -> BeamSensor:
     return sensor_model_from_dict({"model": "beam", **data}, source=source)
 
 
-_MODELS: dict[str, type[SensorModel]] = {"gauss": GaussianSensor, "beam": BeamSensor,
-                                         "range_beam": RangeBeamSensor}
+def _models() -> dict[str, type[SensorModel]]:
+    """The model classes by their "model" name (the adaptive one lives beside the learner it
+    makes, and imports this module)."""
+    from .adaptive import AdaptiveSensor
+    return {"gauss": GaussianSensor, "beam": BeamSensor, "range_beam": RangeBeamSensor,
+            "adaptive": AdaptiveSensor}
 
 #: the lab's sonar model: independent Gaussians, sigma 0.5 m
 LAB_SENSOR = GaussianSensor(sigma_m=0.5)
@@ -387,12 +401,13 @@ def sensor_model_from_dict(data, *, source: str = "sensor model") -> SensorModel
     """A model from its dict form; errors name ``source`` and the offending field."""
     if not isinstance(data, dict):
         raise SensorModelError(f"{source}: expected a JSON object with a \"model\" field")
+    models = _models()
     if "model" not in data:
-        raise SensorModelError(f"{source}: missing field 'model'; expected one of {sorted(_MODELS)}")
+        raise SensorModelError(f"{source}: missing field 'model'; expected one of {sorted(models)}")
     name = data["model"]
-    cls = _MODELS.get(name) if isinstance(name, str) else None
+    cls = models.get(name) if isinstance(name, str) else None
     if cls is None:
-        raise SensorModelError(f"{source}: field 'model' is {name!r}; expected one of {sorted(_MODELS)}")
+        raise SensorModelError(f"{source}: field 'model' is {name!r}; expected one of {sorted(models)}")
     known = {f.name for f in fields(cls)}
     params = {k: v for k, v in data.items() if k != "model"}
     unknown = sorted(set(params) - known)
@@ -425,7 +440,7 @@ def load_sensor_model(path: str | Path) -> SensorModel:
 
 
 #: the models a command line may name instead of a file
-NAMED_MODELS = ("lab", "gauss", "beam", "calibrated")
+NAMED_MODELS = ("lab", "gauss", "beam", "calibrated", "adaptive")
 #: the model ``calibrated`` names: a RangeBeamSensor fitted by ``beliefbot calibrate`` to simulated
 #: runs on the realistic ring (how it was made: README, "The sensor model")
 CALIBRATED_FILE = "sensor_calibrated.json"
@@ -435,7 +450,8 @@ def sensor_model_from_spec(spec: str, *, sigma_m: float | None = None,
                            n_sonars: int | None = None) -> SensorModel:
     """What a command line names: "lab" (the lab's Gaussian, sigma 0.5 m), "gauss" (the same
     Gaussian with ``sigma_m``), "beam" (Probabilistic Robotics' defaults), "calibrated" (the
-    shipped CALIBRATED_FILE), or the path of a model file (checked against ``n_sonars`` when
+    shipped CALIBRATED_FILE), "adaptive" (that mixture re-estimated during the run by the
+    filter, adaptive.AdaptiveSensor with its default settings), or the path of a model file (checked against ``n_sonars`` when
     given, the file named on error)."""
     if spec in ("lab", "gauss"):
         if spec == "lab" and sigma_m is not None:
@@ -448,6 +464,9 @@ def sensor_model_from_spec(spec: str, *, sigma_m: float | None = None,
     if spec == "calibrated":
         with resources.as_file(resources.files("beliefbot.localization") / CALIBRATED_FILE) as path:
             return load_sensor_model(path)
+    if spec == "adaptive":
+        from .adaptive import AdaptiveSensor
+        return AdaptiveSensor(sensor_model_from_spec("calibrated"))
     model = load_sensor_model(spec)
     if n_sonars is not None and (not isinstance(model, RangeBeamSensor) or model.bearings_rad is None):
         model.check_sonars(n_sonars, source=spec)
@@ -512,11 +531,27 @@ def _gauss_lut(sigma: np.ndarray, bias: np.ndarray, step: float) -> np.ndarray:
     return out
 
 
+#: the beam mixture's components, in the order of the first axis of ``beam_components``' tables
+COMPONENTS = ("rand", "hit", "short", "max")
+
+
+def beam_components(beam: BeamSensor, max_range: float, rows: tuple[int, int] = (0, RANGE_BINS),
+                    out: np.ndarray | None = None) -> np.ndarray:
+    """Each component's share of Pr(observed bin | expected bin) under ``beam``: ndarray
+    (4, 256, 256) float64 [component (COMPONENTS order), expected bin, observed bin], each
+    already weighted by its z, so that they add up to the model's probability. Only the
+    expected bins rows[0] <= e < rows[1] are filled (in ``out``, if given)."""
+    if out is None:
+        out = np.zeros((len(COMPONENTS), RANGE_BINS, RANGE_BINS))
+    _beam_components_into(beam.z_hit, beam.z_short, beam.z_max, beam.z_rand, beam.sigma_hit_m,
+                          beam.lambda_short_per_m, beam.bias_m, range_step(max_range), rows[0], rows[1], out)
+    return out
+
+
 @numba.njit(cache=True)
-def _beam_lut(z_hit, z_short, z_max, z_rand, sigma, lam, bias, step) -> np.ndarray:
+def _beam_components_into(z_hit, z_short, z_max, z_rand, sigma, lam, bias, step, e_lo, e_hi, out):
     zmax_m = (RANGE_BINS - 1) * step
-    out = np.empty((RANGE_BINS, RANGE_BINS))
-    for e in range(RANGE_BINS):
+    for e in range(e_lo, e_hi):
         mu = e * step + bias
         nominal = e * step
         # the hit Gaussian is truncated to [0, max]: its mass there normalises it
@@ -524,15 +559,31 @@ def _beam_lut(z_hit, z_short, z_max, z_rand, sigma, lam, bias, step) -> np.ndarr
         short_total = -math.expm1(-lam * nominal)
         for k in range(RANGE_BINS):
             lo, hi = _bin_edges(step, k)
-            p = z_rand * (hi - lo) / zmax_m
+            out[0, e, k] = z_rand * (hi - lo) / zmax_m
+            out[1, e, k] = 0.0
             if hit_total > 0.0:
-                p += z_hit * math.exp(_log_normal_mass((lo - mu) / sigma, (hi - mu) / sigma)) / hit_total
+                out[1, e, k] = z_hit * math.exp(_log_normal_mass((lo - mu) / sigma, (hi - mu) / sigma)) / hit_total
+            out[2, e, k] = 0.0
             if nominal == 0.0:
                 if k == 0:
-                    p += z_short
+                    out[2, e, k] = z_short
             elif lo < nominal:
-                p += z_short * (math.exp(-lam * lo) - math.exp(-lam * min(hi, nominal))) / short_total
-            if k == RANGE_BINS - 1:
-                p += z_max
+                out[2, e, k] = z_short * (math.exp(-lam * lo) - math.exp(-lam * min(hi, nominal))) / short_total
+            out[3, e, k] = z_max if k == RANGE_BINS - 1 else 0.0
+
+
+@numba.njit(cache=True)
+def _log_of_sum(components, e_lo, e_hi, out):
+    """out[e, k] = log of the components' sum (in COMPONENTS order), at least LOG_FLOOR."""
+    for e in range(e_lo, e_hi):
+        for k in range(RANGE_BINS):
+            p = components[0, e, k] + components[1, e, k] + components[2, e, k] + components[3, e, k]
             out[e, k] = max(math.log(p), LOG_FLOOR) if p > 0.0 else LOG_FLOOR
-    return out
+
+
+def beam_log_rows(beam: BeamSensor, max_range: float, rows: tuple[int, int], out: np.ndarray,
+                  scratch: np.ndarray | None = None) -> None:
+    """Fill out[e, :] (a (256, 256) float64 table) with log Pr(observed bin | e) under ``beam``
+    for the expected bins rows[0] <= e < rows[1]; scratch: a (4, 256, 256) buffer to reuse."""
+    components = beam_components(beam, max_range, rows, scratch)
+    _log_of_sum(components, rows[0], rows[1], out)

@@ -20,12 +20,11 @@ def test_a_short_headless_run_writes_log_video_and_metrics_and_converges(short_r
     log = read_log(short_run / "log.jsonl")
     assert len(log.steps) == 121 and not log.truncated  # the settle step and 120 more
     assert log.header.extra["grid"] == [20, 20, 20] and log.header.extra["kidnap_at"] == 60
-    # the default sonar model is the grid's beam mixture: one pooled row, whatever the ring
+    # the default sonar model is the adaptive one, on the lab's ring
     from beliefbot.behaviors.runs import default_sensor
-    from beliefbot.maps import load_map
-    assert log.header.extra["sensor_model"] == default_sensor(load_map("tutorial"), (20, 20, 20)).to_dict()
-    assert log.header.extra["sensor_model"]["model"] == "range_beam"
-    assert len(log.header.extra["sensor_model"]["sonars"]) == 1
+    assert log.header.extra["sensor_model"] == default_sensor().to_dict()
+    assert log.header.extra["sensor_model"]["model"] == "adaptive"
+    assert len(log.header.extra["sensor_model"]["base"]["sonars"]) == 8
     assert all(s.true_pose is not None for s in log.steps)
     metrics = json.loads((short_run / "metrics.json").read_text())
     updates = metrics["updates"]
@@ -254,9 +253,8 @@ def test_the_shipped_defaults_converge_and_find_the_kidnapped_robot_again(tmp_pa
     assert main(["run", "--steps", "150", "--seed", "0", "--out", str(out)]) == 0
     log = read_log(out / "log.jsonl")
     from beliefbot.behaviors.runs import RunConfig, default_sensor
-    from beliefbot.maps import load_map
     assert log.header.robot == RunConfig().robot
-    default = default_sensor(load_map("tutorial"), tuple(log.header.extra["grid"]), log.header.geometry)
+    default = default_sensor(log.header.geometry)
     assert log.header.extra["sensor_model"] == default.for_ring([s.theta for s in log.header.geometry.sonars]).to_dict()
     summary = json.loads((out / "metrics.json").read_text())["summary"]
     assert summary["completed"] and summary["updates"] == 31
@@ -285,22 +283,18 @@ def test_the_log_records_the_kidnapping_as_a_line_and_a_replay_scores_it_from_th
 
 
 def test_run_and_replay_choose_the_default_sonar_model_with_one_function(short_run, tmp_path):
-    import math
 
     from beliefbot.behaviors.brain import Hook
     from beliefbot.behaviors.runs import RunConfig, default_sensor, plan, replay
     from beliefbot.localization import sensor_model_from_spec
-    from beliefbot.localization.grid import default_shape
-    from beliefbot.maps import load_map, robot_type
+    from beliefbot.maps import robot_type
 
-    # the choice: the beam mixture widened by the grid's cells; a finer grid, a narrower hit
-    tutorial, office = load_map("tutorial"), load_map("office")
-    coarse, fine = default_sensor(tutorial, (20, 20, 20)), default_sensor(office, default_shape(office))
-    assert coarse.sonars[0][0].sigma_hit_m > fine.sonars[0][0].sigma_hit_m
-    # run's plan picks it for its grid, the lab's ring and a p3dx's 16 alike
+    # the choice: the adaptive model, started from the shipped calibration, served on each ring
+    # by mounting: run's plan picks it for the lab's ring and a p3dx's 16 alike
     for kind in ("p3dx-front", "p3dx"):
         p = plan(RunConfig(robot="sim:office", robot_type=kind, video=False))
-        assert p.config.sensor == default_sensor(office, p.config.grid, robot_type(kind).geometry)
+        assert p.config.sensor == default_sensor(robot_type(kind).geometry)
+        assert p.config.sensor.model == "adaptive" and len(p.config.sensor.base.sonars) == robot_type(kind).n_sonars
     # the shipped calibration serves a p3dx's ring instead of refusing it
     p = plan(RunConfig(robot="sim:tutorial", robot_type="p3dx", sensor=sensor_model_from_spec("calibrated")))
     assert len(p.config.sensor.sonars) == 16
@@ -318,7 +312,5 @@ def test_run_and_replay_choose_the_default_sonar_model_with_one_function(short_r
             self.models.append(brain.filter.sensor)
 
     replay(bare, hooks=[Seen()])
-    grid = tuple(header["grid"])
-    assert Seen.models and set(Seen.models) == {default_sensor(tutorial, grid)}
+    assert Seen.models and set(Seen.models) == {default_sensor()}
     assert Seen.models[0] != sensor_model_from_spec("lab")
-    assert math.isclose(Seen.models[0].sonars[0][0].sigma_hit_m, coarse.sonars[0][0].sigma_hit_m)

@@ -55,7 +55,6 @@ def test_the_models_table_is_computed_from_the_logs_alone(logs, tmp_path):
 
 def test_models_are_replayed_through_each_filter_and_the_default_is_the_runs(logs):
     from beliefbot.behaviors.runs import default_sensor
-    from beliefbot.maps import load_map
     outcomes = replay_models(logs, {"beam": BeamSensor(), DEFAULT: DEFAULT}, GRIDS, filters=("grid", "mcl"))
     assert [(o.filter, o.model) for o in outcomes] == [(k, m) for k in ("grid", "mcl") for m in ("beam", DEFAULT)
                                                        for _ in logs]
@@ -63,7 +62,7 @@ def test_models_are_replayed_through_each_filter_and_the_default_is_the_runs(log
     assert [(r["filter"], r["model"]) for r in rows] == [("grid", "beam"), ("grid", DEFAULT), ("mcl", "beam"),
                                                          ("mcl", DEFAULT)]
     # the default's replay is the replay with the model run would choose, given by hand
-    by_hand = replay_models(logs[:1], {"x": default_sensor(load_map("tutorial"), GRIDS["tutorial"])}, GRIDS)
+    by_hand = replay_models(logs[:1], {"x": default_sensor()}, GRIDS)
     assert by_hand[0].summary == outcomes[len(logs)].summary
     # the cross-calibrated model is still there when asked for
     assert [o.model for o in replay_models(logs, {CALIBRATED: None}, GRIDS)] == [CALIBRATED] * 2

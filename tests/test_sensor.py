@@ -148,7 +148,7 @@ def test_model_files_round_trip(tmp_path, model):
     ("{not json", r"bad.json: not JSON \(line 1"),
     ("[1, 2]", 'bad.json: expected a JSON object with a "model" field'),
     ('{"sigma_m": 0.5}', "bad.json: missing field 'model'"),
-    ('{"model": "laser"}', "bad.json: field 'model' is 'laser'; expected one of \\['beam', 'gauss', 'range_beam'\\]"),
+    ('{"model": "laser"}', "bad.json: field 'model' is 'laser'; expected one of \\['adaptive', 'beam', 'gauss', 'range_beam'\\]"),
     ('{"model": "range_beam", "band_edges_m": [0, 2, 1], "sonars": [[{}, {}, {}, {}]]}',
      "bad.json: field 'band_edges_m': expected increasing ranges starting at 0"),
     ('{"model": "range_beam", "band_edges_m": [0, 2], "sonars": [[{}, {}]]}',

@@ -75,7 +75,7 @@ print(fetched)
 def _one_run(world, out: Path, *, served: bool, seed: int = 0) -> tuple[float, float, int, int]:
     """(wall seconds, the brain thread's CPU seconds, updates, frames fetched) of one run."""
     with open_robot("sim:tutorial", seed=seed) as robot:
-        filt = make_filter(world, DEFAULT_GRID, default_sensor(world, DEFAULT_GRID, robot.geometry), MotionModel(),
+        filt = make_filter(world, DEFAULT_GRID, default_sensor(robot.geometry), MotionModel(),
                            robot.geometry)
         frames = FrameCache(frame_renderer)
         hooks = [VideoHook(out / "belief.mp4", None, frames)]

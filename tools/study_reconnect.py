@@ -62,7 +62,7 @@ def one_run(seed: int, filter_kind: str, link_kind: str, steps: int) -> dict:
         url = f"{emulator.url}?step_duration_s=0.2&robot=p3dx-front"
         with ReconnectingRobot(open_robot(url), lambda: open_robot(url), ReconnectPolicy(first_wait_s=0.2),
                                name=url) as robot:
-            filt = make_filter(world, DEFAULT_GRID, default_sensor(world, DEFAULT_GRID, robot.geometry), MotionModel(),
+            filt = make_filter(world, DEFAULT_GRID, default_sensor(robot.geometry), MotionModel(),
                                robot.geometry, kind=filter_kind, seed=seed)
             truth = TruthHook(emulator)
             brain = Brain(robot, filt, behavior=AvoidAndWander(rng=np.random.default_rng(seed + 1000)),

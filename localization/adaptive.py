@@ -1,0 +1,245 @@
+"""A sonar model that learns its mixture during a run, from the filter's own belief (no truth).
+
+``AdaptiveSensor`` starts from a beam mixture per band of nominal range (a RangeBeamSensor) and
+re-estimates, in each band, the four weights (z_hit, z_short, z_max, z_rand), the hit's bias and
+spread and the short readings' rate by expectation-maximisation, as Probabilistic Robotics
+learns the beam model's parameters from data (Table 6.2), with the truth it assumes replaced by
+the filter's posterior. After each correct whose belief is concentrated (the estimate's
+neighbourhood holds at least ``min_mass`` of it), ``MixtureLearner.observe`` takes the cells (or
+particles) of that neighbourhood with their posterior weights and, for every sonar, each
+component's responsibility for the reading at each cell's nominal range:
+
+    r_j(e, k) = c_j(e, k) / sum_j' c_j'(e, k)            c_j: component j's share (sensor.beam_components)
+
+and adds them, weighted by the cell's share of the neighbourhood, to the band's sufficient
+statistics: W (readings), R_j (responsibilities), H1 and H2 (the hit responsibilities times the
+residual k - e and its square, in metres), S (the short responsibilities times the reading).
+Every ``refit_every`` observed updates the M-step sets, with the starting mixture counting as
+``prior_readings`` readings of each band (so a band the robot has hardly seen keeps it):
+
+    z_j = (R_j + n0 z0_j) / (W + n0)
+    bias = (H1 + n0 z0_hit bias0) / (R_hit + n0 z0_hit)
+    sigma^2 = (H2 + n0 z0_hit (sigma0^2 + bias0^2)) / (R_hit + n0 z0_hit) - bias^2
+    lambda = (R_short + n0 z0_short) / (S + n0 z0_short / lambda0)
+
+and the filter's table is rebuilt from the new mixture. Nothing is learnt while the belief is
+spread (the neighbourhood's cells disagree about what the reading should be), and a wrong but
+concentrated belief (just after a kidnapping) teaches the model only what the prior and the
+readings already counted let it: the statistics are the whole run's, so a few wrong updates are
+a small share of them.
+
+The model is a frozen spec, as every SensorModel (its JSON names the starting mixture and the
+settings); the learning state is the filter's, in the MixtureLearner it asks for. A replay of a
+log therefore learns the same mixture as the run did.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from typing import ClassVar
+
+import numpy as np
+
+from .sensor import (COMPONENTS, DEFAULT_BAND_EDGES_M, LOG_FLOOR, RANGE_BINS, BeamSensor, RangeBeamSensor,
+                     SensorModel, SensorModelError, beam_components, range_step, sensor_model_from_dict)
+
+#: the smallest weight a component keeps (so a mixture never rules a reading out) and the
+#: bounds of the learnt hit spread [m] and short rate [1/m]
+MIN_WEIGHT = 1e-3
+MIN_SIGMA_M = 0.01
+LAMBDA_RANGE_PER_M = (0.05, 50.0)
+_HIT, _SHORT = COMPONENTS.index("hit"), COMPONENTS.index("short")
+
+
+@dataclass(frozen=True)
+class AdaptiveSensor(SensorModel):
+    """A RangeBeamSensor whose mixture the filter re-estimates from its own posterior during a
+    run (module docstring).
+
+    base: the starting mixture (a RangeBeamSensor; a BeamSensor is taken as the same mixture in
+    every band of DEFAULT_BAND_EDGES_M). prior_readings: how many readings the starting mixture
+    counts as, in each band (> 0). min_mass: the share of the belief the estimate's
+    neighbourhood must hold for an update to be learnt from, in (0, 1]. refit_every: the table
+    is rebuilt after this many learnt updates (>= 1).
+    """
+
+    base: RangeBeamSensor
+    prior_readings: float = 100.0
+    min_mass: float = 0.5
+    refit_every: int = 5
+    model: ClassVar[str] = "adaptive"
+
+    def __post_init__(self) -> None:
+        base = self.base
+        if isinstance(base, dict):
+            base = sensor_model_from_dict(base, source="sensor model: field 'base'")
+        if isinstance(base, BeamSensor):
+            base = RangeBeamSensor(DEFAULT_BAND_EDGES_M, ((base,) * (len(DEFAULT_BAND_EDGES_M) + 1),))
+        if not isinstance(base, RangeBeamSensor):
+            raise SensorModelError(f"sensor model: field 'base': a {base.model!r} model; expected a beam "
+                                   "mixture ('beam' or 'range_beam') to adapt")
+        object.__setattr__(self, "base", base)
+        checks = (("prior_readings", self.prior_readings, lambda v: v > 0, "a positive number"),
+                  ("min_mass", self.min_mass, lambda v: 0 < v <= 1, "a number in (0, 1]"),
+                  ("refit_every", self.refit_every, lambda v: isinstance(v, int) and v >= 1, "an integer >= 1"))
+        for name, value, ok, expected in checks:
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) \
+                    or not ok(value):
+                raise SensorModelError(f"sensor model: field '{name}' is {value!r}; expected {expected}")
+
+    def log_lut(self, n_sonars: int, max_range: float) -> np.ndarray:
+        """The starting mixture's table; the filter's learner replaces it as it learns."""
+        return self.base.log_lut(n_sonars, max_range)
+
+    def check_sonars(self, n_sonars: int, *, source: str = "sensor model") -> None:
+        self.base.check_sonars(n_sonars, source=source)
+
+    def for_ring(self, bearings_rad, *, source: str = "sensor model") -> AdaptiveSensor:
+        base = self.base.for_ring(bearings_rad, source=source)
+        return self if base is self.base else replace(self, base=base)
+
+    def learner(self, n_sonars: int, max_range: float) -> MixtureLearner:
+        """A fresh learner for a filter of ``n_sonars`` sonars up to ``max_range`` [m]."""
+        return MixtureLearner(self, n_sonars, float(max_range))
+
+    def to_dict(self) -> dict:
+        return {"model": self.model, "base": self.base.to_dict(), "prior_readings": self.prior_readings,
+                "min_mass": self.min_mass, "refit_every": self.refit_every}
+
+
+@dataclass
+class _Stats:
+    """Sufficient statistics per (row, band): arrays (n_rows, n_bands), and R (n_rows, n_bands, 4)."""
+
+    W: np.ndarray
+    R: np.ndarray
+    H1: np.ndarray
+    H2: np.ndarray
+    S: np.ndarray
+
+    @classmethod
+    def zeros(cls, rows: int, bands: int) -> _Stats:
+        z = np.zeros((rows, bands))
+        return cls(z.copy(), np.zeros((rows, bands, len(COMPONENTS))), z.copy(), z.copy(), z.copy())
+
+
+@dataclass
+class MixtureLearner:
+    """The learning state of one filter's AdaptiveSensor: its statistics and current mixture.
+
+    One row of mixtures per sonar if the starting model has one per sonar, else one row that
+    every sonar's readings teach. ``observe`` returns the new table when it refits, else None.
+    """
+
+    spec: AdaptiveSensor
+    n_sonars: int
+    max_range: float
+    #: updates learnt from so far, and how many of them since the last refit
+    learnt: int = 0
+    _since: int = 0
+    _stats: _Stats = field(init=False)
+    _mixture: RangeBeamSensor = field(init=False)
+    _components: np.ndarray = field(init=False)
+
+    def __post_init__(self) -> None:
+        base = self.spec.base
+        base.check_sonars(self.n_sonars)
+        self._rows = len(base.sonars)
+        self._band_rows = base.band_rows(self.max_range)
+        band = np.zeros(RANGE_BINS, dtype=np.intp)
+        for j, (a, b) in enumerate(self._band_rows):
+            band[a:b] = j
+        self._band_of_bin = band
+        self._step = range_step(self.max_range)
+        self._stats = _Stats.zeros(self._rows, len(self._band_rows))
+        self._set_mixture(base)
+
+    @property
+    def mixture(self) -> RangeBeamSensor:
+        """The mixture learnt so far (the starting one before the first refit)."""
+        return self._mixture
+
+    def _set_mixture(self, mixture: RangeBeamSensor) -> np.ndarray:
+        """Make ``mixture`` current: its components per row and its table (n_sonars, 256, 256)."""
+        self._mixture = mixture
+        comps = np.zeros((self._rows, len(COMPONENTS), RANGE_BINS, RANGE_BINS))
+        for i, bands in enumerate(mixture.sonars):
+            for j, rows in enumerate(self._band_rows):
+                if rows[1] > rows[0]:
+                    beam_components(bands[j], self.max_range, rows, comps[i])
+        self._components = comps
+        with np.errstate(divide="ignore"):
+            lut = np.maximum(np.log(comps.sum(axis=1)), LOG_FLOOR)
+        lut = np.ascontiguousarray(np.broadcast_to(lut, (self.n_sonars,) + lut.shape[1:]))
+        lut.setflags(write=False)
+        return lut
+
+    def observe(self, expected: np.ndarray, weights: np.ndarray, observed: np.ndarray) -> np.ndarray | None:
+        """Learn from one corrected update.
+
+        expected: ndarray (m, n_sonars) uint8, the nominal range bins of the m cells (or
+        particles) of the estimate's neighbourhood; weights: ndarray (m,), their posterior mass
+        (a share of the whole belief); observed: ndarray (n_sonars,) uint8, the reading's bins.
+        Returns the new table (n_sonars, 256, 256) if this update completed a refit, else None.
+        """
+        weights = np.asarray(weights, dtype=np.float64)
+        mass = float(weights.sum())
+        if not mass >= self.spec.min_mass:
+            return None
+        w = weights / mass
+        e = np.asarray(expected, dtype=np.intp)
+        k = np.asarray(observed, dtype=np.intp)
+        st = self._stats
+        residual = (k[None, :] - e) * self._step                        # (m, n) metres
+        for i in range(self.n_sonars):
+            row = 0 if self._rows == 1 else i
+            c = self._components[row][:, e[:, i], k[i]]                  # (4, m)
+            p = c.sum(axis=0)
+            ok = p > 0
+            resp = np.divide(c, p, out=np.zeros_like(c), where=ok)
+            band = self._band_of_bin[e[:, i]]
+            nb = st.W.shape[1]
+            st.W[row] += np.bincount(band, weights=w, minlength=nb)
+            for j in range(len(COMPONENTS)):
+                st.R[row, :, j] += np.bincount(band, weights=w * resp[j], minlength=nb)
+            hit = w * resp[_HIT]
+            st.H1[row] += np.bincount(band, weights=hit * residual[:, i], minlength=nb)
+            st.H2[row] += np.bincount(band, weights=hit * residual[:, i] ** 2, minlength=nb)
+            st.S[row] += np.bincount(band, weights=w * resp[_SHORT] * (k[i] * self._step), minlength=nb)
+        self.learnt += 1
+        self._since += 1
+        if self._since < self.spec.refit_every:
+            return None
+        self._since = 0
+        return self._set_mixture(self._refit())
+
+    def _refit(self) -> RangeBeamSensor:
+        """The M-step: each (row, band)'s mixture from its statistics and the prior."""
+        st, n0, base = self._stats, float(self.spec.prior_readings), self.spec.base
+        rows = []
+        for i in range(self._rows):
+            bands = []
+            for j, b0 in enumerate(base.sonars[i]):
+                if st.W[i, j] == 0.0:  # nothing seen in this band: the start, as it was
+                    bands.append(b0)
+                    continue
+                z0 = np.array([b0.z_rand, b0.z_hit, b0.z_short, b0.z_max])
+                z = np.maximum((st.R[i, j] + n0 * z0) / (st.W[i, j] + n0), MIN_WEIGHT)
+                z /= z.sum()
+                a = st.R[i, j, _HIT] + n0 * b0.z_hit
+                if a > 0:
+                    bias = (st.H1[i, j] + n0 * b0.z_hit * b0.bias_m) / a
+                    var = (st.H2[i, j] + n0 * b0.z_hit * (b0.sigma_hit_m ** 2 + b0.bias_m ** 2)) / a - bias ** 2
+                    sigma = max(math.sqrt(max(var, 0.0)), MIN_SIGMA_M)
+                else:
+                    bias, sigma = b0.bias_m, b0.sigma_hit_m
+                shorts = st.R[i, j, _SHORT] + n0 * b0.z_short
+                mean_short = st.S[i, j] + n0 * b0.z_short / b0.lambda_short_per_m
+                lam = b0.lambda_short_per_m if not (shorts > 0 and mean_short > 0) else \
+                    float(np.clip(shorts / mean_short, *LAMBDA_RANGE_PER_M))
+                bands.append(BeamSensor(z_hit=float(z[1]), z_short=float(z[2]), z_max=float(z[3]),
+                                        z_rand=float(1.0 - z[1] - z[2] - z[3]), sigma_hit_m=sigma,
+                                        lambda_short_per_m=lam, bias_m=float(bias)))
+            rows.append(tuple(bands))
+        return RangeBeamSensor(base.band_edges_m, tuple(rows), base.bearings_rad)

@@ -1,0 +1,177 @@
+"""The adaptive sonar model: its EM against known mixtures, its gate and prior, its file form,
+and the filters learning with it."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from beliefbot.localization import SensorModelError
+from beliefbot.localization.adaptive import AdaptiveSensor
+from beliefbot.localization.sensor import (COMPONENTS, RANGE_BINS, BeamSensor, RangeBeamSensor, beam_components,
+                                           range_step, sensor_model_from_dict, sensor_model_from_spec)
+
+MAX = 5.0
+EDGES = (0.0, 2.5)
+
+
+def draw_readings(model: BeamSensor, expected: np.ndarray, rng) -> np.ndarray:
+    """Readings drawn from the beam mixture by its definition (the components' densities, not
+    the table): expected (m,) bins, readings (m,) bins."""
+    step = range_step(MAX)
+    nominal = expected * step
+    which = rng.choice(4, size=len(expected), p=[model.z_hit, model.z_short, model.z_max, model.z_rand])
+    out = np.empty(len(expected))
+    for n, (kind, z) in enumerate(zip(which, nominal)):
+        if kind == 0:  # hit: the truncated Gaussian, by rejection
+            while True:
+                r = rng.normal(z + model.bias_m, model.sigma_hit_m)
+                if 0 <= r <= MAX:
+                    break
+        elif kind == 1:  # short: the exponential truncated to [0, nominal], by inversion
+            u = rng.random()
+            r = -math.log(1 - u * (1 - math.exp(-model.lambda_short_per_m * z))) / model.lambda_short_per_m
+        elif kind == 2:
+            r = MAX
+        else:
+            r = rng.uniform(0, MAX)
+        out[n] = r
+    return np.rint(np.clip(out, 0, MAX) / step).astype(np.uint8)
+
+
+def test_the_components_add_up_to_the_beam_table_exactly():
+    beam = BeamSensor(z_hit=0.6, z_short=0.2, z_max=0.15, z_rand=0.05, sigma_hit_m=0.08, bias_m=-0.04,
+                      lambda_short_per_m=0.7)
+    parts = beam_components(beam, MAX)
+    assert parts.shape == (len(COMPONENTS), RANGE_BINS, RANGE_BINS)
+    with np.errstate(divide="ignore"):
+        assert np.array_equal(np.maximum(np.log(parts.sum(axis=0)), beam.log_lut(1, MAX)[0]), beam.log_lut(1, MAX)[0])
+    # each component's row is its weight's worth of probability over the observed bins
+    for j, z in enumerate([beam.z_rand, beam.z_hit, beam.z_short, beam.z_max]):
+        assert np.allclose(parts[j, 10:250].sum(axis=1), z, atol=1e-9)
+
+
+def test_em_recovers_the_mixture_the_readings_were_drawn_from_in_each_band(rng):
+    near = BeamSensor(z_hit=0.8, z_short=0.1, z_max=0.05, z_rand=0.05, sigma_hit_m=0.06, bias_m=-0.05,
+                      lambda_short_per_m=1.5)
+    far = BeamSensor(z_hit=0.5, z_short=0.05, z_max=0.3, z_rand=0.15, sigma_hit_m=0.15, bias_m=-0.10,
+                     lambda_short_per_m=0.5)
+    start = RangeBeamSensor(EDGES, ((BeamSensor(),) * 3,))
+    spec = AdaptiveSensor(start, prior_readings=10.0, refit_every=10)
+    learner = spec.learner(2, MAX)
+    step = range_step(MAX)
+    # the truth: each update, a single cell (all the belief) whose two sonars see a near and a far wall
+    for _ in range(3000):
+        e = np.array([rng.integers(round(0.5 / step), round(2.4 / step)),
+                      rng.integers(round(2.6 / step), round(4.5 / step))])
+        o = np.array([draw_readings(near, e[:1], rng)[0], draw_readings(far, e[1:], rng)[0]], dtype=np.uint8)
+        learner.observe(e[None, :].astype(np.uint8), np.ones(1), o)
+    fitted = learner.mixture.sonars[0]
+    for got, want in ((fitted[0], near), (fitted[1], far)):
+        for name in ("z_hit", "z_short", "z_max", "z_rand"):
+            assert getattr(got, name) == pytest.approx(getattr(want, name), abs=0.03), name
+        assert got.bias_m == pytest.approx(want.bias_m, abs=0.01)
+        assert got.sigma_hit_m == pytest.approx(want.sigma_hit_m, rel=0.15)
+    # the no-wall band saw nothing: it keeps the starting mixture
+    assert fitted[2] == start.sonars[0][2]
+
+
+def test_nothing_is_learnt_from_a_spread_belief_and_the_prior_holds_an_unseen_band(rng):
+    start = RangeBeamSensor(EDGES, ((BeamSensor(),) * 3,))
+    learner = AdaptiveSensor(start, min_mass=0.5, refit_every=1).learner(1, MAX)
+    e, o = np.full((4, 1), 100, np.uint8), np.array([60], np.uint8)
+    assert learner.observe(e, np.full(4, 0.1), o) is None  # 0.4 of the belief: below the gate
+    assert learner.learnt == 0 and learner.mixture is start
+    table = learner.observe(e, np.full(4, 0.2), o)  # 0.8: learnt, and refit at once
+    assert learner.learnt == 1 and table is not None and table.shape == (1, RANGE_BINS, RANGE_BINS)
+    # one reading against 100 of the prior's: the band moves a hundredth of the way
+    near = learner.mixture.sonars[0][0]
+    assert near.z_short > BeamSensor().z_short and near.z_short - BeamSensor().z_short < 0.01
+    # the bands it did not see are the start's exactly
+    assert learner.mixture.sonars[0][1:] == start.sonars[0][1:]
+    # and the table it returns is the new mixture's
+    assert np.allclose(table[0], learner.mixture.log_lut(1, MAX)[0], atol=1e-9)
+
+
+def test_the_adaptive_model_reads_and_writes_json_and_names_a_bad_field():
+    spec = sensor_model_from_spec("adaptive")
+    assert isinstance(spec, AdaptiveSensor) and spec.base == sensor_model_from_spec("calibrated")
+    again = sensor_model_from_dict(json.loads(json.dumps(spec.to_dict())))
+    assert again == spec
+    # a beam as the start is the same mixture in every band
+    beam = AdaptiveSensor(BeamSensor())
+    assert isinstance(beam.base, RangeBeamSensor) and set(beam.base.sonars[0]) == {BeamSensor()}
+    with pytest.raises(SensorModelError, match="field 'prior_readings' is -1"):
+        sensor_model_from_dict({"model": "adaptive", "base": {"model": "beam"}, "prior_readings": -1})
+    with pytest.raises(SensorModelError, match="a 'gauss' model; expected a beam mixture"):
+        sensor_model_from_dict({"model": "adaptive", "base": {"model": "gauss"}})
+    with pytest.raises(SensorModelError, match="refit_every"):
+        AdaptiveSensor(BeamSensor(), refit_every=0)
+    # a ring it was not fitted on is served by mounting, as the calibrated model is
+    ring16 = [math.radians(a) for a in range(0, 360, 360 // 16)][:16]
+    assert len(spec.for_ring(ring16).base.sonars) == 16
+
+
+@pytest.fixture(scope="module")
+def sim_log(tmp_path_factory):
+    """A simulated run on the realistic ring (the default), 150 steps, no video."""
+    from beliefbot.behaviors.runs import RunConfig, run
+    out = tmp_path_factory.mktemp("adaptive") / "r"
+    run(RunConfig(robot="sim:tutorial", steps=150, seed=4, video=False, kidnap_at=None), out)
+    return out / "log.jsonl"
+
+
+def test_the_grid_filter_learns_the_same_on_both_backends_and_replays_learn_alike(sim_log):
+    from beliefbot.behaviors.runs import ReplaySettings, replay
+    from beliefbot.localization import GridFilter, PoseGrid
+    from beliefbot.maps import load_map
+    from beliefbot.robot import read_log
+
+    log = read_log(sim_log)
+    spec = AdaptiveSensor(RangeBeamSensor(EDGES, ((BeamSensor(),) * 3,)), refit_every=2)
+    grid = PoseGrid(load_map("tutorial"), 20, 20, 20, geometry=log.header.geometry)
+    fast, ref = (GridFilter.for_grid(grid, sensor=spec, backend=b, cache=False) for b in ("numba", "numpy"))
+    odom = None
+    for step in log.steps[::5]:
+        for f in (fast, ref):
+            if odom is not None:
+                f.predict(step.odometry.relative_to(odom))
+            f.correct(step.sonar)
+        odom = step.odometry
+        assert np.allclose(fast.belief, ref.belief, atol=1e-9)
+    assert fast.learner.learnt == ref.learner.learnt > 2
+    assert fast.learner.mixture != spec.base
+    for a, b in zip(fast.learner.mixture.sonars[0], ref.learner.mixture.sonars[0]):
+        assert a.bias_m == pytest.approx(b.bias_m, abs=1e-9) and a.z_hit == pytest.approx(b.z_hit, abs=1e-9)
+    # a replay learns what another replay of the log learns: the state is the filter's, the spec frozen
+    first = [u.estimate.pose for u in replay(sim_log, ReplaySettings(sensor=spec)).updates]
+    second = [u.estimate.pose for u in replay(sim_log, ReplaySettings(sensor=spec)).updates]
+    assert first == second
+
+
+def test_learning_explains_a_simulated_run_better_than_the_mixture_it_started_from(sim_log):
+    from beliefbot.behaviors.runs import ReplaySettings, replay
+    start = RangeBeamSensor(EDGES, ((BeamSensor(),) * 3,))
+    fixed = replay(sim_log, ReplaySettings(sensor=start)).summary
+    learnt = replay(sim_log, ReplaySettings(sensor=AdaptiveSensor(start))).summary
+    assert learnt.mean_log_evidence > fixed.mean_log_evidence
+
+
+def test_the_particle_filter_learns_from_the_particles_near_its_estimate(sim_log, rng):
+    from beliefbot.localization.mcl import MclConfig, ParticleFilter
+    from beliefbot.maps import load_map
+    from beliefbot.robot import read_log
+
+    log = read_log(sim_log)
+    spec = AdaptiveSensor(RangeBeamSensor(EDGES, ((BeamSensor(),) * 3,)), refit_every=2)
+    pf = ParticleFilter(load_map("tutorial"), log.header.geometry, rng=rng, sensor=spec, config=MclConfig())
+    before = pf._log_lut
+    odom = None
+    for step in log.steps[::5]:
+        if odom is not None:
+            pf.predict(step.odometry.relative_to(odom))
+        pf.correct(step.sonar)
+        odom = step.odometry
+    assert pf.learner.learnt > 2 and pf._log_lut is not before
+    assert np.allclose(pf._log_lut[0], pf.learner.mixture.log_lut(1, log.header.geometry.max_range)[0], atol=1e-9)
