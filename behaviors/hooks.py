@@ -131,6 +131,9 @@ class MetricsHook(Hook):
             body["summary"]["kidnapped_to"] = self.kidnap.kidnapped_to.to_list()
         if by_hand:
             body["summary"]["hand_kidnaps"] = by_hand
+        if brain.filter.learner is not None:
+            body["summary"]["sensor_learnt"] = {"updates": brain.filter.learner.learnt,
+                                                "model": brain.filter.learner.mixture.to_dict()}
         write_text_atomic(self.path, json.dumps(body, indent=1, allow_nan=False) + "\n")
 
 

@@ -15,6 +15,7 @@ import numpy as np
 
 from beliefbot.maps import Map, Pose
 
+from .adaptive import MixtureLearner
 from .estimate import PoseEstimate
 from .filter import Correction, PoseSpread
 from .metrics import Quality
@@ -28,6 +29,9 @@ class Filter(Protocol):
     map: Map
     #: what the last ``correct`` did; None before the first
     last_correction: Correction | None
+    #: the sensor model's learning state (adaptive.MixtureLearner: what it has learnt, from how
+    #: many updates); None for a model that stays as it is
+    learner: MixtureLearner | None
 
     @property
     def degenerate(self) -> bool:

@@ -32,6 +32,10 @@ def test_a_short_headless_run_writes_log_video_and_metrics_and_converges(short_r
     summary = metrics["summary"]
     assert summary["completed"] and summary["kidnap_update"] == 12  # updates at steps 1..56 precede it
     assert summary["converged_update"] is not None and summary["converged_update"] <= 10
+    # what the default model learnt, from how many of the 25 updates
+    learnt = summary["sensor_learnt"]
+    assert 0 < learnt["updates"] <= len(updates) and learnt["model"]["model"] == "range_beam"
+    assert learnt["model"] != log.header.extra["sensor_model"]["base"]
     # the metrics' truth is the log's truth at those steps
     for u in updates:
         assert u["true_pose"] == log.steps[u["step"] - 1].true_pose.to_list()

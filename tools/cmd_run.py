@@ -43,10 +43,10 @@ def add_filter_options(parser: argparse.ArgumentParser, *, defaults: bool) -> No
                         + ("5)" if defaults else "the log's)"))
     parser.add_argument("--sensor-model", metavar="|".join(NAMED_MODELS) + "|FILE",
                         help="sonar model: lab (the lab's Gaussian, sigma 0.5 m), gauss (with --sigma), beam (the "
-                             "textbook mixture), calibrated (the shipped range_beam model) or a model file "
-                             "from `beliefbot calibrate` (default " + (f"{DEFAULT_SENSOR_NAME}: the beam mixture widened by the "
-                                                                    "grid's cells, any ring" if defaults else
-                                                                    f"the log's, else {DEFAULT_SENSOR_NAME}") + ")")
+                             "textbook mixture), calibrated (the shipped range_beam model), adaptive (that model "
+                             "re-estimated by the filter as it runs) or a model file from `beliefbot calibrate` "
+                             "(default " + (f"{DEFAULT_SENSOR_NAME}, any ring" if defaults else
+                                            f"the log's, else {DEFAULT_SENSOR_NAME}") + ")")
     parser.add_argument("--sigma", type=positive_float, metavar="M",
                         help="sigma of the gauss model [m] (default 0.5)")
     parser.add_argument("--filter", choices=FILTERS, default="grid" if defaults else None,
