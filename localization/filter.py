@@ -96,7 +96,9 @@ class GridFilter:
     table: ndarray (nx, ny, ntheta, n_sonars), metres, the nominal reading of each sonar in
     each cell (``expected_ranges``), quantised to 2 cm bins here; or those bins already made
     (``RangeBins``, see ``for_grid``), which is all the filter keeps. Any number of sonars.
-    motion, sensor: the models (the lab's by default: sigma 0.5 m Gaussian sonars). backend:
+    motion, sensor: the models (the lab's by default: sigma 0.5 m Gaussian sonars); a sensor
+    model that learns (adaptive.AdaptiveSensor) is re-estimated after each correct from the
+    belief near its mode, its state in ``learner``. backend:
     "numba" or "numpy". selective: update only the cells holding the mass once the belief is
     concentrated (numba only; None: on grids of SELECTIVE_MIN_CELLS or more), see selective.py.
     threads: for the numba backend, the number of chunks of x rows an update is split into,
