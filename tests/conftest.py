@@ -29,3 +29,14 @@ def rng():
 
 # a real Chromium for the pages' tests (tests/browser.py)
 from browser import browser, page, page_errors  # noqa: E402,F401
+
+
+@pytest.fixture(scope="session")
+def emulator_host():
+    """Emulators served by a process of their own (tests/emulator_process.py), for the tests
+    that drive one end to end; spawned once per session."""
+    from emulator_process import EmulatorHost
+
+    host = EmulatorHost()
+    yield host
+    host.close()

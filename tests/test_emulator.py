@@ -404,11 +404,18 @@ def test_wait_raises_what_stopped_the_emulator(rng):
             emulator.wait(10.0)
 
 
+def remote(host, link: str, *, faults: Faults = Faults(), fast: bool = True, seed: int = 0,
+           start: Pose = START, sonar: SonarModel = SonarModel.ideal(), **options):
+    """A PioneerSim served in real time on a new ``link`` ("pty" or "tcp") by the emulator
+    host, a process of its own (tests/emulator_process.py), as a robot is a machine of its own:
+    the tests that drive it end to end then do not share this process with it."""
+    rates = {"sip_period_s": 0.05, "sonar_period_s": 0.01} if fast else {}
+    return host.serve(link, seed=seed, faults=faults, sonar=sonar, start=start, **rates, **options)
+
+
 @pytest.fixture(params=["pty", "tcp"])
-def live(request):
-    link = PtyLink() if request.param == "pty" else TcpLink("127.0.0.1", 0)
-    with serving(link) as emulator:
-        emulator.kind = request.param
+def live(request, emulator_host):
+    with remote(emulator_host, request.param) as emulator:
         yield emulator
 
 
@@ -426,8 +433,8 @@ def test_driver_steps_and_reads_what_the_simulator_produces(live):
         for _ in range(10):
             for forward, rotate in [(0.3, 0.0), (0.0, 1.0), (0.2, -0.5)]:
                 robot.step(forward, rotate)
-            with live.hold() as sim:
-                truth, resting, moved = sim.odometry(), sim.fire_sonars(), sim.true_pose()
+            look = live.look()
+            truth, resting, moved = look.odometry, look.resting, look.true_pose
             if (moved.distance_to(START) > 0.05
                     and abs(wrap_angle(moved.theta - START.theta)) > 0.05):
                 break
@@ -448,20 +455,18 @@ def test_driver_steps_and_reads_what_the_simulator_produces(live):
 
 @pytest.mark.parametrize("emulated, asked, n_sonars", [("amigo", None, 8), ("p3dx", "p3dx-front", 8),
                                                       ("p3at", "p3at", 16)])
-def test_the_driver_uses_the_types_factors_and_ring_over_tcp(emulated, asked, n_sonars):
+def test_the_driver_uses_the_types_factors_and_ring_over_tcp(emulated, asked, n_sonars,
+                                                             emulator_host):
     """An emulated amigo (VelConvFactor 0.6154, DistConvFactor 0.5083), the lab's front ring
     of an emulated p3dx (?robot=p3dx-front), a p3at named in the URL."""
-    link = TcpLink("127.0.0.1", 0)
-    emulator = serve(TUTORIAL, link=link, seed=0, sonar=SonarModel.ideal(),
-                     odometry=OdometryModel.perfect(), start=START, robot=emulated,
-                     sip_period_s=0.05, sonar_period_s=0.01)
-    url = link.url + (f"?robot={asked}" if asked else "")
+    emulator = remote(emulator_host, "tcp", odometry=OdometryModel.perfect(), robot=emulated)
+    url = emulator.url + (f"?robot={asked}" if asked else "")
     with emulator, open_robot(url, step_duration_s=0.4, limits=FAST_LIMITS) as robot:
         assert robot.geometry.n_sonars == n_sonars == robot.sonar().shape[0]
         for _ in range(5):   # a step whose VEL and STOP reach a busy emulator together is still
             robot.step(0.25, 0.0)
-            with emulator.hold() as sim:
-                truth, resting = sim.odometry(), sim.fire_sonars()
+            look = emulator.look()
+            truth, resting = look.odometry, look.resting
             if truth.x > 0.05:
                 break
         assert truth.x > 0.05
@@ -479,8 +484,7 @@ def test_a_brain_exception_leaves_the_emulated_robot_stopped_and_disabled(live):
     status = live.status()
     assert not status.motors_enabled
     assert status.velocity == (0.0, 0.0) and status.target == (0.0, 0.0)
-    with live.hold() as sim:
-        assert not sim.moving
+    assert not live.look().moving
 
 
 def test_a_paused_sip_stream_raises_connection_lost(live):
@@ -505,12 +509,11 @@ def test_a_dropped_connection_raises_connection_lost(live):
 
 
 @pytest.mark.parametrize("kind", ["pty", "tcp"])
-def test_a_scheduled_connection_drop_and_the_next_client(kind):
-    link = PtyLink() if kind == "pty" else TcpLink("127.0.0.1", 0)
+def test_a_scheduled_connection_drop_and_the_next_client(kind, emulator_host):
     # a pty's line stays dead for 2 s: four times the driver's SIP timeout, so that the driver
     # has given up, and its CLOSE has been lost on the dead line, long before the line is back
     faults = Faults(drop_connection_after_s=0.5, drop_connection_for_s=2.0)
-    with serving(link, faults=faults) as emulator:
+    with remote(emulator_host, kind, faults=faults) as emulator:
         with connect(emulator, sip_timeout_s=0.5) as robot:
             with pytest.raises(ConnectionLost):
                 for _ in range(50):
@@ -563,9 +566,9 @@ def test_a_client_killed_without_close_does_not_block_the_next(live):
     eventually(lambda: live.status().state == "sync0", timeout_s=60.0)   # CLOSE obeyed
 
 
-def test_steps_survive_dropped_and_corrupted_bytes_over_tcp():
+def test_steps_survive_dropped_and_corrupted_bytes_over_tcp(emulator_host):
     faults = Faults(drop_byte_prob=0.001, corrupt_checksum_prob=0.05)
-    with serving(TcpLink("127.0.0.1", 0), faults=faults) as emulator:
+    with remote(emulator_host, "tcp", faults=faults) as emulator:
         with connect(emulator, connect_timeout_s=10.0) as robot:
             # the faults fall on seeded bytes and packets, but how many packets a step spans
             # depends on real time: step (3 times at least) until the reader has rejected some
@@ -575,14 +578,13 @@ def test_steps_survive_dropped_and_corrupted_bytes_over_tcp():
                 if steps >= 3 and rejected > 0:
                     break
             assert rejected > 0
-            with emulator.hold() as sim:
-                truth = sim.odometry()
+            truth = emulator.look().odometry
             assert_allclose(list(robot.odometry())[:2], [truth.x, truth.y], atol=0.001)
 
 
-def test_driving_into_a_wall_reports_a_stall():
+def test_driving_into_a_wall_reports_a_stall(emulator_host):
     # the tutorial's thin wall runs along x = 2.5 m; the body (radius 0.25 m) touches it at 2.25
-    with serving(TcpLink("127.0.0.1", 0), start=Pose(2.05, 1.5, 0.0)) as emulator:
+    with remote(emulator_host, "tcp", start=Pose(2.05, 1.5, 0.0)) as emulator:
         with connect(emulator, step_duration_s=0.6) as robot:
             for _ in range(5):   # a step whose VEL and STOP reach a busy emulator together is still
                 robot.step(0.4, 0.0)
@@ -597,13 +599,13 @@ def test_driving_into_a_wall_reports_a_stall():
             assert not robot.stalled
 
 
-def test_default_rates_and_noisy_sonars_over_a_pty():
-    with serving(PtyLink(), seed=3, sonar=SonarModel(), fast=False) as emulator:
+def test_default_rates_and_noisy_sonars_over_a_pty(emulator_host):
+    with remote(emulator_host, "pty", seed=3, sonar=SonarModel(), fast=False) as emulator:
         with connect(emulator, step_duration_s=0.1) as robot:
             robot.step(0.2, 0.0)
             sip = robot.latest_sip
-            with emulator.hold() as body:
-                resting = np.mean([body.fire_sonars() for _ in range(20)], axis=0)
+            # the robot rests: each look fires its ring there, from the same pose
+            resting = np.mean([emulator.look().resting for _ in range(20)], axis=0)
             assert_allclose(robot.sonar(), resting, atol=4 * SonarModel().sigma_m)
     assert len(sip.sonars) in (4, 6)          # 2 or 3 ticks of both rings
 
@@ -971,18 +973,14 @@ def test_over_the_pty_a_second_opener_finds_the_robot_as_the_first_left_it():
 # --- the driver stops the robot itself --------------------------------------------------------
 
 
-def test_a_step_that_loses_the_sips_stops_the_robot_with_nobody_calling_close():
+def test_a_step_that_loses_the_sips_stops_the_robot_with_nobody_calling_close(emulator_host):
     """SIPs stop in the middle of a 2 s step. The driver sends STOP and stops its
     PULSE before raising, so the robot stops now and its watchdog trips later, though the
     client never calls close()."""
-    body = KinematicBody(width=40.0, height=30.0, start=Pose(20.0, 15.0, 0.0))
-    server = P2OSServer(body, rng=np.random.default_rng(0), watchdog_s=1.0)
-    link = PtyLink()
-    with Emulator(server, link) as emulator:
-        robot = open_robot(link.url, step_duration_s=2.0, connect_timeout_s=5.0)
+    with emulator_host.serve("pty", body="kinematic", watchdog_s=1.0) as emulator:
+        robot = open_robot(emulator.url, step_duration_s=2.0, connect_timeout_s=5.0)
         try:
-            with emulator.hold():   # the SIPs stop 0.5 s from now on the emulator's clock
-                server.faults = Faults(pause_sips_after_s=server.time_s - server.opened_at + 0.5)
+            emulator.pause_sips_in(0.5)   # 0.5 s from now on the emulator's clock
             with pytest.raises(ConnectionLost, match="no SIP from the robot"):
                 robot.step(0.3, 0.0)
             eventually(lambda: emulator.status().target == (0.0, 0.0), timeout_s=30.0,
