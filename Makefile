@@ -36,8 +36,11 @@ $(CHROMIUM):
 	@echo "installing Debian's chromium for the browser tests (apt-get, quiet)"
 	@apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null
 
+# Two worker processes (pytest-xdist), each taking whole test files (--dist loadfile), so that
+# a file's module fixtures are built once; the tests share no port (TCP port 0, a pty each),
+# no file (tmp_path, a range-table cache per process) and write numba's cache atomically.
 test: $(STAMP) $(CHROMIUM)
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile
 
 # The docs site, strictly built (a broken link fails); mkdocs comes with the docs extra.
 docs: $(STAMP)
