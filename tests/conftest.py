@@ -40,3 +40,13 @@ def emulator_host():
     host = EmulatorHost()
     yield host
     host.close()
+
+
+def pytest_configure(config):
+    """Under pytest-xdist (-n), the controller compiles numba's kernels before the workers
+    start, so that they load them from the cache rather than each compile them
+    (tests/numba_warmup.py); a warm cache makes this a few seconds."""
+    if getattr(config.option, "numprocesses", None) and not hasattr(config, "workerinput"):
+        from numba_warmup import compile_in_two_processes
+
+        compile_in_two_processes()

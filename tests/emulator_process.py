@@ -1,14 +1,15 @@
-"""Emulators in a process of their own, as a robot is a machine of its own.
+"""Emulators in a process of their own, above the load, as a robot is a machine of its own.
 
-A Pioneer sends a SIP every 100 ms whatever its client's computer is doing. An emulator run as
-a thread of the test process shares that process's interpreter lock and its share of the CPU
-with the driver it serves: on a busy machine the two starve each other, the emulator's SIPs
-stop for longer than the driver's silence limit, and a test fails for a reason no robot has.
-So the tests that drive the emulator end to end talk to emulators served by one spawned child
-process (``EmulatorHost``); the test controls them through a pipe: serve, look at the body,
-pause the SIPs, drop the link, stop. The child is spawned (not forked: the test process may
-have run numba's OpenMP layer, which is not fork-safe) once per test session, so the
-interpreter and PyBullet load once.
+A Pioneer sends a SIP every 100 ms whatever its client's computer is doing. An emulator needs
+CPU time to do so (about an eighth of a core at the tests' rates): on a machine loaded past
+that share it starves, whether it runs as a thread of the test process or in a process of its
+own at the default priority, its SIPs stop for longer than the driver's silence limit, and a
+test fails for a reason no robot has. So the tests that drive the emulator end to end talk to
+emulators served by one spawned child process (``EmulatorHost``) that raises its scheduling
+priority where it may; the test controls them through a pipe: serve, look at the body, pause
+the SIPs, drop the link, stop. The child is spawned (not forked: the test process may have run
+numba's OpenMP layer, which is not fork-safe) once per test process, so the interpreter and
+PyBullet load once.
 """
 
 from __future__ import annotations
@@ -50,6 +51,11 @@ class RemoteEmulator:
     def __init__(self, host: EmulatorHost, key: int, url: str, kind: str):
         self._host, self._key, self.url, self.kind = host, key, url, kind
         self._stopped = False
+        self._stop_lock = threading.Lock()
+
+    def start(self) -> RemoteEmulator:
+        """It is served from the start; this returns it, as Emulator.start() does."""
+        return self
 
     def status(self):
         """The emulator's EmulatorStatus, now."""
@@ -72,9 +78,10 @@ class RemoteEmulator:
     def stop(self) -> None:
         """Stop it; raise HostError if its thread had stopped on an error, or if it left its
         thread running or its body open."""
-        if not self._stopped:
-            self._stopped = True
-            self._host.call("stop", self._key)
+        with self._stop_lock:   # once, whichever thread asks first
+            if not self._stopped:
+                self._stopped = True
+                self._host.call("stop", self._key)
 
     def __enter__(self) -> RemoteEmulator:
         return self

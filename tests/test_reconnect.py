@@ -28,11 +28,13 @@ PATIENCE_S = 240.0
 FAST = dict(sip_period_s=0.05, sonar_period_s=0.01)
 
 
-def emulator(**faults):
+def emulator(host, **faults):
+    """An emulator on TCP, served by a process of its own (tests/emulator_process.py), so that
+    the run under test, its filter updates included, does not share this process with it."""
     from beliefbot.sim import SonarModel
-    from beliefbot.sim.emulator import Faults, TcpLink, serve
-    return serve(TUTORIAL, link=TcpLink("127.0.0.1", 0), seed=0, sonar=SonarModel.ideal(),
-                 start=Pose(1.0, 1.5, 0.3), faults=Faults(**faults), **FAST)
+    from beliefbot.sim.emulator import Faults
+    return host.serve("tcp", seed=0, sonar=SonarModel.ideal(), start=Pose(1.0, 1.5, 0.3),
+                      faults=Faults(**faults), **FAST)
 
 
 def wait_for(predicate, what):
@@ -60,8 +62,8 @@ def test_the_default_schedule_is_a_few_attempts_over_about_half_a_minute():
 
 # -- the robot ---------------------------------------------------------------------------------
 
-def test_a_lost_tcp_link_is_reopened_and_recorded_as_a_gap_with_the_robot_still():
-    with emulator() as emu:
+def test_a_lost_tcp_link_is_reopened_and_recorded_as_a_gap_with_the_robot_still(emulator_host):
+    with emulator(emulator_host) as emu:
         url = f"{emu.url}?step_duration_s=0.1&robot=p3dx-front"
         with ReconnectingRobot(open_robot(url), lambda: open_robot(url), ReconnectPolicy(first_wait_s=0.05),
                                name=url) as robot:
@@ -87,8 +89,8 @@ def test_a_lost_tcp_link_is_reopened_and_recorded_as_a_gap_with_the_robot_still(
     assert gap.max_motion == pytest.approx((0.3 * moving_s, 0.2 * moving_s))
 
 
-def test_a_robot_that_never_comes_back_ends_with_the_original_error_after_the_attempts(caplog):
-    emu = emulator().start()
+def test_a_robot_that_never_comes_back_ends_with_the_original_error_after_the_attempts(caplog, emulator_host):
+    emu = emulator(emulator_host).start()
     url = f"{emu.url}?step_duration_s=0.1&robot=p3dx-front"
     robot = ReconnectingRobot(open_robot(url), lambda: open_robot(url),
                               ReconnectPolicy(attempts=3, first_wait_s=0.01), name=url)
@@ -150,9 +152,9 @@ def replayed_records(log_path):
 
 
 @pytest.mark.parametrize("kind", ["grid", "mcl"])
-def test_a_run_over_tcp_survives_a_dropped_link_and_replays_to_its_live_estimates(tmp_path, capsys, kind):
+def test_a_run_over_tcp_survives_a_dropped_link_and_replays_to_its_live_estimates(tmp_path, capsys, kind, emulator_host):
     out = tmp_path / "run"
-    with emulator() as emu:
+    with emulator(emulator_host) as emu:
         # one drop once the run has taken a few steps, whatever the machine's speed
         dropper = threading.Thread(target=lambda: (wait_for(lambda: log_steps(out / "log.jsonl") >= 8, "steps"),
                                                    emu.drop_connection()), daemon=True)
@@ -179,10 +181,10 @@ def test_a_run_over_tcp_survives_a_dropped_link_and_replays_to_its_live_estimate
     assert describe_gaps(log.gaps) in capsys.readouterr().out
 
 
-def test_reconnect_0_is_todays_behaviour_one_clear_error_and_whole_outputs(tmp_path, capsys):
+def test_reconnect_0_is_todays_behaviour_one_clear_error_and_whole_outputs(tmp_path, capsys, emulator_host):
     out = tmp_path / "run"
     # the fault as a user sets it: 3 s after OPEN, within the run's 60 steps of 0.1 s at least
-    with emulator(drop_connection_after_s=3.0, drop_connection_count=1) as emu:
+    with emulator(emulator_host, drop_connection_after_s=3.0, drop_connection_count=1) as emu:
         assert main(run_args(emu.url, out, "--reconnect", "0")) == 2
     err = capsys.readouterr().err
     last = err.strip().splitlines()[-1]
@@ -194,10 +196,10 @@ def test_reconnect_0_is_todays_behaviour_one_clear_error_and_whole_outputs(tmp_p
     assert not summary["completed"] and "ConnectionLost" in summary["stopped_by"]
 
 
-def test_a_robot_that_never_comes_back_ends_after_the_attempts_with_every_output_written(tmp_path, capsys):
+def test_a_robot_that_never_comes_back_ends_after_the_attempts_with_every_output_written(tmp_path, capsys, emulator_host):
     import cv2
     out = tmp_path / "run"
-    emu = emulator().start()
+    emu = emulator(emulator_host).start()
     # the emulator goes away for good once the run has taken a few steps
     stopper = threading.Thread(target=lambda: (wait_for(lambda: log_steps(out / "log.jsonl") >= 8, "steps"),
                                                emu.stop()), daemon=True)
