@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import inspect
 import logging
 import math
 import os
@@ -369,6 +370,8 @@ TUTORIAL = load_map("tutorial")
 
 
 START = Pose(1.0, 1.5, 0.3)
+#: how long the emulator's loop waits on the link between two looks [s] (Emulator's tick_s)
+EMULATOR_TICK_S = inspect.signature(Emulator).parameters["tick_s"].default
 
 
 @contextlib.contextmanager
@@ -518,7 +521,10 @@ def test_a_scheduled_connection_drop_and_the_next_client(kind, emulator_host):
             with pytest.raises(ConnectionLost):
                 for _ in range(50):
                     robot.step(0.0, 0.0)
-            assert robot.time_s > 0.5
+            # the drop comes 0.5 s after OPEN on the emulator's clock, which dates OPEN at its
+            # previous look at the link, up to one tick (its select's wait) before the bytes
+            # came; the driver's clock starts once its write of OPEN has returned
+            assert robot.time_s > 0.5 - EMULATOR_TICK_S
         # on the pty the lost client's CLOSE never arrived; on TCP the drop ended the session
         assert emulator.status().state == ("open" if kind == "pty" else "sync0")
         # TCP takes a new client at once; on the pty the driver repeats its SYNC0 until the
