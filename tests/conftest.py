@@ -29,3 +29,24 @@ def rng():
 
 # a real Chromium for the pages' tests (tests/browser.py)
 from browser import browser, page, page_errors  # noqa: E402,F401
+
+
+@pytest.fixture(scope="session")
+def emulator_host():
+    """Emulators served by a process of their own (tests/emulator_process.py), for the tests
+    that drive one end to end; spawned once per session."""
+    from emulator_process import EmulatorHost
+
+    host = EmulatorHost()
+    yield host
+    host.close()
+
+
+def pytest_configure(config):
+    """Under pytest-xdist (-n), the controller compiles numba's kernels before the workers
+    start, so that they load them from the cache rather than each compile them
+    (tests/numba_warmup.py); a warm cache makes this a few seconds."""
+    if getattr(config.option, "numprocesses", None) and not hasattr(config, "workerinput"):
+        from numba_warmup import compile_in_two_processes
+
+        compile_in_two_processes()
