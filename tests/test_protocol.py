@@ -23,7 +23,7 @@ def test_both_filters_satisfy_the_protocol_and_a_filter_missing_a_part_does_not(
 
     class NoFrames:
         """A particle filter's every part but its picture."""
-        map, last_correction, degenerate = WORLD, None, False
+        map, last_correction, learner, degenerate = WORLD, None, None, False
         reset_uniform = set_pose = predict = predict_gap = correct = best_pose = estimate = quality = ParticleFilter.predict
 
     assert not isinstance(NoFrames(), Filter)
