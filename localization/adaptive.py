@@ -41,8 +41,8 @@ from typing import ClassVar
 
 import numpy as np
 
-from .sensor import (COMPONENTS, DEFAULT_BAND_EDGES_M, LOG_FLOOR, RANGE_BINS, BeamSensor, RangeBeamSensor,
-                     SensorModel, SensorModelError, beam_components, range_step, sensor_model_from_dict)
+from .sensor import (COMPONENTS, DEFAULT_BAND_EDGES_M, RANGE_BINS, BeamSensor, RangeBeamSensor, SensorModel,
+                     SensorModelError, beam_components, components_log, range_step, sensor_model_from_dict)
 
 #: the smallest weight a component keeps (so a mixture never rules a reading out) and the
 #: bounds of the learnt hit spread [m] and short rate [1/m]
@@ -169,8 +169,9 @@ class MixtureLearner:
                 if rows[1] > rows[0]:
                     beam_components(bands[j], self.max_range, rows, comps[i])
         self._components = comps
-        with np.errstate(divide="ignore"):
-            lut = np.maximum(np.log(comps.sum(axis=1)), LOG_FLOOR)
+        lut = np.empty((self._rows, RANGE_BINS, RANGE_BINS))
+        for i in range(self._rows):
+            components_log(comps[i], (0, RANGE_BINS), lut[i])
         lut = np.ascontiguousarray(np.broadcast_to(lut, (self.n_sonars,) + lut.shape[1:]))
         lut.setflags(write=False)
         return lut

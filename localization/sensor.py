@@ -451,8 +451,8 @@ def sensor_model_from_spec(spec: str, *, sigma_m: float | None = None,
     """What a command line names: "lab" (the lab's Gaussian, sigma 0.5 m), "gauss" (the same
     Gaussian with ``sigma_m``), "beam" (Probabilistic Robotics' defaults), "calibrated" (the
     shipped CALIBRATED_FILE), "adaptive" (that mixture re-estimated during the run by the
-    filter, adaptive.AdaptiveSensor with its default settings), or the path of a model file (checked against ``n_sonars`` when
-    given, the file named on error)."""
+    filter, adaptive.AdaptiveSensor with its default settings), or the path of a model file
+    (checked against ``n_sonars`` when given, the file named on error)."""
     if spec in ("lab", "gauss"):
         if spec == "lab" and sigma_m is not None:
             raise SensorModelError("--sigma goes with --sensor-model gauss; lab is sigma 0.5 m as the lab has it")
@@ -581,9 +581,14 @@ def _log_of_sum(components, e_lo, e_hi, out):
             out[e, k] = max(math.log(p), LOG_FLOOR) if p > 0.0 else LOG_FLOOR
 
 
+def components_log(components: np.ndarray, rows: tuple[int, int], out: np.ndarray) -> None:
+    """Fill out[e, :] (a (256, 256) float64 table) with the log of the components' sum
+    (``beam_components``' (4, 256, 256)), at least LOG_FLOOR, for rows[0] <= e < rows[1]."""
+    _log_of_sum(components, rows[0], rows[1], out)
+
+
 def beam_log_rows(beam: BeamSensor, max_range: float, rows: tuple[int, int], out: np.ndarray,
                   scratch: np.ndarray | None = None) -> None:
     """Fill out[e, :] (a (256, 256) float64 table) with log Pr(observed bin | e) under ``beam``
     for the expected bins rows[0] <= e < rows[1]; scratch: a (4, 256, 256) buffer to reuse."""
-    components = beam_components(beam, max_range, rows, scratch)
-    _log_of_sum(components, rows[0], rows[1], out)
+    components_log(beam_components(beam, max_range, rows, scratch), rows, out)

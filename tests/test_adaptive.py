@@ -91,7 +91,7 @@ def test_nothing_is_learnt_from_a_spread_belief_and_the_prior_holds_an_unseen_ba
     # the bands it did not see are the start's exactly
     assert learner.mixture.sonars[0][1:] == start.sonars[0][1:]
     # and the table it returns is the new mixture's
-    assert np.allclose(table[0], learner.mixture.log_lut(1, MAX)[0], atol=1e-9)
+    assert np.array_equal(table[0], learner.mixture.log_lut(1, MAX)[0])
 
 
 def test_the_adaptive_model_reads_and_writes_json_and_names_a_bad_field():
