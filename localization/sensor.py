@@ -334,39 +334,6 @@ def nearest_mounting(bearing_rad: float, fitted_rad) -> int:
     return min(range(len(costs)), key=costs.__getitem__)
 
 
-#: a sonar's own spread of an echo about the range of the wall it meets [m], before any grid's:
-#: an assumption, not a fit (Polaroid's ranging module is specified to 1% of range, 2.5 cm at
-#: mid range; the lobe, whose nearest return a reading is, about doubles that off the normal)
-SONAR_SIGMA_M = 0.05
-#: the incidence at which the default model assumes walls are met (radians): across a heading
-#: bin of width d, a wall at range r and incidence a moves the reading by about r tan(a) d
-TYPICAL_INCIDENCE_RAD = math.pi / 4
-
-
-def grid_beam(cell_m: float, heading_bin_rad: float, *, max_range: float = 5.0,
-              band_edges_m: tuple[float, ...] = DEFAULT_BAND_EDGES_M) -> RangeBeamSensor:
-    """The textbook beam mixture with a hit spread that is honest about a grid: one pooled row
-    (any ring), its weights Probabilistic Robotics' (0.75 / 0.10 / 0.10 / 0.05), zero bias, and
-    in each band of nominal range r (its middle; the no-wall band the maximum range)
-
-        sigma_hit^2 = SONAR_SIGMA_M^2 + cell_m^2 / 12 + (r tan(TYPICAL_INCIDENCE_RAD) heading_bin_rad)^2 / 12
-
-    the variances of the sonar's own spread, of the pose anywhere in a square cell of side
-    cell_m [m] projected on the beam (c^2/12 whatever the beam's direction), and of the heading
-    anywhere in its bin [rad]. The filter compares a reading with the range at the cell's
-    centre, so a hit's spread about it is that sum; cell_m = heading_bin_rad = 0 is a filter at
-    exact poses."""
-    if not (cell_m >= 0 and heading_bin_rad >= 0 and max_range > 0):
-        raise SensorModelError(f"grid_beam: cell {cell_m!r} m and heading bin {heading_bin_rad!r} rad "
-                               f"must be >= 0, max_range {max_range!r} m positive")
-    edges = list(band_edges_m) + [max_range]
-    middles = [(a + min(b, max_range)) / 2 for a, b in zip(edges, edges[1:])] + [max_range]
-    slope = math.tan(TYPICAL_INCIDENCE_RAD) * heading_bin_rad
-    bands = tuple(BeamSensor(sigma_hit_m=math.sqrt(SONAR_SIGMA_M ** 2 + cell_m ** 2 / 12 + (r * slope) ** 2 / 12))
-                  for r in middles)
-    return RangeBeamSensor(tuple(band_edges_m), (bands,))
-
-
 def _beam_from_dict(data, source: str) -> BeamSensor:
     if not isinstance(data, dict):
         raise SensorModelError(f"{source}: expected an object of beam parameters")

@@ -256,7 +256,7 @@ def test_a_kidnapped_robot_in_a_simulator_log_is_found_by_augmented_mcl_only(kid
     kidnap = next(n for n, step in enumerate(log.steps) if n and step.true_pose.distance_to(log.steps[n - 1].true_pose) > 0.5)
     # both arms weigh with one fixed, sharp model (the shipped calibration of this ring), not the
     # run's default: with a broad hit spread the cloud can drift back onto the robot by itself,
-    # which says nothing about injection (seen with grid_beam on this log)
+    # which says nothing about injection
     sensor = sensor_model_from_spec("calibrated")
     pf = ParticleFilter(TUTORIAL, log.header.geometry, rng=np.random.default_rng(3), sensor=sensor,
                         motion=settings.motion if recovery else NO_JUMPS, config=MclConfig(500, 5000))

@@ -204,27 +204,6 @@ def test_models_by_name():
         sensor_model_from_spec("lab", sigma_m=0.2)
 
 
-def test_the_grid_beam_hit_spread_is_the_sonar_the_cell_and_the_heading_bin_by_hand():
-    from beliefbot.localization.sensor import SONAR_SIGMA_M, grid_beam
-    # a 25 cm cell and an 18 degree heading bin (the lab's 20^3 over 5 m), bands 0-1, 1-2.5, 2.5-5
-    model = grid_beam(0.25, math.radians(18), max_range=MAX, band_edges_m=(0.0, 1.0, 2.5))
-    assert len(model.sonars) == 1 and len(model.sonars[0]) == 4
-    for band, middle in zip(model.sonars[0], (0.5, 1.75, 3.75, 5.0)):
-        # at 45 degrees' incidence a heading off by d moves the range by r d
-        by_hand = math.sqrt(SONAR_SIGMA_M ** 2 + 0.25 ** 2 / 12 + (middle * math.radians(18)) ** 2 / 12)
-        assert band.sigma_hit_m == pytest.approx(by_hand)
-        assert (band.z_hit, band.z_short, band.z_max, band.z_rand, band.bias_m) == (0.75, 0.10, 0.10, 0.05, 0.0)
-    # at exact poses only the sonar's own spread is left
-    assert {b.sigma_hit_m for b in grid_beam(0.0, 0.0).sonars[0]} == {SONAR_SIGMA_M}
-    # one pooled row serves any ring, every sonar alike
-    for n in (8, 16):
-        lut = model.log_lut(n, MAX)
-        assert lut.shape == (n, 256, 256) and np.array_equal(lut[0], lut[n - 1])
-    assert model.for_ring([0.1] * 5) is model
-    with pytest.raises(SensorModelError, match="must be >= 0"):
-        grid_beam(-0.1, 0.1)
-
-
 def test_a_model_learnt_on_eight_sonars_serves_sixteen_by_mounting():
     from beliefbot.maps import PIONEER_3DX, robot_type
     front = [s.theta for s in PIONEER_3DX.sonars]          # 90, 50, 30, 10, -10, -30, -50, -90 degrees
