@@ -300,9 +300,15 @@ class Map:
         """
         xs = np.asarray(xs, dtype=np.float64)
         ys = np.asarray(ys, dtype=np.float64)
-        gx, gy = np.meshgrid(xs, ys, indexing="ij")
-        pts = np.stack([gx.ravel(), gy.ravel()], axis=1)
-        out = (~self.inside_bounds(pts) | self.inside_boxes(pts)).reshape(len(xs), len(ys))
+        xmin, ymin, xmax, ymax = self.bounds
+        out = ~(((xs > xmin) & (xs < xmax))[:, None] & ((ys > ymin) & (ys < ymax))[None, :])
+        # a box covers a block of the lattice: its index ranges, found by bisection (inclusive
+        # edges, as inside_boxes), so the cost is the boxes' and the points', not their product
+        b = self.boxes
+        i0, i1 = np.searchsorted(xs, b[:, 0], "left"), np.searchsorted(xs, b[:, 2], "right")
+        j0, j1 = np.searchsorted(ys, b[:, 1], "left"), np.searchsorted(ys, b[:, 3], "right")
+        for a0, a1, c0, c1 in zip(i0.tolist(), i1.tolist(), j0.tolist(), j1.tolist()):
+            out[a0:a1, c0:c1] = True
         _block_near_walls(xs, ys, np.ascontiguousarray(self.walls, dtype=np.float64), float(radius) + _EPS, out)
         return out
 

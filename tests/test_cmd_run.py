@@ -24,7 +24,8 @@ def test_a_short_headless_run_writes_log_video_and_metrics_and_converges(short_r
     from beliefbot.behaviors.runs import default_sensor
     assert log.header.extra["sensor_model"] == default_sensor().to_dict()
     assert log.header.extra["sensor_model"]["model"] == "adaptive"
-    assert len(log.header.extra["sensor_model"]["base"]["sonars"]) == 8
+    from beliefbot.maps import robot_type
+    assert len(log.header.extra["sensor_model"]["base"]["sonars"]) == robot_type("p3dx-front").n_sonars
     assert all(s.true_pose is not None for s in log.steps)
     metrics = json.loads((short_run / "metrics.json").read_text())
     updates = metrics["updates"]
@@ -301,7 +302,7 @@ def test_run_and_replay_choose_the_default_sonar_model_with_one_function(short_r
         assert p.config.sensor.model == "adaptive" and len(p.config.sensor.base.sonars) == robot_type(kind).n_sonars
     # the shipped calibration serves a p3dx's ring instead of refusing it
     p = plan(RunConfig(robot="sim:tutorial", robot_type="p3dx", sensor=sensor_model_from_spec("calibrated")))
-    assert len(p.config.sensor.sonars) == 16
+    assert len(p.config.sensor.sonars) == robot_type("p3dx").n_sonars
     # a log whose header names no model (as an import's) replays with that same choice
     lines = (short_run / "log.jsonl").read_text().splitlines()
     header = json.loads(lines[0])

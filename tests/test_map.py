@@ -134,6 +134,23 @@ def test_blocked_on_many_walls_matches_the_clearance_everywhere(rng):
     assert 0.2 < blocked.mean() < 0.95
 
 
+def test_blocked_on_many_boxes_matches_the_point_queries_everywhere(rng):
+    # 400 small boxes (an occupancy map's occupied cells), some with edges on lattice points:
+    # blocked iff outside the bounds, inside (or on) a box, or within the radius of a wall,
+    # each asked of the point queries one point at a time
+    lo = rng.uniform(0.0, [1.9, 0.9], (400, 2))
+    lo[:50] = np.round(lo[:50] / 0.025) * 0.025
+    boxes = np.hstack([lo, lo + rng.uniform(0.01, 0.1, (400, 2))])
+    m = room(boxes=boxes)
+    xs, ys = np.arange(81) * 0.025, np.arange(41) * 0.025
+    gx, gy = np.meshgrid(xs, ys, indexing="ij")
+    pts = np.stack([gx.ravel(), gy.ravel()], 1)
+    for radius in (0.0, 0.03):
+        expected = ~m.inside_bounds(pts) | m.inside_boxes(pts) | (m.clearance(pts) <= radius + 1e-9)
+        np.testing.assert_array_equal(m.blocked(xs, ys, radius), expected.reshape(gx.shape))
+    assert 0.2 < m.blocked(xs, ys, 0.0).mean() < 0.95
+
+
 def test_clearance_is_the_distance_to_the_nearest_wall_by_brute_force(rng):
     # the nearest of: each wall's ends, and its foot of the perpendicular where that lies on it
     a = rng.uniform(0.0, [2.0, 1.0], (300, 2))
