@@ -12,10 +12,10 @@ Tables 4.3, 4.4, 8.2 and 8.3; Fox 2003 for KLD sampling):
               table at the quantised range cast from the particle's exact pose (not its cell)
               and the quantised reading: the very numbers the grid uses at its cell centres.
     resample: low-variance, only when the effective sample size 1 / sum w^2 falls below
-              ``resample_ess`` of the count; augmented MCL's w_slow and w_fast, long- and
-              short-term averages of the evidence, then make a share max(0, 1 - w_fast /
-              w_slow) of the new particles uniformly random (so a kidnapped robot is found
-              again; a lost filter's weights are uneven, so it resamples). The new count is KLD-adaptive: enough particles that the
+              ``resample_ess`` of the count; a share p_lost of the new particles is made
+              uniformly random (so a kidnapped robot is found again; a lost filter's weights
+              are uneven, so it resamples). p_lost is the posterior that the filter has lost
+              the robot (see ``_recovery``). The new count is KLD-adaptive: enough particles that the
               Kullback-Leibler distance between the sample and the posterior stays below
               ``kld_epsilon`` with probability 1 - delta, over bins of kld_bin_m x kld_bin_m x
               kld_bin_rad, between ``min_particles`` and ``max_particles``.
@@ -55,6 +55,10 @@ _SAMPLE_ROUNDS = 200
 _MEAN_SHIFT_STEPS = 3
 # and started from this many of the heaviest bins
 _MODE_CANDIDATES = 8
+#: the share of the scouts drawn afresh, uniformly, each update (the robot may be lost just now)
+_SCOUT_RESEED = 0.2
+#: MclConfig fields of earlier versions, accepted in a log's header and ignored
+_RETIRED_FIELDS = ("alpha_slow", "alpha_fast")
 
 
 @dataclass(frozen=True)
@@ -67,8 +71,9 @@ class MclConfig:
     kld_z: the upper 1 - delta quantile of the standard normal (2.326: delta = 0.01, amcl's).
     kld_bin_m, kld_bin_rad: the histogram bins over which KLD counts occupied bins [m, rad].
     resample_ess: resample when the effective sample size falls below this share of the count.
-    alpha_slow, alpha_fast: the rates of augmented MCL's long- and short-term evidence
-        averages (0 < alpha_slow << alpha_fast <= 1; Probabilistic Robotics Table 8.3).
+    lost_prior: the chance per update that the filter loses the robot (a kidnapping, a slip
+        the odometry did not see): the prior of the lost hypothesis (``_recovery``), in (0, 1).
+    lost_samples: the scouts: how many particles track the lost hypothesis.
     """
 
     min_particles: int = 500
@@ -78,11 +83,11 @@ class MclConfig:
     kld_bin_m: float = 0.5
     kld_bin_rad: float = math.radians(10.0)
     resample_ess: float = 0.5
-    alpha_slow: float = 0.001
-    alpha_fast: float = 0.1
+    lost_prior: float = 0.002
+    lost_samples: int = 500
 
     def __post_init__(self) -> None:
-        for name in ("min_particles", "max_particles"):
+        for name in ("min_particles", "max_particles", "lost_samples"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
                 raise LocalizationError(f"particle filter: {name}={v!r}; expected a positive integer")
@@ -91,15 +96,14 @@ class MclConfig:
             raise LocalizationError(f"particle filter: min_particles={self.min_particles} is above "
                                     f"max_particles={self.max_particles}")
         for f in fields(self):
-            if f.name.endswith("_particles"):
+            if f.name in ("min_particles", "max_particles", "lost_samples"):
                 continue
             v = getattr(self, f.name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
                 raise LocalizationError(f"particle filter: {f.name}={v!r}; expected a positive number")
             object.__setattr__(self, f.name, float(v))
-        if not (self.resample_ess <= 1.0 and self.alpha_fast <= 1.0 and self.alpha_slow < self.alpha_fast):
-            raise LocalizationError("particle filter: expected resample_ess <= 1 and "
-                                    "0 < alpha_slow < alpha_fast <= 1")
+        if not (self.resample_ess <= 1.0 and self.lost_prior < 1.0):
+            raise LocalizationError("particle filter: expected resample_ess <= 1 and lost_prior < 1")
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -109,6 +113,8 @@ class MclConfig:
         if not isinstance(data, dict):
             raise LocalizationError(f"{source}: expected an object of particle filter settings")
         known = {f.name for f in fields(cls)}
+        # logs written before the lost hypothesis name augmented MCL's averages; read, unused
+        data = {k: v for k, v in data.items() if k not in _RETIRED_FIELDS}
         unknown = sorted(set(data) - known)
         if unknown:
             raise LocalizationError(f"{source}: unknown field '{unknown[0]}'; expected some of {sorted(known)}")
@@ -321,7 +327,7 @@ class ParticleFilter:
         self.last_correction: Correction | None = None
         #: the particles the last reading weighed (before any resampling) and their likelihoods
         self.weighed: Weighed | None = None
-        #: augmented MCL's long- and short-term averages of the evidence (see _recovery)
+        #: the posterior that the filter has lost the robot (see _recovery)
         self._reset_recovery()
         #: updates that resampled, and the random particles injected in all, since the start
         self.resamples = 0
@@ -331,9 +337,9 @@ class ParticleFilter:
         self.reset_uniform()
 
     def _reset_recovery(self) -> None:
-        self.w_slow = self.w_fast = 0.0
-        self._slow_sum = self._fast_sum = 0.0
-        self._averaged = 0
+        self.p_lost = 0.0
+        self.scouts = self.free_space.sample(self.config.lost_samples, self.rng)
+        self._scout_weights = np.full(self.config.lost_samples, 1.0 / self.config.lost_samples)
 
     def _occupiable_bins(self) -> int:
         f = self.free_space
@@ -414,6 +420,7 @@ class ParticleFilter:
         self._move(mean, (sigma_xy, sigma_theta))
 
     def _move(self, delta: Pose, sigmas: tuple[float, float] | None) -> None:
+        self.scouts = sample_motion(*self.scouts, delta, self.motion, self.rng, sigmas)
         x, y, theta = sample_motion(self.x, self.y, self.theta, delta, self.motion, self.rng, sigmas)
         jump = self.rng.random(self.n) < self.motion.jump_probability
         if jump.any():
@@ -430,15 +437,19 @@ class ParticleFilter:
     def cast_and_weigh(self, factors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The nominal range bins and likelihood factors of the particles for ``factors``
         (n_sonars, 256) (``reading_factors``): bins (n, n_sonars) uint8, lik (n,) float64."""
+        return self._weigh_poses(self.x, self.y, self.theta, factors)
+
+    def _weigh_poses(self, x: np.ndarray, y: np.ndarray, theta: np.ndarray,
+                        factors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         if self.backend == "numpy":
-            poses = np.stack([self.x, self.y, self.theta], axis=1)
+            poses = np.stack([x, y, theta], axis=1)
             bins = quantize_ranges(ranges_at_poses(self.map, poses, self.geometry), self._max_range)
             lik = np.prod(factors[np.arange(factors.shape[0]), bins], axis=1)
             return bins, lik
         b = self._buckets
-        bins = np.empty((self.n, self.geometry.n_sonars), dtype=np.uint8)
-        lik = np.empty(self.n)
-        _cast_and_weigh(self.x, self.y, self.theta, self._sonars, self._walls, *b.origin, b.cell, *b.shape,
+        bins = np.empty((len(x), self.geometry.n_sonars), dtype=np.uint8)
+        lik = np.empty(len(x))
+        _cast_and_weigh(x, y, theta, self._sonars, self._walls, *b.origin, b.cell, *b.shape,
                         b.starts, b.ids, float(self.geometry.min_range), self._max_range,
                         np.ascontiguousarray(factors), bins, lik)
         return bins, lik
@@ -477,11 +488,12 @@ class ParticleFilter:
         self.weighed = Weighed(self.x, self.y, self.theta, lik)
         self.last_correction = Correction(bool(degenerate), log_evidence, self._lost)
         self._lost = 0.0
-        inject = self._recovery(evidence)
+        inject = self._recovery(evidence, factors)
         ess = 1.0 / float(np.dot(self.weights, self.weights))
         if ess < self.config.resample_ess * self.n:
             self._estimate = self.estimate()  # resampling adds noise, no information
             self._resample(inject)
+        self._next_scouts()
         return self.last_correction
 
     def _learn(self, bins: np.ndarray, observed: np.ndarray) -> None:
@@ -492,25 +504,52 @@ class ParticleFilter:
         if lut is not None:
             self._log_lut = lut
 
-    def _recovery(self, evidence: float) -> float:
-        """Augmented MCL (Table 8.3): update w_slow and w_fast, return the share to inject.
+    def _recovery(self, evidence: float, factors: np.ndarray) -> float:
+        """The posterior that the robot is lost, after this reading: the share to inject.
 
-        The averages follow the evidence relative to a perfect match, which does not depend on
-        how unusual the reading itself is. Unlike the book's and amcl's (which start at zero, so
-        w_slow stays far below the evidence for ~1/alpha_slow updates and the first kidnapping
-        of a run goes unnoticed), they are bias-corrected exponential averages: the weighted mean
-        of the evidence so far from the first update on.
+        Two hypotheses, filtered as a hidden Markov chain: the particles track the robot, or it
+        was lost (kidnapped, or slipped further than the motion model allows) at some time and
+        is somewhere else. Each update a tracked robot is lost with ``lost_prior``. The lost
+        hypothesis has its own small particle filter, the scouts: ``lost_samples`` particles
+        moved by the same odometry and weighed by the same readings, a share _SCOUT_RESEED
+        drawn afresh uniformly each update, so they gather wherever the recent readings fit,
+        whatever the main cloud believes. The reading's likelihood is ``evidence`` (the
+        particles' weighted mean, relative to a perfect match) if tracked, and the scouts' mean
+        if lost. p_lost rises when the scouts explain the readings better than the particles
+        do, for long enough to outweigh the prior. A reading the model finds odd everywhere (a
+        person, glass, a map the building has outgrown) does not raise it, and scouts that
+        agree with the particles cost nothing. At resampling a share p_lost of the particles
+        is drawn from the scouts' posterior and p_lost returns to zero: the particles then
+        carry both hypotheses.
+
+        This replaces Probabilistic Robotics' augmented MCL (Table 8.3), the ratio of a short-
+        to a long-term average of the evidence: on a real robot's log (Intel's) the evidence
+        varies by orders of magnitude while the filter tracks, the book's rule kept injecting
+        (about 2 million random particles in 910 updates), and a random particle that matched
+        one odd reading better than the robot's own cloud took over.
         """
         cfg = self.config
-        self._averaged += 1
-        self._slow_sum += cfg.alpha_slow * (evidence - self._slow_sum)
-        self._fast_sum += cfg.alpha_fast * (evidence - self._fast_sum)
-        self.w_slow = self._slow_sum / (1.0 - (1.0 - cfg.alpha_slow) ** self._averaged)
-        self.w_fast = self._fast_sum / (1.0 - (1.0 - cfg.alpha_fast) ** self._averaged)
-        return max(0.0, 1.0 - self.w_fast / self.w_slow) if self.w_slow > 0.0 else 0.0
+        lik = self._weigh_poses(*self.scouts, factors)[1] * self.free_space.contains(*self.scouts[:2])
+        scouted = float(lik.mean())
+        prior = self.p_lost + (1.0 - self.p_lost) * cfg.lost_prior
+        total = prior * scouted + (1.0 - prior) * evidence
+        self.p_lost = prior * scouted / total if total > 0.0 else prior
+        if scouted > 0.0:
+            self._scout_weights = lik / lik.sum()
+        return self.p_lost
+
+    def _next_scouts(self) -> None:
+        """Resample the scouts by their last weights, a share _SCOUT_RESEED of them afresh."""
+        m = self.config.lost_samples
+        fresh = int(round(m * _SCOUT_RESEED))
+        keep = low_variance_indices(self._scout_weights, m - fresh, self.rng)
+        rx, ry, rt = self.free_space.sample(fresh, self.rng)
+        self.scouts = tuple(np.concatenate([a[keep], r]) for a, r in zip(self.scouts, (rx, ry, rt)))
+        self._scout_weights = np.full(m, 1.0 / m)
 
     def _resample(self, inject: float) -> None:
-        """Low-variance resampling to a KLD-adaptive count, a share ``inject`` of it random."""
+        """Low-variance resampling to a KLD-adaptive count, a share ``inject`` of it drawn from
+        the scouts (the lost hypothesis' posterior), which p_lost then hands over."""
         rng = self.rng
         cfg = self.config
         trial = rng.permutation(low_variance_indices(self.weights, cfg.max_particles, rng))
@@ -519,8 +558,9 @@ class ParticleFilter:
         keep = low_variance_indices(self.weights, n - n_random, rng) if n > n_random else np.empty(0, np.int64)
         x, y, theta = self.x[keep], self.y[keep], self.theta[keep]
         if n_random:
-            rx, ry, rt = self.free_space.sample(n_random, rng)
-            x, y, theta = np.concatenate([x, rx]), np.concatenate([y, ry]), np.concatenate([theta, rt])
+            pick = low_variance_indices(self._scout_weights, n_random, rng)
+            x, y, theta = (np.concatenate([a, b[pick]]) for a, b in zip((x, y, theta), self.scouts))
+        self.p_lost = 0.0
         estimate = self._estimate
         self._set(x, y, theta, np.full(n, 1.0 / n))
         self._estimate = estimate
