@@ -204,10 +204,14 @@ def default_models() -> dict[str, SensorModel | str | None]:
 
 def replay_models(logs: Sequence[str | Path], models: dict[str, SensorModel | str | None],
                   grids: dict[str, tuple[int, int, int]], *, filters: Sequence[str] = ("grid",),
+                  particle_seeds: int = 1,
                   progress: Callable[[LogOutcome], None] | None = None) -> list[LogOutcome]:
     """Replay every log through every model (None: cross-calibrated from the other logs; DEFAULT:
     runs.default_sensor for the log's world and grid) and every filter, on the grid ``grids``
-    gives its world. Outcomes in (filter, model, log) order."""
+    gives its world. A log that records no seed (an import's) is replayed through the particle
+    filter ``particle_seeds`` times, with its seeds 0, 1, ... (the outcomes' seeds), since one
+    recording is then the only data and one particle filter's run is one draw. Outcomes in
+    (filter, model, log) order."""
     logs = [Path(p) for p in logs]
     calibrated = cross_calibrated(logs, grids) if any(m is None for m in models.values()) else {}
     out = []
@@ -223,10 +227,13 @@ def replay_models(logs: Sequence[str | Path], models: dict[str, SensorModel | st
                 else:
                     chosen = model
                 settings = ReplaySettings(grid=grids[world], sensor=chosen, filter=kind)
-                outcome = LogOutcome(world, seed, label, replay(path, settings).summary, kind)
-                out.append(outcome)
-                if progress:
-                    progress(outcome)
+                draws = range(particle_seeds) if kind == "mcl" and read_log(path).header.seed is None else [None]
+                for draw in draws:
+                    summary = replay(path, settings, seed=draw).summary
+                    outcome = LogOutcome(world, seed if draw is None else draw, label, summary, kind)
+                    out.append(outcome)
+                    if progress:
+                        progress(outcome)
     return out
 
 

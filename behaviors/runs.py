@@ -529,11 +529,12 @@ def plan_replay(log: str | Path | RunLog, settings: ReplaySettings = ReplaySetti
 
 def replay(log: str | Path | RunLog | ReplayPlan, settings: ReplaySettings = ReplaySettings(), *,
            hooks: list[Hook] | None = None, video_path: Path | None = None, fps: float = 5.0,
-           report_path: Path | None = None) -> RunResult:
+           report_path: Path | None = None, seed: int | None = None) -> RunResult:
     """Re-run the filter over a recorded run, through the same brain loop as the live run.
 
     ``settings`` override what the log's header recorded (see ``plan_replay``; a ReplayPlan is
-    replayed as it is). ``video_path``: a .mp4 (H.264) or .webm (VP9) of the replay's frames;
+    replayed as it is). ``seed``: the particle filter's seed, the log's own by default (a live
+    run's particles are reproduced only with it). ``video_path``: a .mp4 (H.264) or .webm (VP9) of the replay's frames;
     ``report_path``: a report page of the replay (its figures beside it, named after it),
     showing ``video_path`` if given.
     """
@@ -543,7 +544,7 @@ def replay(log: str | Path | RunLog | ReplayPlan, settings: ReplaySettings = Rep
     if robot.steps_left == 0:
         raise RunError(f"{log.path}: the log holds no steps to replay")
     filt = make_filter(world, chosen.grid, chosen.sensor, chosen.motion, robot.geometry, kind=chosen.filter,
-                       mcl=chosen.mcl, seed=log.header.seed)
+                       mcl=chosen.mcl, seed=log.header.seed if seed is None else seed)
     all_hooks = list(hooks or [])
     if video_path is not None:
         all_hooks.append(VideoHook(video_path, None, frame_renderer, fps=fps))

@@ -68,6 +68,26 @@ def test_models_are_replayed_through_each_filter_and_the_default_is_the_runs(log
     assert [o.model for o in replay_models(logs, {CALIBRATED: None}, GRIDS)] == [CALIBRATED] * 2
 
 
+def test_a_log_without_a_seed_is_replayed_through_particles_once_per_seed(logs, tmp_path):
+    # an import's header records no seed: its one recording is replayed with filter seeds 0, 1,
+    # each the replay with that seed given by hand; the grid filter, which draws nothing, once
+    from beliefbot.behaviors.runs import ReplaySettings, replay
+    lines = logs[0].read_text().splitlines()
+    header = json.loads(lines[0])
+    header["seed"] = None
+    bare = tmp_path / "imported" / "log.jsonl"
+    bare.parent.mkdir()
+    bare.write_text("\n".join([json.dumps(header)] + lines[1:]) + "\n")
+    outcomes = replay_models([bare], {"beam": BeamSensor()}, GRIDS, filters=("grid", "mcl"), particle_seeds=2)
+    assert [(o.filter, o.seed) for o in outcomes] == [("grid", 0), ("mcl", 0), ("mcl", 1)]
+    for o in outcomes[1:]:
+        settings = ReplaySettings(grid=GRIDS["tutorial"], sensor=BeamSensor(), filter="mcl")
+        assert o.summary == replay(bare, settings, seed=o.seed).summary
+    assert outcomes[1].summary != outcomes[2].summary
+    # a log that records its seed is replayed with it alone, as its live run drew
+    assert len(replay_models(logs[:1], {"beam": BeamSensor()}, GRIDS, filters=("mcl",), particle_seeds=2)) == 1
+
+
 def test_the_table_summarises_the_replays_by_hand(logs):
     outcomes = replay_models(logs, {"lab": LAB_SENSOR}, GRIDS)
     row = models_table(outcomes, {"tutorial": SHORT})[0]

@@ -21,7 +21,8 @@ def add_parser(sub) -> None:
     p.add_argument("name", choices=names, metavar="NAME",
                    help=", ".join(names) + " (filters: grid against particles on the same logs; selective: "
                         "selective against full grid updates)")
-    add_sweep_options(p, seeds_help="seeds 0..N-1 per condition (default 20 for targets and filters, 10 otherwise)",
+    add_sweep_options(p, seeds_help="seeds 0..N-1 per condition (default 20 for targets and filters, 10 otherwise; "
+                      "models: an --imported log is replayed through the particle filter with each)",
                       steps_help="steps per run (default 500; stationary: 40; office in targets: 800)")
     cmd_model_study.add_arguments(p)
     experiment_filters.add_options(p)

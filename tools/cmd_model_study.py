@@ -99,9 +99,11 @@ def run(args: argparse.Namespace) -> int:
     models = default_models() if args.name == "models" else {DEFAULT_SENSOR_NAME: DEFAULT}
     grids = {w: sc.grid for w, sc in scenario_of.items()}
     kinds = kinds if args.name == "models" else ["grid"]
-    with tqdm(total=len(models) * len(logs) * len(kinds), desc=f"experiment {args.name}", unit="replay",
-              disable=None, leave=False) as bar:
-        outcomes = replay_models(logs, models, grids, filters=kinds, progress=lambda _: bar.update(1))
+    # an import (no seed) through the particle filter: one replay per seed, as a world's logs are
+    draws = len(models) * (len(logs) * len(kinds) + len(extra) * (n_seeds - 1) * ("mcl" in kinds))
+    with tqdm(total=draws, desc=f"experiment {args.name}", unit="replay", disable=None, leave=False) as bar:
+        outcomes = replay_models(logs, models, grids, filters=kinds, particle_seeds=n_seeds,
+                                 progress=lambda _: bar.update(1))
     rows = models_table(outcomes, scenario_of)
     targets = targets_table(rows, scenario_of) if args.name == "targets" else None
     # the default against beam everywhere, against calibrated on the simulated worlds it was fitted for
