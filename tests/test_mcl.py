@@ -189,11 +189,58 @@ def spin(pf, truth, updates, noise):
     return errors
 
 
+def relative_likelihood(pf: ParticleFilter, pose: Pose, reading: np.ndarray) -> float:
+    """Pr(reading | pose) / the best any range could give, from the model's table by hand."""
+    lut = pf._log_lut
+    observed = quantize_ranges(reading, 5.0)
+    nominal = quantize_ranges(ranges_at_poses(TUTORIAL, np.array([pose.to_list()]))[0], 5.0)
+    rows = np.arange(len(observed))
+    return math.exp(lut[rows, nominal, observed].sum() - lut[rows, :, observed].max(axis=1).sum())
+
+
+def test_the_lost_posterior_is_the_two_state_chain_by_hand(rng):
+    # particles all at q, scouts all at p, a reading taken at p: before it the chain is at 0, so
+    # p_lost = prior u / (prior u + (1 - prior) e), prior = lost_prior, e and u the relative
+    # likelihoods at q and at p; the particles' weights stay equal, so nothing resamples
+    config = MclConfig(100, 100)
+    pf = ParticleFilter(TUTORIAL, rng=rng, config=config)
+    p, q = Pose(1.2, 1.5, 0.3), Pose(1.2, 1.9, 0.3)
+    pf.set_particles(*(np.full(100, v) for v in q))
+    pf.scouts = tuple(np.full(config.lost_samples, v) for v in p)
+    reading = ranges_at_poses(TUTORIAL, np.array([p.to_list()]))[0]
+    e, u = relative_likelihood(pf, q, reading), relative_likelihood(pf, p, reading)
+    assert 1e-6 < e < 0.5 * u
+    pf.correct(reading)
+    prior = config.lost_prior
+    assert pf.resamples == 0
+    assert_allclose(pf.p_lost, prior * u / (prior * u + (1 - prior) * e), rtol=1e-9)
+    # the next reading, with the chain's prior carried on: p + (1 - p) lost_prior
+    before = pf.p_lost
+    pf.scouts = tuple(np.full(config.lost_samples, v) for v in p)
+    pf.correct(reading)
+    prior = before + (1 - before) * config.lost_prior
+    assert_allclose(pf.p_lost, prior * u / (prior * u + (1 - prior) * e), rtol=1e-9)
+
+
+def test_a_lost_filter_draws_its_new_particles_from_the_scouts(rng):
+    # the particles far from the robot, spread (so the reading makes their weights uneven and
+    # they resample), the scouts on it: most new particles are scouts, and the chain,
+    # handed over, returns to 0
+    pf = ParticleFilter(TUTORIAL, rng=rng, motion=MotionModel(jump_probability=0.0), config=MclConfig(500, 500))
+    robot = Pose(4.2, 3.6, 2.0)
+    pf.set_pose(Pose(1.2, 1.5, 0.0), (0.2, 0.3))
+    pf.scouts = tuple(np.full(pf.config.lost_samples, v) for v in robot)
+    pf.correct(ranges_at_poses(TUTORIAL, np.array([robot.to_list()]))[0])
+    assert pf.resamples == 1 and pf.p_lost == 0.0
+    at_robot = np.hypot(pf.x - robot.x, pf.y - robot.y) < 1e-9
+    assert at_robot.mean() > 0.8 and pf.injected == at_robot.sum()
+
+
 NO_JUMPS = MotionModel(jump_probability=0.0)
 
 
 def without_injection(pf: ParticleFilter, monkeypatch) -> ParticleFilter:
-    """Augmented MCL switched off: no random particles are ever injected."""
+    """The lost hypothesis switched off: no particle is ever drawn from the scouts."""
     monkeypatch.setattr(pf, "_recovery", lambda evidence, factors: 0.0)
     return pf
 
@@ -201,7 +248,7 @@ def without_injection(pf: ParticleFilter, monkeypatch) -> ParticleFilter:
 @pytest.mark.parametrize("seed", [0, 1, 2])
 @pytest.mark.parametrize("motion", [MotionModel(), NO_JUMPS], ids=["jumps", "no-jumps"])
 def test_a_kidnapped_robot_is_found_again(seed, motion):
-    # with the motion model's jumps off too, augmented MCL's injection alone finds it
+    # with the motion model's jumps off too, the lost hypothesis alone finds it
     noise = np.random.default_rng(100 + seed)
     pf = ParticleFilter(TUTORIAL, rng=np.random.default_rng(seed), motion=motion, config=MclConfig(300, 3000))
     assert spin(pf, Pose(1.2, 1.5, 0.0), 30, noise)[-1] < 0.2
@@ -246,8 +293,8 @@ def replay_particles(log, pf, every):
     return errors
 
 
-@pytest.mark.parametrize("recovery", [True, False], ids=["augmented", "control"])
-def test_a_kidnapped_robot_in_a_simulator_log_is_found_by_augmented_mcl_only(kidnapped_sim_log, recovery,
+@pytest.mark.parametrize("recovery", [True, False], ids=["lost-hypothesis", "control"])
+def test_a_kidnapped_robot_in_a_simulator_log_is_found_by_the_lost_hypothesis_only(kidnapped_sim_log, recovery,
                                                                               monkeypatch):
     from beliefbot.behaviors.filter_study import log_settings
     log = kidnapped_sim_log
