@@ -1,7 +1,7 @@
 """Monte Carlo localization: a particle filter on the grid filter's motion and sonar models.
 
 The algorithm is amcl's, as published (Thrun, Burgard and Fox, Probabilistic Robotics,
-Tables 4.3, 4.4, 8.2 and 8.3; Fox 2003 for KLD sampling):
+Tables 4.3, 4.4 and 8.2; Fox 2003 for KLD sampling), but for how a lost robot is found:
 
     predict:  every particle moves by the odometry delta in its own frame, with Gaussian noise
               of MotionModel.sigmas(delta) (isotropic sigma_xy on the translation, sigma_theta
@@ -12,10 +12,12 @@ Tables 4.3, 4.4, 8.2 and 8.3; Fox 2003 for KLD sampling):
               table at the quantised range cast from the particle's exact pose (not its cell)
               and the quantised reading: the very numbers the grid uses at its cell centres.
     resample: low-variance, only when the effective sample size 1 / sum w^2 falls below
-              ``resample_ess`` of the count; a share p_lost of the new particles is made
-              uniformly random (so a kidnapped robot is found again; a lost filter's weights
-              are uneven, so it resamples). p_lost is the posterior that the filter has lost
-              the robot (see ``_recovery``). The new count is KLD-adaptive: enough particles that the
+              ``resample_ess`` of the count; a share p_lost of the new particles is drawn from
+              the scouts (so a kidnapped robot is found again; a lost filter's weights are
+              uneven, so it resamples). p_lost is the posterior that the filter has lost the
+              robot, and the scouts a small particle filter of that hypothesis (see
+              ``_recovery``; the book's augmented MCL, Table 8.3, did not hold on real data).
+              The new count is KLD-adaptive: enough particles that the
               Kullback-Leibler distance between the sample and the posterior stays below
               ``kld_epsilon`` with probability 1 - delta, over bins of kld_bin_m x kld_bin_m x
               kld_bin_rad, between ``min_particles`` and ``max_particles``.
@@ -329,7 +331,7 @@ class ParticleFilter:
         self.weighed: Weighed | None = None
         #: the posterior that the filter has lost the robot (see _recovery)
         self._reset_recovery()
-        #: updates that resampled, and the random particles injected in all, since the start
+        #: updates that resampled, and the particles drawn from the scouts in all, since the start
         self.resamples = 0
         self.injected = 0
         self._lost = 0.0
@@ -440,7 +442,7 @@ class ParticleFilter:
         return self._weigh_poses(self.x, self.y, self.theta, factors)
 
     def _weigh_poses(self, x: np.ndarray, y: np.ndarray, theta: np.ndarray,
-                        factors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                     factors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         if self.backend == "numpy":
             poses = np.stack([x, y, theta], axis=1)
             bins = quantize_ranges(ranges_at_poses(self.map, poses, self.geometry), self._max_range)
@@ -650,8 +652,8 @@ class ParticleFilter:
 
     def nbytes(self) -> int:
         """Memory the filter's state holds: particles, last likelihoods, tables, rasters [bytes]."""
-        arrays = [self.x, self.y, self.theta, self.weights, self._walls, self._buckets.starts,
-                  self._buckets.ids, self.free_space.free, self._log_lut]
+        arrays = [self.x, self.y, self.theta, self.weights, *self.scouts, self._scout_weights, self._walls,
+                  self._buckets.starts, self._buckets.ids, self.free_space.free, self._log_lut]
         if self.weighed is not None:
             arrays += [self.weighed.x, self.weighed.y, self.weighed.theta, self.weighed.likelihood]
         return int(sum(a.nbytes for a in arrays))

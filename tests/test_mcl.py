@@ -355,6 +355,15 @@ def test_bad_settings_are_refused():
         MclConfig(20, 10)
     with pytest.raises(LocalizationError, match="kld_epsilon=0"):
         MclConfig(kld_epsilon=0)
+    with pytest.raises(LocalizationError, match="lost_samples=0; expected a positive integer"):
+        MclConfig(lost_samples=0)
+    with pytest.raises(LocalizationError, match="lost_prior < 1"):
+        MclConfig(lost_prior=1.0)
+    # a log from before the lost hypothesis names augmented MCL's rates: read, and unused
+    old = {**MclConfig(300, 3000).to_dict(), "alpha_slow": 0.001, "alpha_fast": 0.1}
+    assert MclConfig.from_dict(old) == MclConfig(300, 3000)
+    with pytest.raises(LocalizationError, match="unknown field 'alpha'"):
+        MclConfig.from_dict({"alpha": 0.1})
     with pytest.raises(LocalizationError, match="expected a numpy.random.Generator"):
         ParticleFilter(TUTORIAL, rng=3)
     pf = ParticleFilter(TUTORIAL, rng=np.random.default_rng(0), config=MclConfig(10, 10))
