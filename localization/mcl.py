@@ -543,7 +543,7 @@ class ParticleFilter:
     def _next_scouts(self) -> None:
         """Resample the scouts by their last weights, a share _SCOUT_RESEED of them afresh."""
         m = self.config.lost_samples
-        fresh = int(round(m * _SCOUT_RESEED))
+        fresh = round(m * _SCOUT_RESEED)
         keep = low_variance_indices(self._scout_weights, m - fresh, self.rng)
         rx, ry, rt = self.free_space.sample(fresh, self.rng)
         self.scouts = tuple(np.concatenate([a[keep], r]) for a, r in zip(self.scouts, (rx, ry, rt)))
