@@ -214,20 +214,21 @@ def replay_models(logs: Sequence[str | Path], models: dict[str, SensorModel | st
     (filter, model, log) order."""
     logs = [Path(p) for p in logs]
     calibrated = cross_calibrated(logs, grids) if any(m is None for m in models.values()) else {}
+    headers = {path: read_log(path).header for path in logs}
     out = []
     for kind in filters:
         for label, model in models.items():
             for path in logs:
-                world, seed = _world_and_seed(path)
+                header = headers[path]
+                world, seed = header.map_name, int(header.seed or 0)
                 if model is None:
                     chosen = calibrated[path]
                 elif isinstance(model, str):
-                    log = read_log(path)
-                    chosen = default_sensor(log.header.geometry)
+                    chosen = default_sensor(header.geometry)
                 else:
                     chosen = model
                 settings = ReplaySettings(grid=grids[world], sensor=chosen, filter=kind)
-                draws = range(particle_seeds) if kind == "mcl" and read_log(path).header.seed is None else [None]
+                draws = range(particle_seeds) if kind == "mcl" and header.seed is None else [None]
                 for draw in draws:
                     summary = replay(path, settings, seed=draw).summary
                     outcome = LogOutcome(world, seed if draw is None else draw, label, summary, kind)

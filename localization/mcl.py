@@ -16,7 +16,7 @@ Tables 4.3, 4.4 and 8.2; Fox 2003 for KLD sampling), but for how a lost robot is
               the scouts (so a kidnapped robot is found again; a lost filter's weights are
               uneven, so it resamples). p_lost is the posterior that the filter has lost the
               robot, and the scouts a small particle filter of that hypothesis (see
-              ``_recovery``; the book's augmented MCL, Table 8.3, did not hold on real data).
+              ``_recovery``), in place of the book's augmented MCL (Table 8.3).
               The new count is KLD-adaptive: enough particles that the
               Kullback-Leibler distance between the sample and the posterior stays below
               ``kld_epsilon`` with probability 1 - delta, over bins of kld_bin_m x kld_bin_m x
@@ -522,13 +522,8 @@ class ParticleFilter:
         person, glass, a map the building has outgrown) does not raise it, and scouts that
         agree with the particles cost nothing. At resampling a share p_lost of the particles
         is drawn from the scouts' posterior and p_lost returns to zero: the particles then
-        carry both hypotheses.
-
-        This replaces Probabilistic Robotics' augmented MCL (Table 8.3), the ratio of a short-
-        to a long-term average of the evidence: on a real robot's log (Intel's) the evidence
-        varies by orders of magnitude while the filter tracks, the book's rule kept injecting
-        (about 2 million random particles in 910 updates), and a random particle that matched
-        one odd reading better than the robot's own cloud took over.
+        carry both hypotheses. (In place of Probabilistic Robotics' augmented MCL, Table 8.3;
+        why, with the figures: docs/sensor-model.md.)
         """
         cfg = self.config
         lik = self._weigh_poses(*self.scouts, factors)[1] * self.free_space.contains(*self.scouts[:2])
