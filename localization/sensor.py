@@ -516,26 +516,67 @@ def beam_components(beam: BeamSensor, max_range: float, rows: tuple[int, int] = 
 
 
 @numba.njit(cache=True)
+def _edge_log_mass(edge_x, edge_log_q, k):
+    """``_log_normal_mass(edge_x[k], edge_x[k + 1])`` from the edges' log Q(|x|), the same bits."""
+    a, b = edge_x[k], edge_x[k + 1]
+    if a >= 0.0:
+        return edge_log_q[k] + math.log(-math.expm1(edge_log_q[k + 1] - edge_log_q[k]))
+    if b <= 0.0:
+        return edge_log_q[k + 1] + math.log(-math.expm1(edge_log_q[k] - edge_log_q[k + 1]))
+    return _log_normal_mass(a, b)
+
+
+@numba.njit(cache=True)
 def _beam_components_into(z_hit, z_short, z_max, z_rand, sigma, lam, bias, step, e_lo, e_hi, out):
     zmax_m = (RANGE_BINS - 1) * step
+    # the smallest share the other components give a bin (the random one's, over the narrowest
+    # bin, half a step), or the table's floor: a hit share under 1e-20 of it cannot change the
+    # bin's sum, so the hit is only evaluated within ``reach`` sigmas of its mean (below)
+    smallest = max(z_rand * 0.5 * step / zmax_m, FACTOR_FLOOR)
+    # each bin's edges and exp(-lam * edge), the same for every expected bin
+    lo_m = np.empty(RANGE_BINS)
+    hi_m = np.empty(RANGE_BINS)
+    decay_lo = np.empty(RANGE_BINS)
+    decay_hi = np.empty(RANGE_BINS)
+    edge_x = np.empty(RANGE_BINS + 1)
+    edge_log_q = np.empty(RANGE_BINS + 1)
+    for k in range(RANGE_BINS):
+        lo_m[k], hi_m[k] = _bin_edges(step, k)
+        decay_lo[k], decay_hi[k] = math.exp(-lam * lo_m[k]), math.exp(-lam * hi_m[k])
     for e in range(e_lo, e_hi):
         mu = e * step + bias
         nominal = e * step
         # the hit Gaussian is truncated to [0, max]: its mass there normalises it
         hit_total = math.exp(_log_normal_mass(-mu / sigma, (zmax_m - mu) / sigma))
         short_total = -math.expm1(-lam * nominal)
+        decay_nominal = math.exp(-lam * nominal)
+        k_lo, k_hi = RANGE_BINS, -1
+        if hit_total > 0.0 and z_hit > 0.0:
+            # Q(x) <= exp(-x^2 / 2) / 2, so beyond ``reach`` sigmas a bin's hit share is below
+            # smallest * exp(-46) (1e-20 of it)
+            target = math.log(smallest) - 46.0 - math.log(z_hit) + math.log(hit_total)
+            k_lo, k_hi = 0, RANGE_BINS - 1
+            if target < 0.0:
+                reach = math.sqrt(-2.0 * target) * sigma
+                k_lo = int(max(0.0, math.floor((mu - reach) / step - 0.5)))
+                k_hi = int(min(RANGE_BINS - 1.0, math.ceil((mu + reach) / step + 0.5)))
+        # log Q(|x|) at each edge x of the window, standardised: shared by the bins either side
+        # (``_log_normal_mass``, bin by bin, would compute each twice)
+        for k in range(k_lo, k_hi + 2):
+            x = ((lo_m[k] if k < RANGE_BINS else hi_m[RANGE_BINS - 1]) - mu) / sigma
+            edge_x[k], edge_log_q[k] = x, _log_q(abs(x))
         for k in range(RANGE_BINS):
-            lo, hi = _bin_edges(step, k)
+            lo, hi = lo_m[k], hi_m[k]
             out[0, e, k] = z_rand * (hi - lo) / zmax_m
             out[1, e, k] = 0.0
-            if hit_total > 0.0:
-                out[1, e, k] = z_hit * math.exp(_log_normal_mass((lo - mu) / sigma, (hi - mu) / sigma)) / hit_total
+            if k_lo <= k <= k_hi:
+                out[1, e, k] = z_hit * math.exp(_edge_log_mass(edge_x, edge_log_q, k)) / hit_total
             out[2, e, k] = 0.0
             if nominal == 0.0:
                 if k == 0:
                     out[2, e, k] = z_short
             elif lo < nominal:
-                out[2, e, k] = z_short * (math.exp(-lam * lo) - math.exp(-lam * min(hi, nominal))) / short_total
+                out[2, e, k] = z_short * (decay_lo[k] - (decay_hi[k] if hi < nominal else decay_nominal)) / short_total
             out[3, e, k] = z_max if k == RANGE_BINS - 1 else 0.0
 
 

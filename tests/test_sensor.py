@@ -108,6 +108,34 @@ def test_beam_components_by_hand():
         assert hit[k] == pytest.approx((normal_cdf(hi, mu, 0.3) - normal_cdf(lo, mu, 0.3)) / inside, rel=1e-9)
 
 
+@pytest.mark.parametrize("beam", [BeamSensor(0.8, 0.1, 0.05, 0.05, 0.06, 1.0, -0.1),  # near 0: truncated
+                                  BeamSensor(0.9, 0.05, 0.05, 0.0, 0.01, 3.0, 0.02),    # no random share
+                                  BeamSensor(0.5, 0.2, 0.1, 0.2, 0.4, 0.5, 0.3)])
+def test_beam_table_is_the_exhaustive_one_bit_for_bit(beam):
+    """The hit is evaluated only within reach of its mean and from shared edges: the table is
+    the same bits as every bin's normal mass computed on its own, and the skipped shares are
+    below 1e-20 of the smallest other share a bin gets (or 1e-300)."""
+    from beliefbot.localization.sensor import _log_normal_mass, beam_components, components_log
+    mass = _log_normal_mass.py_func
+    parts = beam_components(beam, MAX)
+    hit = np.zeros((RANGE_BINS, RANGE_BINS))
+    for e in range(RANGE_BINS):
+        mu = e * STEP + beam.bias_m
+        total = math.exp(mass(-mu / beam.sigma_hit_m, (MAX - mu) / beam.sigma_hit_m))
+        for k in range(RANGE_BINS):
+            lo, hi = bin_edges(k)
+            hit[e, k] = beam.z_hit * math.exp(mass((lo - mu) / beam.sigma_hit_m, (hi - mu) / beam.sigma_hit_m)) / total
+    skipped = parts[1] == 0.0
+    assert np.array_equal(parts[1][~skipped], hit[~skipped])
+    assert skipped.any()
+    assert (hit[skipped] < 1e-20 * max(beam.z_rand * STEP / 2 / MAX, 1e-300)).all()
+    exhaustive = parts.copy()
+    exhaustive[1] = hit
+    table = np.empty((RANGE_BINS, RANGE_BINS))
+    components_log(exhaustive, (0, RANGE_BINS), table)
+    assert np.array_equal(beam.log_lut(1, MAX)[0], table)
+
+
 def test_mixture_is_the_weighted_sum_of_its_components():
     parts = [BeamSensor(*w, 0.2, 1.5).log_lut(1, MAX)[0] for w in np.eye(4)]
     mix = BeamSensor(0.6, 0.2, 0.15, 0.05, 0.2, 1.5).log_lut(1, MAX)[0]
