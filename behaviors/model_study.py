@@ -19,8 +19,11 @@ other half, so no log is ever scored by a model that has seen it.
 from __future__ import annotations
 
 import math
+import multiprocessing
 import statistics
 from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from contextlib import contextmanager
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -204,18 +207,19 @@ def default_models() -> dict[str, SensorModel | str | None]:
 
 def replay_models(logs: Sequence[str | Path], models: dict[str, SensorModel | str | None],
                   grids: dict[str, tuple[int, int, int]], *, filters: Sequence[str] = ("grid",),
-                  particle_seeds: int = 1,
+                  particle_seeds: int = 1, workers: int = 1,
                   progress: Callable[[LogOutcome], None] | None = None) -> list[LogOutcome]:
     """Replay every log through every model (None: cross-calibrated from the other logs; DEFAULT:
     runs.default_sensor for the log's world and grid) and every filter, on the grid ``grids``
     gives its world. A log that records no seed (an import's) is replayed through the particle
     filter ``particle_seeds`` times, with its seeds 0, 1, ... (the outcomes' seeds), since one
-    recording is then the only data and one particle filter's run is one draw. Outcomes in
-    (filter, model, log) order."""
+    recording is then the only data and one particle filter's run is one draw. ``workers`` > 1
+    replays in that many processes (the outcomes are the same). Outcomes in (filter, model, log)
+    order."""
     logs = [Path(p) for p in logs]
     calibrated = cross_calibrated(logs, grids) if any(m is None for m in models.values()) else {}
     headers = {path: read_log(path).header for path in logs}
-    out = []
+    jobs = []
     for kind in filters:
         for label, model in models.items():
             for path in logs:
@@ -229,13 +233,31 @@ def replay_models(logs: Sequence[str | Path], models: dict[str, SensorModel | st
                     chosen = model
                 settings = ReplaySettings(grid=grids[world], sensor=chosen, filter=kind)
                 draws = range(particle_seeds) if kind == "mcl" and header.seed is None else [None]
-                for draw in draws:
-                    summary = replay(path, settings, seed=draw).summary
-                    outcome = LogOutcome(world, seed if draw is None else draw, label, summary, kind)
-                    out.append(outcome)
-                    if progress:
-                        progress(outcome)
+                jobs += [(path, settings, draw, LogOutcome(world, seed if draw is None else draw, label, None, kind))
+                         for draw in draws]
+    out = []
+    with _pool(workers) as pool:
+        for outcome in (pool.map(_replayed, jobs) if pool else map(_replayed, jobs)):
+            out.append(outcome)
+            if progress:
+                progress(outcome)
     return out
+
+
+@contextmanager
+def _pool(workers: int):
+    """``workers`` spawned processes (numba's threading layer is not fork-safe), or None for one."""
+    if workers <= 1:
+        yield None
+        return
+    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+        yield pool
+
+
+def _replayed(job) -> LogOutcome:
+    """A replay_models job: (log, settings, particle seed or None, its outcome without a summary)."""
+    path, settings, draw, outcome = job
+    return replace(outcome, summary=replay(path, settings, seed=draw).summary)
 
 
 def _share(flags: list[bool]) -> float | None:

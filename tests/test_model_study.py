@@ -68,6 +68,14 @@ def test_models_are_replayed_through_each_filter_and_the_default_is_the_runs(log
     assert [o.model for o in replay_models(logs, {CALIBRATED: None}, GRIDS)] == [CALIBRATED] * 2
 
 
+def test_replays_in_two_processes_are_the_replays_in_one(logs):
+    models = {"beam": BeamSensor(), DEFAULT: DEFAULT}
+    one = replay_models(logs, models, GRIDS, filters=("grid", "mcl"))
+    seen = []
+    two = replay_models(logs, models, GRIDS, filters=("grid", "mcl"), workers=2, progress=seen.append)
+    assert two == one and seen == two
+
+
 def test_a_log_without_a_seed_is_replayed_through_particles_once_per_seed(logs, tmp_path):
     # an import's header records no seed: its one recording is replayed with filter seeds 0, 1,
     # each the replay with that seed given by hand; the grid filter, which draws nothing, once

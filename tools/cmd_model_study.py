@@ -102,7 +102,7 @@ def run(args: argparse.Namespace) -> int:
     # an import (no seed) through the particle filter: one replay per seed, as a world's logs are
     draws = len(models) * (len(logs) * len(kinds) + len(extra) * (n_seeds - 1) * ("mcl" in kinds))
     with tqdm(total=draws, desc=f"experiment {args.name}", unit="replay", disable=None, leave=False) as bar:
-        outcomes = replay_models(logs, models, grids, filters=kinds, particle_seeds=n_seeds,
+        outcomes = replay_models(logs, models, grids, filters=kinds, particle_seeds=n_seeds, workers=args.workers,
                                  progress=lambda _: bar.update(1))
     rows = models_table(outcomes, scenario_of)
     targets = targets_table(rows, scenario_of) if args.name == "targets" else None
