@@ -153,14 +153,14 @@ class MixtureLearner:
         self._band_of_bin = band
         self._step = range_step(self.max_range)
         self._stats = _Stats.zeros(self._rows, len(self._band_rows))
-        self._set_mixture(base)
+        self.set_mixture(base)
 
     @property
     def mixture(self) -> RangeBeamSensor:
         """The mixture learnt so far (the starting one before the first refit)."""
         return self._mixture
 
-    def _set_mixture(self, mixture: RangeBeamSensor) -> np.ndarray:
+    def set_mixture(self, mixture: RangeBeamSensor) -> np.ndarray:
         """Make ``mixture`` current: its components per row and its table (n_sonars, 256, 256)."""
         self._mixture = mixture
         comps = np.zeros((self._rows, len(COMPONENTS), RANGE_BINS, RANGE_BINS))
@@ -213,7 +213,7 @@ class MixtureLearner:
         if self._since < self.spec.refit_every:
             return None
         self._since = 0
-        return self._set_mixture(self._refit())
+        return self.set_mixture(self._refit())
 
     def _refit(self) -> RangeBeamSensor:
         """The M-step: each (row, band)'s mixture from its statistics and the prior."""

@@ -460,8 +460,9 @@ class ParticleFilter:
         """Fold in one reading: ranges ndarray (n_sonars,) metres; max_range means no echo.
 
         Weighs the particles; then, if the effective sample size is below resample_ess of the
-        count, resamples, with the share of random particles augmented MCL asks for. A reading that no particle explains (evidence below
-        1e-150 of a perfect match) leaves the weights as they were (degenerate).
+        count, resamples, drawing the share the lost hypothesis asks for from its scouts
+        (``_recovery``). A reading that no particle explains (evidence below 1e-150 of a perfect
+        match) leaves the weights as they were (degenerate).
         """
         r = np.asarray(ranges, dtype=np.float64)
         ns = self.geometry.n_sonars

@@ -12,7 +12,10 @@ with its table from the cache (built on the first run). Each process times, in t
   concentrated (median), tracking_ratio, tracking_mean_ratio (all of that run's updates, the
   full one in every SELECTIVE_FULL_EVERY included, over the probes' total), and
   selective_share, the share of the updates done selectively;
-- numpy_ms: the plain reference (small grids only), peak_rss_mb.
+- numpy_ms: the plain reference (small grids only), peak_rss_mb;
+- refit_ms: the default sonar model's refit (``adaptive``: its table rebuilt from the learnt
+  mixture of every sonar and band, as every few confident updates), median, and refit_ratio =
+  refit_ms / full_ms.
 
 Without --map: the tutorial world at 100 x 100 x 72 and 20 x 20 x 20. With ``--map PATH``
 (``--map building``: the synthetic 24 x 52 m floor of tools/floorplan.py) and ``--grid G``
@@ -33,6 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
+from beliefbot.behaviors.runs import default_sensor
 from beliefbot.localization import GridFilter, PoseGrid
 from beliefbot.localization.grid import default_shape
 from beliefbot.localization.ranges import RangeBins, expected_range_bins
@@ -154,6 +158,14 @@ def measure(world_spec: str, shape: tuple[int, int, int], sonars: int, repeat: i
             ref.correct(reading)
         numpy_ms, _, numpy_ratio = _medians(_paired(grid.size, reference_update, max(2, repeat // 4)))
         figures.update({"numpy_ms": numpy_ms, "numpy_ratio": numpy_ratio})
+    learner = default_sensor(grid.geometry).learner(grid.geometry.n_sonars, grid.geometry.max_range)
+    refits = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        learner.set_mixture(learner.mixture)
+        refits.append(time.perf_counter() - t0)
+    figures["refit_ms"] = float(np.median(refits)) * 1e3
+    figures["refit_ratio"] = figures["refit_ms"] / full_ms
     figures["peak_rss_mb"] = peak_rss_mb()
     return figures
 
