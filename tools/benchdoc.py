@@ -130,6 +130,11 @@ ROWS: tuple[Row, ...] = (
         lambda f: f"{f['20x20x20_full_ms']:.3g} ms",
         "plain numpy",
         lambda f: f"{f['20x20x20_numpy_ms']:.3g} ms: {_x(f['20x20x20_numpy_ms'], f['20x20x20_full_ms'])}"),
+    Row("filter", "the default sonar model's refit: its table rebuilt from the learnt mixture of 8 sonars x "
+        "8 bands (`adaptive`, every 5 confident updates)",
+        lambda f: f"{f['20x20x20_refit_ms']:.3g} ms",
+        "a full predict + correct of 20 x 20 x 20, the same process",
+        lambda f: f"{f['20x20x20_refit_ratio']:.3g}x that update"),
     Row("ranges", "the expected-range table, 100 x 100 x 72 = 5.76 M rays, tutorial",
         lambda f: f"{f['fast_s_median']:.3g} s (numba compile once: {f['numba_compile_s']:.3g} s, then cached)",
         "PyBullet `rayTestBatch` on the simulator's own scene; the numpy reference",
