@@ -5,9 +5,10 @@ re-estimates, in each band, the four weights (z_hit, z_short, z_max, z_rand), th
 spread and the short readings' rate by expectation-maximisation, as Probabilistic Robotics
 learns the beam model's parameters from data (Table 6.2), with the truth it assumes replaced by
 the filter's posterior. After each correct whose belief is concentrated (the estimate's
-neighbourhood holds at least ``min_mass`` of it), ``MixtureLearner.observe`` takes the cells (or
-particles) of that neighbourhood with their posterior weights and, for every sonar, each
-component's responsibility for the reading at each cell's nominal range:
+neighbourhood holds at least ``min_mass`` of it), ``MixtureLearner.observe`` takes the cells of
+that neighbourhood with their posterior weights (the particle filter: its particles there with
+their weights from before the reading; mcl.ParticleFilter._learn says why) and, for every
+sonar, each component's responsibility for the reading at each cell's nominal range:
 
     r_j(e, k) = c_j(e, k) / sum_j' c_j'(e, k)            c_j: component j's share (sensor.beam_components)
 
@@ -180,8 +181,9 @@ class MixtureLearner:
         """Learn from one corrected update.
 
         expected: ndarray (m, n_sonars) uint8, the nominal range bins of the m cells (or
-        particles) of the estimate's neighbourhood; weights: ndarray (m,), their posterior mass
-        (a share of the whole belief); observed: ndarray (n_sonars,) uint8, the reading's bins.
+        particles) of the estimate's neighbourhood; weights: ndarray (m,), their mass (a share of
+        the whole belief: the grid's posterior, the particles' predicted weights); observed:
+        ndarray (n_sonars,) uint8, the reading's bins.
         Returns the new table (n_sonars, 256, 256) if this update completed a refit, else None.
         """
         weights = np.asarray(weights, dtype=np.float64)

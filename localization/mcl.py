@@ -485,9 +485,10 @@ class ParticleFilter:
             log_evidence = float(top + np.log(np.exp(terms - top).sum()))
         else:
             log_evidence = math.log(evidence) + log_peak
+            predicted = self.weights
             self._set(self.x, self.y, self.theta, v / evidence)
             if self.learner is not None:
-                self._learn(bins, observed)
+                self._learn(bins, observed, predicted)
         self.weighed = Weighed(self.x, self.y, self.theta, lik)
         self.last_correction = Correction(bool(degenerate), log_evidence, self._lost)
         self._lost = 0.0
@@ -499,11 +500,20 @@ class ParticleFilter:
         self._next_scouts()
         return self.last_correction
 
-    def _learn(self, bins: np.ndarray, observed: np.ndarray) -> None:
-        """Teach the learner the weighed particles near the estimate (as the grid filter does
-        its cells near the mode); take its table if it refits."""
+    def _learn(self, bins: np.ndarray, observed: np.ndarray, predicted: np.ndarray) -> None:
+        """Teach the learner the particles near the (corrected) estimate, weighed by their
+        ``predicted`` weights, from before this reading; take its table if it refits.
+
+        Not by their corrected weights, as the grid filter teaches its cells: a few thousand
+        samples let each reading pick the few it fits best, so the residuals under the
+        corrected weights are those of the best-fitting samples, and the hit spread learnt from
+        them shrinks below what the samples' own spacing needs (on the Intel log, 5.2-6.8 cm in
+        the nearest band of range against the grid's 6.5-7.3 cm, and 6.5-7.8 against 8.4-9.3 in
+        the next; the filter then loses the robot more often: docs/sensor-model.md).
+        Under the predicted weights the residuals keep the pose uncertainty the samples stand
+        for. The grid's cells tile the pose space, so its corrected belief does not select."""
         near = near_pose(self.x, self.y, self.theta, self.estimate().pose, NEIGHBOURHOOD_M, NEIGHBOURHOOD_RAD)
-        lut = self.learner.observe(bins[near], self.weights[near], observed)
+        lut = self.learner.observe(bins[near], predicted[near], observed)
         if lut is not None:
             self._log_lut = lut
 

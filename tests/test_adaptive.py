@@ -175,3 +175,36 @@ def test_the_particle_filter_learns_from_the_particles_near_its_estimate(sim_log
         odom = step.odometry
     assert pf.learner.learnt > 2 and pf._log_lut is not before
     assert np.allclose(pf._log_lut[0], pf.learner.mixture.log_lut(1, log.header.geometry.max_range)[0], atol=1e-9)
+
+
+def test_the_particle_filter_teaches_its_predicted_weights_near_its_corrected_estimate(sim_log):
+    # by hand: a fresh learner fed the particles near the corrected estimate with the weights
+    # they had before the reading learns what the filter's learner learnt; the corrected
+    # weights (what the grid filter teaches) would teach it something else
+    from beliefbot.localization.mcl import NEIGHBOURHOOD_M, NEIGHBOURHOOD_RAD, MclConfig, ParticleFilter, near_pose
+    from beliefbot.localization.sensor import quantize_ranges, reading_factors
+    from beliefbot.maps import load_map
+    from beliefbot.robot import read_log
+
+    log = read_log(sim_log)
+    geometry, step = log.header.geometry, log.steps[40]
+    spec = AdaptiveSensor(RangeBeamSensor(EDGES, ((BeamSensor(),) * 3,)), refit_every=1)
+    pf = ParticleFilter(load_map("tutorial"), geometry, rng=np.random.default_rng(3), sensor=spec,
+                        config=MclConfig(resample_ess=1e-9))  # never resampled: the particles stay put
+    rng = np.random.default_rng(4)
+    truth = step.true_pose
+    n = 3000
+    pf.set_particles(truth.x + rng.normal(0, 0.08, n), truth.y + rng.normal(0, 0.08, n),
+                     truth.theta + rng.normal(0, 0.1, n), rng.uniform(0.5, 1.5, n))
+    predicted = pf.weights.copy()
+    observed = quantize_ranges(np.asarray(step.sonar), geometry.max_range)
+    bins, _ = pf.cast_and_weigh(reading_factors(pf._log_lut, observed)[0])
+    pf.correct(step.sonar)
+    assert pf.learner.learnt == 1
+    near = near_pose(pf.x, pf.y, pf.theta, pf.estimate().pose, NEIGHBOURHOOD_M, NEIGHBOURHOOD_RAD)
+    by_hand = spec.learner(geometry.n_sonars, geometry.max_range)
+    by_hand.observe(bins[near], predicted[near], observed)
+    assert pf.learner.mixture == by_hand.mixture != spec.base
+    corrected = spec.learner(geometry.n_sonars, geometry.max_range)
+    corrected.observe(bins[near], pf.weights[near], observed)
+    assert corrected.mixture != by_hand.mixture
