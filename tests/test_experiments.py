@@ -1,6 +1,8 @@
 import json
 import math
 
+import pytest
+
 from beliefbot.behaviors.experiments import (EXPERIMENTS, conditions, experiment, experiment_sweep,
                                              stationary_trace, table)
 from beliefbot.behaviors.records import Record
@@ -87,3 +89,13 @@ def test_experiment_command_stores_its_runs_like_a_sweep(tmp_path, capsys):
     # all there: a second time runs nothing and prints the same table
     assert main(argv) == 0
     assert json.loads(capsys.readouterr().out) == rows
+
+
+@pytest.mark.parametrize("name", ["models", "filters"])
+def test_a_log_study_refuses_a_cluster_engine_in_one_line(name, capsys, tmp_path):
+    # the log studies replay in local processes; a cluster option would be ignored, so it is refused
+    assert main(["experiment", name, "--scheduler", "tcp://127.0.0.1:8786", "--logs", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == (f"beliefbot: experiment {name} replays logs in local processes: expected --workers N, "
+                   "not --scheduler (that runs the sweeps)")
+    assert not any(tmp_path.iterdir())

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 
 from beliefbot.behaviors.experiments import EXPERIMENTS, experiment_sweep
 
@@ -30,6 +31,10 @@ def add_parser(sub) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
+    if args.name in LOG_STUDIES and (args.scheduler or args.dask_local):
+        print(f"beliefbot: experiment {args.name} replays logs in local processes: expected --workers N, not "
+              f"{'--scheduler' if args.scheduler else '--dask-local'} (that runs the sweeps)", file=sys.stderr)
+        return 2
     if args.name in cmd_model_study.NAMES:
         return cmd_model_study.run(args)
     if args.name == "filters":
