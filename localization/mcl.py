@@ -15,8 +15,9 @@ Tables 4.3, 4.4 and 8.2; Fox 2003 for KLD sampling), but for how a lost robot is
               ``resample_ess`` of the count; a share p_lost of the new particles is drawn from
               the scouts (so a kidnapped robot is found again; a lost filter's weights are
               uneven, so it resamples). p_lost is the posterior that the filter has lost the
-              robot, and the scouts a small particle filter of that hypothesis (see
-              ``_recovery``), in place of the book's augmented MCL (Table 8.3).
+              robot, and the scouts a small particle filter of that hypothesis, partly
+              redrawn each update from the reading's likelihood (see ``_recovery``), in place
+              of the book's augmented MCL (Table 8.3).
               The new count is KLD-adaptive: enough particles that the
               Kullback-Leibler distance between the sample and the posterior stays below
               ``kld_epsilon`` with probability 1 - delta, over bins of kld_bin_m x kld_bin_m x
@@ -57,8 +58,10 @@ _SAMPLE_ROUNDS = 200
 _MEAN_SHIFT_STEPS = 3
 # and started from this many of the heaviest bins
 _MODE_CANDIDATES = 8
-#: the share of the scouts drawn afresh, uniformly, each update (the robot may be lost just now)
+#: the share of the scouts drawn afresh each update (the robot may be lost just now; ``_fresh_scouts``)
 _SCOUT_RESEED = 0.2
+#: MclConfig's fields that count (positive integers)
+_COUNTS = ("min_particles", "max_particles", "lost_samples", "scout_candidates")
 #: MclConfig fields of earlier versions, accepted in a log's header and ignored
 _RETIRED_FIELDS = ("alpha_slow", "alpha_fast")
 
@@ -76,6 +79,8 @@ class MclConfig:
     lost_prior: the chance per update that the filter loses the robot (a kidnapping, a slip
         the odometry did not see): the prior of the lost hypothesis (``_recovery``), in (0, 1).
     lost_samples: the scouts: how many particles track the lost hypothesis.
+    scout_candidates: each scout drawn afresh is picked, by the reading's likelihood, from this
+        many uniformly drawn poses (1: uniform; ``_fresh_scouts``).
     """
 
     min_particles: int = 500
@@ -87,9 +92,10 @@ class MclConfig:
     resample_ess: float = 0.5
     lost_prior: float = 0.002
     lost_samples: int = 500
+    scout_candidates: int = 50
 
     def __post_init__(self) -> None:
-        for name in ("min_particles", "max_particles", "lost_samples"):
+        for name in _COUNTS:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
                 raise LocalizationError(f"particle filter: {name}={v!r}; expected a positive integer")
@@ -98,7 +104,7 @@ class MclConfig:
             raise LocalizationError(f"particle filter: min_particles={self.min_particles} is above "
                                     f"max_particles={self.max_particles}")
         for f in fields(self):
-            if f.name in ("min_particles", "max_particles", "lost_samples"):
+            if f.name in _COUNTS:
                 continue
             v = getattr(self, f.name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
@@ -497,7 +503,7 @@ class ParticleFilter:
         if ess < self.config.resample_ess * self.n:
             self._estimate = self.estimate()  # resampling adds noise, no information
             self._resample(inject)
-        self._next_scouts()
+        self._next_scouts(factors)
         return self.last_correction
 
     def _learn(self, bins: np.ndarray, observed: np.ndarray, predicted: np.ndarray) -> None:
@@ -525,8 +531,9 @@ class ParticleFilter:
         is somewhere else. Each update a tracked robot is lost with ``lost_prior``. The lost
         hypothesis has its own small particle filter, the scouts: ``lost_samples`` particles
         moved by the same odometry and weighed by the same readings, a share _SCOUT_RESEED
-        drawn afresh uniformly each update, so they gather wherever the recent readings fit,
-        whatever the main cloud believes. The reading's likelihood is ``evidence`` (the
+        drawn afresh each update from the reading's likelihood over the free space
+        (``_fresh_scouts``), so they gather wherever the recent readings fit, whatever the main
+        cloud believes. The reading's likelihood is ``evidence`` (the
         particles' weighted mean, relative to a perfect match) if tracked, and the scouts' mean
         if lost. p_lost rises when the scouts explain the readings better than the particles
         do, for long enough to outweigh the prior. A reading the model finds odd everywhere (a
@@ -546,14 +553,30 @@ class ParticleFilter:
             self._scout_weights = lik / lik.sum()
         return self.p_lost
 
-    def _next_scouts(self) -> None:
+    def _next_scouts(self, factors: np.ndarray) -> None:
         """Resample the scouts by their last weights, a share _SCOUT_RESEED of them afresh."""
         m = self.config.lost_samples
         fresh = round(m * _SCOUT_RESEED)
         keep = low_variance_indices(self._scout_weights, m - fresh, self.rng)
-        rx, ry, rt = self.free_space.sample(fresh, self.rng)
+        rx, ry, rt = self._fresh_scouts(fresh, factors)
         self.scouts = tuple(np.concatenate([a[keep], r]) for a, r in zip(self.scouts, (rx, ry, rt)))
         self._scout_weights = np.full(m, 1.0 / m)
+
+    def _fresh_scouts(self, n: int, factors: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """n poses drawn from this reading's likelihood over the free space: n * scout_candidates
+        uniform poses, resampled by the reading's likelihood (sampling-importance-resampling,
+        the sensor-model draw of Mixture MCL, Thrun, Fox, Burgard and Dellaert 2001), uniform
+        ones if none of them explains it. A lost robot's pose then needs one candidate in the
+        basin of its likelihood among n * scout_candidates, not one scout among n: in the
+        office's 300 m^2 a basin of 15 cm and 10 degrees is 1 pose in about 150,000."""
+        k = self.config.scout_candidates
+        cx, cy, ct = self.free_space.sample(n * k, self.rng)
+        if k == 1:
+            return cx, cy, ct
+        lik = self._weigh_poses(cx, cy, ct, factors)[1]
+        total = float(lik.sum())
+        pick = low_variance_indices(lik / total, n, self.rng) if total > 0.0 else np.arange(n)
+        return cx[pick], cy[pick], ct[pick]
 
     def _resample(self, inject: float) -> None:
         """Low-variance resampling to a KLD-adaptive count, a share ``inject`` of it drawn from

@@ -435,3 +435,26 @@ def test_runs_render_either_filter(tmp_path):
         assert sum(1 for _ in video.decode(video=0)) == len(result.updates)
     assert (tmp_path / "run" / "belief.png").exists()
     assert (tmp_path / "run" / "report.html").exists()
+
+
+def test_fresh_scouts_are_drawn_from_the_readings_likelihood():
+    # the reading of a robot at a known pose: scouts picked from 50 candidates each fit it far
+    # better than uniform poses do; with one candidate a scout is the uniform draw itself
+    truth = Pose(1.2, 1.4, 0.7)
+    reading = ranges_at_poses(TUTORIAL, np.array([truth.to_list()]))[0]
+    factors, _ = reading_factors(BeamSensor().log_lut(8, PIONEER_3DX.max_range),
+                                 quantize_ranges(reading, PIONEER_3DX.max_range))
+    picked = ParticleFilter(TUTORIAL, rng=np.random.default_rng(1), sensor=BeamSensor())
+    assert picked.config.scout_candidates == 50
+    uniform = ParticleFilter(TUTORIAL, rng=np.random.default_rng(1), sensor=BeamSensor(),
+                             config=MclConfig(scout_candidates=1))
+    uniform.rng = np.random.default_rng(7)
+    drawn = uniform._fresh_scouts(200, factors)
+    for a, b in zip(drawn, uniform.free_space.sample(200, np.random.default_rng(7))):
+        assert np.array_equal(a, b)
+    fit = picked._weigh_poses(*picked._fresh_scouts(200, factors), factors)[1]
+    anywhere = picked._weigh_poses(*drawn, factors)[1]
+    assert np.median(fit) > 1e3 * max(np.median(anywhere), 1e-300)
+    assert fit.mean() > 20 * anywhere.mean()
+    with pytest.raises(LocalizationError, match="scout_candidates=0; expected a positive integer"):
+        MclConfig(scout_candidates=0)
