@@ -152,8 +152,10 @@ class LogOutcome:
     filter: str = "grid"
 
 
-def _world_and_seed(path: Path) -> tuple[str, int]:
-    header = read_log(path).header
+def _world_and_seed(path: Path, header=None) -> tuple[str, int]:
+    """The world a log was recorded in and its seed (0 if it records none); ``header``: the
+    log's header, if already read."""
+    header = header or read_log(path).header
     return header.map_name, int(header.seed or 0)
 
 
@@ -224,7 +226,7 @@ def replay_models(logs: Sequence[str | Path], models: dict[str, SensorModel | st
         for label, model in models.items():
             for path in logs:
                 header = headers[path]
-                world, seed = header.map_name, int(header.seed or 0)
+                world, seed = _world_and_seed(path, header)
                 if model is None:
                     chosen = calibrated[path]
                 elif isinstance(model, str):

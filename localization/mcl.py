@@ -513,11 +513,10 @@ class ParticleFilter:
         Not by their corrected weights, as the grid filter teaches its cells: a few thousand
         samples let each reading pick the few it fits best, so the residuals under the
         corrected weights are those of the best-fitting samples, and the hit spread learnt from
-        them shrinks below what the samples' own spacing needs (on the Intel log, 5.2-6.8 cm in
-        the nearest band of range against the grid's 6.5-7.3 cm, and 6.5-7.8 against 8.4-9.3 in
-        the next; the filter then loses the robot more often: docs/sensor-model.md).
-        Under the predicted weights the residuals keep the pose uncertainty the samples stand
-        for. The grid's cells tile the pose space, so its corrected belief does not select."""
+        them shrinks below what the samples' own spacing needs, so the filter loses the robot
+        more often (measured on the Intel log: docs/sensor-model.md). Under the predicted
+        weights the residuals keep the pose uncertainty the samples stand for. The grid's cells
+        tile the pose space, so its corrected belief does not select."""
         near = near_pose(self.x, self.y, self.theta, self.estimate().pose, NEIGHBOURHOOD_M, NEIGHBOURHOOD_RAD)
         lut = self.learner.observe(bins[near], predicted[near], observed)
         if lut is not None:
@@ -533,9 +532,8 @@ class ParticleFilter:
         moved by the same odometry and weighed by the same readings, a share _SCOUT_RESEED
         drawn afresh each update from the reading's likelihood over the free space
         (``_fresh_scouts``), so they gather wherever the recent readings fit, whatever the main
-        cloud believes. The reading's likelihood is ``evidence`` (the
-        particles' weighted mean, relative to a perfect match) if tracked, and the scouts' mean
-        if lost. p_lost rises when the scouts explain the readings better than the particles
+        cloud believes. The reading's likelihood is ``evidence`` (the particles' weighted mean,
+        relative to a perfect match) if tracked, and the scouts' mean if lost. p_lost rises when the scouts explain the readings better than the particles
         do, for long enough to outweigh the prior. A reading the model finds odd everywhere (a
         person, glass, a map the building has outgrown) does not raise it, and scouts that
         agree with the particles cost nothing. At resampling a share p_lost of the particles

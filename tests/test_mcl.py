@@ -442,7 +442,7 @@ def test_fresh_scouts_are_drawn_from_the_readings_likelihood():
     # better than uniform poses do; with one candidate a scout is the uniform draw itself
     truth = Pose(1.2, 1.4, 0.7)
     reading = ranges_at_poses(TUTORIAL, np.array([truth.to_list()]))[0]
-    factors, _ = reading_factors(BeamSensor().log_lut(8, PIONEER_3DX.max_range),
+    factors, _ = reading_factors(BeamSensor().log_lut(PIONEER_3DX.n_sonars, PIONEER_3DX.max_range),
                                  quantize_ranges(reading, PIONEER_3DX.max_range))
     picked = ParticleFilter(TUTORIAL, rng=np.random.default_rng(1), sensor=BeamSensor())
     assert picked.config.scout_candidates == 50
