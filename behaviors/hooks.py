@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
@@ -132,8 +133,11 @@ class MetricsHook(Hook):
         if by_hand:
             body["summary"]["hand_kidnaps"] = by_hand
         if brain.filter.learner is not None:
-            body["summary"]["sensor_learnt"] = {"updates": brain.filter.learner.learnt,
-                                                "model": brain.filter.learner.mixture.to_dict()}
+            learner = brain.filter.learner
+            body["summary"]["sensor_learnt"] = {"updates": learner.learnt, "start": learner.chosen,
+                                                "log_bayes_factors": [v if math.isfinite(v) else None
+                                                                      for v in learner.log_evidence],
+                                                "model": learner.mixture.to_dict()}
         write_text_atomic(self.path, json.dumps(body, indent=1, allow_nan=False) + "\n")
 
 

@@ -50,8 +50,9 @@ DEFAULT_SENSOR_NAME = "adaptive"
 
 def default_sensor(geometry=PIONEER_3DX) -> SensorModel:
     """The sonar model of a run, and of a replay whose log names none: ``adaptive``, the shipped
-    calibrated mixture (fitted on this project's simulated worlds) as a starting point that the
-    filter re-estimates from its own posterior while it runs (localization.adaptive), served on
+    calibrated mixture (fitted on this project's simulated worlds) and the same mixture without
+    its biases as two starting points that the filter re-estimates from its own posterior while
+    it runs, using the one the readings favour (localization.adaptive), served on
     ``geometry``'s ring by mounting. Docs: docs/sensor-model.md."""
     return sensor_model_from_spec("adaptive").for_ring([s.theta for s in geometry.sonars])
 

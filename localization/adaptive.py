@@ -29,6 +29,21 @@ concentrated belief (just after a kidnapping) teaches the model only what the pr
 readings already counted let it: the statistics are the whole run's, so a few wrong updates are
 a small share of them.
 
+One thing the filter's own belief cannot teach well is a bias: with the sonars facing mostly
+one way, a ring that reads every wall 8 cm short is explained nearly as well by a robot 8 cm
+further on, so the learnt bias stays near wherever it started. The model may therefore start
+from several mixtures (``base`` and the ``alternatives``; the default: the calibrated mixture,
+whose biases are our simulator's, and the same mixture with none). The learner runs the EM
+above for each start on the same cells, and weighs the starts as hypotheses by the evidence of
+the readings it learns from, with equal prior odds (Bayesian model selection):
+
+    log Z_h += log sum_m w_m p_h(o | m)       w_m: the cells' weights from before the reading
+
+(the grid's posterior weights w_m ~ w'_m p_c(o | m) under the start c in use are undone by
+dividing by p_c, which every start shares), and the filter's table is the mixture of the start
+of the largest Z_h. The bias is what tells the starts apart, and the readings do tell it: the
+bias changes with range and bearing, which no single shift of the pose explains.
+
 The model is a frozen spec, as every SensorModel (its JSON names the starting mixture and the
 settings); the learning state is the filter's, in the MixtureLearner it asks for. A replay of a
 log therefore learns the same mixture as the run did.
@@ -59,7 +74,9 @@ class AdaptiveSensor(SensorModel):
     run (module docstring).
 
     base: the starting mixture (a RangeBeamSensor; a BeamSensor is taken as the same mixture in
-    every band of DEFAULT_BAND_EDGES_M). prior_readings: how many readings the starting mixture
+    every band of DEFAULT_BAND_EDGES_M). alternatives: other starting mixtures, each learnt
+    beside the base and weighed against it by the readings' evidence (module docstring), with
+    the base's bands and rows. prior_readings: how many readings the starting mixture
     counts as, in each band (> 0). min_mass: the share of the belief the estimate's
     neighbourhood must hold for an update to be learnt from, in (0, 1]. refit_every: the table
     is rebuilt after this many learnt updates (>= 1).
@@ -69,18 +86,22 @@ class AdaptiveSensor(SensorModel):
     prior_readings: float = 100.0
     min_mass: float = 0.5
     refit_every: int = 5
+    alternatives: tuple[RangeBeamSensor, ...] = ()
     model: ClassVar[str] = "adaptive"
 
     def __post_init__(self) -> None:
-        base = self.base
-        if isinstance(base, dict):
-            base = sensor_model_from_dict(base, source="sensor model: field 'base'")
-        if isinstance(base, BeamSensor):
-            base = RangeBeamSensor(DEFAULT_BAND_EDGES_M, ((base,) * (len(DEFAULT_BAND_EDGES_M) + 1),))
-        if not isinstance(base, RangeBeamSensor):
-            raise SensorModelError(f"sensor model: field 'base': a {base.model!r} model; expected a beam "
-                                   "mixture ('beam' or 'range_beam') to adapt")
+        base = _mixture(self.base, "base")
+        if not isinstance(self.alternatives, (list, tuple)):
+            raise SensorModelError(f"sensor model: field 'alternatives' is {self.alternatives!r}; expected a list "
+                                   "of beam mixtures")
+        alternatives = tuple(_mixture(m, f"alternatives[{n}]") for n, m in enumerate(self.alternatives))
+        for n, m in enumerate(alternatives):
+            if m.band_edges_m != base.band_edges_m or len(m.sonars) != len(base.sonars):
+                raise SensorModelError(f"sensor model: field 'alternatives[{n}]' has {len(m.sonars)} rows of bands "
+                                       f"from {list(m.band_edges_m)} m; expected the base's {len(base.sonars)} "
+                                       f"rows from {list(base.band_edges_m)} m")
         object.__setattr__(self, "base", base)
+        object.__setattr__(self, "alternatives", alternatives)
         checks = (("prior_readings", self.prior_readings, lambda v: v > 0, "a positive number"),
                   ("min_mass", self.min_mass, lambda v: 0 < v <= 1, "a number in (0, 1]"),
                   ("refit_every", self.refit_every, lambda v: isinstance(v, int) and v >= 1, "an integer >= 1"))
@@ -98,15 +119,39 @@ class AdaptiveSensor(SensorModel):
 
     def for_ring(self, bearings_rad, *, source: str = "sensor model") -> AdaptiveSensor:
         base = self.base.for_ring(bearings_rad, source=source)
-        return self if base is self.base else replace(self, base=base)
+        alternatives = tuple(m.for_ring(bearings_rad, source=source) for m in self.alternatives)
+        if base is self.base and all(a is b for a, b in zip(alternatives, self.alternatives)):
+            return self
+        return replace(self, base=base, alternatives=alternatives)
+
+    @property
+    def starts(self) -> tuple[RangeBeamSensor, ...]:
+        """The starting mixtures the learner weighs: the base, then the alternatives."""
+        return (self.base,) + self.alternatives
 
     def learner(self, n_sonars: int, max_range: float) -> MixtureLearner:
         """A fresh learner for a filter of ``n_sonars`` sonars up to ``max_range`` [m]."""
         return MixtureLearner(self, n_sonars, float(max_range))
 
     def to_dict(self) -> dict:
-        return {"model": self.model, "base": self.base.to_dict(), "prior_readings": self.prior_readings,
-                "min_mass": self.min_mass, "refit_every": self.refit_every}
+        out = {"model": self.model, "base": self.base.to_dict(), "prior_readings": self.prior_readings,
+               "min_mass": self.min_mass, "refit_every": self.refit_every}
+        if self.alternatives:
+            out["alternatives"] = [m.to_dict() for m in self.alternatives]
+        return out
+
+
+def _mixture(model, field_name: str) -> RangeBeamSensor:
+    """``model`` (a SensorModel or its JSON dict) as a RangeBeamSensor: a BeamSensor is the same
+    mixture in every band of DEFAULT_BAND_EDGES_M; anything else is refused, naming the field."""
+    if isinstance(model, dict):
+        model = sensor_model_from_dict(model, source=f"sensor model: field '{field_name}'")
+    if isinstance(model, BeamSensor):
+        model = RangeBeamSensor(DEFAULT_BAND_EDGES_M, ((model,) * (len(DEFAULT_BAND_EDGES_M) + 1),))
+    if not isinstance(model, RangeBeamSensor):
+        raise SensorModelError(f"sensor model: field '{field_name}': a {model.model!r} model; expected a beam "
+                               "mixture ('beam' or 'range_beam') to adapt")
+    return model
 
 
 @dataclass
@@ -125,12 +170,27 @@ class _Stats:
         return cls(z.copy(), np.zeros((rows, bands, len(COMPONENTS))), z.copy(), z.copy(), z.copy())
 
 
+class _Hypothesis:
+    """One starting mixture's EM: its statistics, its current mixture and components per row,
+    and the log evidence of the readings it has learnt from (up to a constant all share)."""
+
+    def __init__(self, start: RangeBeamSensor, rows: int, bands: int):
+        self.start = start
+        self.stats = _Stats.zeros(rows, bands)
+        self.log_evidence = 0.0
+        self.mixture: RangeBeamSensor = start
+        self.components = np.zeros(0)
+
+
 @dataclass
 class MixtureLearner:
-    """The learning state of one filter's AdaptiveSensor: its statistics and current mixture.
+    """The learning state of one filter's AdaptiveSensor: an EM per starting mixture (the
+    base, then the alternatives), each with its statistics, its mixture and the evidence of
+    the readings under it; the filter's table is the mixture of the most probable start.
 
     One row of mixtures per sonar if the starting model has one per sonar, else one row that
-    every sonar's readings teach. ``observe`` returns the new table when it refits, else None.
+    every sonar's readings teach. ``observe`` returns the new table when the mixture in use
+    changes (a refit, or another start now the most probable), else None.
     """
 
     spec: AdaptiveSensor
@@ -139,9 +199,8 @@ class MixtureLearner:
     #: updates learnt from so far, and how many of them since the last refit
     learnt: int = 0
     _since: int = 0
-    _stats: _Stats = field(init=False)
-    _mixture: RangeBeamSensor = field(init=False)
-    _components: np.ndarray = field(init=False)
+    _hypotheses: list[_Hypothesis] = field(init=False)
+    _chosen: int = field(init=False, default=0)
 
     def __post_init__(self) -> None:
         base = self.spec.base
@@ -153,23 +212,48 @@ class MixtureLearner:
             band[a:b] = j
         self._band_of_bin = band
         self._step = range_step(self.max_range)
-        self._stats = _Stats.zeros(self._rows, len(self._band_rows))
-        self.set_mixture(base)
+        self._hypotheses = [_Hypothesis(m, self._rows, len(self._band_rows)) for m in self.spec.starts]
+        for h in self._hypotheses:
+            h.components = self._components_of(h.start)
 
     @property
     def mixture(self) -> RangeBeamSensor:
-        """The mixture learnt so far (the starting one before the first refit)."""
-        return self._mixture
+        """The mixture in use: the most probable start's, as learnt so far."""
+        return self._hypotheses[self._chosen].mixture
 
-    def set_mixture(self, mixture: RangeBeamSensor) -> np.ndarray:
-        """Make ``mixture`` current: its components per row and its table (n_sonars, 256, 256)."""
-        self._mixture = mixture
+    @property
+    def chosen(self) -> int:
+        """Which start the mixture in use grew from: 0 the base, n the alternative n - 1."""
+        return self._chosen
+
+    @property
+    def log_evidence(self) -> tuple[float, ...]:
+        """Per start, the log evidence of the readings learnt from under its mixture, less the
+        chosen one's (so the chosen start's is 0 and the others' are log Bayes factors)."""
+        ref = self._hypotheses[self._chosen].log_evidence
+        return tuple(h.log_evidence - ref for h in self._hypotheses)
+
+    def _components_of(self, mixture: RangeBeamSensor) -> np.ndarray:
+        """``mixture``'s four components per row: ndarray (rows, 4, 256, 256)."""
         comps = np.zeros((self._rows, len(COMPONENTS), RANGE_BINS, RANGE_BINS))
         for i, bands in enumerate(mixture.sonars):
             for j, rows in enumerate(self._band_rows):
                 if rows[1] > rows[0]:
                     beam_components(bands[j], self.max_range, rows, comps[i])
-        self._components = comps
+        return comps
+
+    def refit(self) -> np.ndarray:
+        """The M-step of every start from its statistics so far; the new table in use
+        (n_sonars, 256, 256)."""
+        self._since = 0
+        for h in self._hypotheses:
+            h.mixture = self._refit(h)
+            h.components = self._components_of(h.mixture)
+        return self._table()
+
+    def _table(self) -> np.ndarray:
+        """The chosen start's table from its components: (n_sonars, 256, 256), read-only."""
+        comps = self._hypotheses[self._chosen].components
         lut = np.empty((self._rows, RANGE_BINS, RANGE_BINS))
         for i in range(self._rows):
             components_log(comps[i], (0, RANGE_BINS), lut[i])
@@ -177,14 +261,17 @@ class MixtureLearner:
         lut.setflags(write=False)
         return lut
 
-    def observe(self, expected: np.ndarray, weights: np.ndarray, observed: np.ndarray) -> np.ndarray | None:
+    def observe(self, expected: np.ndarray, weights: np.ndarray, observed: np.ndarray, *,
+                corrected: bool) -> np.ndarray | None:
         """Learn from one corrected update.
 
         expected: ndarray (m, n_sonars) uint8, the nominal range bins of the m cells (or
         particles) of the estimate's neighbourhood; weights: ndarray (m,), their mass (a share of
-        the whole belief: the grid's posterior, the particles' predicted weights); observed:
-        ndarray (n_sonars,) uint8, the reading's bins.
-        Returns the new table (n_sonars, 256, 256) if this update completed a refit, else None.
+        the whole belief); corrected: True if the weights already hold this reading's
+        likelihood under the table in use (the grid's posterior), False if they are from before
+        it (the particles' predicted weights); observed: ndarray (n_sonars,) uint8, the
+        reading's bins. Returns the new table (n_sonars, 256, 256) if the mixture in use
+        changed, else None.
         """
         weights = np.asarray(weights, dtype=np.float64)
         mass = float(weights.sum())
@@ -193,16 +280,34 @@ class MixtureLearner:
         w = weights / mass
         e = np.asarray(expected, dtype=np.intp)
         k = np.asarray(observed, dtype=np.intp)
-        st = self._stats
+        log_lik = [self._learn(h, e, k, w) for h in self._hypotheses]
+        if len(self._hypotheses) > 1:
+            self._weigh(log_lik, w, corrected)
+        self.learnt += 1
+        self._since += 1
+        chosen = self._chosen
+        if len(self._hypotheses) > 1:
+            self._chosen = int(np.argmax([h.log_evidence for h in self._hypotheses]))
+        if self._since >= self.spec.refit_every:
+            return self.refit()
+        return self._table() if self._chosen != chosen else None
+
+    def _learn(self, h: _Hypothesis, e: np.ndarray, k: np.ndarray, w: np.ndarray) -> np.ndarray:
+        """The E-step of one start: add the cells' responsibilities under its mixture to its
+        statistics. Returns each cell's log likelihood of the reading under it: ndarray (m,)."""
+        st = h.stats
         residual = (k[None, :] - e) * self._step                        # (m, n) metres
+        log_lik = np.zeros(len(w))
+        nb = st.W.shape[1]
         for i in range(self.n_sonars):
             row = 0 if self._rows == 1 else i
-            c = self._components[row][:, e[:, i], k[i]]                  # (4, m)
+            c = h.components[row][:, e[:, i], k[i]]                      # (4, m)
             p = c.sum(axis=0)
             ok = p > 0
+            with np.errstate(divide="ignore"):
+                log_lik += np.log(p)
             resp = np.divide(c, p, out=np.zeros_like(c), where=ok)
             band = self._band_of_bin[e[:, i]]
-            nb = st.W.shape[1]
             st.W[row] += np.bincount(band, weights=w, minlength=nb)
             for j in range(len(COMPONENTS)):
                 st.R[row, :, j] += np.bincount(band, weights=w * resp[j], minlength=nb)
@@ -210,16 +315,25 @@ class MixtureLearner:
             st.H1[row] += np.bincount(band, weights=hit * residual[:, i], minlength=nb)
             st.H2[row] += np.bincount(band, weights=hit * residual[:, i] ** 2, minlength=nb)
             st.S[row] += np.bincount(band, weights=w * resp[_SHORT] * (k[i] * self._step), minlength=nb)
-        self.learnt += 1
-        self._since += 1
-        if self._since < self.spec.refit_every:
-            return None
-        self._since = 0
-        return self.set_mixture(self._refit())
+        return log_lik
 
-    def _refit(self) -> RangeBeamSensor:
-        """The M-step: each (row, band)'s mixture from its statistics and the prior."""
-        st, n0, base = self._stats, float(self.spec.prior_readings), self.spec.base
+    def _weigh(self, log_lik: list[np.ndarray], w: np.ndarray, corrected: bool) -> None:
+        """Add to each start's log evidence the log probability of the reading under it, over
+        the neighbourhood: log sum_m w_m p_h(o | m) with the weights from before the reading.
+        Corrected weights are w_m ~ before_m p_c(o | m) under the chosen start c, so for them
+        log sum_m w_m p_h(o | m) / p_c(o | m) is the same sum less log p_c(o), which all
+        starts share."""
+        ref = log_lik[self._chosen] if corrected else 0.0
+        with np.errstate(divide="ignore"):
+            log_w = np.log(w)
+        for h, ll in zip(self._hypotheses, log_lik):
+            terms = log_w + ll - ref
+            terms = terms[np.isfinite(terms)]
+            h.log_evidence += float(np.logaddexp.reduce(terms)) if len(terms) else -math.inf
+
+    def _refit(self, h: _Hypothesis) -> RangeBeamSensor:
+        """The M-step of one start: each (row, band)'s mixture from its statistics and the prior."""
+        st, n0, base = h.stats, float(self.spec.prior_readings), h.start
         rows = []
         for i in range(self._rows):
             bands = []

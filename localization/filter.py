@@ -241,7 +241,7 @@ class GridFilter:
         ix, iy, it = neighbourhood(self.grid, self.best_indices())
         n = self.grid.geometry.n_sonars
         lut = self.learner.observe(self._impl.bins_at(ix, iy, it).reshape(-1, n),
-                                   self._impl.values(ix, iy, it).ravel(), observed)
+                                   self._impl.values(ix, iy, it).ravel(), observed, corrected=True)
         if lut is not None:
             self._log_lut = lut
 

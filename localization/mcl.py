@@ -518,7 +518,7 @@ class ParticleFilter:
         weights the residuals keep the pose uncertainty the samples stand for. The grid's cells
         tile the pose space, so its corrected belief does not select."""
         near = near_pose(self.x, self.y, self.theta, self.estimate().pose, NEIGHBOURHOOD_M, NEIGHBOURHOOD_RAD)
-        lut = self.learner.observe(bins[near], predicted[near], observed)
+        lut = self.learner.observe(bins[near], predicted[near], observed, corrected=False)
         if lut is not None:
             self._log_lut = lut
 

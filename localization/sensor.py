@@ -20,7 +20,7 @@ from __future__ import annotations
 import json
 import math
 from abc import ABC, abstractmethod
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from functools import lru_cache
 from importlib import resources
 from pathlib import Path
@@ -266,6 +266,10 @@ class RangeBeamSensor(SensorModel):
                                        f"expected one per row of 'sonars' ({len(rows)})")
             object.__setattr__(self, "bearings_rad", bearings)
 
+    def without_bias(self) -> RangeBeamSensor:
+        """The same mixture with every band's hit centred on the nominal range (bias 0)."""
+        return replace(self, sonars=tuple(tuple(replace(b, bias_m=0.0) for b in row) for row in self.sonars))
+
     def check_sonars(self, n_sonars: int, *, source: str = "sensor model") -> None:
         if len(self.sonars) not in (1, n_sonars):
             known = "" if self.bearings_rad is None else " (for_ring maps them to the ring's mountings)"
@@ -418,7 +422,8 @@ def sensor_model_from_spec(spec: str, *, sigma_m: float | None = None,
     """What a command line names: "lab" (the lab's Gaussian, sigma 0.5 m), "gauss" (the same
     Gaussian with ``sigma_m``), "beam" (Probabilistic Robotics' defaults), "calibrated" (the
     shipped CALIBRATED_FILE), "adaptive" (that mixture re-estimated during the run by the
-    filter, adaptive.AdaptiveSensor with its default settings), or the path of a model file
+    filter, adaptive.AdaptiveSensor with its default settings, weighed against the same
+    mixture without its biases), or the path of a model file
     (checked against ``n_sonars`` when given, the file named on error)."""
     if spec in ("lab", "gauss"):
         if spec == "lab" and sigma_m is not None:
@@ -433,7 +438,8 @@ def sensor_model_from_spec(spec: str, *, sigma_m: float | None = None,
             return load_sensor_model(path)
     if spec == "adaptive":
         from .adaptive import AdaptiveSensor
-        return AdaptiveSensor(sensor_model_from_spec("calibrated"))
+        calibrated = sensor_model_from_spec("calibrated")
+        return AdaptiveSensor(calibrated, alternatives=(calibrated.without_bias(),))
     model = load_sensor_model(spec)
     if n_sonars is not None and (not isinstance(model, RangeBeamSensor) or model.bearings_rad is None):
         model.check_sonars(n_sonars, source=spec)

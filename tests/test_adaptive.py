@@ -66,7 +66,7 @@ def test_em_recovers_the_mixture_the_readings_were_drawn_from_in_each_band(rng):
         e = np.array([rng.integers(round(0.5 / step), round(2.4 / step)),
                       rng.integers(round(2.6 / step), round(4.5 / step))])
         o = np.array([draw_readings(near, e[:1], rng)[0], draw_readings(far, e[1:], rng)[0]], dtype=np.uint8)
-        learner.observe(e[None, :].astype(np.uint8), np.ones(1), o)
+        learner.observe(e[None, :].astype(np.uint8), np.ones(1), o, corrected=False)
     fitted = learner.mixture.sonars[0]
     for got, want in ((fitted[0], near), (fitted[1], far)):
         for name in ("z_hit", "z_short", "z_max", "z_rand"):
@@ -81,9 +81,9 @@ def test_nothing_is_learnt_from_a_spread_belief_and_the_prior_holds_an_unseen_ba
     start = RangeBeamSensor(EDGES, ((BeamSensor(),) * 3,))
     learner = AdaptiveSensor(start, min_mass=0.5, refit_every=1).learner(1, MAX)
     e, o = np.full((4, 1), 100, np.uint8), np.array([60], np.uint8)
-    assert learner.observe(e, np.full(4, 0.1), o) is None  # 0.4 of the belief: below the gate
+    assert learner.observe(e, np.full(4, 0.1), o, corrected=False) is None  # 0.4 of the belief: below the gate
     assert learner.learnt == 0 and learner.mixture is start
-    table = learner.observe(e, np.full(4, 0.2), o)  # 0.8: learnt, and refit at once
+    table = learner.observe(e, np.full(4, 0.2), o, corrected=False)  # 0.8: learnt, and refit at once
     assert learner.learnt == 1 and table is not None and table.shape == (1, RANGE_BINS, RANGE_BINS)
     # one reading against 100 of the prior's: the band moves a hundredth of the way
     near = learner.mixture.sonars[0][0]
@@ -92,6 +92,58 @@ def test_nothing_is_learnt_from_a_spread_belief_and_the_prior_holds_an_unseen_ba
     assert learner.mixture.sonars[0][1:] == start.sonars[0][1:]
     # and the table it returns is the new mixture's
     assert np.array_equal(table[0], learner.mixture.log_lut(1, MAX)[0])
+
+
+def _readings(model: BeamSensor, n: int, rng) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """n updates of 6 cells x 2 sonars: (expected bins (6, 2), prior weights (6,), reading (2,)),
+    the reading drawn from ``model`` at the first cell (the truth)."""
+    step = range_step(MAX)
+    out = []
+    for _ in range(n):
+        truth = rng.integers(round(0.5 / step), round(4.0 / step), size=2)
+        cells = np.vstack([truth, truth + rng.integers(-4, 5, size=(5, 2))]).astype(np.uint8)
+        out.append((cells, rng.dirichlet(np.ones(6)), draw_readings(model, truth, rng)))
+    return out
+
+
+def test_the_learner_weighs_its_starts_by_the_evidence_of_the_readings(rng):
+    biased = RangeBeamSensor(EDGES, ((BeamSensor(sigma_hit_m=0.05, bias_m=-0.10),) * 3,))
+    unbiased = biased.without_bias()
+    assert all(b.bias_m == 0 and b.sigma_hit_m == 0.05 for b in unbiased.sonars[0])
+    spec = AdaptiveSensor(biased, refit_every=10**6, alternatives=(unbiased,))  # never refit: the starts stay
+    tables = [m.log_lut(2, MAX) for m in spec.starts]
+    for truth, want in ((unbiased.sonars[0][0], 1), (biased.sonars[0][0], 0)):
+        updates = _readings(truth, 60, rng)
+        before, after = spec.learner(2, MAX), spec.learner(2, MAX)
+        by_hand = np.zeros(2)
+        for cells, prior, o in updates:
+            # by hand: log sum_m prior_m prod_i p_h(o_i | m), from each start's own table
+            lik = np.array([np.exp(t[0, cells[:, 0], o[0]] + t[1, cells[:, 1], o[1]]) for t in tables])
+            by_hand += np.log(lik @ prior)
+            before.observe(cells, prior, o, corrected=False)
+            # the grid's way: the posterior under the start in use, which the learner undoes
+            posterior = prior * lik[after.chosen]
+            after.observe(cells, posterior / posterior.sum(), o, corrected=True)
+            assert before.chosen == after.chosen == int(np.argmax(by_hand))
+            assert np.allclose(before.log_evidence, by_hand - by_hand.max(), atol=1e-9)
+            assert np.allclose(after.log_evidence, before.log_evidence, atol=1e-9)
+        assert before.chosen == want and before.log_evidence[1 - want] < -10
+        assert before.mixture is spec.starts[want]
+
+
+def test_a_change_of_start_hands_the_filter_that_start_s_table(rng):
+    biased = RangeBeamSensor(EDGES, ((BeamSensor(sigma_hit_m=0.05, bias_m=-0.10),) * 3,))
+    spec = AdaptiveSensor(biased, refit_every=10**6, alternatives=(biased.without_bias(),))
+    learner = spec.learner(2, MAX)
+    tables = []
+    for cells, prior, o in _readings(biased.without_bias().sonars[0][0], 30, rng):
+        was = learner.chosen
+        table = learner.observe(cells, prior, o, corrected=False)
+        assert (table is None) == (learner.chosen == was)
+        if table is not None:
+            tables.append(table)
+    assert learner.chosen == 1 and tables
+    assert np.array_equal(tables[-1][0], spec.alternatives[0].log_lut(2, MAX)[0])
 
 
 def test_the_adaptive_model_reads_and_writes_json_and_names_a_bad_field():
@@ -108,9 +160,17 @@ def test_the_adaptive_model_reads_and_writes_json_and_names_a_bad_field():
         sensor_model_from_dict({"model": "adaptive", "base": {"model": "gauss"}})
     with pytest.raises(SensorModelError, match="refit_every"):
         AdaptiveSensor(BeamSensor(), refit_every=0)
+    # the default weighs the calibrated start against the same mixture without its biases
+    assert spec.alternatives == (spec.base.without_bias(),)
+    with pytest.raises(SensorModelError, match=r"field 'alternatives\[0\]': a 'gauss' model"):
+        sensor_model_from_dict({"model": "adaptive", "base": {"model": "beam"}, "alternatives": [{"model": "gauss"}]})
+    with pytest.raises(SensorModelError, match="field 'alternatives' is 3; expected a list"):
+        sensor_model_from_dict({"model": "adaptive", "base": {"model": "beam"}, "alternatives": 3})
+    with pytest.raises(SensorModelError, match=r"'alternatives\[0\]' has 1 rows of bands from \[0.0, 2.5\] m"):
+        AdaptiveSensor(BeamSensor(), alternatives=(RangeBeamSensor(EDGES, ((BeamSensor(),) * 3,)),))
     # a ring it was not fitted on is served by mounting, as the calibrated model is
     ring16 = [math.radians(a) for a in range(0, 360, 360 // 16)][:16]
-    assert len(spec.for_ring(ring16).base.sonars) == 16
+    assert len(spec.for_ring(ring16).base.sonars) == 16 and len(spec.for_ring(ring16).alternatives[0].sonars) == 16
 
 
 @pytest.fixture(scope="module")
@@ -158,6 +218,27 @@ def test_learning_explains_a_simulated_run_better_than_the_mixture_it_started_fr
     assert learnt.mean_log_evidence > fixed.mean_log_evidence
 
 
+def test_our_simulator_s_readings_choose_the_default_s_calibrated_start(sim_log):
+    # the default weighs the calibrated mixture, fitted on this simulator's realistic ring, against
+    # the same without its biases: the readings of a run on that ring choose the calibrated one
+    from beliefbot.behaviors.runs import default_sensor
+    from beliefbot.localization import GridFilter, PoseGrid
+    from beliefbot.maps import load_map
+    from beliefbot.robot import read_log
+
+    log = read_log(sim_log)
+    grid = PoseGrid(load_map("tutorial"), 20, 20, 20, geometry=log.header.geometry)
+    f = GridFilter.for_grid(grid, sensor=default_sensor(log.header.geometry), cache=False)
+    odom = None
+    for step in log.steps[::5]:
+        if odom is not None:
+            f.predict(step.odometry.relative_to(odom))
+        f.correct(step.sonar)
+        odom = step.odometry
+    assert f.learner.learnt >= 20 and f.learner.chosen == 0
+    assert f.learner.log_evidence[1] < -10
+
+
 def test_the_particle_filter_learns_from_the_particles_near_its_estimate(sim_log, rng):
     from beliefbot.localization.mcl import MclConfig, ParticleFilter
     from beliefbot.maps import load_map
@@ -203,8 +284,8 @@ def test_the_particle_filter_teaches_its_predicted_weights_near_its_corrected_es
     assert pf.learner.learnt == 1
     near = near_pose(pf.x, pf.y, pf.theta, pf.estimate().pose, NEIGHBOURHOOD_M, NEIGHBOURHOOD_RAD)
     by_hand = spec.learner(geometry.n_sonars, geometry.max_range)
-    by_hand.observe(bins[near], predicted[near], observed)
+    by_hand.observe(bins[near], predicted[near], observed, corrected=False)
     assert pf.learner.mixture == by_hand.mixture != spec.base
     corrected = spec.learner(geometry.n_sonars, geometry.max_range)
-    corrected.observe(bins[near], pf.weights[near], observed)
+    corrected.observe(bins[near], pf.weights[near], observed, corrected=True)
     assert corrected.mixture != by_hand.mixture

@@ -253,6 +253,31 @@ def test_intel_corrected_poses_lie_on_free_cells_of_the_built_map(intel):
     assert not world.inside_boxes(xy).any()
 
 
+def test_the_intel_readings_choose_the_default_s_start_without_our_simulator_s_biases(intel):
+    # the default weighs the calibrated mixture (biases from our simulator) against the same
+    # without biases; a laser measures ranges without them, and its readings say so
+    from beliefbot.behaviors.runs import default_sensor
+    from beliefbot.localization.mcl import MclConfig, ParticleFilter
+    done, _ = intel
+    log = read_log(done.log_path)
+    geometry = log.header.geometry
+    pf = ParticleFilter(load_map(done.map_path), geometry, rng=np.random.default_rng(0),
+                        sensor=default_sensor(geometry), config=MclConfig())
+    rng = np.random.default_rng(1)
+    first = log.steps[0].true_pose
+    n = pf.n
+    pf.set_particles(first.x + rng.normal(0, 0.05, n), first.y + rng.normal(0, 0.05, n),
+                     first.theta + rng.normal(0, 0.03, n), np.ones(n))
+    odom = None
+    for step in log.steps[:40]:
+        if odom is not None:
+            pf.predict(step.odometry.relative_to(odom))
+        pf.correct(step.sonar)
+        odom = step.odometry
+    assert pf.learner.learnt >= 20 and pf.learner.chosen == 1
+    assert pf.learner.log_evidence[0] < -10  # the biased start: odds below 1 in 20,000
+
+
 def test_intel_prefix_replays_with_no_other_option(intel, tmp_path, capsys):
     done, _ = intel
     # the first 12 steps beside the map: replay finds the map by the header's name

@@ -37,6 +37,9 @@ def test_a_short_headless_run_writes_log_video_and_metrics_and_converges(short_r
     learnt = summary["sensor_learnt"]
     assert 0 < learnt["updates"] <= len(updates) and learnt["model"]["model"] == "range_beam"
     assert learnt["model"] != log.header.extra["sensor_model"]["base"]
+    # which start it grew from, and the log Bayes factors against that one (its own is 0)
+    assert learnt["start"] in (0, 1) and learnt["log_bayes_factors"][learnt["start"]] == 0
+    assert max(learnt["log_bayes_factors"]) == 0 and len(learnt["log_bayes_factors"]) == 2
     # the metrics' truth is the log's truth at those steps
     for u in updates:
         assert u["true_pose"] == log.steps[u["step"] - 1].true_pose.to_list()

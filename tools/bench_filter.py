@@ -13,9 +13,9 @@ with its table from the cache (built on the first run). Each process times, in t
   full one in every SELECTIVE_FULL_EVERY included, over the probes' total), and
   selective_share, the share of the updates done selectively;
 - numpy_ms: the plain reference (small grids only), peak_rss_mb;
-- refit_ms: the default sonar model's refit (``adaptive``: its table rebuilt from the learnt
-  mixture of every sonar and band, as every few confident updates), median, and refit_ratio =
-  refit_ms / full_ms.
+- refit_ms: the default sonar model's refit (``adaptive``: the M-step of each of its starts
+  and their components rebuilt for every sonar and band, and the table of the start in use, as
+  every few confident updates), median, and refit_ratio = refit_ms / full_ms.
 
 Without --map: the tutorial world at 100 x 100 x 72 and 20 x 20 x 20. With ``--map PATH``
 (``--map building``: the synthetic 24 x 52 m floor of tools/floorplan.py) and ``--grid G``
@@ -162,7 +162,7 @@ def measure(world_spec: str, shape: tuple[int, int, int], sonars: int, repeat: i
     refits = []
     for _ in range(repeat):
         t0 = time.perf_counter()
-        learner.set_mixture(learner.mixture)
+        learner.refit()
         refits.append(time.perf_counter() - t0)
     figures["refit_ms"] = float(np.median(refits)) * 1e3
     figures["refit_ratio"] = figures["refit_ms"] / full_ms

@@ -130,8 +130,8 @@ ROWS: tuple[Row, ...] = (
         lambda f: f"{f['20x20x20_full_ms']:.3g} ms",
         "plain numpy",
         lambda f: f"{f['20x20x20_numpy_ms']:.3g} ms: {_x(f['20x20x20_numpy_ms'], f['20x20x20_full_ms'])}"),
-    Row("filter", "the default sonar model's refit: its table rebuilt from the learnt mixture of 8 sonars x "
-        "8 bands (`adaptive`, every 5 confident updates)",
+    Row("filter", "the default sonar model's refit: both starts' mixtures of 8 sonars x 8 bands re-estimated "
+        "and their components rebuilt, and the table of the one in use (`adaptive`, every 5 confident updates)",
         lambda f: f"{f['20x20x20_refit_ms']:.3g} ms",
         "a full predict + correct of 20 x 20 x 20, the same process",
         lambda f: f"{f['20x20x20_refit_ratio']:.3g}x that update"),
