@@ -40,9 +40,13 @@ the readings it learns from, with equal prior odds (Bayesian model selection):
     log Z_h += log sum_m w_m p_h(o | m)       w_m: the cells' weights from before the reading
 
 (the grid's posterior weights w_m ~ w'_m p_c(o | m) under the start c in use are undone by
-dividing by p_c, which every start shares), and the filter's table is the mixture of the start
-of the largest Z_h. The bias is what tells the starts apart, and the readings do tell it: the
-bias changes with range and bearing, which no single shift of the pose explains.
+dividing by p_c, which every start shares). The filter uses the table of one start, first the
+base's, and takes another's once that one's Z_h beats the start in use by a Bayes factor of 100
+(SWITCH_LOG_BAYES_FACTOR). Not at the first lead: the cells are where the belief under the start
+in use put them, and that favours it (replays of simulated office runs with either start held in
+use gave that start the better evidence). A start that wins on the other's belief, decisively,
+explains the readings better; the bias changes with range and bearing, which no single shift of
+the pose explains.
 
 The model is a frozen spec, as every SensorModel (its JSON names the starting mixture and the
 settings); the learning state is the filter's, in the MixtureLearner it asks for. A replay of a
@@ -66,6 +70,9 @@ MIN_WEIGHT = 1e-3
 MIN_SIGMA_M = 0.01
 LAMBDA_RANGE_PER_M = (0.05, 50.0)
 _HIT, _SHORT = COMPONENTS.index("hit"), COMPONENTS.index("short")
+#: the log Bayes factor by which another start must beat the one in use, on the belief that one
+#: shaped, for the filter to take its table: a factor of 100, "decisive" on Jeffreys' scale
+SWITCH_LOG_BAYES_FACTOR = math.log(100.0)
 
 
 @dataclass(frozen=True)
@@ -186,7 +193,8 @@ class _Hypothesis:
 class MixtureLearner:
     """The learning state of one filter's AdaptiveSensor: an EM per starting mixture (the
     base, then the alternatives), each with its statistics, its mixture and the evidence of
-    the readings under it; the filter's table is the mixture of the most probable start.
+    the readings under it; the filter's table is the mixture of the start in use (the base's,
+    until another beats it decisively: module docstring).
 
     One row of mixtures per sonar if the starting model has one per sonar, else one row that
     every sonar's readings teach. ``observe`` returns the new table when the mixture in use
@@ -218,7 +226,7 @@ class MixtureLearner:
 
     @property
     def mixture(self) -> RangeBeamSensor:
-        """The mixture in use: the most probable start's, as learnt so far."""
+        """The mixture in use: the chosen start's, as learnt so far."""
         return self._hypotheses[self._chosen].mixture
 
     @property
@@ -286,8 +294,10 @@ class MixtureLearner:
         self.learnt += 1
         self._since += 1
         chosen = self._chosen
-        if len(self._hypotheses) > 1:
-            self._chosen = int(np.argmax([h.log_evidence for h in self._hypotheses]))
+        evidence = [h.log_evidence for h in self._hypotheses]
+        best = int(np.argmax(evidence))
+        if evidence[best] - evidence[chosen] > SWITCH_LOG_BAYES_FACTOR:
+            self._chosen = best
         if self._since >= self.spec.refit_every:
             return self.refit()
         return self._table() if self._chosen != chosen else None

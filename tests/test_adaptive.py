@@ -115,7 +115,7 @@ def test_the_learner_weighs_its_starts_by_the_evidence_of_the_readings(rng):
     for truth, want in ((unbiased.sonars[0][0], 1), (biased.sonars[0][0], 0)):
         updates = _readings(truth, 60, rng)
         before, after = spec.learner(2, MAX), spec.learner(2, MAX)
-        by_hand = np.zeros(2)
+        by_hand, chosen = np.zeros(2), 0
         for cells, prior, o in updates:
             # by hand: log sum_m prior_m prod_i p_h(o_i | m), from each start's own table
             lik = np.array([np.exp(t[0, cells[:, 0], o[0]] + t[1, cells[:, 1], o[1]]) for t in tables])
@@ -124,8 +124,10 @@ def test_the_learner_weighs_its_starts_by_the_evidence_of_the_readings(rng):
             # the grid's way: the posterior under the start in use, which the learner undoes
             posterior = prior * lik[after.chosen]
             after.observe(cells, posterior / posterior.sum(), o, corrected=True)
-            assert before.chosen == after.chosen == int(np.argmax(by_hand))
-            assert np.allclose(before.log_evidence, by_hand - by_hand.max(), atol=1e-9)
+            if by_hand[1 - chosen] - by_hand[chosen] > math.log(100):  # a Bayes factor of 100
+                chosen = 1 - chosen
+            assert before.chosen == after.chosen == chosen
+            assert np.allclose(before.log_evidence, by_hand - by_hand[chosen], atol=1e-9)
             assert np.allclose(after.log_evidence, before.log_evidence, atol=1e-9)
         assert before.chosen == want and before.log_evidence[1 - want] < -10
         assert before.mixture is spec.starts[want]
