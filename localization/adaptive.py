@@ -198,7 +198,7 @@ class MixtureLearner:
 
     One row of mixtures per sonar if the starting model has one per sonar, else one row that
     every sonar's readings teach. ``observe`` returns the new table when the mixture in use
-    changes (a refit, or another start now the most probable), else None.
+    changes (a refit, or another start taking over), else None.
     """
 
     spec: AdaptiveSensor
