@@ -103,6 +103,30 @@ def describe_gaps(gaps) -> str:
     return f"; {len(gaps)} gap{'s' if len(gaps) > 1 else ''} in the link ({total:.1f} s lost in all)"
 
 
+def learnt_record(learner) -> dict | None:
+    """metrics.json's "sensor_learnt": what an adaptive model's learner (None: a fixed model)
+    learnt, from how many updates, which start is in use and every start's log Bayes factor
+    against it (None where a start was ruled out, -inf)."""
+    if learner is None:
+        return None
+    return {"updates": learner.learnt, "start": learner.chosen,
+            "log_bayes_factors": [v if math.isfinite(v) else None for v in learner.log_evidence],
+            "model": learner.mixture.to_dict()}
+
+
+def describe_learnt(record: dict | None) -> str:
+    """The summary line's words on what the sonar model learnt: '' for a fixed model."""
+    if record is None:
+        return ""
+    factors = record["log_bayes_factors"]
+    if len(factors) == 1:
+        return f"; the sonar model learnt from {record['updates']} updates"
+    others = ", ".join(f"start {k} {'ruled out' if v is None else f'{v:.1f}'}"
+                       for k, v in enumerate(factors) if k != record["start"])
+    return (f"; the sonar model learnt from {record['updates']} updates, in use: start {record['start']} "
+            f"(log Bayes factors against it: {others})")
+
+
 class MetricsHook(Hook):
     """Writes metrics.json when the run ends: every update's figures and a summary."""
 
@@ -133,11 +157,7 @@ class MetricsHook(Hook):
         if by_hand:
             body["summary"]["hand_kidnaps"] = by_hand
         if brain.filter.learner is not None:
-            learner = brain.filter.learner
-            body["summary"]["sensor_learnt"] = {"updates": learner.learnt, "start": learner.chosen,
-                                                "log_bayes_factors": [v if math.isfinite(v) else None
-                                                                      for v in learner.log_evidence],
-                                                "model": learner.mixture.to_dict()}
+            body["summary"]["sensor_learnt"] = learnt_record(brain.filter.learner)
         write_text_atomic(self.path, json.dumps(body, indent=1, allow_nan=False) + "\n")
 
 

@@ -30,7 +30,7 @@ from beliefbot.robot.p2os import type_for
 from beliefbot.robot.pioneer import identify_serial_url
 
 from .brain import Brain, Hook, Update
-from .hooks import KidnapHook, MetricsHook, ProgressHook, VideoHook, run_summary, update_record
+from .hooks import KidnapHook, MetricsHook, ProgressHook, VideoHook, learnt_record, run_summary, update_record
 from .live import LiveHook
 from .report import ReportFiles, read_run_dir, write_report
 from .scoring import RunSummary
@@ -138,6 +138,8 @@ class RunResult:
     stopped_by: str | None = None
     #: the gaps in the link the run survived
     gaps: list[GapRecord] = field(default_factory=list)
+    #: what an adaptive sonar model learnt (hooks.learnt_record), None for a fixed one
+    sensor_learnt: dict | None = None
 
 
 def world_spec(name: str) -> str:
@@ -351,7 +353,8 @@ def run(config: RunConfig | RunPlan, out_dir: Path | None = None, *, live: LiveH
     kidnap_update = kidnap.kidnap_update if kidnap else None
     if kidnap_update is None and live is not None and live.kidnaps():
         kidnap_update = live.kidnaps()[0]["update"]
-    return RunResult(brain.updates, run_summary(brain, kidnap_update), out_dir, brain.stopped_by, list(brain.gaps))
+    return RunResult(brain.updates, run_summary(brain, kidnap_update), out_dir, brain.stopped_by, list(brain.gaps),
+                     learnt_record(filt.learner))
 
 
 def _has_steps(run_dir: Path) -> bool:
@@ -568,4 +571,4 @@ def replay(log: str | Path | RunLog | ReplayPlan, settings: ReplaySettings = Rep
         shown = chosen.to_header()
         write_report(report_path.parent, log, metrics, name=report_path.stem, world=world, video=video_path,
                      find_video=False, settings=shown, title=f"beliefbot replay of {log.path}")
-    return RunResult(brain.updates, summary, None, gaps=list(brain.gaps))
+    return RunResult(brain.updates, summary, None, gaps=list(brain.gaps), sensor_learnt=learnt_record(filt.learner))

@@ -54,8 +54,10 @@ def test_a_short_headless_run_writes_log_video_and_metrics_and_converges(short_r
 def test_replay_reproduces_the_live_estimates(short_run, capsys):
     capsys.readouterr()
     assert main(["replay", str(short_run / "log.jsonl")]) == 0
-    lines = [line for line in capsys.readouterr().out.splitlines() if line.startswith("update")]
-    metrics = json.loads((short_run / "metrics.json").read_text())["updates"]
+    out = capsys.readouterr().out.splitlines()
+    lines = [line for line in out if line.startswith("update")]
+    written = json.loads((short_run / "metrics.json").read_text())
+    metrics = written["updates"]
     assert len(lines) == len(metrics)
     from beliefbot.behaviors.runs import replay
 
@@ -63,6 +65,13 @@ def test_replay_reproduces_the_live_estimates(short_run, capsys):
     assert [u.best_pose.to_list() for u in result.updates] == [u["best_pose"] for u in metrics]
     assert [u.quality.mass_near_truth for u in result.updates] == [u["mass_near_truth"] for u in metrics]
     assert result.summary.kidnap_update == 12
+    # the replay learns what the run learnt, and its last line says so
+    learnt = written["summary"]["sensor_learnt"]
+    assert result.sensor_learnt == learnt
+    other = 1 - learnt["start"]
+    assert out[-1].endswith(f"; the sonar model learnt from {learnt['updates']} updates, in use: start "
+                            f"{learnt['start']} (log Bayes factors against it: start {other} "
+                            f"{learnt['log_bayes_factors'][other]:.1f})")
 
 
 def test_metrics_and_replays_carry_the_sub_cell_estimate(short_run, capsys):

@@ -8,7 +8,7 @@ import sys
 from contextlib import ExitStack
 from pathlib import Path
 
-from beliefbot.behaviors.hooks import FrameCache, describe_gaps
+from beliefbot.behaviors.hooks import FrameCache, describe_gaps, describe_learnt
 from beliefbot.behaviors.live import LiveHook, LiveSlot
 from beliefbot.behaviors.runs import (DEFAULT_GRID, DEFAULT_SENSOR_NAME, DEFAULT_UPDATE_EVERY, FILTERS, STARTS,
                                       ReplaySettings, RunConfig, RunError, RunPlan, choose_out_dir, frame_renderer,
@@ -195,7 +195,8 @@ def _run(args: argparse.Namespace) -> int:
         _discard_if_nothing_ran(out, new_folders)
         raise
     stopped = f"; {result.stopped_by}" if result.stopped_by else ""
-    print(f"{out}: {result.summary.describe()}{describe_gaps(result.gaps)}{stopped}")
+    print(f"{out}: {result.summary.describe()}{describe_gaps(result.gaps)}{describe_learnt(result.sensor_learnt)}"
+          f"{stopped}")
     files = (["log.jsonl", "metrics.json"] + ([] if args.no_video else [f"belief.{args.video_format}", "belief.png"])
              + (["report.html"] if (out / "report.html").exists() else []))
     print("wrote " + ", ".join(str(out / f) for f in files))
@@ -233,7 +234,7 @@ def _replay(args: argparse.Namespace) -> int:
             line += (f"  error {u.quality.estimate_error_m:.2f} m "
                      f"{math.degrees(u.quality.estimate_error_rad):5.1f} deg")
         print(line)
-    print(result.summary.describe() + describe_gaps(result.gaps))
+    print(result.summary.describe() + describe_gaps(result.gaps) + describe_learnt(result.sensor_learnt))
     if video:
         print(f"wrote {video}, {page}")
     return 0
