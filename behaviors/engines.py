@@ -15,7 +15,9 @@ import os
 import signal
 import uuid
 from collections import deque
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from contextlib import ExitStack
 from multiprocessing.connection import wait
 
 from .records import Record
@@ -39,6 +41,25 @@ def _worker_main(conn) -> None:
             return
         conn.send(("started", job.run_id, os.getpid()))
         conn.send(("done", execute(job)))
+
+
+def map_jobs(fn: Callable, jobs: Sequence, workers: int, progress: Callable[[object], None] | None = None) -> list:
+    """[fn(job) for job in jobs], in order, in ``workers`` spawned processes (in this one if 1);
+    ``progress`` is called with each result as it comes. For studies whose jobs are not sweep
+    records (LocalEngine's)."""
+    out = []
+    with ExitStack() as stack:
+        if workers <= 1:
+            results = map(fn, jobs)
+        else:
+            # spawn, not fork: the parent may already run numba and OpenMP threads
+            results = stack.enter_context(ProcessPoolExecutor(
+                max_workers=workers, mp_context=multiprocessing.get_context("spawn"))).map(fn, jobs)
+        for result in results:
+            out.append(result)
+            if progress:
+                progress(result)
+    return out
 
 
 class LocalEngine:

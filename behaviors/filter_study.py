@@ -24,12 +24,10 @@ from __future__ import annotations
 
 import json
 import math
-import multiprocessing
 import statistics
 import time
 import tracemalloc
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -40,6 +38,7 @@ from beliefbot.maps import BeliefbotError, builtin_worlds
 from beliefbot.maps.files import write_text_atomic
 from beliefbot.robot import read_log
 
+from .engines import map_jobs
 from .experiments import CONVERGE_BY, RECOVER_WITHIN
 from .model_study import RINGS
 from .runs import DEFAULT_UPDATE_EVERY, ReplaySettings, RunConfig, log_world, make_filter, run
@@ -167,25 +166,6 @@ def _replay_job(job):
     return replay_condition(*job)
 
 
-def map_jobs(fn, jobs: list, workers: int, progress: Callable[[], None] | None) -> list:
-    """[fn(job) for job in jobs], in order, in ``workers`` spawned processes (in this one if 1)."""
-    if workers <= 1:
-        out = []
-        for job in jobs:
-            out.append(fn(job))
-            if progress:
-                progress()
-        return out
-    # spawn, not fork: the parent may already run numba and OpenMP threads
-    with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-        out = []
-        for result in pool.map(fn, jobs):
-            out.append(result)
-            if progress:
-                progress()
-        return out
-
-
 def study(out_dir: Path, *, worlds: Sequence[str], seeds: Sequence[int], steps: int = 500,
           conditions: Sequence[FilterCondition] = CONDITIONS, ring: str = REALISTIC_RING, workers: int = 2,
           progress: Callable[[], None] | None = None) -> list[Replayed]:
@@ -195,8 +175,9 @@ def study(out_dir: Path, *, worlds: Sequence[str], seeds: Sequence[int], steps: 
     logs = [out_dir / f"{folder[w]}-seed{s}" / "log.jsonl" for w in worlds for s in seeds]
     todo = [(w, s, steps, out_dir / f"{folder[w]}-seed{s}", ring) for w in worlds for s in seeds
             if not (out_dir / f"{folder[w]}-seed{s}" / "log.jsonl").exists()]
-    map_jobs(record_job, todo, workers, progress)
-    results = map_jobs(_replay_job, [(log, c) for log in logs for c in conditions], workers, progress)
+    each = (lambda _: progress()) if progress else None
+    map_jobs(record_job, todo, workers, each)
+    results = map_jobs(_replay_job, [(log, c) for log in logs for c in conditions], workers, each)
     write_text_atomic(out_dir / REPLAYS_FILE, json.dumps([asdict(r) for r in results]) + "\n")
     return results
 

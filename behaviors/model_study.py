@@ -19,11 +19,8 @@ other half, so no log is ever scored by a model that has seen it.
 from __future__ import annotations
 
 import math
-import multiprocessing
 import statistics
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
-from contextlib import contextmanager
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -37,6 +34,7 @@ from beliefbot.maps import Pose, load_map
 from beliefbot.robot import read_log
 
 from .calibrate import reading_pairs
+from .engines import map_jobs
 from .runs import ReplaySettings, RunConfig, RunError, default_sensor, log_world, replay, run
 from .scoring import RECOVER_WITHIN, RunSummary, within
 
@@ -237,23 +235,7 @@ def replay_models(logs: Sequence[str | Path], models: dict[str, SensorModel | st
                 draws = range(particle_seeds) if kind == "mcl" and header.seed is None else [None]
                 jobs += [(path, settings, draw, LogOutcome(world, seed if draw is None else draw, label, None, kind))
                          for draw in draws]
-    out = []
-    with _pool(workers) as pool:
-        for outcome in (pool.map(_replayed, jobs) if pool else map(_replayed, jobs)):
-            out.append(outcome)
-            if progress:
-                progress(outcome)
-    return out
-
-
-@contextmanager
-def _pool(workers: int):
-    """``workers`` spawned processes (numba's threading layer is not fork-safe), or None for one."""
-    if workers <= 1:
-        yield None
-        return
-    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-        yield pool
+    return map_jobs(_replayed, jobs, workers, progress)
 
 
 def _replayed(job) -> LogOutcome:

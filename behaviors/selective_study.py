@@ -44,7 +44,8 @@ from beliefbot.localization.ranges import expected_range_bins
 from beliefbot.maps.files import write_text_atomic
 from beliefbot.robot import read_log
 
-from .filter_study import REALISTIC_RING, FilterCondition, kidnap_update, log_settings, map_jobs, record_job
+from .engines import map_jobs
+from .filter_study import REALISTIC_RING, FilterCondition, kidnap_update, log_settings, record_job
 from .runs import log_world
 from .scoring import RECOVER_WITHIN, summarize, tracking_updates
 
@@ -130,9 +131,10 @@ def study(out_dir: Path, *, worlds: Sequence[str], seeds: Sequence[int], steps: 
     through both filters. Results in (world, seed) order, also written to RESULTS_FILE."""
     folder = {w: Path(w).stem for w in worlds}
     runs = [(w, s, out_dir / f"{folder[w]}-seed{s}") for w in worlds for s in seeds]
+    each = (lambda _: progress()) if progress else None
     map_jobs(record_job, [(w, s, steps, d, ring) for w, s, d in runs if not (d / "log.jsonl").exists()],
-         workers, progress)
-    results = map_jobs(replay_pair, [d / "log.jsonl" for _, _, d in runs], workers, progress)
+             workers, each)
+    results = map_jobs(replay_pair, [d / "log.jsonl" for _, _, d in runs], workers, each)
     write_text_atomic(out_dir / RESULTS_FILE, json.dumps([asdict(r) for r in results]) + "\n")
     return results
 

@@ -565,8 +565,8 @@ class ParticleFilter:
         uniform poses, resampled by the reading's likelihood (sampling-importance-resampling,
         the sensor-model draw of Mixture MCL, Thrun, Fox, Burgard and Dellaert 2001), uniform
         ones if none of them explains it. A lost robot's pose then needs one candidate in the
-        basin of its likelihood among n * scout_candidates, not one scout among n: in the
-        office's 300 m^2 a basin of 15 cm and 10 degrees is 1 pose in about 150,000."""
+        basin of its likelihood among n * scout_candidates, not one scout among n: in a
+        building that basin is a tiny share of the free poses (docs/experiments.md)."""
         k = self.config.scout_candidates
         cx, cy, ct = self.free_space.sample(n * k, self.rng)
         if k == 1:

@@ -175,6 +175,16 @@ def test_the_adaptive_model_reads_and_writes_json_and_names_a_bad_field():
     assert len(spec.for_ring(ring16).base.sonars) == 16 and len(spec.for_ring(ring16).alternatives[0].sonars) == 16
 
 
+def follow(filt, steps) -> None:
+    """Fold ``steps`` of a log into ``filt``: each one's odometry since the last, then its reading."""
+    odom = None
+    for step in steps:
+        if odom is not None:
+            filt.predict(step.odometry.relative_to(odom))
+        filt.correct(step.sonar)
+        odom = step.odometry
+
+
 @pytest.fixture(scope="module")
 def sim_log(tmp_path_factory):
     """A simulated run on the realistic ring (the default), 150 steps, no video."""
@@ -231,12 +241,7 @@ def test_our_simulator_s_readings_choose_the_default_s_calibrated_start(sim_log)
     log = read_log(sim_log)
     grid = PoseGrid(load_map("tutorial"), 20, 20, 20, geometry=log.header.geometry)
     f = GridFilter.for_grid(grid, sensor=default_sensor(log.header.geometry), cache=False)
-    odom = None
-    for step in log.steps[::5]:
-        if odom is not None:
-            f.predict(step.odometry.relative_to(odom))
-        f.correct(step.sonar)
-        odom = step.odometry
+    follow(f, log.steps[::5])
     assert f.learner.learnt >= 20 and f.learner.chosen == 0
     assert f.learner.log_evidence[1] < -10
 
@@ -250,12 +255,7 @@ def test_the_particle_filter_learns_from_the_particles_near_its_estimate(sim_log
     spec = AdaptiveSensor(RangeBeamSensor(EDGES, ((BeamSensor(),) * 3,)), refit_every=2)
     pf = ParticleFilter(load_map("tutorial"), log.header.geometry, rng=rng, sensor=spec, config=MclConfig())
     before = pf._log_lut
-    odom = None
-    for step in log.steps[::5]:
-        if odom is not None:
-            pf.predict(step.odometry.relative_to(odom))
-        pf.correct(step.sonar)
-        odom = step.odometry
+    follow(pf, log.steps[::5])
     assert pf.learner.learnt > 2 and pf._log_lut is not before
     assert np.allclose(pf._log_lut[0], pf.learner.mixture.log_lut(1, log.header.geometry.max_range)[0], atol=1e-9)
 

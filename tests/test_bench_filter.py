@@ -17,7 +17,7 @@ def test_bench_filter_smoke_prints_sane_figures(capsys, monkeypatch, tmp_path):
     assert main(["bench", "filter", "--json", "--repeat", "3"]) == 0
     figures = json.loads(capsys.readouterr().out)
     for key in ("probe_ms", "full_ms", "full_ratio", "tracking_ms", "tracking_ratio", "numpy_ms", "numpy_ratio",
-                "refit_ms", "refit_ratio", "peak_rss_mb"):
+                "refit_ms", "refit_ratio", "refit_one_start_ms", "refit_starts_ratio", "peak_rss_mb"):
         assert math.isfinite(figures[f"12x10x8_{key}"]) and figures[f"12x10x8_{key}"] > 0, key
     assert figures["12x10x8_cells"] == 12 * 10 * 8 and figures["12x10x8_sonars"] == 8
     assert 0 <= figures["12x10x8_selective_share"] <= 1

@@ -15,7 +15,9 @@ with its table from the cache (built on the first run). Each process times, in t
 - numpy_ms: the plain reference (small grids only), peak_rss_mb;
 - refit_ms: the default sonar model's refit (``adaptive``: the M-step of each of its starts
   and their components rebuilt for every sonar and band, and the table of the start in use, as
-  every few confident updates), median, and refit_ratio = refit_ms / full_ms.
+  every few confident updates), median, and refit_ratio = refit_ms / full_ms;
+  refit_one_start_ms: the same model with its base start alone, alternating with it, and
+  refit_starts_ratio = refit_ms / refit_one_start_ms.
 
 Without --map: the tutorial world at 100 x 100 x 72 and 20 x 20 x 20. With ``--map PATH``
 (``--map building``: the synthetic 24 x 52 m floor of tools/floorplan.py) and ``--grid G``
@@ -32,6 +34,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -158,14 +161,18 @@ def measure(world_spec: str, shape: tuple[int, int, int], sonars: int, repeat: i
             ref.correct(reading)
         numpy_ms, _, numpy_ratio = _medians(_paired(grid.size, reference_update, max(2, repeat // 4)))
         figures.update({"numpy_ms": numpy_ms, "numpy_ratio": numpy_ratio})
-    learner = default_sensor(grid.geometry).learner(grid.geometry.n_sonars, grid.geometry.max_range)
-    refits = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        learner.refit()
-        refits.append(time.perf_counter() - t0)
-    figures["refit_ms"] = float(np.median(refits)) * 1e3
+    default = default_sensor(grid.geometry)
+    learners = [m.learner(grid.geometry.n_sonars, grid.geometry.max_range)
+                for m in (default, replace(default, alternatives=()))]
+    refits = [[], []]
+    for _ in range(repeat):  # alternating, so both see the same load
+        for times, learner in zip(refits, learners):
+            t0 = time.perf_counter()
+            learner.refit()
+            times.append(time.perf_counter() - t0)
+    figures["refit_ms"], figures["refit_one_start_ms"] = (float(np.median(t)) * 1e3 for t in refits)
     figures["refit_ratio"] = figures["refit_ms"] / full_ms
+    figures["refit_starts_ratio"] = figures["refit_ms"] / figures["refit_one_start_ms"]
     figures["peak_rss_mb"] = peak_rss_mb()
     return figures
 
